@@ -1,0 +1,38 @@
+# Developer tasks. `make test` is what CI runs (.ci/run).
+
+VENV := .venv
+PY := $(VENV)/bin/python
+PYTEST_ARGS ?=
+
+# Prints the command for a Python 3.12: python3.12 if it runs, else pyenv's 3.12.
+FIND_PYTHON := if python3.12 --version >/dev/null 2>&1; then echo python3.12; \
+	else echo "env PYENV_VERSION=3.12 python3.12"; fi
+
+.PHONY: venv demo test test-slow bench clean
+
+venv: $(VENV)/.installed
+
+$(PY):
+	$$($(FIND_PYTHON)) -m venv $(VENV)
+
+# Reinstall whenever pyproject.toml changes.
+$(VENV)/.installed: pyproject.toml | $(PY)
+	$(VENV)/bin/pip install -e ".[dev]"
+	touch $@
+
+demo: venv
+	$(VENV)/bin/mpil demo --out runs/demo
+
+test: venv
+	$(PY) -m pytest $(PYTEST_ARGS)
+
+test-slow: venv
+	$(PY) -m pytest -m slow $(PYTEST_ARGS)
+
+bench: venv
+	$(VENV)/bin/mpil bench mp --out runs/bench/mp.json
+
+# Removes generated outputs; keeps .venv and built datasets.
+clean:
+	rm -rf runs build dist *.egg-info .pytest_cache
+	find . -path ./.venv -prune -o -type d -name __pycache__ -exec rm -rf {} +

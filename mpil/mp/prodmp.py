@@ -1,0 +1,334 @@
+"""ProDMP: the closed-form solution of the DMP ODE as a linear basis model (Sec. 3.2-3.3, Eq. 3.1-3.20).
+
+In scaled time s = t / tau the DMP of Eq. 2.1 reads y'' = alpha (alpha/4 (g - y) - y') + x(s) phi(x(s))^T w
+(primes are d/ds). Its solution through the state (y_b, dy_b/dt) at any time t_b is (Eq. 3.16-3.17)
+
+    y(s) = xi_1(s) y_b + xi_2(s) tau dy_b + H(s)^T [w; g],   H(s) = Phi(s) - xi_1(s) Phi(s_b) - xi_2(s) Phi'(s_b),
+
+where Phi = [Phi_w, Phi_g] is the particular solution from rest at s = 0 and xi_1, xi_2 the homogeneous
+solutions matched to the boundary state. Numerics (see shared/reference/movement-primitives.md, Sec. 8):
+
+* Phi_w(s) = int_0^s k(s - u) x(u) phi(u) du with the bounded kernel k(d) = d exp(-alpha d / 2) (the
+  Green's-function form of Eq. 3.8-3.10), integrated once in float64: Gauss-Legendre quadrature on every cell of
+  a fine grid, the sum over cells as one FFT convolution. No e^{+alpha s / 2} factor appears, so nothing
+  overflows or cancels for any alpha, tau or duration.
+* Phi_g, xi_1, xi_2 in closed form, the latter in Delta = s - s_b (no division by the Wronskian e^{-alpha s_b}).
+* Second derivatives come from the ODE itself; between grid nodes the basis is a quintic Hermite interpolant of
+  (Phi, Phi', Phi''), accurate to ~1e-13 relative, with continuous derivatives for autograd.
+
+Parameter layout (flat, DoF-major): [w_1..w_B, g] for DoF 1, then DoF 2, ...; with `init_pos_in_params` the
+D initial positions come first: [y_b (D), blocks...]. Units follow the space (rad, m, px); times in s.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import NamedTuple
+
+import numpy as np
+import torch
+from torch import Tensor
+
+from mpil.mp._checks import as_tensor, check_count, check_positive, check_trailing, check_within
+from mpil.mp.basis import NormalizedRBF
+from mpil.mp.linear import Features, LinearMP, Trajectory, ridge_solve
+from mpil.mp.phase import ExponentialPhase
+
+_QUADRATURE_ORDER = 6
+
+
+class TimeBasis(NamedTuple):
+    """ProDMP basis evaluated at T query times; pass it instead of `times` to reuse it across calls.
+
+    times (..., T) in s; values (..., 3, T, B+1): Phi, dPhi/dt (1/s) and d2Phi/dt2 (1/s^2), goal column last.
+    """
+
+    times: Tensor
+    values: Tensor
+
+
+def _hermite_coefficients(val: Tensor, d1: Tensor, d2: Tensor, h: float) -> Tensor:
+    """Quintic Hermite coefficients a_0..a_5 of each grid cell in the local coordinate u in [0, 1]."""
+    f0, f1 = val[:-1], val[1:]
+    g0, g1 = h * d1[:-1], h * d1[1:]
+    c0, c1 = h * h * d2[:-1], h * h * d2[1:]
+    df = f1 - f0
+    a3 = 10 * df - 6 * g0 - 4 * g1 - 1.5 * c0 + 0.5 * c1
+    a4 = -15 * df + 8 * g0 + 7 * g1 + 1.5 * c0 - c1
+    a5 = 6 * df - 3 * g0 - 3 * g1 - 0.5 * c0 + 0.5 * c1
+    return torch.stack([f0, g0, 0.5 * c0, a3, a4, a5], 1)  # (N, 6, K)
+
+
+class ProDMP(LinearMP):
+    """Probabilistic Dynamic Movement Primitive (closed-form DMP) for `num_dof` DoFs.
+
+    Args:
+        num_dof: number of DoFs D.
+        num_basis: weight basis functions B per DoF (each DoF has B weights and one goal).
+        tau: time constant (s); the basis centres span [0, tau].
+        alpha: spring-damper gain (beta = alpha / 4, critically damped).
+        alpha_phase: decay rate of the phase x = exp(-alpha_phase t / tau).
+        duration: end of the covered time range (s), default tau. Any length works; the table grows with it.
+        basis_width: RBF bandwidth factor. num_basis_outside: extra centres beyond [0, tau].
+        weights_scale, goal_scale: fixed multipliers of the weights and the goal (a parameter scaling that
+            keeps network outputs O(1)).
+        auto_scale_basis: also divide each weight column by its peak |Phi_w| and the goal column by max Phi_g
+            over the covered range, so every parameter moves the trajectory by O(scale).
+        relative_goal: the goal is relative to the initial position: g_eff = goal_scale g + y_b.
+        init_pos_in_params: the initial position y_b is part of the (random) parameter vector, in front.
+        grid_step: step of the internal s-grid; default resolves the narrowest RBF and 1/alpha.
+
+    All methods accept `times` as a tensor (..., T) or as the `TimeBasis` returned by `basis(times)`.
+    Initial conditions: init_time (s, a number or (...,)), init_pos (..., D), init_vel (..., D) in units/s,
+    default zero velocity.
+    """
+
+    def __init__(self, num_dof: int, num_basis: int, *, tau: float = 1.0, alpha: float = 25.0,
+                 alpha_phase: float = 3.0, duration: float | None = None, basis_width: float = 3.0,
+                 num_basis_outside: int = 0, weights_scale: float = 1.0, goal_scale: float = 1.0,
+                 auto_scale_basis: bool = False, relative_goal: bool = False, init_pos_in_params: bool = False,
+                 grid_step: float | None = None) -> None:
+        super().__init__()
+        self.num_dof = check_count("num_dof", num_dof)
+        self.num_basis = check_count("num_basis", num_basis)
+        self.tau = check_positive("tau", tau)
+        self.alpha = check_positive("alpha", alpha)
+        self.alpha_phase = check_positive("alpha_phase", alpha_phase)
+        self.duration = check_positive("duration", tau if duration is None else duration)
+        self.relative_goal = bool(relative_goal)
+        self.init_pos_in_params = bool(init_pos_in_params)
+        self.phase = ExponentialPhase(self.tau, self.alpha_phase)
+        self.rbf = NormalizedRBF(num_basis, self.phase, basis_width, num_basis_outside)
+        k = num_basis + 1
+        self.num_params = num_dof * k + (num_dof if init_pos_in_params else 0)
+
+        s_max = self.duration / self.tau
+        if grid_step is None:
+            rbf_width = 1.0 / (max(num_basis - 1, 1) * math.sqrt(basis_width))
+            grid_step = min(1e-3, rbf_width / 30, 0.025 / self.alpha)
+        cells = max(2, math.ceil(s_max / check_positive("grid_step", grid_step)))
+        self.grid_step = s_max / cells
+        val, d1, d2 = self._integrate_basis(cells)
+        self.register_buffer("_coef", _hermite_coefficients(val, d1, d2, self.grid_step), persistent=False)
+        m = torch.arange(6, dtype=torch.float64)
+        exponent = (m - torch.arange(3, dtype=torch.float64)[:, None]).clamp(min=0)
+        falling = torch.stack([torch.ones(6), m, m * (m - 1)]).to(torch.float64)  # d^j/du^j u^m = m!/(m-j)! u^(m-j)
+        chain = (1.0 / (self.grid_step * self.tau)) ** torch.arange(3, dtype=torch.float64)[:, None]  # du/dt = 1/(h tau)
+        self.register_buffer("_pow_exponent", exponent, persistent=False)
+        self.register_buffer("_pow_factor", falling * chain, persistent=False)
+
+        scale = torch.full((k,), float(weights_scale), dtype=torch.float64)
+        scale[-1] = float(goal_scale)
+        if auto_scale_basis:
+            scale = scale / val.abs().amax(0)
+        self.register_buffer("param_scale", scale, persistent=False)
+
+        offset = num_dof if init_pos_in_params else 0
+        index = offset + torch.arange(num_dof * k).reshape(num_dof, k)
+        if init_pos_in_params:
+            index = torch.cat([index, torch.arange(num_dof)[:, None]], 1)
+        self.register_buffer("dof_index", index, persistent=False)
+
+    # -- the basis ------------------------------------------------------------------------------------------
+    def _forcing(self, s: Tensor) -> Tensor:
+        """x(s) phi(x(s)) at scaled times s (...,) -> (..., B)."""
+        x = self.phase(s * self.tau)
+        return x[..., None] * self.rbf(x)
+
+    def _integrate_basis(self, cells: int) -> tuple[Tensor, Tensor, Tensor]:
+        """Phi, dPhi/ds and d2Phi/ds2 on the grid s_n = n h, n = 0..cells, in float64, each (cells+1, B+1)."""
+        h, a = self.grid_step, self.alpha
+        nodes, weights = np.polynomial.legendre.leggauss(_QUADRATURE_ORDER)
+        u = torch.from_numpy((nodes + 1) / 2)
+        wq = torch.from_numpy(weights / 2)
+        s = h * torch.arange(cells + 1, dtype=torch.float64)
+        # forcing at the Gauss points of every cell, pre-multiplied by the quadrature weights
+        force = self._forcing(s[:-1, None] + h * u) * (h * wq)[:, None]  # (cells, Q, B)
+        # kernel at lag j cells minus the node offset: k(d) = d e^{-a d/2}, k'(d) = (1 - a d/2) e^{-a d/2}
+        lag = (torch.arange(cells + 1, dtype=torch.float64)[:, None] - u) * h
+        decay = torch.exp(-0.5 * a * lag)
+        kern = torch.stack([lag * decay, (1 - 0.5 * a * lag) * decay], -1)  # (cells+1, Q, 2)
+        kern[0] = 0.0  # Phi(s_n) only integrates cells below s_n
+        size = 1 << (2 * cells + 1).bit_length()
+        spectrum = torch.einsum("fqc,fqb->fcb", torch.fft.rfft(kern, size, dim=0), torch.fft.rfft(force, size, dim=0))
+        conv = torch.fft.irfft(spectrum, size, dim=0)[: cells + 1]  # (cells+1, 2, B)
+        phi_w, dphi_w = conv[:, 0], conv[:, 1]
+        ddphi_w = self._forcing(s) - a * dphi_w - 0.25 * a * a * phi_w
+        e = torch.exp(-0.5 * a * s)
+        phi_g = 1 - (1 + 0.5 * a * s) * e  # closed-form goal basis
+        dphi_g = 0.25 * a * a * s * e
+        ddphi_g = 0.25 * a * a * (1 - phi_g) - a * dphi_g
+        cat = lambda w, g: torch.cat([w, g[:, None]], 1)  # noqa: E731
+        return cat(phi_w, phi_g), cat(dphi_w, dphi_g), cat(ddphi_w, ddphi_g)
+
+    def _evaluate(self, s: Tensor) -> Tensor:
+        """Phi and its first two derivatives d/dt at scaled times s (...,) float64 -> (..., 3, B+1) float64."""
+        h = self.grid_step
+        pos = s.clamp(0.0, self.duration / self.tau) / h
+        cell = pos.detach().floor().clamp(max=self._coef.shape[0] - 1)
+        u = (pos - cell)[..., None, None]  # (..., 1, 1)
+        # rows: d^j/du^j of [1, u, ..., u^5] for j = 0, 1, 2, as (..., 3, 6), times (1, 1/(h tau), 1/(h tau)^2)
+        powers = u ** self._pow_exponent * self._pow_factor
+        return powers @ self._coef[cell.long()]
+
+    def basis(self, times: Tensor) -> TimeBasis:
+        """Evaluate the basis at `times` (..., T) in s, within [0, duration]; reuse the result across calls."""
+        check_trailing("times", times, (None,), "(..., T)")
+        check_within("times", times, 0.0, self.duration)
+        values = self._evaluate(times.to(torch.float64) / self.tau).to(times.dtype)  # (..., T, 3, K)
+        return TimeBasis(times, values.transpose(-3, -2).contiguous())
+
+    def _as_basis(self, times: Tensor | TimeBasis) -> TimeBasis:
+        return times if isinstance(times, TimeBasis) else self.basis(times)
+
+    # -- initial conditions ---------------------------------------------------------------------------------
+    def _boundary(self, init_time: Tensor | float, like: Tensor) -> tuple[Tensor, Tensor, Tensor]:
+        """Scaled boundary time s_b (...,) and Phi(t_b), dPhi/dt(t_b) (..., B+1) in the dtype of `like`."""
+        t_b = as_tensor("init_time", init_time, like)
+        check_within("init_time", t_b, 0.0, self.duration)
+        values = self._evaluate(t_b.to(torch.float64) / self.tau).to(like.dtype)
+        return t_b / self.tau, values[..., 0, :], values[..., 1, :]
+
+    def _xi(self, s: Tensor, s_b: Tensor) -> tuple[Tensor, ...]:
+        """Homogeneous solutions matched to the boundary, in closed form in Delta = s - s_b (Sec. 3.4 of
+        the reference notes): xi_1, xi_2 and their derivatives d/ds, each (..., T)."""
+        half = 0.5 * self.alpha
+        delta = s - s_b[..., None]
+        e = torch.exp(-half * delta)
+        de = delta * e
+        xi1, xi2 = e + half * de, de
+        dxi1, dxi2 = -half * half * de, e - half * de
+        return xi1, xi2, dxi1, dxi2
+
+    def _initial_state(self, params_like: Tensor, init_pos: Tensor | None, init_vel: Tensor | None,
+                       params: Tensor | None = None) -> tuple[Tensor | None, Tensor]:
+        d = self.num_dof
+        if self.init_pos_in_params:
+            if init_pos is not None:
+                raise ValueError("init_pos must be None: this ProDMP has init_pos_in_params=True, so the "
+                                 "initial position is the first num_dof entries of params")
+            y_b = None if params is None else params[..., :d]
+        else:
+            if init_pos is None:
+                raise ValueError(f"init_pos (..., {d}) is required (or build the ProDMP with "
+                                 "init_pos_in_params=True)")
+            y_b = check_trailing("init_pos", init_pos, (d,), f"(..., {d})")
+        if init_vel is None:
+            v_b = torch.zeros(d, dtype=params_like.dtype, device=params_like.device)
+        else:
+            v_b = check_trailing("init_vel", init_vel, (d,), f"(..., {d})")
+        return y_b, v_b
+
+    # -- trajectories -----------------------------------------------------------------------------------------
+    def trajectory(self, params: Tensor, times: Tensor | TimeBasis, *, init_time: Tensor | float = 0.0,
+                   init_pos: Tensor | None = None, init_vel: Tensor | None = None,
+                   acceleration: bool = False) -> Trajectory:
+        """Positions and velocities (..., T, D) of parameters `params` (..., P) from the given boundary state.
+
+        The boundary state holds exactly at init_time; the batch dims of params, times and the initial
+        conditions broadcast. `acceleration=True` also returns d2y/dt2.
+        """
+        check_trailing("params", params, (self.num_params,), f"(..., {self.num_params})")
+        tb = self._as_basis(times)
+        y_b, v_b = self._initial_state(params, init_pos, init_vel, params)
+        d, k = self.num_dof, self.num_basis + 1
+        w = params[..., params.shape[-1] - d * k:].unflatten(-1, (d, k)) * self.param_scale.to(params.dtype)
+        if self.relative_goal:
+            w = torch.cat([w[..., :-1], w[..., -1:] + y_b[..., None]], -1)
+        s_b, phi_b, dphi_b = self._boundary(init_time, params)
+        # mismatch of the particular solution with the boundary state, in position and d/ds
+        c1 = y_b - (w * phi_b[..., None, :]).sum(-1)  # (..., D)
+        c2 = self.tau * (v_b - (w * dphi_b[..., None, :]).sum(-1))
+        # xi_1 = e + h d e and xi_2 = d e with e = exp(-h d), d = s - s_b, h = alpha / 2: every derivative of
+        # the homogeneous part is a combination of e and d e, with coefficients (..., D) per derivative order
+        h, tau = 0.5 * self.alpha, self.tau
+        coef_e = [c1, c2 / tau, (-h * h * c1 - 2 * h * c2) / tau**2]
+        coef_de = [h * c1 + c2, (-h * h * c1 - h * c2) / tau, (h**3 * c1 + h * h * c2) / tau**2]
+        orders = 3 if acceleration else 2
+        coef = torch.stack([torch.stack(coef_e[:orders], -1), torch.stack(coef_de[:orders], -1)], -1)
+        delta = tb.times / tau - s_b[..., None]
+        e = torch.exp(-h * delta)
+        homogeneous = torch.stack([e, delta * e], -2)  # (..., 2, T)
+        out = self._combine(w, tb.values[..., :orders, :, :], coef, homogeneous)  # (..., D, orders, T)
+        pos, vel, *acc = (y.transpose(-1, -2) for y in out.unbind(-2))
+        acc = acc[0] if acceleration else None
+        return Trajectory(pos, vel, acc)
+
+    @staticmethod
+    def _combine(w: Tensor, basis: Tensor, coef: Tensor, homogeneous: Tensor) -> Tensor:
+        """basis (..., O, T, K) . w (..., D, K) + coef (..., D, O, 2) . homogeneous (..., 2, T) -> (..., D, O, T).
+
+        Written as one GEMM for the shared basis and one fused multiply-add for the homogeneous part, in the
+        (D, O, T) memory layout so that every pass runs along contiguous time.
+        """
+        d, (o, t, k) = w.shape[-2], basis.shape[-3:]
+        particular = w @ basis.reshape(*basis.shape[:-3], o * t, k).transpose(-1, -2)  # (..., D, O*T)
+        lead = torch.broadcast_shapes(particular.shape[:-2], coef.shape[:-3], homogeneous.shape[:-2])
+        particular = particular.expand(*lead, d, o * t).reshape(-1, d * o, t)
+        coef = coef.expand(*lead, d, o, 2).reshape(-1, d * o, 2)
+        if homogeneous.dim() == 2:  # shared boundary time and times: one matrix product for the whole batch
+            out = torch.addmm(particular.reshape(-1, t), coef.reshape(-1, 2), homogeneous)
+        else:
+            out = torch.baddbmm(particular, coef, homogeneous.expand(*lead, 2, t).reshape(-1, 2, t))
+        return out.reshape(*lead, d, o, t)
+
+    def features(self, times: Tensor | TimeBasis, init_time: Tensor | float = 0.0, init_pos: Tensor | None = None,
+                 init_vel: Tensor | None = None) -> Features:
+        """Feature rows G(t) (..., T, K') with K' = B+1 (+1 for y_b) and offsets (..., T, D) (see LinearMP)."""
+        tb = self._as_basis(times)
+        y_b, v_b = self._initial_state(tb.values, init_pos, init_vel)
+        return self._features(tb, init_time, y_b, v_b, with_init_column=self.init_pos_in_params)
+
+    def _features(self, tb: TimeBasis, init_time, y_b: Tensor | None, v_b: Tensor,
+                  with_init_column: bool) -> Features:
+        phi, dphi = tb.values[..., 0, :, :], tb.values[..., 1, :, :]
+        s_b, phi_b, dphi_b = self._boundary(init_time, phi)
+        xi1, xi2, dxi1, dxi2 = self._xi(tb.times / self.tau, s_b)
+        tau, scale = self.tau, self.param_scale.to(phi.dtype)
+        # H = Phi - xi_1 Phi(t_b) - xi_2 tau dPhi/dt(t_b) and its time derivative (xi' are d/ds)
+        row = lambda a, b: a[..., None] * phi_b[..., None, :] + b[..., None] * (tau * dphi_b)[..., None, :]  # noqa: E731
+        h = phi - row(xi1, xi2)
+        dh = dphi - row(dxi1, dxi2) / tau
+        # coefficient of y_b: xi_1, plus the goal column when the goal is relative to y_b
+        init_coef, dinit_coef = xi1, dxi1 / tau
+        if self.relative_goal:
+            init_coef, dinit_coef = init_coef + h[..., -1], dinit_coef + dh[..., -1]
+        pos_basis, vel_basis = h * scale, dh * scale
+        pos_offset = xi2[..., None] * (tau * v_b)[..., None, :]
+        vel_offset = dxi2[..., None] * v_b[..., None, :]
+        if with_init_column:
+            pos_basis = torch.cat([pos_basis, init_coef[..., None]], -1)
+            vel_basis = torch.cat([vel_basis, dinit_coef[..., None]], -1)
+        else:
+            pos_offset = pos_offset + init_coef[..., None] * y_b[..., None, :]
+            vel_offset = vel_offset + dinit_coef[..., None] * y_b[..., None, :]
+        return Features(pos_basis, vel_basis, pos_offset, vel_offset)
+
+    # -- learning from demonstrations -------------------------------------------------------------------------
+    def fit(self, times: Tensor, trajs: Tensor, *, init_time: Tensor | float | None = None,
+            init_pos: Tensor | None = None, init_vel: Tensor | None = None, ridge: float = 1e-9) -> Tensor:
+        """Ridge-regression parameters (..., P) reproducing demonstrations `trajs` (..., T, D).
+
+        Every demo keeps its own time stamps `times` (..., T) (uniform or not) and its own initial state:
+        by default t_b = times[0], y_b = trajs[0] and dy_b/dt from a second-order one-sided difference on the
+        demo's own time steps. `ridge` penalises the parameters (absolute, units of G^T G).
+        """
+        d = self.num_dof
+        check_trailing("trajs", trajs, (None, d), f"(..., T, {d})")
+        check_trailing("times", times, (trajs.shape[-2],), f"(..., {trajs.shape[-2]}) matching trajs")
+        if trajs.shape[-2] < 3:
+            raise ValueError(f"trajs needs at least 3 time steps to fit, got {trajs.shape[-2]}")
+        t_b = times[..., 0] if init_time is None else init_time
+        y_b = trajs[..., 0, :] if init_pos is None else check_trailing("init_pos", init_pos, (d,), f"(..., {d})")
+        if init_vel is None:
+            h1 = (times[..., 1] - times[..., 0])[..., None]
+            h2 = (times[..., 2] - times[..., 1])[..., None]
+            y0, y1, y2 = trajs[..., 0, :], trajs[..., 1, :], trajs[..., 2, :]
+            init_vel = (-(2 * h1 + h2) / (h1 * (h1 + h2)) * y0 + (h1 + h2) / (h1 * h2) * y1
+                        - h1 / (h2 * (h1 + h2)) * y2)
+        v_b = check_trailing("init_vel", init_vel, (d,), f"(..., {d})")
+        feats = self._features(self.basis(times), t_b, y_b, v_b, with_init_column=False)
+        blocks = ridge_solve(feats.pos_basis, trajs - feats.pos_offset, ridge).flatten(-2)
+        if self.init_pos_in_params:
+            blocks = torch.cat([y_b.expand(*blocks.shape[:-1], d), blocks], -1)
+        return blocks
