@@ -18,12 +18,12 @@ Handler = Callable[[argparse.Namespace], int]
 
 # Command groups that exist in --help but are not built yet: name -> (help, plan).
 _PLANNED: dict[str, tuple[str, str]] = {
-    "build-dataset": ("Build a dataset from its recipe.", "dataset builder from recipes"),
-    "dataset": ("Inspect and validate built datasets.", "dataset inspection and validation"),
-    "train-il": ("Train an imitation-learning policy.", "imitation-learning trainer"),
-    "finetune": ("Fine-tune a policy with RL (TCE, TOP-ERL).", "RL fine-tuning with TCE/TOP-ERL"),
-    "export": ("Export a trained policy.", "policy export"),
-    "eval": ("Evaluate a policy in simulation.", "policy evaluation in simulation"),
+    "build-dataset": ("Build a dataset (mnist, box-push, pick).", "digit and robot-demo dataset builders"),
+    "dataset": ("Inspect a built dataset (info, preview).", "dataset info and preview"),
+    "train-il": ("Train an imitation-learning model from a config.", "deep ProDMP imitation-learning trainer"),
+    "finetune": ("Fine-tune a policy with RL (TCE, TOP-ERL, BBRL).", "RL fine-tuning with TCE/TOP-ERL/BBRL"),
+    "export": ("Export a dataset (lerobot).", "LeRobot v3.0 dataset export"),
+    "eval": ("Evaluate an IL or RL run (metrics, figures).", "evaluation of IL and RL runs"),
 }
 _PLANNED_BENCH: dict[str, tuple[str, str]] = {
     "data": ("Benchmark dataset loading.", "dataset loading benchmark"),

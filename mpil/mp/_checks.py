@@ -84,7 +84,7 @@ def check_trailing(name: str, tensor: Tensor, trailing: tuple[int | None, ...], 
 
 def check_finite(name: str, tensor: Tensor) -> None:
     """Raise ValueError naming `name` if `tensor` holds NaN or inf (value check, see module doc)."""
-    if _values_checkable(tensor) and not bool(torch.isfinite(tensor).all()):
+    if _values_checkable(tensor) and not bool(torch.isfinite(tensor.detach()).all()):
         raise ValueError(f"{name} contains non-finite values (NaN or inf)")
 
 
@@ -92,7 +92,7 @@ def check_within(name: str, tensor: Tensor, low: float, high: float, unit: str =
     """Raise ValueError naming `name` if any entry lies outside [low, high] (value check)."""
     if not _values_checkable(tensor) or tensor.numel() == 0:
         return
-    lo, hi = float(tensor.min()), float(tensor.max())
+    lo, hi = float(tensor.detach().min()), float(tensor.detach().max())
     # a relative slack of 1e-9 absorbs round-off in times computed as k * dt
     slack = 1e-9 * max(1.0, abs(high))
     if lo < low - slack or hi > high + slack:

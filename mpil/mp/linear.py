@@ -79,6 +79,20 @@ def random_time_pairs(num_times: int, num_points: int = 10, generator: torch.Gen
     return torch.stack([points[first], points[second]], -1).to(device)
 
 
+def take_times(values: Tensor, index: Tensor, event_dims: int = 0) -> Tensor:
+    """Select entries along the time axis: values (..., T, *event) at index (..., M) -> (..., M, *event).
+
+    Batch dims of `values` and `index` broadcast.
+    """
+    split = values.dim() - 1 - event_dims
+    event = values.shape[split + 1:]
+    batch = torch.broadcast_shapes(values.shape[:split], index.shape[:-1])
+    values = values.expand(*batch, *values.shape[split:])
+    m = index.shape[-1]
+    index = index.expand(*batch, m).reshape(*batch, m, *([1] * event_dims)).expand(*batch, m, *event)
+    return torch.gather(values, len(batch), index)
+
+
 class LinearMP(nn.Module):
     """Base class: subclasses define `num_dof`, `num_params`, the index map `dof_index` and `features`.
 
@@ -166,8 +180,7 @@ class LinearMP(nn.Module):
             raise ValueError(f"pairs must be an integer tensor of shape (..., K, 2), got {tuple(pairs.shape)} "
                              f"{pairs.dtype}")
         k = pairs.shape[-2]
-        flat_idx = pairs.reshape(*pairs.shape[:-2], 2 * k)
-        sel = torch.gather(times.expand(*flat_idx.shape[:-1], times.shape[-1]), -1, flat_idx)
+        sel = take_times(times, pairs.flatten(-2))
         feats = self.features(sel, init_time, init_pos, init_vel)
         m = self._linear_mean(mean, feats).pos  # (..., 2K, D)
         a = self._factor(chol, feats.pos_basis)  # (..., 2K, D, P)
@@ -191,11 +204,8 @@ class LinearMP(nn.Module):
         check_trailing("traj", traj, (None, d), f"(..., T, {d})")
         m, c = self.pair_marginals(mean, chol, times, pairs, init_time=init_time, init_pos=init_pos,
                                    init_vel=init_vel, jitter=jitter, min_var=min_var)
-        k = pairs.shape[-2]
-        flat_idx = pairs.reshape(*pairs.shape[:-2], 2 * k)
-        idx = flat_idx[..., None].expand(*flat_idx.shape, d)
-        obs = torch.gather(traj.expand(*idx.shape[:-2], *traj.shape[-2:]), -2, idx)
-        obs = obs.reshape(*obs.shape[:-2], k, 2 * d)
+        obs = take_times(traj, pairs.flatten(-2), event_dims=1)
+        obs = obs.reshape(*obs.shape[:-2], pairs.shape[-2], 2 * d)
         return -gaussian_log_prob(obs, m, torch.linalg.cholesky(c)).mean(-1)
 
     def log_prob(self, traj: Tensor, mean: Tensor, chol: Tensor, times, *, init_time=0.0, init_pos=None,

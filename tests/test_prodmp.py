@@ -1,0 +1,129 @@
+"""ProDMP against an independent ODE solution, exact boundary conditions, replanning, numerics."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+
+from conftest import dmp_ode_reference
+from mpil.mp import ProDMP
+
+SETTINGS = [  # alpha, alpha_phase, tau, duration, num_basis, basis_width
+    (25.0, 2.0, 3.0, 3.0, 25, 2.0),  # the digit setting of the paper
+    (10.0, 3.0, 2.0, 2.0, 8, 3.0),  # TCE box pushing
+    (25.0, 3.0, 1.0, 6.0, 5, 3.0),  # far beyond the reference library's 6-tau table (here 6 tau exactly)
+    (60.0, 2.0, 0.5, 5.0, 6, 3.0),  # stiff and long: 10 tau, alpha*s up to 600
+]
+
+
+def _random_params(mp: ProDMP, gen: torch.Generator) -> torch.Tensor:
+    b = mp.num_basis
+    scale = torch.tensor(([300.0] * b + [1.0]) * mp.num_dof, dtype=torch.float64)
+    return torch.randn(mp.num_params, generator=gen, dtype=torch.float64) * scale
+
+
+@pytest.mark.parametrize("setting", SETTINGS)
+def test_matches_scipy_dop853(setting, generator):
+    alpha, alpha_phase, tau, duration, b, width = setting
+    mp = ProDMP(2, b, tau=tau, alpha=alpha, alpha_phase=alpha_phase, duration=duration, basis_width=width)
+    for _ in range(3):
+        params = _random_params(mp, generator)
+        t_b = float(torch.rand((), generator=generator, dtype=torch.float64)) * 0.6 * duration
+        y_b = torch.randn(2, generator=generator, dtype=torch.float64)
+        v_b = 3 * torch.randn(2, generator=generator, dtype=torch.float64)
+        times = torch.linspace(t_b, duration, 157, dtype=torch.float64)
+        traj = mp.trajectory(params, times, init_time=t_b, init_pos=y_b, init_vel=v_b)
+        ref_pos, ref_vel = dmp_ode_reference(mp, params, t_b, y_b, v_b, times)
+        for got, ref in ((traj.pos, ref_pos), (traj.vel, ref_vel)):
+            err = np.abs(got.numpy() - ref).max() / np.abs(ref).max()
+            assert err < 1e-6, f"relative error {err:.2e} in setting {setting}"
+
+
+def test_acceleration_is_the_ode_right_hand_side(generator):
+    mp = ProDMP(2, 10, tau=2.0, alpha=25.0, alpha_phase=3.0, duration=2.0)
+    params = _random_params(mp, generator)
+    y_b, v_b = torch.randn(2, dtype=torch.float64), torch.randn(2, dtype=torch.float64)
+    times = torch.linspace(0.2, 2.0, 91, dtype=torch.float64)
+    traj = mp.trajectory(params, times, init_time=0.2, init_pos=y_b, init_vel=v_b, acceleration=True)
+    blocks = params.reshape(2, 11)
+    x = mp.phase(times)
+    force = (x[:, None] * mp.rbf(x)) @ blocks[:, :10].T
+    rhs = (25.0 * (25.0 / 4 * (blocks[:, 10] - traj.pos) - 2.0 * traj.vel) + force) / 4.0
+    assert torch.allclose(traj.acc, rhs, rtol=1e-8, atol=1e-8 * rhs.abs().max())
+
+
+def test_initial_conditions_hold_exactly_per_batch_element(generator):
+    mp = ProDMP(3, 12, tau=3.0, alpha=25.0, alpha_phase=2.0, duration=3.0, auto_scale_basis=True)
+    n = 16
+    params = torch.randn(n, mp.num_params, generator=generator, dtype=torch.float64) * 5
+    t_b = torch.rand(n, generator=generator, dtype=torch.float64) * 2.9
+    y_b = torch.randn(n, 3, generator=generator, dtype=torch.float64)
+    v_b = torch.randn(n, 3, generator=generator, dtype=torch.float64)
+    traj = mp.trajectory(params, t_b[:, None], init_time=t_b, init_pos=y_b, init_vel=v_b)
+    assert (traj.pos[:, 0] - y_b).abs().max() < 1e-9
+    assert (traj.vel[:, 0] - v_b).abs().max() < 1e-9
+
+
+def test_replanning_is_continuous(generator):
+    mp = ProDMP(2, 10, tau=3.0, alpha=25.0, alpha_phase=2.0, duration=3.0, auto_scale_basis=True)
+    times = torch.linspace(0, 3, 301, dtype=torch.float64)
+    old = torch.randn(mp.num_params, generator=generator, dtype=torch.float64)
+    first = mp.trajectory(old, times, init_pos=torch.zeros(2, dtype=torch.float64))
+    k = 100  # replan at t = 1 s from the executed state
+    new = old + torch.randn(mp.num_params, generator=generator, dtype=torch.float64)
+    second = mp.trajectory(new, times[k:], init_time=times[k], init_pos=first.pos[k], init_vel=first.vel[k])
+    assert torch.allclose(second.pos[0], first.pos[k], atol=1e-10)
+    assert torch.allclose(second.vel[0], first.vel[k], atol=1e-10)
+    # the new plan departs from the old one afterwards, smoothly
+    assert (second.pos[-1] - first.pos[-1]).abs().max() > 1e-3
+    assert (second.pos[1] - first.pos[k + 1]).abs().max() < 1e-2
+
+
+def test_float32_no_overflow_for_stiff_long_settings():
+    mp = ProDMP(2, 8, tau=1.0, alpha=80.0, alpha_phase=3.0, duration=10.0, auto_scale_basis=True)
+    times = torch.linspace(0, 10, 2001)
+    params = torch.randn(3, mp.num_params)
+    init = torch.full((3,), 9.5)  # late boundary: the reference's Wronskian e^{-alpha s_b} is 0 here
+    traj = mp.trajectory(params, times[1900:], init_time=init, init_pos=torch.zeros(3, 2), init_vel=torch.ones(3, 2))
+    assert torch.isfinite(traj.pos).all() and torch.isfinite(traj.vel).all()
+    ref = mp.double().trajectory(params.double(), times[1900:].double(), init_time=init.double(),
+                                 init_pos=torch.zeros(3, 2, dtype=torch.float64),
+                                 init_vel=torch.ones(3, 2, dtype=torch.float64))
+    assert torch.allclose(traj.pos.double(), ref.pos, rtol=1e-4, atol=1e-4)
+
+
+def test_goal_is_reached_and_goal_basis_closed_form():
+    mp = ProDMP(1, 6, tau=1.0, alpha=25.0, alpha_phase=3.0, duration=4.0)
+    params = torch.tensor([0.0] * 6 + [2.0], dtype=torch.float64)
+    times = torch.linspace(0, 4, 81, dtype=torch.float64)
+    pos = mp.trajectory(params, times, init_pos=torch.zeros(1, dtype=torch.float64)).pos[:, 0]
+    s = times
+    expected = 2.0 * (1 - (1 + 12.5 * s) * torch.exp(-12.5 * s))
+    assert torch.allclose(pos, expected, atol=1e-12)
+
+
+def test_relative_goal_and_init_pos_in_params_agree_with_explicit_form(generator):
+    kw = dict(tau=2.0, alpha=25.0, alpha_phase=2.0, duration=2.0, goal_scale=0.5, weights_scale=20.0)
+    plain = ProDMP(2, 7, **kw)
+    rel = ProDMP(2, 7, relative_goal=True, init_pos_in_params=True, **kw)
+    times = torch.linspace(0, 2, 50, dtype=torch.float64)
+    y_b = torch.randn(2, dtype=torch.float64)
+    blocks = torch.randn(2, 8, generator=generator, dtype=torch.float64)
+    with_rel = rel.trajectory(torch.cat([y_b, blocks.flatten()]), times).pos
+    shifted = blocks.clone()
+    shifted[:, -1] += y_b / 0.5  # g_eff = goal_scale * g + y_b
+    explicit = plain.trajectory(shifted.flatten(), times, init_pos=y_b).pos
+    assert torch.allclose(with_rel, explicit, atol=1e-12)
+
+
+def test_features_agree_with_fast_trajectory(generator):
+    mp = ProDMP(2, 9, tau=3.0, alpha=25.0, alpha_phase=2.0, duration=3.0, relative_goal=True, init_pos_in_params=True,
+                auto_scale_basis=True)
+    params = torch.randn(4, mp.num_params, generator=generator, dtype=torch.float64)
+    times = torch.linspace(0.5, 3.0, 40, dtype=torch.float64)
+    t_b = torch.tensor([0.5, 0.1, 0.0, 0.3], dtype=torch.float64)
+    v_b = torch.randn(4, 2, generator=generator, dtype=torch.float64)
+    fast = mp.trajectory(params, times, init_time=t_b, init_vel=v_b)
+    slow = mp._linear_mean(params, mp.features(times, init_time=t_b, init_vel=v_b))
+    assert torch.allclose(fast.pos, slow.pos, atol=1e-11) and torch.allclose(fast.vel, slow.vel, atol=1e-9)
