@@ -127,3 +127,20 @@ def test_features_agree_with_fast_trajectory(generator):
     fast = mp.trajectory(params, times, init_time=t_b, init_vel=v_b)
     slow = mp._linear_mean(params, mp.features(times, init_time=t_b, init_vel=v_b))
     assert torch.allclose(fast.pos, slow.pos, atol=1e-11) and torch.allclose(fast.vel, slow.vel, atol=1e-9)
+
+
+def test_module_dtype_casts_keep_working():
+    mp = ProDMP(2, 5, tau=1.0, alpha=25.0, alpha_phase=2.0)
+    ref = mp.trajectory(torch.ones(12, dtype=torch.float64), torch.linspace(0, 1, 7, dtype=torch.float64),
+                        init_pos=torch.zeros(2, dtype=torch.float64)).pos
+    cast = mp.float().trajectory(torch.ones(12), torch.linspace(0, 1, 7), init_pos=torch.zeros(2)).pos
+    assert torch.allclose(cast.double(), ref, rtol=1e-5, atol=1e-6)
+
+
+@pytest.mark.slow
+def test_matches_scipy_dop853_on_many_random_settings(generator):
+    for _ in range(20):
+        r = lambda lo, hi: lo + (hi - lo) * float(torch.rand((), generator=generator))  # noqa: E731
+        tau = r(0.3, 4.0)
+        setting = (r(5.0, 80.0), r(1.0, 5.0), tau, tau * r(1.0, 8.0), int(r(2, 30)), r(1.0, 4.0))
+        test_matches_scipy_dop853(setting, generator)

@@ -78,7 +78,9 @@ class ProDMP(LinearMP):
         init_pos_in_params: the initial position y_b is part of the (random) parameter vector, in front.
         grid_step: step of the internal s-grid; default resolves the narrowest RBF and 1/alpha.
 
-    All methods accept `times` as a tensor (..., T) or as the `TimeBasis` returned by `basis(times)`.
+    `trajectory`, `features`, `sample`, `cov`, `std`, `step_marginals`, `log_prob` and `condition` accept
+    `times` as a tensor (..., T) or as the `TimeBasis` returned by `basis(times)`; the pair methods take the
+    time grid as a tensor. Times, parameters and initial conditions share one dtype.
     Initial conditions: init_time (s, a number or (...,)), init_pos (..., D), init_vel (..., D) in units/s,
     default zero velocity.
     """
@@ -162,8 +164,12 @@ class ProDMP(LinearMP):
         return cat(phi_w, phi_g), cat(dphi_w, dphi_g), cat(ddphi_w, ddphi_g)
 
     def _evaluate(self, s: Tensor) -> Tensor:
-        """Phi and its first two derivatives d/dt at scaled times s (...,) float64 -> (..., 3, B+1) float64."""
+        """Phi and its first two derivatives d/dt at scaled times s (...,) -> (..., 3, B+1) in the table dtype.
+
+        The table is float64 unless the module was cast (e.g. `.float()`), which then only costs accuracy.
+        """
         h = self.grid_step
+        s = s.to(self._coef.dtype)
         pos = s.clamp(0.0, self.duration / self.tau) / h
         cell = pos.detach().floor().clamp(max=self._coef.shape[0] - 1)
         u = (pos - cell)[..., None, None]  # (..., 1, 1)

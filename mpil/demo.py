@@ -1,0 +1,197 @@
+"""`mpil demo`: two PNG figures that show what the ProDMP of `mpil.mp` does.
+
+* `basis.png`: the position basis Phi(t), its velocity basis dPhi/dt and the normalised RBFs of the forcing
+  term.
+* `replanning.png`: a 2-DoF trajectory replanned at t = 1 s and t = 2 s from the current state (position and
+  velocity stay continuous), its 2-D path, and samples from a Gaussian over the parameters with a +-2 std
+  band.
+
+Figures are drawn with `matplotlib.figure.Figure` (no pyplot, no global backend state) and written atomically.
+"""
+
+from __future__ import annotations
+
+import os
+import secrets
+from pathlib import Path
+from typing import Any, NamedTuple
+
+import numpy as np
+import torch
+from matplotlib.axes import Axes
+from matplotlib.figure import Figure
+
+from mpil.mp import ProDMP, Trajectory
+
+DTYPE = torch.float64
+# A 3 s movement with the usual ProDMP settings (alpha = 25, beta = alpha / 4: critically damped).
+HYPERPARAMS: dict[str, Any] = dict(num_basis=8, tau=3.0, alpha=25.0, alpha_phase=2.0, duration=3.0, basis_width=2.0)
+REPLAN_TIMES = (1.0, 2.0)
+STEP = 0.01  # s; both replanning times lie on the grid
+
+
+def prodmp_demo(out_dir: Path) -> list[Path]:
+    """Write `basis.png` and `replanning.png` into `out_dir` (created if needed); return their paths."""
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    return [
+        _save_atomic(_basis_figure(), out_dir / "basis.png"),
+        _save_atomic(_replanning_figure(), out_dir / "replanning.png"),
+    ]
+
+
+def _save_atomic(fig: Figure, path: Path) -> Path:
+    """Save `fig` as PNG to a temporary file next to `path`, then rename it onto `path`."""
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.{secrets.token_hex(4)}.tmp")
+    try:
+        with open(tmp, "xb") as f:  # plain open: the file gets the usual umask permissions
+            fig.savefig(f, format="png", dpi=100)
+        os.replace(tmp, path)
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
+    return path
+
+
+def _times() -> torch.Tensor:
+    num = round(HYPERPARAMS["duration"] / STEP) + 1
+    return torch.linspace(0.0, HYPERPARAMS["duration"], num, dtype=DTYPE)
+
+
+def _basis_figure() -> Figure:
+    """Phi_w and Phi_g, their time derivatives, and the normalised RBFs over time (1 DoF)."""
+    mp = ProDMP(num_dof=1, **HYPERPARAMS)
+    times = _times()
+    tb = mp.basis(times)  # values (3, T, B+1): Phi, dPhi/dt, d2Phi/dt2; goal column last
+    rbf = mp.rbf(mp.phase(times))  # (T, B)
+    t = times.numpy()
+    colours = [f"C{i}" for i in range(mp.num_basis)]
+
+    fig = Figure(figsize=(9.0, 9.0), layout="constrained")
+    axes = fig.subplots(3, 1, sharex=True)
+    panels = [
+        (tb.values[0], r"$\Phi_{w}(t)$", r"$\Phi_{g}(t)$", "Position basis"),
+        (tb.values[1], r"$\dot\Phi_{w}(t)$ (1/s)", r"$\dot\Phi_{g}(t)$ (1/s)", "Velocity basis"),
+    ]
+    for ax, (values, label_w, label_g, title) in zip(axes, panels):
+        for i in range(mp.num_basis):
+            ax.plot(t, values[:, i].numpy(), color=colours[i], label=f"$w_{{{i + 1}}}$")
+        ax.set_ylabel(label_w)
+        ax.ticklabel_format(axis="y", style="sci", scilimits=(-2, 2))
+        goal_ax = ax.twinx()  # the goal column is ~1000x larger than the weight columns
+        goal_ax.plot(t, values[:, -1].numpy(), color="k", ls="--", lw=2, label="goal $g$")
+        goal_ax.set_ylabel(label_g)
+        _align_zero(ax, goal_ax)
+        ax.set_title(f"{title} (weight columns left axis, goal column right axis)", fontsize=10)
+        ax.grid(alpha=0.3)
+    handles = axes[0].get_legend_handles_labels()[0] + goal_ax.get_legend_handles_labels()[0]
+    fig.legend(handles=handles, loc="outside right center", title="column")
+
+    ax = axes[2]
+    for i in range(mp.num_basis):
+        ax.plot(t, rbf[:, i].numpy(), color=colours[i])
+    ax.set_title(r"Normalised RBFs $\varphi_i(x(t))$, $x = \exp(-\alpha_x t / \tau)$ (forcing basis)",
+                 fontsize=10)
+    ax.set_ylabel(r"$\varphi_i$")
+    ax.set_xlabel("time t (s)")
+    ax.set_xlim(t[0], t[-1])
+    ax.grid(alpha=0.3)
+    fig.suptitle(f"ProDMP basis: B = {mp.num_basis}, tau = {mp.tau:g} s, alpha = {mp.alpha:g}, "
+                 f"alpha_phase = {mp.alpha_phase:g}")
+    return fig
+
+
+def _align_zero(*axes: Axes) -> None:
+    """Set the y-limits of twin axes so that y = 0 lies at the same height on all of them."""
+    limits = [ax.get_ylim() for ax in axes]
+    f = max(-lo / (hi - lo) for lo, hi in limits)  # the largest height of zero, as a fraction
+    for ax, (_, hi) in zip(axes, limits):
+        ax.set_ylim(-f * hi / (1 - f), hi)
+
+
+class _Plan(NamedTuple):
+    """One plan: valid from `start` (s) on the grid `times[k:]`, until the next replanning time."""
+
+    start: float
+    k: int
+    params: torch.Tensor
+    traj: Trajectory
+
+
+def _replanning_figure() -> Figure:
+    """A 2-DoF trajectory replanned twice from its current state, its path, and a sampled distribution."""
+    mp = ProDMP(num_dof=2, auto_scale_basis=True, **HYPERPARAMS)
+    times = _times()
+    g = torch.Generator().manual_seed(0)
+    init_pos = torch.zeros(2, dtype=DTYPE)
+    # DoF-major [w_1..w_B, g] per DoF; auto-scaled, so O(1) weights move the trajectory by O(1)
+    params = torch.randn(mp.num_dof, mp.num_basis + 1, generator=g, dtype=DTYPE)
+    params[:, -1] = torch.tensor([1.0, 0.5], dtype=DTYPE)  # goals
+    params = params.flatten()
+    plans = [_Plan(0.0, 0, params, mp.trajectory(params, times, init_pos=init_pos))]
+    for t_b in REPLAN_TIMES:
+        old = plans[-1]
+        k = round(t_b / STEP)  # t_b = times[k]
+        pos_b, vel_b = old.traj.pos[k - old.k], old.traj.vel[k - old.k]  # the old plan's state at t_b
+        new_params = old.params + 0.7 * torch.randn(mp.num_params, generator=g, dtype=DTYPE)
+        new = mp.trajectory(new_params, times[k:], init_time=times[k], init_pos=pos_b, init_vel=vel_b)
+        plans.append(_Plan(t_b, k, new_params, new))
+
+    fig = Figure(figsize=(11.0, 10.0), layout="constrained")
+    axes = fig.subplots(3, 2)
+    t = times.numpy()
+    for d in range(mp.num_dof):
+        for row, (name, unit) in enumerate([("position", "a.u."), ("velocity", "a.u./s")]):
+            ax = axes[row, d]
+            for i, plan in enumerate(plans):
+                y = (plan.traj.pos if row == 0 else plan.traj.vel)[:, d].numpy()
+                _plot_plan(ax, t[plan.k:], y, plan, i)
+            for t_b in REPLAN_TIMES:
+                ax.axvline(t_b, color="grey", lw=0.8, ls=":")
+            symbol = "y" if row == 0 else r"\dot y"
+            ax.set(xlabel="time t (s)", ylabel=f"{name} ${symbol}_{d}$ ({unit})", title=f"DoF {d}: {name}")
+            ax.grid(alpha=0.3)
+    axes[0, 0].legend(fontsize=8)
+
+    ax = axes[2, 0]
+    for i, plan in enumerate(plans):
+        _plot_plan(ax, plan.traj.pos[:, 0].numpy(), plan.traj.pos[:, 1].numpy(), plan, i)
+        ax.plot(*plan.traj.pos[0].numpy(), "o", color=f"C{i}", ms=5)
+    ax.set(xlabel="$y_0$ (a.u.)", ylabel="$y_1$ (a.u.)", title="2-D path (dots: start and replanning states)")
+    ax.set_aspect("equal", adjustable="datalim")
+    ax.grid(alpha=0.3)
+
+    _plot_samples(axes[2, 1], mp, times, plans[0].params, init_pos, g)
+    fig.suptitle("ProDMP replanning from the current state (dotted lines: replanning times; "
+                 "dashed: old plan after the switch)")
+    return fig
+
+
+def _plot_plan(ax: Axes, x: np.ndarray, y: np.ndarray, plan: _Plan, i: int) -> None:
+    """Plot a plan solid while it is active and dashed after the next replanning time."""
+    later = [t_b for t_b in REPLAN_TIMES if t_b > plan.start]
+    n = len(x) if not later else round((later[0] - plan.start) / STEP) + 1  # samples up to the switch
+    label = "initial plan" if plan.start == 0.0 else f"replanned at {plan.start:g} s"
+    ax.plot(x[:n], y[:n], color=f"C{i}", label=label)
+    if n < len(x):
+        ax.plot(x[n - 1:], y[n - 1:], color=f"C{i}", ls="--", lw=1.0, alpha=0.7)
+
+
+def _plot_samples(ax: Axes, mp: ProDMP, times: torch.Tensor, mean: torch.Tensor, init_pos: torch.Tensor,
+                  g: torch.Generator) -> None:
+    """20 samples of N(mean, chol chol^T) over the parameters, the mean and a +-2 std band, per DoF."""
+    chol = 0.3 * torch.eye(mp.num_params, dtype=DTYPE)
+    samples = mp.sample(mean, chol, times, num_samples=20, init_time=0.0, init_pos=init_pos, generator=g)
+    centre = mp.trajectory(mean, times, init_pos=init_pos).pos  # (T, D)
+    std = mp.std(chol, times, init_time=0.0, init_pos=init_pos)  # (T, D)
+    t = times.numpy()
+    for d in range(mp.num_dof):
+        colour = f"C{d + 3}"
+        ax.plot(t, samples.pos[..., d].numpy().T, color=colour, lw=0.5, alpha=0.5)
+        ax.fill_between(t, (centre[:, d] - 2 * std[:, d]).numpy(), (centre[:, d] + 2 * std[:, d]).numpy(),
+                        color=colour, alpha=0.2, label=f"DoF {d}: mean $\\pm$ 2 std")
+        ax.plot(t, centre[:, d].numpy(), color=colour, lw=2)
+    ax.set(xlabel="time t (s)", ylabel="position $y$ (a.u.)",
+           title="20 samples from a Gaussian over the parameters")
+    ax.legend(fontsize=8)
+    ax.grid(alpha=0.3)
