@@ -11,8 +11,6 @@ Figures are drawn with `matplotlib.figure.Figure` (no pyplot, no global backend 
 
 from __future__ import annotations
 
-import os
-import secrets
 from pathlib import Path
 from typing import Any, NamedTuple
 
@@ -21,6 +19,7 @@ import torch
 from matplotlib.axes import Axes
 from matplotlib.figure import Figure
 
+from mpil.io import write_atomic
 from mpil.mp import ProDMP, Trajectory
 
 DTYPE = torch.float64
@@ -41,16 +40,8 @@ def prodmp_demo(out_dir: Path) -> list[Path]:
 
 
 def _save_atomic(fig: Figure, path: Path) -> Path:
-    """Save `fig` as PNG to a temporary file next to `path`, then rename it onto `path`."""
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.{secrets.token_hex(4)}.tmp")
-    try:
-        with open(tmp, "xb") as f:  # plain open: the file gets the usual umask permissions
-            fig.savefig(f, format="png", dpi=100)
-        os.replace(tmp, path)
-    except BaseException:
-        tmp.unlink(missing_ok=True)
-        raise
-    return path
+    """Save `fig` as PNG to `path` atomically."""
+    return write_atomic(path, lambda f: fig.savefig(f, format="png", dpi=100))
 
 
 def _times() -> torch.Tensor:
