@@ -18,15 +18,15 @@ Handler = Callable[[argparse.Namespace], int]
 
 # Command groups that exist in --help but are not built yet: name -> (help, plan).
 _PLANNED: dict[str, tuple[str, str]] = {
-    "build-dataset": ("Build a dataset (mnist, box-push, pick).", "digit and robot-demo dataset builders"),
-    "dataset": ("Inspect a built dataset (info, preview).", "dataset info and preview"),
     "train-il": ("Train an imitation-learning model from a config.", "deep ProDMP imitation-learning trainer"),
     "finetune": ("Fine-tune a policy with RL (TCE, TOP-ERL, BBRL).", "RL fine-tuning with TCE/TOP-ERL/BBRL"),
-    "export": ("Export a dataset (lerobot).", "LeRobot v3.0 dataset export"),
     "eval": ("Evaluate an IL or RL run (metrics, figures).", "evaluation of IL and RL runs"),
 }
+_PLANNED_BUILDERS: dict[str, tuple[str, str]] = {
+    "box-push": ("Build box-pushing teleop demonstrations.", "box-pushing demos via scripted teleop and mink IK"),
+    "pick": ("Build pick-with-shift teleop demonstrations.", "picking demos via scripted teleop and mink IK"),
+}
 _PLANNED_BENCH: dict[str, tuple[str, str]] = {
-    "data": ("Benchmark dataset loading.", "dataset loading benchmark"),
     "envs": ("Benchmark simulation environments.", "environment step benchmark"),
     "il": ("Benchmark imitation-learning training.", "imitation-learning training benchmark"),
 }
@@ -37,7 +37,7 @@ class _Formatter(argparse.HelpFormatter):
 
     def __init__(self, prog: str) -> None:
         super().__init__(prog, max_help_position=32)
-        names = [*_PLANNED, *_PLANNED_BENCH, "bench", "demo"]
+        names = [*_PLANNED, *_PLANNED_BENCH, "build-dataset", "dataset", "export", "bench", "demo"]
         self._action_max_length = 4 + max(map(len, names))
 
 
@@ -70,6 +70,19 @@ def _positive_int(text: str) -> int:
     return value
 
 
+def _int_list(text: str) -> tuple[int, ...]:
+    """argparse type: comma-separated integers >= 1, e.g. '1,2'."""
+    return tuple(_positive_int(part) for part in text.split(","))
+
+
+def _name_list(text: str) -> tuple[str, ...]:
+    """argparse type: comma-separated names, e.g. 'images,labels'."""
+    names = tuple(part.strip() for part in text.split(",") if part.strip())
+    if not names:
+        raise argparse.ArgumentTypeError("expected at least one name")
+    return names
+
+
 def _not_built(name: str, plan: str, args: argparse.Namespace) -> int:
     """Handler of a planned command: one line on stderr, exit status 2."""
     print(f"mpil {name}: not built yet (planned: {plan})", file=sys.stderr)
@@ -81,6 +94,48 @@ def _demo(args: argparse.Namespace) -> int:
 
     for path in prodmp_demo(Path(args.out)):
         print(path)
+    return 0
+
+
+def _build_mnist(args: argparse.Namespace) -> int:
+    from mpil.builders.mnist import MnistConfig, build_mnist, default_workers
+
+    cfg = MnistConfig(per_digit=args.per_digit, seed=args.seed, variation=args.variation)
+    print(build_mnist(Path(args.out), cfg, workers=args.workers or default_workers(), progress=not args.quiet))
+    return 0
+
+
+def _dataset_info(args: argparse.Namespace) -> int:
+    import json
+
+    from mpil.data.inspect import format_summary, summarize
+
+    summary = summarize(Path(args.dir), verify=not args.no_verify)
+    print(json.dumps(summary, indent=2) if args.json else format_summary(summary))
+    return 0
+
+
+def _dataset_preview(args: argparse.Namespace) -> int:
+    from mpil.data.inspect import preview
+
+    print(preview(Path(args.dir), Path(args.out), count=args.count, seed=args.seed))
+    return 0
+
+
+def _export_lerobot(args: argparse.Namespace) -> int:
+    from mpil.data.lerobot_export import export_lerobot
+
+    print(export_lerobot(Path(args.dir), Path(args.out), repo_id=args.repo_id, max_episodes=args.max_episodes,
+                         arrays=args.arrays, use_videos=not args.no_video, progress=not args.quiet))
+    return 0
+
+
+def _bench_data(args: argparse.Namespace) -> int:
+    from mpil.bench.data import run_data_benchmark
+
+    out = Path(args.out)
+    run_data_benchmark(out, per_digit=args.per_digit, workers=args.workers, export_episodes=args.export_episodes)
+    print(out)
     return 0
 
 
@@ -122,6 +177,7 @@ def build_parser() -> Parser:
         dest="command", metavar="<command>", required=True, parser_class=Parser
     )
 
+    _add_data_commands(groups)
     _add_planned(groups, "", _PLANNED)
 
     bench = groups.add_parser("bench", help="Run benchmarks.", description="Run benchmarks.")
@@ -142,6 +198,15 @@ def build_parser() -> Parser:
         metavar="N",
         help="timed repeats (default: %(default)s)",
     )
+    data = _add(bench_cmds, "data", "Benchmark the digit dataset build and the LeRobot export.", _bench_data)
+    data.add_argument("--out", default="runs/bench/data.json", metavar="FILE",
+                      help="JSON result file (default: %(default)s)")
+    data.add_argument("--per-digit", type=_positive_int, default=2000, metavar="N",
+                      help="samples per digit (default: %(default)s)")
+    data.add_argument("--workers", type=_int_list, default=(1, 2), metavar="W,W",
+                      help="worker counts to time; the first is the baseline (default: 1,2)")
+    data.add_argument("--export-episodes", type=_positive_int, default=20, metavar="N",
+                      help="digits exported to LeRobot for the export timing (default: %(default)s)")
     _add_planned(bench_cmds, "bench ", _PLANNED_BENCH)
 
     demo = _add(groups, "demo", "Plot a ProDMP demo to PNG files.", _demo)
@@ -151,11 +216,49 @@ def build_parser() -> Parser:
     return parser
 
 
-def _user_error_types() -> tuple[type[BaseException], ...]:
-    """Errors shown as one line: ValueError, OSError and (once imported) mpil.errors.MpilError."""
-    base = getattr(sys.modules.get("mpil.errors"), "MpilError", None)
-    extra = (base,) if isinstance(base, type) and issubclass(base, BaseException) else ()
-    return (ValueError, OSError, *extra)
+def _add_data_commands(groups: argparse._SubParsersAction[Parser]) -> None:
+    """build-dataset, dataset info/preview and export lerobot."""
+    build = groups.add_parser("build-dataset", help="Build a dataset (mnist, box-push, pick).",
+                              description="Build a dataset (mnist, box-push, pick).")
+    builders = build.add_subparsers(dest="builder", metavar="<dataset>", required=True, parser_class=Parser)
+    mnist = _add(builders, "mnist", "Build synthetic-MNIST digits with their pen trajectories.", _build_mnist)
+    mnist.add_argument("--out", default="datasets/mnist/data", metavar="DIR",
+                       help="dataset folder (default: %(default)s)")
+    mnist.add_argument("--per-digit", type=_positive_int, default=2000, metavar="N",
+                       help="samples per digit (default: %(default)s)")
+    mnist.add_argument("--seed", type=int, default=0, metavar="S", help="dataset seed (default: %(default)s)")
+    mnist.add_argument("--workers", type=_positive_int, default=None, metavar="W",
+                       help="worker processes (default: the usable cores); the result does not depend on it")
+    mnist.add_argument("--variation", type=float, default=1.0, metavar="V",
+                       help="scale of the shape variability of the strokes (default: %(default)s)")
+    mnist.add_argument("--quiet", action="store_true", help="no progress bar")
+    _add_planned(builders, "build-dataset ", _PLANNED_BUILDERS)
+
+    dataset = groups.add_parser("dataset", help="Inspect a built dataset (info, preview).",
+                                description="Inspect a built dataset (info, preview).")
+    cmds = dataset.add_subparsers(dest="dataset_command", metavar="<command>", required=True, parser_class=Parser)
+    info = _add(cmds, "info", "Print a summary of a dataset.", _dataset_info)
+    info.add_argument("dir", metavar="DIR", help="dataset folder (or its dataset.h5)")
+    info.add_argument("--json", action="store_true", help="print the summary as JSON")
+    info.add_argument("--no-verify", action="store_true", help="skip the checksum verification")
+    prev = _add(cmds, "preview", "Draw a grid of dataset items to a PNG file.", _dataset_preview)
+    prev.add_argument("dir", metavar="DIR", help="dataset folder (or its dataset.h5)")
+    prev.add_argument("--out", required=True, metavar="PNG", help="output image")
+    prev.add_argument("--count", type=_positive_int, default=30, metavar="N", help="items (default: %(default)s)")
+    prev.add_argument("--seed", type=int, default=0, metavar="S", help="which items (default: %(default)s)")
+
+    export = groups.add_parser("export", help="Export a dataset (lerobot).", description="Export a dataset (lerobot).")
+    formats = export.add_subparsers(dest="format", metavar="<format>", required=True, parser_class=Parser)
+    lerobot = _add(formats, "lerobot", "Write a dataset in the LeRobot v3.0 format.", _export_lerobot)
+    lerobot.add_argument("dir", metavar="DIR", help="dataset folder (or its dataset.h5)")
+    lerobot.add_argument("--out", required=True, metavar="OUT", help="new LeRobot dataset folder (must not exist)")
+    lerobot.add_argument("--repo-id", default=None, metavar="ID", help="dataset name (default: local/<builder>)")
+    lerobot.add_argument("--max-episodes", type=_positive_int, default=None, metavar="N",
+                         help="export only the first N items (default: all)")
+    lerobot.add_argument("--arrays", type=_name_list, default=None, metavar="A,B",
+                         help="store arrays to export (default: all); fewer features export faster")
+    lerobot.add_argument("--no-video", action="store_true", help="per-step cameras as images, not video")
+    lerobot.add_argument("--quiet", action="store_true", help="no progress bar")
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -174,7 +277,7 @@ def main(argv: list[str] | None = None) -> int:
         print("mpil: interrupted", file=sys.stderr)
         return 130
     except Exception as exc:
-        if not isinstance(exc, _user_error_types()):
+        if not isinstance(exc, ValueError | OSError):  # user errors; anything else is a bug: traceback
             raise
         print(f"mpil: error: {exc}", file=sys.stderr)
         return 1

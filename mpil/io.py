@@ -5,27 +5,36 @@ from __future__ import annotations
 import json
 import os
 import secrets
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 from pathlib import Path
 from typing import IO, Any
 
 
-def write_atomic(path: Path, write: Callable[[IO[bytes]], None]) -> Path:
-    """Call `write` on a temporary file next to `path`, then rename it onto `path`.
+@contextmanager
+def atomic_path(path: Path) -> Iterator[Path]:
+    """Yield a temporary path next to `path`; rename it onto `path` when the block succeeds.
 
-    A failure or kill leaves nothing under the final name. The file gets the usual umask permissions.
+    A failure or kill inside the block leaves nothing under the final name (the temporary file is removed
+    on failure; a killed process leaves only a hidden `.<name>.*.tmp` file). The file gets the usual umask
+    permissions.
     """
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(f".{path.name}.{os.getpid()}.{secrets.token_hex(4)}.tmp")
     try:
-        with open(tmp, "xb") as f:
-            write(f)
+        yield tmp
         os.replace(tmp, path)
     except BaseException:
         tmp.unlink(missing_ok=True)
         raise
-    return path
+
+
+def write_atomic(path: Path, write: Callable[[IO[bytes]], None]) -> Path:
+    """Call `write` on a temporary file next to `path`, then rename it onto `path` (see `atomic_path`)."""
+    with atomic_path(path) as tmp, open(tmp, "xb") as f:
+        write(f)
+    return Path(path)
 
 
 def write_json_atomic(path: Path, payload: Any) -> Path:

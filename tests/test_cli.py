@@ -2,13 +2,11 @@
 
 from __future__ import annotations
 
+import json
 import subprocess
 import sys
-import types
 
 import pytest
-
-from cli.main import main
 
 GROUPS = ["build-dataset", "dataset", "train-il", "finetune", "export", "eval", "bench", "demo"]
 
@@ -37,8 +35,8 @@ def test_version() -> None:
     [
         (["train-il"], "mpil train-il: not built yet (planned: "),
         (["train-il", "--config", "x"], "mpil train-il: not built yet (planned: "),
-        (["export"], "mpil export: not built yet (planned: "),
-        (["bench", "data"], "mpil bench data: not built yet (planned: "),
+        (["build-dataset", "pick", "--out", "x"], "mpil build-dataset pick: not built yet (planned: "),
+        (["bench", "envs"], "mpil bench envs: not built yet (planned: "),
     ],
 )
 def test_not_built_group_prints_one_line(args: list[str], prefix: str) -> None:
@@ -57,6 +55,9 @@ def test_not_built_group_prints_one_line(args: list[str], prefix: str) -> None:
         (["bench", "mp", "--bogus"], "(see 'mpil bench mp --help')"),
         (["bench", "frobnicate"], "(see 'mpil bench --help')"),
         (["frobnicate"], "(see 'mpil --help')"),
+        (["build-dataset", "mnist", "--per-digit", "0"], "(see 'mpil build-dataset mnist --help')"),
+        (["export", "lerobot", "somewhere"], "(see 'mpil export lerobot --help')"),
+        (["dataset", "preview", "x"], "(see 'mpil dataset preview --help')"),
         ([], "(see 'mpil --help')"),
     ],
 )
@@ -83,50 +84,37 @@ def test_help_does_not_import_torch() -> None:
     assert result.returncode == 0, result.stderr
 
 
-def fake_bench_raising(monkeypatch: pytest.MonkeyPatch, error: BaseException) -> None:
-    """Replace `mpil.bench.mp` by a fake whose `run_mp_benchmark` raises `error`."""
+def test_build_info_preview_export(tmp_path) -> None:
+    """The dataset commands end to end on a tiny digit set, as a user runs them."""
+    data = tmp_path / "digits"
+    result = run_cli("build-dataset", "mnist", "--out", str(data), "--per-digit", "2", "--workers", "1", "--quiet")
+    assert result.returncode == 0, result.stderr
+    assert result.stdout.strip() == str(data / "dataset.h5")
 
-    def run_mp_benchmark(*args: object, **kwargs: object) -> None:
-        raise error
+    result = run_cli("dataset", "info", str(data), "--json")
+    assert result.returncode == 0, result.stderr
+    summary = json.loads(result.stdout)
+    assert summary["items"] == 20 and summary["checksum"] == "ok"
+    assert summary["splits"] == {"train": 10, "valid": 0, "test": 10}  # per class: round(0.7 * 2), round(0.15 * 2), rest
+    text = run_cli("dataset", "info", str(data)).stdout
+    assert "trajectories" in text and "[px]" in text
 
-    fake = types.ModuleType("mpil.bench.mp")
-    fake.run_mp_benchmark = run_mp_benchmark  # type: ignore[attr-defined]
-    monkeypatch.setitem(sys.modules, "mpil.bench", types.ModuleType("mpil.bench"))
-    monkeypatch.setitem(sys.modules, "mpil.bench.mp", fake)
+    png = tmp_path / "grid.png"
+    result = run_cli("dataset", "preview", str(data), "--out", str(png), "--count", "12")
+    assert result.returncode == 0, result.stderr
+    assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
 
-
-@pytest.mark.parametrize(
-    ("error", "code", "stderr"),
-    [
-        (ValueError("bad value"), 1, "mpil: error: bad value\n"),
-        (FileNotFoundError("no such file: x"), 1, "mpil: error: no such file: x\n"),
-        (KeyboardInterrupt(), 130, "mpil: interrupted\n"),
-    ],
-)
-def test_library_errors_are_one_line(
-    monkeypatch: pytest.MonkeyPatch,
-    capsys: pytest.CaptureFixture[str],
-    error: BaseException,
-    code: int,
-    stderr: str,
-) -> None:
-    """A library error is reported in one line (the library is faked, never run)."""
-    fake_bench_raising(monkeypatch, error)
-    assert main(["bench", "mp", "--out", "unused.json"]) == code
-    assert capsys.readouterr().err == stderr
+    result = run_cli("export", "lerobot", str(data), "--out", str(tmp_path / "lr"), "--max-episodes", "2",
+                     "--arrays", "images,labels", "--quiet")
+    assert result.returncode == 0, result.stderr
+    assert json.loads((tmp_path / "lr" / "meta" / "info.json").read_text())["total_episodes"] == 2
 
 
-def test_mpil_error_is_one_line(
-    monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
-) -> None:
-    """`mpil.errors.MpilError` (faked; the real one need not exist yet) is reported too."""
-
-    class MpilError(Exception):
-        pass
-
-    errors = types.ModuleType("mpil.errors")
-    errors.MpilError = MpilError  # type: ignore[attr-defined]
-    monkeypatch.setitem(sys.modules, "mpil.errors", errors)
-    fake_bench_raising(monkeypatch, MpilError("dataset card missing"))
-    assert main(["bench", "mp"]) == 1
-    assert capsys.readouterr().err == "mpil: error: dataset card missing\n"
+@pytest.mark.parametrize("make", ["missing", "foreign"])
+def test_bad_dataset_is_one_error_line(tmp_path, make: str) -> None:
+    path = tmp_path / "data.h5"
+    if make == "foreign":
+        path.write_text("not hdf5")
+    result = run_cli("dataset", "info", str(path))
+    assert result.returncode == 1
+    assert result.stderr.count("\n") == 1 and result.stderr.startswith(f"mpil: error: {path}: ")

@@ -1,0 +1,1 @@
+"""Dataset builders: synthetic-MNIST digits (`mnist`); robot demonstrations follow."""

@@ -1,0 +1,148 @@
+"""`mpil dataset info` and `mpil dataset preview`: a summary of a dataset and a picture of its items."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from mpil.data.store import StoredDataset, open_dataset
+from mpil.io import write_atomic
+
+
+def summarize(path: Path | str, *, verify: bool = True) -> dict[str, Any]:
+    """A JSON-ready summary: metadata, item and split counts, arrays, file size and checksum status."""
+    with open_dataset(path) as ds:
+        status = "not checked"
+        if verify:
+            ds.verify()  # raises DatasetError on a mismatch
+            status = "ok"
+        info = ds.info
+        return {
+            "path": str(ds.path),
+            "builder": info.builder, "builder_version": info.builder_version, "layout": info.layout,
+            "items": len(ds), "frames": _frames(ds),
+            "splits": {name: int(len(ds.split(name))) for name in info.splits},
+            "fps": info.fps, "task": info.task, "seed": info.seed, "created": info.created,
+            "license": info.license, "attribution": info.attribution, "schema_version": info.schema_version,
+            "file_bytes": ds.path.stat().st_size, "sha256": ds.checksum, "checksum": status,
+            "arrays": [{"name": s.name, "dtype": s.dtype, "shape": list(s.shape), "unit": s.unit,
+                        "shared": s.shared, "description": s.description} for s in info.arrays],
+            "params": info.params, "extra": info.extra,
+        }
+
+
+def _frames(ds: StoredDataset) -> int:
+    if ds.info.layout == "episodes":
+        return int(ds.file["data"].attrs.get("total", 0))
+    per_step = [s for s in ds.info.arrays if s.per_step]
+    return len(ds) * per_step[0].shape[0] if per_step else len(ds)
+
+
+def format_summary(summary: dict[str, Any]) -> str:
+    """The summary as the aligned text `mpil dataset info` prints."""
+    size = summary["file_bytes"] / 2**20
+    lines = [
+        f"{summary['path']}",
+        f"  builder   {summary['builder']} v{summary['builder_version']} ({summary['layout']}), seed {summary['seed']}, "
+        f"created {summary['created']}",
+        f"  items     {summary['items']} ({summary['frames']} frames at {summary['fps']:g} Hz); "
+        + ", ".join(f"{k} {v}" for k, v in summary["splits"].items()),
+        f"  task      {summary['task']!r}",
+        f"  file      {size:.1f} MiB, sha256 {summary['sha256'][:16]}... ({summary['checksum']})",
+        f"  license   {summary['license']}",
+        "  arrays",
+    ]
+    width = max(len(a["name"]) for a in summary["arrays"])
+    for a in summary["arrays"]:
+        shape = ("" if a["shared"] else "N x ") + ("x".join(map(str, a["shape"])) or "scalar")
+        lines.append(f"    {a['name']:<{width}}  {a['dtype']:<8} {shape:<14} [{a['unit']}]  {a['description']}")
+    return "\n".join(lines)
+
+
+def preview(path: Path | str, out: Path | str, *, count: int = 30, seed: int = 0) -> Path:
+    """Draw a grid of items to the PNG `out`: digit images with their trajectories, or episode plots."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    if count < 1:
+        raise ValueError(f"count must be >= 1, got {count}")
+    with open_dataset(path) as ds:
+        if ds.info.layout == "samples":
+            fig = _sample_grid(ds, count, seed, plt)
+        else:
+            fig = _episode_plots(ds, count, seed, plt)
+    try:
+        return write_atomic(Path(out), lambda f: fig.savefig(f, format="png", dpi=110, bbox_inches="tight"))
+    finally:
+        plt.close(fig)
+
+
+def _pick(n: int, count: int, seed: int) -> np.ndarray:
+    return np.sort(np.random.default_rng(seed).choice(n, size=min(n, count), replace=False))
+
+
+def _sample_grid(ds: StoredDataset, count: int, seed: int, plt) -> Any:
+    """Images (first image array) with the state trajectory drawn over them, plus any stacked views."""
+    info = ds.info
+    image = next((s for s in info.arrays if s.role == "image" and len(s.shape) == 2), None)
+    views = next((s for s in info.arrays if s.role == "image" and len(s.shape) == 3), None)
+    state = next((s for s in info.arrays if s.role == "state"), None)
+    label = next((s for s in info.arrays if s.role == "label"), None)
+    if image is None:
+        raise ValueError(f"{ds.path}: no 2-D image array to preview")
+    # one example per class first, so a grid shows every class
+    if label is not None:
+        labels = ds.read(label.name)
+        rng = np.random.default_rng(seed)
+        order = [rng.choice(np.flatnonzero(labels == c)) for c in np.unique(labels)]
+        rest = np.setdiff1d(np.arange(len(ds)), order)
+        picks = np.concatenate([order, rng.permutation(rest)])[:count]
+    else:
+        picks = _pick(len(ds), count, seed)
+    cols = 10 if len(picks) >= 10 else len(picks)
+    rows = -(-len(picks) // cols)
+    extra = 1 if views is not None else 0
+    fig, axes = plt.subplots(rows + extra, cols, figsize=(1.3 * cols, 1.3 * (rows + extra)), squeeze=False)
+    for ax in axes.flat:
+        ax.axis("off")
+    for ax, i in zip(axes.flat, picks):
+        ax.imshow(ds.read(image.name, int(i)), cmap="gray", vmin=0, vmax=255)
+        if state is not None:
+            traj = ds.read(state.name, int(i))
+            ax.plot(traj[:, 0], traj[:, 1], color="tab:red", lw=0.8)
+            ax.plot(traj[0, 0], traj[0, 1], "o", color="tab:orange", ms=2.5)
+        if label is not None:
+            ax.set_title(str(ds.read(label.name, int(i))), fontsize=7, pad=1)
+    if views is not None:
+        first = int(picks[0])
+        stack = ds.read(views.name, first)
+        for k, ax in enumerate(axes[-1][: len(stack)]):
+            ax.imshow(stack[k], cmap="gray", vmin=0, vmax=255)
+            ax.set_title(f"{views.name}[{k}] of #{first}", fontsize=6, pad=1)
+    fig.suptitle(f"{info.builder}: {image.name} with {state.name if state else ''} (red, start in orange)",
+                 fontsize=9)
+    return fig
+
+
+def _episode_plots(ds: StoredDataset, count: int, seed: int, plt) -> Any:
+    """One panel per numeric state-like array, its dimensions over time, for a few episodes."""
+    info = ds.info
+    arrays = [s for s in info.arrays if s.role in ("state", "action") or (s.role is None and len(s.shape) == 1)][:6]
+    if not arrays:
+        raise ValueError(f"{ds.path}: no per-step vector arrays to plot")
+    picks = _pick(len(ds), min(count, 8), seed)
+    fig, axes = plt.subplots(len(arrays), 1, figsize=(8, 1.8 * len(arrays)), squeeze=False, sharex=True)
+    for i in picks:
+        steps, _ = ds.episode(int(i))
+        t = np.arange(len(next(iter(steps.values())))) / info.fps
+        for ax, spec in zip(axes[:, 0], arrays):
+            ax.plot(t, steps[spec.name].reshape(len(t), -1), lw=0.8, alpha=0.8)
+    for ax, spec in zip(axes[:, 0], arrays):
+        ax.set_ylabel(f"{spec.name}\n[{spec.unit}]", fontsize=7)
+    axes[-1, 0].set_xlabel("time [s]")
+    fig.suptitle(f"{info.builder}: {len(picks)} episodes", fontsize=9)
+    return fig
