@@ -1,0 +1,37 @@
+"""Gymnasium ids of the mpil environments (registered when `mpil.envs` is imported).
+
+| id | env | reward | steps |
+|---|---|---|---|
+| mpil/BoxPushingDense-v0 | random box and target poses (the TCE/TOP-ERL `RandomInit` setting) | dense | 100 (2 s) |
+| mpil/BoxPushingTemporalSparse-v0 | same | temporal sparse | 100 |
+| mpil/BoxPushingTemporalSpatialSparse-v0 | same | temporal-spatial sparse | 100 |
+| mpil/BoxPushingFixedTarget-v0 | random box, fixed target FIXED_TARGET (imitation, Sec. 3.5.3) | dense | 150 (3 s) |
+| mpil/PickShift-v0 | picking with one object shift (Sec. 3.5.4) | shaped | 200 (4 s) |
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from gymnasium.envs.registration import register, registry
+
+# target of the imitation variant (x m, y m, yaw rad); boxes start >= 0.15 m away, yaw within 45 deg of it
+FIXED_TARGET = (0.5, 0.0, 0.0)
+FIXED_TARGET_KWARGS = dict(reward_type="dense", fixed_target=FIXED_TARGET, min_target_distance=0.15,
+                           box_yaw_range=(-np.pi / 4, np.pi / 4), episode_steps=150)
+
+ENV_IDS = {
+    "mpil/BoxPushingDense-v0": ("mpil.envs.box_pushing:BoxPushingEnv", dict(reward_type="dense"), 100),
+    "mpil/BoxPushingTemporalSparse-v0": ("mpil.envs.box_pushing:BoxPushingEnv",
+                                         dict(reward_type="temporal_sparse"), 100),
+    "mpil/BoxPushingTemporalSpatialSparse-v0": ("mpil.envs.box_pushing:BoxPushingEnv",
+                                                dict(reward_type="temporal_spatial_sparse"), 100),
+    "mpil/BoxPushingFixedTarget-v0": ("mpil.envs.box_pushing:BoxPushingEnv", FIXED_TARGET_KWARGS, 150),
+    "mpil/PickShift-v0": ("mpil.envs.pick:PickShiftEnv", dict(episode_steps=200), 200),
+}
+
+
+def register_envs() -> None:
+    """Register every id of ENV_IDS once (idempotent)."""
+    for env_id, (entry_point, kwargs, steps) in ENV_IDS.items():
+        if env_id not in registry:
+            register(id=env_id, entry_point=entry_point, kwargs=kwargs, max_episode_steps=steps)
