@@ -97,8 +97,8 @@ def panda_xml(tool: Tool, *, fingers: bool = True, objects: str = "", actuated: 
                          for i, (j, f) in enumerate(zip(ARM_JOINTS, FORCE_RANGE)))
         grip = ""
         if tool == "gripper" and fingers:
-            # a position servo per finger, 200 N/m, at most 20 N: a firm grasp of a light object
-            grip = "".join(f'<position name="finger{k}" joint="finger_joint{k}" kp="200" ctrlrange="0 {FINGER_MAX}" '
+            # a position servo per finger, 1000 N/m, at most 20 N: a firm grasp of a light object
+            grip = "".join(f'<position name="finger{k}" joint="finger_joint{k}" kp="1000" ctrlrange="0 {FINGER_MAX}" '
                            'forcerange="-20 20"/>' for k in (1, 2))
         actuators = f"<actuator>{motors}{grip}</actuator>"
     return f"""

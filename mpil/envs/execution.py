@@ -1,0 +1,183 @@
+"""Trajectory execution shared by evaluation and RL: ProDMP parameters -> desired trajectory -> PD tracking.
+
+The reference MP wrapper (environments.md Sec. 1.8-1.9): desired positions and velocities at the control
+times t_1..t_T (t = 0 excluded) from the initial condition (t_0, y_0, dy_0); at each step the joint PD
+u = clip((Kp (q_des - q) + Kd (qdot_des - qdot)) / 10, -1, 1) becomes the normalised torque action (the env
+adds gravity compensation). Replanning every k steps starts the next segment at t = steps_so_far dt from the
+last *desired* state (condition_on_desired, the reference setting) or from the measured state.
+
+Spaces of the ProDMP:
+* "joint": the 7 arm joints (rad);
+* "xy": the env's IK frame (rod tip or gripper TCP) in x-y (m), height and orientation held at their start
+  values; mink differential IK (`DiffIK.step`) turns each desired point into a joint target and velocity;
+* "xyz_gripper": the IK frame in x-y-z (m) plus the gripper command in [-1, 1] (pick env only).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any, Literal
+
+import gymnasium as gym
+import mujoco
+import numpy as np
+import torch
+
+from mpil.envs.base import TORQUE_SCALE
+from mpil.envs.scene import FINGER_MAX
+from mpil.mp import ProDMP
+
+Space = Literal["joint", "xy", "xyz_gripper"]
+SPACE_DOF = {"joint": 7, "xy": 2, "xyz_gripper": 4}
+
+
+@dataclass(frozen=True)
+class JointPD:
+    """Joint PD gains: kp (7,) Nm/rad and kd (7,) Nm s/rad, applied through the env's x10 torque scale."""
+
+    kp: np.ndarray
+    kd: np.ndarray
+
+    def action(self, q_des: np.ndarray, qd_des: np.ndarray, q: np.ndarray, qd: np.ndarray) -> np.ndarray:
+        """Normalised torque action (7,) in [-1, 1]: the PD torque saturates at +-10 Nm per joint."""
+        return np.clip((self.kp * (q_des - q) + self.kd * (qd_des - qd)) / TORQUE_SCALE, -1.0, 1.0)
+
+
+# box-pushing gains of the reference ProDMP config, p = 0.01 [120 120 120 120 50 30 10], d = 0.01 [10 10 10 10 6
+# 5 3], times the env's torque scale 10 (environments.md Sec. 1.8)
+BOX_PUSHING_PD = JointPD(kp=np.array([12.0, 12.0, 12.0, 12.0, 5.0, 3.0, 1.0]),
+                         kd=np.array([1.0, 1.0, 1.0, 1.0, 0.6, 0.5, 0.3]))
+
+
+@dataclass
+class Rollout:
+    """Per-step record of one execution (T control steps; arrays are numpy float64).
+
+    observations (T+1, O); actions (T, A) as sent to env.step; rewards (T,); desired_pos/desired_vel (T, D) in
+    the ProDMP's space (units of the space, per s); desired_q/desired_qd (T, 7) rad, rad/s; q/qd (T+1, 7)
+    measured; plan_steps: the step index at which each segment was planned; infos: env info per step.
+    """
+
+    observations: np.ndarray
+    actions: np.ndarray
+    rewards: np.ndarray
+    desired_pos: np.ndarray
+    desired_vel: np.ndarray
+    desired_q: np.ndarray
+    desired_qd: np.ndarray
+    q: np.ndarray
+    qd: np.ndarray
+    plan_steps: list[int]
+    infos: list[dict[str, Any]] = field(default_factory=list)
+    terminated: bool = False
+    truncated: bool = False
+
+    @property
+    def episode_return(self) -> float:
+        """Sum of the rewards."""
+        return float(self.rewards.sum())
+
+    @property
+    def success(self) -> bool:
+        """The env's success flag at the last step."""
+        return bool(self.infos and self.infos[-1].get("is_success", False))
+
+
+def frame_state(env: gym.Env) -> tuple[np.ndarray, np.ndarray]:
+    """Position (3,) m and linear velocity (3,) m/s (world frame) of the env's IK frame site."""
+    base = env.unwrapped
+    site = base.model.site(base.ik.frame).id
+    vel = np.zeros(6)
+    mujoco.mj_objectVelocity(base.model, base.data, mujoco.mjtObj.mjOBJ_SITE, site, vel, 0)
+    return base.data.site_xpos[site].copy(), vel[3:].copy()
+
+
+def _measured(env: gym.Env, space: Space) -> tuple[np.ndarray, np.ndarray]:
+    """The current state of the env in the ProDMP's space: position (D,), velocity (D,)."""
+    base = env.unwrapped
+    if space == "joint":
+        return base.q, base.qdot
+    pos, vel = frame_state(env)
+    if space == "xy":
+        return pos[:2], vel[:2]
+    grip = 2.0 * float(base.data.ctrl[7]) / FINGER_MAX - 1.0  # the commanded opening, in [-1, 1]
+    return np.append(pos, grip), np.append(vel, 0.0)
+
+
+ParamSource = torch.Tensor | np.ndarray | Callable[[np.ndarray, float], torch.Tensor | np.ndarray]
+
+
+def execute_prodmp(env: gym.Env, mp: ProDMP, params: ParamSource, *, obs: np.ndarray, space: Space = "joint",
+                   pd: JointPD = BOX_PUSHING_PD, replan_every: int | None = None,
+                   condition_on_desired: bool = True, num_steps: int | None = None) -> Rollout:
+    """Run ProDMP trajectories in a freshly reset `env` (whose last observation is `obs`) until it ends.
+
+    Args:
+        mp: ProDMP with mp.num_dof == SPACE_DOF[space] and mp.duration covering the executed time (s).
+        params: a parameter vector (P,) (DoF-major [w_1..w_M, g] per DoF), or a policy
+            `params(obs, t) -> (P,)` asked at every (re)planning time t (s) with the latest observation.
+        replan_every: plan a new segment every this many control steps (None: one plan for the episode).
+        condition_on_desired: start a replanned segment from the last desired state (else the measured one).
+        num_steps: control steps to run at most (default: until the env terminates or truncates).
+    """
+    base = env.unwrapped
+    if space not in SPACE_DOF:
+        raise ValueError(f"space must be one of {tuple(SPACE_DOF)}, got {space!r}")
+    if mp.num_dof != SPACE_DOF[space]:
+        raise ValueError(f"mp.num_dof must be {SPACE_DOF[space]} for space {space!r}, got {mp.num_dof}")
+    if space == "xyz_gripper" and base.action_space.shape[0] < 8:
+        raise ValueError("space 'xyz_gripper' needs an env with a gripper action (8 entries)")
+    if replan_every is not None and replan_every < 1:
+        raise ValueError(f"replan_every must be >= 1 or None, got {replan_every}")
+    dt = base.dt
+    limit = base.episode_steps if num_steps is None else int(num_steps)
+    if mp.duration < limit * dt - 1e-9:
+        raise ValueError(f"mp.duration ({mp.duration} s) must cover {limit} steps of {dt} s")
+    segment = limit if replan_every is None else replan_every
+    policy = params if callable(params) else (lambda _obs, _t: params)
+
+    pos0, _ = frame_state(env)
+    quat0 = np.zeros(4)
+    mujoco.mju_mat2Quat(quat0, base.data.site_xmat[base.model.site(base.ik.frame).id])
+    if space != "joint":
+        base.ik.reset(base.q)
+    record: dict[str, list] = {k: [] for k in ("actions", "rewards", "dpos", "dvel", "dq", "dqd", "infos")}
+    observations, qs, qds, plan_steps = [obs], [base.q], [base.qdot], []
+    desired = None
+    terminated = truncated = False
+    step = 0
+    while step < limit and not (terminated or truncated):
+        # plan a segment from the initial condition at t = step dt
+        y0, v0 = desired if (desired is not None and condition_on_desired) else _measured(env, space)
+        n = min(segment, limit - step)
+        times = torch.arange(step + 1, step + n + 1, dtype=torch.float64) * dt
+        p = torch.as_tensor(np.asarray(policy(observations[-1], step * dt)), dtype=torch.float64)
+        traj = mp.trajectory(p, times, init_time=step * dt, init_pos=torch.as_tensor(y0, dtype=torch.float64),
+                             init_vel=torch.as_tensor(v0, dtype=torch.float64))
+        plan_pos, plan_vel = traj.pos.numpy(), traj.vel.numpy()
+        plan_steps.append(step)
+        for k in range(n):
+            y, v = plan_pos[k], plan_vel[k]
+            if space == "joint":
+                q_des, qd_des = y, v
+            else:
+                target = np.concatenate([y[:2], [pos0[2]]]) if space == "xy" else y[:3]
+                q_des, qd_des = base.ik.step(target, quat0, dt)
+            action = pd.action(q_des, qd_des, base.q, base.qdot)
+            if space == "xyz_gripper":
+                action = np.append(action, np.clip(y[3], -1.0, 1.0))
+            o, r, terminated, truncated, info = env.step(action)
+            for key, val in zip(record, (action, r, y, v, q_des, qd_des, info)):
+                record[key].append(val)
+            observations.append(o)
+            qs.append(base.q)
+            qds.append(base.qdot)
+            step += 1
+            desired = (y, v)
+            if terminated or truncated:
+                break
+    stack = lambda key: np.asarray(record[key], dtype=float)  # noqa: E731
+    return Rollout(np.asarray(observations), stack("actions"), stack("rewards"), stack("dpos"), stack("dvel"),
+                   stack("dq"), stack("dqd"), np.asarray(qs), np.asarray(qds), plan_steps, record["infos"],
+                   terminated, truncated)
