@@ -253,13 +253,12 @@ def pick_demo(seed: int, *, config: OperatorConfig = OperatorConfig(), pd: Joint
     every = max(1, int(round(config.decision_period / dt)))
     env.ik.reset(env.q)
     belief = env.object_pos  # the cube position the operator acts on
-    phase, phase_start, grasp_xy = "approach", 0.0, None
+    phase, phase_start, grasp_xy, noticed = "approach", 0.0, None, False
     records = []
     for k in range(steps):
         t = k * dt
-        if env.shifted and t >= env.shift_time + reaction and not np.allclose(belief, env.object_pos, atol=1e-3) \
-                and phase != "lift":
-            belief = env.object_pos  # the operator has noticed the jump
+        if env.shifted and not noticed and t >= env.shift_time + reaction:
+            belief, noticed = env.object_pos, True  # the operator has noticed the jump
             if phase != "approach":
                 phase, phase_start = "approach", t
                 grip.add(t, np.array([1.0]))

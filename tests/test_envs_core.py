@@ -1,0 +1,145 @@
+"""Environments: checker, seeding, rewards against hand computations, zero action, rendering, benchmark."""
+
+from __future__ import annotations
+
+import json
+
+import gymnasium as gym
+import numpy as np
+import pytest
+from gymnasium.utils.env_checker import check_env
+
+import mpil.envs  # noqa: F401  (registers the ids)
+from mpil.envs import ENV_IDS, BoxPushingEnv
+from mpil.envs.geometry import ROD_DOWN_QUAT
+from mpil.envs.scene import Q_MAX
+
+
+@pytest.mark.parametrize("env_id", list(ENV_IDS))
+def test_check_env(env_id):
+    env = gym.make(env_id)
+    check_env(env.unwrapped, skip_render_check=True)
+    assert env.spec.max_episode_steps == ENV_IDS[env_id][2]
+
+
+@pytest.mark.parametrize("env_id", ["mpil/BoxPushingDense-v0", "mpil/PickShift-v0"])
+def test_same_seed_same_episode(env_id):
+    def episode(seed):
+        env = gym.make(env_id)
+        obs, _ = env.reset(seed=seed)
+        actions = np.random.default_rng(0).uniform(-1, 1, (30, env.action_space.shape[0]))
+        return np.array([obs] + [env.step(a)[0] for a in actions])
+
+    a, b, c = episode(3), episode(3), episode(4)
+    np.testing.assert_array_equal(a, b)
+    assert not np.allclose(a[0], c[0])
+
+
+def test_reset_ranges_and_start_pose():
+    env = BoxPushingEnv()
+    for seed in range(5):
+        obs, _ = env.reset(seed=seed)
+        box, target = obs[14:16], obs[21:23]
+        assert np.all((box >= [0.3, -0.45]) & (box <= [0.6, 0.45]))
+        assert np.linalg.norm(box - target) >= 0.3
+        np.testing.assert_allclose(env.rod_tip[:2], box, atol=1e-3)  # the rod stands in the box
+
+
+def _place(env, box, target, tip, rod_quat=ROD_DOWN_QUAT):
+    """Reset with hand-set poses, then put the rod tip at `tip` with orientation `rod_quat` by IK."""
+    env.reset(seed=0, options={"box": box, "target": target})
+    q = env.ik.solve(np.asarray(tip, float), rod_quat, env.q, iterations=200)
+    env.data.qpos[env.arm_qpos] = q
+    import mujoco
+
+    mujoco.mj_forward(env.model, env.data)
+    return q
+
+
+def test_reward_terms_against_hand_computation():
+    env = BoxPushingEnv("dense")
+    # box at (0.5, 0.1) yaw 0.3, target at (0.5, 0.3) yaw 0: d = 0.2 m, rotation 0.3 rad
+    _place(env, (0.5, 0.1, 0.3), (0.5, 0.3, 0.0), tip=(0.5, 0.2, 0.045))
+    torque = np.array([1.0, -2.0, 0.5, 0.0, 3.0, 0.0, -1.0])
+    terms = env.reward_terms(torque)
+    assert terms["distance"] == pytest.approx(0.2, abs=1e-6)
+    assert terms["rotation"] == pytest.approx(0.3, abs=1e-6)
+    # box centre (0.5, 0.1, -0.01) to the tip (0.5, 0.2, 0.045): sqrt(0.1^2 + 0.055^2)
+    assert terms["tcp_box"] == pytest.approx(-2 * np.hypot(0.1, 0.055), abs=1e-4)
+    assert terms["energy"] == pytest.approx(1 + 4 + 0.25 + 9 + 1)
+    assert terms["rod_penalty"] == 0.0
+    assert terms["joint_penalty"] == 0.0
+    base = -2 * np.hypot(0.1, 0.055)
+    assert env.reward(terms, end=False) == pytest.approx(base - 3.5 * 0.2 - 0.3 / np.pi - 5e-4 * 15.25, abs=2e-4)
+    sparse = BoxPushingEnv("temporal_sparse")
+    assert sparse.reward(terms, end=False) == pytest.approx(base - 0.02 * 15.25, abs=2e-4)
+    qd = terms["qdot_norm"]
+    assert sparse.reward(terms, end=True) == pytest.approx(
+        base - 0.02 * 15.25 - 350 * 0.2 - 100 * 0.3 / np.pi - 50 * qd, abs=2e-4)
+    spatial = BoxPushingEnv("temporal_spatial_sparse")
+    assert spatial.reward(terms, end=True) == pytest.approx(base - 0.02 * 15.25, abs=2e-4)  # d >= 0.1: no bonus
+    # box 0.04 m from the target, 0.1 rad off: bonus 300 + clip(-1050 * 0.04) + clip(-150 * 0.1 / pi)
+    _place(spatial, (0.5, 0.26, 0.1), (0.5, 0.3, 0.0), tip=(0.5, 0.26, 0.045))
+    t2 = spatial.reward_terms(np.zeros(7))
+    assert t2["tcp_box"] == pytest.approx(-2 * 0.055, abs=1e-4)
+    expected = -2 * 0.055 + 300 - 42 - 150 * 0.1 / np.pi
+    assert spatial.reward(t2, end=True) == pytest.approx(expected, abs=2e-4)
+
+
+def test_joint_and_rod_penalties_by_hand():
+    import mujoco
+
+    env = BoxPushingEnv()
+    env.reset(seed=0)
+    q = env.q
+    q[3] = Q_MAX[3] + 0.2  # joint 4 0.2 rad beyond its upper limit
+    env.data.qpos[env.arm_qpos] = q
+    env.data.qvel[env.arm_dof] = [3.175, 0, 0, 0, 0, 0, 0]  # joint 1 1.0 rad/s beyond 2.175
+    mujoco.mj_forward(env.model, env.data)
+    assert env.reward_terms(np.zeros(7))["joint_penalty"] == pytest.approx(-1.2, abs=1e-9)
+    # rod tilted 60 deg about the world x axis: angle pi/3 > pi/4, penalty -1/3
+    tilt = np.array([np.cos(np.pi / 6), np.sin(np.pi / 6), 0.0, 0.0])
+    w1, x1, y1, z1 = tilt
+    w2, x2, y2, z2 = ROD_DOWN_QUAT
+    quat = np.array([w1 * w2 - x1 * x2 - y1 * y2 - z1 * z2, w1 * x2 + x1 * w2 + y1 * z2 - z1 * y2,
+                     w1 * y2 - x1 * z2 + y1 * w2 + z1 * x2, w1 * z2 + x1 * y2 - y1 * x2 + z1 * w2])
+    _place(env, (0.45, 0.0, 0.0), (0.45, 0.35, 0.0), tip=(0.45, 0.0, 0.2), rod_quat=quat)
+    assert env.reward_terms(np.zeros(7))["rod_penalty"] == pytest.approx(-1 / 3, abs=1e-4)
+
+
+def test_zero_action_episode():
+    env = gym.make("mpil/BoxPushingDense-v0")
+    obs, _ = env.reset(seed=1)
+    box0 = obs[14:21].copy()
+    total, steps, done = 0.0, 0, False
+    while not done:
+        obs, r, terminated, truncated, info = env.step(np.zeros(7))
+        total += r
+        steps += 1
+        done = terminated or truncated
+    assert steps == 100 and truncated and not info["is_success"] and np.isfinite(total)
+    np.testing.assert_allclose(obs[14:21], box0, atol=1e-3)  # the box stays put
+    assert -400 < total < -100  # reference zero-action return -194.5 for its own seed-0 poses
+
+
+def test_rgb_array_render():
+    env = gym.make("mpil/PickShift-v0", render_mode="rgb_array", width=64, height=48)
+    env.reset(seed=0)
+    frame = env.render()
+    assert frame.shape == (48, 64, 3) and frame.dtype == np.uint8 and frame.std() > 1.0
+
+
+def test_bad_arguments():
+    with pytest.raises(ValueError, match="reward_type"):
+        BoxPushingEnv("sparse")
+    with pytest.raises(ValueError, match="render_mode"):
+        BoxPushingEnv(render_mode="human")
+
+
+def test_envs_benchmark(tmp_path):
+    from mpil.bench.envs import run_envs_benchmark
+
+    payload = run_envs_benchmark(tmp_path / "envs.json", steps=300)
+    saved = json.loads((tmp_path / "envs.json").read_text())
+    assert set(saved["results"]) == {"raw_mj_step", "env_step", "env_episode"}
+    assert payload["results"]["env_step"] > 0
