@@ -160,3 +160,13 @@ def test_same_result_for_any_number_of_workers(tmp_path: Path) -> None:
 def test_bad_builder_parameters(field: str, value, message: str) -> None:
     with pytest.raises(ValueError, match=message):
         MnistConfig(**{field: value})
+
+
+def test_recipe_file_matches_the_builder_defaults() -> None:
+    import dataclasses
+
+    import yaml
+
+    recipe = yaml.safe_load((Path(__file__).parents[1] / "datasets/mnist/recipe.yaml").read_text())
+    defaults = {k: list(v) if isinstance(v, tuple) else v for k, v in dataclasses.asdict(MnistConfig()).items()}
+    assert recipe["params"] == defaults

@@ -86,7 +86,8 @@ def _pick(n: int, count: int, seed: int) -> np.ndarray:
 
 
 def _sample_grid(ds: StoredDataset, count: int, seed: int, plt) -> Any:
-    """Images (first image array) with the state trajectory drawn over them, plus any stacked views."""
+    """Images (first 2-D image array) with the state trajectory drawn over them; one column per class when
+    the dataset has labels, so the variation within a class shows; a last row with stacked views."""
     info = ds.info
     image = next((s for s in info.arrays if s.role == "image" and len(s.shape) == 2), None)
     views = next((s for s in info.arrays if s.role == "image" and len(s.shape) == 3), None)
@@ -94,37 +95,44 @@ def _sample_grid(ds: StoredDataset, count: int, seed: int, plt) -> Any:
     label = next((s for s in info.arrays if s.role == "label"), None)
     if image is None:
         raise ValueError(f"{ds.path}: no 2-D image array to preview")
-    # one example per class first, so a grid shows every class
+    rng = np.random.default_rng(seed)
     if label is not None:
         labels = ds.read(label.name)
-        rng = np.random.default_rng(seed)
-        order = [rng.choice(np.flatnonzero(labels == c)) for c in np.unique(labels)]
-        rest = np.setdiff1d(np.arange(len(ds)), order)
-        picks = np.concatenate([order, rng.permutation(rest)])[:count]
+        classes = np.unique(labels)
+        rows = max(1, count // len(classes))
+        grid = np.stack([rng.choice(np.flatnonzero(labels == c), rows, replace=False) for c in classes], 1)
     else:
         picks = _pick(len(ds), count, seed)
-    cols = 10 if len(picks) >= 10 else len(picks)
-    rows = -(-len(picks) // cols)
+        cols = min(10, len(picks))
+        grid = np.full((-(-len(picks) // cols), cols), -1)
+        grid.flat[: len(picks)] = picks
     extra = 1 if views is not None else 0
-    fig, axes = plt.subplots(rows + extra, cols, figsize=(1.3 * cols, 1.3 * (rows + extra)), squeeze=False)
+    fig, axes = plt.subplots(grid.shape[0] + extra, grid.shape[1], squeeze=False,
+                             figsize=(1.2 * grid.shape[1], 1.25 * (grid.shape[0] + extra)))
     for ax in axes.flat:
         ax.axis("off")
-    for ax, i in zip(axes.flat, picks):
+    for ax, i in zip(axes.flat, grid.flat):
+        if i < 0:
+            continue
         ax.imshow(ds.read(image.name, int(i)), cmap="gray", vmin=0, vmax=255)
         if state is not None:
             traj = ds.read(state.name, int(i))
-            ax.plot(traj[:, 0], traj[:, 1], color="tab:red", lw=0.8)
+            ax.plot(traj[:, 0], traj[:, 1], color="tab:red", lw=0.7)
             ax.plot(traj[0, 0], traj[0, 1], "o", color="tab:orange", ms=2.5)
-        if label is not None:
-            ax.set_title(str(ds.read(label.name, int(i))), fontsize=7, pad=1)
+    if label is not None:
+        for ax, c in zip(axes[0], classes):
+            ax.set_title(str(c), fontsize=8, pad=2)
     if views is not None:
-        first = int(picks[0])
-        stack = ds.read(views.name, first)
-        for k, ax in enumerate(axes[-1][: len(stack)]):
-            ax.imshow(stack[k], cmap="gray", vmin=0, vmax=255)
-            ax.set_title(f"{views.name}[{k}] of #{first}", fontsize=6, pad=1)
-    fig.suptitle(f"{info.builder}: {image.name} with {state.name if state else ''} (red, start in orange)",
-                 fontsize=9)
+        k = views.shape[0]
+        for j, ax in enumerate(axes[-1]):
+            sample = int(grid[0, j // k]) if j // k < grid.shape[1] else -1
+            if sample < 0 or j >= k * (grid.shape[1] // k):
+                continue
+            ax.imshow(ds.read(views.name, sample)[j % k], cmap="gray", vmin=0, vmax=255)
+            ax.set_title(f"view {j % k + 1}", fontsize=6, pad=1)
+    what = f"{image.name} with {state.name} (red; start orange)" if state is not None else image.name
+    below = f"; last row: {views.name} of the top row's first samples" if views is not None else ""
+    fig.suptitle(f"{info.builder}: {what}{below}", fontsize=8)
     return fig
 
 

@@ -342,4 +342,11 @@ def ridge_solve(basis: Tensor, targets: Tensor, ridge: float) -> Tensor:
     gram = basis.transpose(-1, -2) @ basis
     eye = torch.eye(gram.shape[-1], dtype=gram.dtype, device=gram.device)
     rhs = basis.transpose(-1, -2) @ targets
+    if basis.dim() == 2 and rhs.dim() > 2:
+        # One design for the whole batch: one solve with every demo as extra right-hand-side columns.
+        # A broadcast batched solve factorises the same matrix per demo and is ~1000x slower on a busy CPU.
+        k, d = rhs.shape[-2:]
+        cols = rhs.movedim(-2, 0).reshape(k, -1)
+        solved = torch.linalg.solve(gram + ridge * eye, cols).reshape(k, *rhs.shape[:-2], d).movedim(0, -2)
+        return solved.transpose(-1, -2)
     return torch.linalg.solve(gram + ridge * eye, rhs).transpose(-1, -2)
