@@ -100,9 +100,11 @@ class MPHead(nn.Module):
     def fit_normalization(self, times: Tensor, trajs: Tensor, min_scale: float = 1e-6) -> Tensor:
         """Set loc/scale to the mean/std of the parameters fitted (ridge) to demos `trajs` (N, T, D).
 
+        A predicted start is at rest, so the fit then pins the initial velocity to zero as the model does.
         Returns the fitted parameters (N, P).
         """
-        params = self.fitter.fit(times.to(trajs.dtype), trajs)
+        rest = {"init_vel": trajs.new_zeros(trajs.shape[0], self.num_dof)} if self.predicts_start else {}
+        params = self.fitter.fit(times.to(trajs.dtype), trajs, **rest)
         self.loc.copy_(params.mean(0))
         self.scale.copy_(params.std(0).clamp(min=min_scale))
         return params
