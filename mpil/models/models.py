@@ -34,6 +34,11 @@ class TrajectoryModel(nn.Module):
 
     num_dof: int
     has_distribution: bool
+    needs_state = False  # True when every prediction must be given a BoundaryState (robot state)
+
+    def fit_normalization(self, times: Tensor, trajs: Tensor) -> None:
+        """Set the fixed output normalisation from demos `trajs` (N, T, D) on `times` (T,)."""
+        raise NotImplementedError  # pragma: no cover
 
     def encode(self, obs: Tensor) -> LatentGaussian:
         """Latent observations (..., M, L) of observations (..., M, ...)."""
@@ -89,6 +94,10 @@ class MPModel(TrajectoryModel):
         self.encoder, self.aggregator, self.decoder, self.head = encoder, aggregator, decoder, head
         self.num_dof = head.num_dof
         self.loss_kind, self.num_points, self.noise_var = loss_kind, int(num_points), float(noise_var)
+        self.needs_state = head.spec.init == "given"
+
+    def fit_normalization(self, times: Tensor, trajs: Tensor) -> None:
+        self.head.fit_normalization(times, trajs)
 
     def predict(self, latents: LatentGaussian, mask: Tensor | None = None) -> ParamGaussian:
         """Gaussian over the primitive's parameters (mean (..., P), chol (..., P, P) or None)."""
@@ -145,10 +154,10 @@ class CNMP(TrajectoryModel):
         self.register_buffer("loc", torch.zeros(num_dof))
         self.register_buffer("scale", torch.ones(num_dof))
 
-    def fit_normalization(self, times: Tensor, trajs: Tensor, min_scale: float = 1e-6) -> None:
+    def fit_normalization(self, times: Tensor, trajs: Tensor) -> None:
         """Output normalisation: per-DoF mean and std of the demos `trajs` (N, T, D)."""
         self.loc.copy_(trajs.mean((0, 1)))
-        self.scale.copy_(trajs.std((0, 1)).clamp(min=min_scale))
+        self.scale.copy_(trajs.std((0, 1)).clamp(min=1e-6))
 
     def predict(self, latents: LatentGaussian, mask: Tensor | None = None) -> Tensor:
         """The aggregated latent z (..., L)."""
