@@ -1,0 +1,69 @@
+"""End-to-end: train-il on a small digit dataset; validation loss falls; a killed run resumes exactly."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+import torch
+
+from mpil.il.config import load_config
+from mpil.il.train import load_run, train
+
+mnist = pytest.importorskip("mpil.builders.mnist")
+digits = pytest.importorskip("mpil.builders.digits")
+
+
+@pytest.fixture(scope="module")
+def dataset(tmp_path_factory):
+    out = tmp_path_factory.mktemp("digits")
+    mnist.build_mnist(out, digits.MnistConfig(per_digit=24, seed=3), workers=1, progress=False)
+    return out
+
+
+def _cfg(dataset, *extra):
+    return load_config("configs/il/one_digit.yaml", [f"data.path={dataset}", "train.batch_size=32",
+                                                    "train.lr=1e-3", "train.progress=false", *extra])
+
+
+def _rows(run):
+    return [json.loads(line) for line in (run / "metrics.jsonl").read_text().splitlines()]
+
+
+def test_validation_loss_falls_and_run_folder_is_complete(dataset, tmp_path):
+    run = train(_cfg(dataset, "train.epochs=12"), tmp_path / "run")
+    rows = _rows(run)
+    assert [r["epoch"] for r in rows] == list(range(1, 13))
+    assert rows[-1]["valid_loss"] < rows[0]["valid_loss"] - 0.5
+    assert rows[-1]["valid_rmse_px"] < rows[0]["valid_rmse_px"]
+    for name in ("config.yaml", "git.txt", "metrics.csv", "checkpoints/best.pt", "checkpoints/last.pt"):
+        assert (run / name).exists(), name
+    assert any((run / "tb").iterdir())
+    cfg, model, ckpt = load_run(run)
+    best = min(rows, key=lambda r: r["valid_loss"])
+    assert ckpt["epoch"] == best["epoch"] and cfg.train.epochs == 12
+
+
+def test_resume_after_kill_continues_exactly(dataset, tmp_path):
+    full = train(_cfg(dataset, "train.epochs=4", "model.mp.kind=promp"), tmp_path / "full")
+    part = train(_cfg(dataset, "train.epochs=2", "model.mp.kind=promp"), tmp_path / "part")
+    (part / "config.yaml").write_text((full / "config.yaml").read_text())  # same run, stopped after epoch 2
+    resumed = train(_cfg(dataset, "train.epochs=4", "model.mp.kind=promp"), part)
+    a, b = _rows(full), _rows(resumed)
+    assert [r["epoch"] for r in b] == [1, 2, 3, 4]
+    for ra, rb in zip(a, b):
+        assert rb["valid_loss"] == pytest.approx(ra["valid_loss"], rel=1e-5)
+    wa = torch.load(full / "checkpoints/last.pt", weights_only=False)["model"]
+    wb = torch.load(resumed / "checkpoints/last.pt", weights_only=False)["model"]
+    for key in wa:
+        torch.testing.assert_close(wa[key], wb[key], rtol=1e-5, atol=1e-6)
+    with pytest.raises(ValueError, match="different config"):
+        train(_cfg(dataset, "train.epochs=5", "model.mp.kind=promp"), part)
+
+
+def test_replanning_and_noisy_configs_train(dataset, tmp_path):
+    for name in ("three_step_digit", "noisy_digit", "one_digit_cnmp", "one_digit_nn_dmp"):
+        cfg = load_config(f"configs/il/{name}.yaml", [f"data.path={dataset}", "train.epochs=1",
+                                                     "train.batch_size=64", "train.progress=false"])
+        rows = _rows(train(cfg, tmp_path / name))
+        assert len(rows) == 1 and all(map(lambda v: v == v, rows[0].values())), name  # finite, no NaN
