@@ -1,0 +1,177 @@
+"""`mpil eval il RUN_DIR`: test-split metrics and the figures of Sec. 3.5.2 for a train-il run.
+
+Metrics (metrics.json), per number of aggregated views m of the config's data.obs_counts:
+* rmse_px: RMS error of the mean trajectory against the ground truth; endpoint_px: mean end-point error.
+* pairwise_nll: Eq. 3.22 on 45 fixed random pairs; trajectory_nll: the whole trajectory on a 0.1 s grid
+  (31 times), both in nats per trajectory (distribution models only).
+* sample_asa_ratio: mean squared acceleration of sampled trajectories over that of the data (1 = as smooth
+  as the demonstrations; independent per-step samples are far rougher); sample_rmse_px.
+* with replan_fractions: pos_jump_px and vel_jump_px_s, the mean jump of the executed trajectory at the
+  replanning points (0 for a ProDMP, which starts from the executed state).
+Figures: samples.png (Fig. 3.6), views.png (Fig. 3.7, several views), replanning.png (Fig. 3.8).
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+from typing import Any
+
+import torch
+from torch import Tensor
+
+from mpil.il.losses import draw_pairs
+from mpil.il.train import load_run, load_split
+from mpil.io import write_atomic, write_json_atomic
+from mpil.models import BoundaryState, TrajectoryModel
+
+
+def _views_mask(obs: Tensor, m: int) -> Tensor:
+    return (torch.arange(obs.shape[1]) < m).expand(obs.shape[0], -1)
+
+
+def _asa(traj: Tensor, times: Tensor) -> Tensor:
+    """Mean squared acceleration (units^2 / s^4) of trajectories (..., T, D), by second differences."""
+    dt = float(times[1] - times[0])
+    return ((traj[..., 2:, :] - 2 * traj[..., 1:-1, :] + traj[..., :-2, :]) / dt**2).pow(2).mean((-2, -1))
+
+
+def execute_replanning(model: TrajectoryModel, obs: Tensor, times: Tensor, counts: list[int],
+                       fractions: list[float]) -> tuple[Tensor, list[int], Tensor, Tensor]:
+    """Write with replanning (Fig. 3.8): prediction i uses the first counts[i] views and starts at
+    fractions[i] from the state of the trajectory executed so far (position and velocity).
+
+    Returns the executed mean trajectory (B, T, D), the switch indices, and the position and velocity jumps
+    (B, number of replans) of the new plan against the executed one at each switch.
+    """
+    dt = float(times[1] - times[0])
+    starts = [round(f * (times.shape[0] - 1)) for f in fractions]
+    executed, pos_jumps, vel_jumps = None, [], []
+    for i, (m, k) in enumerate(zip(counts, starts)):
+        pred = model(obs, _views_mask(obs, m))
+        if executed is None:
+            plan = model.mean_trajectory(pred, times)
+            executed = plan
+            continue
+        # state of the executed trajectory at t_k: velocity by the one-sided second-order difference
+        vel = (3 * executed[:, k] - 4 * executed[:, k - 1] + executed[:, k - 2]) / (2 * dt)
+        state = BoundaryState(times[k].expand(obs.shape[0]), executed[:, k], vel)
+        plan = model.mean_trajectory(pred, times[k:], state)
+        new_vel = (-3 * plan[:, 0] + 4 * plan[:, 1] - plan[:, 2]) / (2 * dt)
+        pos_jumps.append((plan[:, 0] - executed[:, k]).norm(dim=-1))
+        vel_jumps.append((new_vel - vel).norm(dim=-1))
+        executed = torch.cat([executed[:, :k], plan], 1)
+    return executed, starts, torch.stack(pos_jumps, 1), torch.stack(vel_jumps, 1)
+
+
+@torch.no_grad()
+def evaluate(run: Path | str, out: Path | str | None = None, *, split: str = "test", num_samples: int = 20,
+             seed: int = 0, which: str = "best") -> dict[str, Any]:
+    """Metrics and figures of a run on `split`; written to `out` (default RUN/eval). Returns the metrics."""
+    run = Path(run)
+    out = run / "eval" if out is None else Path(out)
+    cfg, model, ckpt = load_run(run, which)
+    data, times = load_split(cfg.data, split)
+    obs, traj = data["obs"], data["trajectories"]
+    g = torch.Generator().manual_seed(seed)
+    pairs = draw_pairs(times.shape[0], 10, generator=g)
+    coarse = torch.arange(0, times.shape[0], 10)
+    metrics: dict[str, Any] = {"run": str(run), "checkpoint": which, "epoch": ckpt["epoch"], "split": split,
+                               "samples": int(obs.shape[0]), "by_views": {}}
+    asa_data = _asa(traj, times).mean()
+    for m in sorted(set(cfg.data.obs_counts)):
+        row: dict[str, float] = {}
+        sums: dict[str, float] = {}
+        for start in range(0, obs.shape[0], 256):
+            o, y = obs[start:start + 256], traj[start:start + 256]
+            pred = model(o, _views_mask(o, m))
+            mean = model.mean_trajectory(pred, times)
+            parts = {"sq": (mean - y).pow(2).mean((1, 2)), "endpoint_px": (mean[:, -1] - y[:, -1]).norm(dim=-1)}
+            if model.has_distribution:
+                parts["pairwise_nll"] = model.nll(pred, y, times, pairs=pairs)
+                parts["trajectory_nll"] = model.nll(pred, y[:, coarse], times[coarse])
+                samples = model.sample(pred, times, num_samples, generator=g)
+                parts["sample_asa"] = _asa(samples, times).mean(-1)
+                parts["sample_sq"] = (samples - y[:, None]).pow(2).mean((1, 2, 3))
+            for key, value in parts.items():
+                sums[key] = sums.get(key, 0.0) + float(value.sum())
+        n = obs.shape[0]
+        row["rmse_px"] = math.sqrt(sums.pop("sq") / n)
+        if "sample_sq" in sums:
+            row["sample_rmse_px"] = math.sqrt(sums.pop("sample_sq") / n)
+            row["sample_asa_ratio"] = sums.pop("sample_asa") / n / float(asa_data)
+        row.update({k: v / n for k, v in sums.items()})
+        metrics["by_views"][str(m)] = row
+    if cfg.data.replan_fractions:
+        executed, _, pos_j, vel_j = execute_replanning(model, obs, times, cfg.data.obs_counts,
+                                                       cfg.data.replan_fractions)
+        metrics["replanning"] = {"rmse_px": float((executed - traj).pow(2).mean().sqrt()),
+                                 "pos_jump_px": pos_j.mean(0).tolist(), "vel_jump_px_s": vel_j.mean(0).tolist(),
+                                 "data_speed_px_s": float(torch.gradient(traj, spacing=(times,), dim=1)[0]
+                                                          .norm(dim=-1).mean())}
+    write_json_atomic(out / "metrics.json", metrics)
+    _figures(model, cfg, obs, traj, times, out, seed)
+    return metrics
+
+
+def _figures(model: TrajectoryModel, cfg, obs: Tensor, traj: Tensor, times: Tensor, out: Path, seed: int) -> None:
+    """samples.png (Fig. 3.6), views.png (Fig. 3.7) and replanning.png (Fig. 3.8)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    g = torch.Generator().manual_seed(seed)
+    pick = torch.randperm(obs.shape[0], generator=g)[:10]
+    o, y = obs[pick], traj[pick]
+    size = obs.shape[-1]
+
+    def panel(ax, image, lines, title=None):
+        ax.imshow(image.float().numpy(), cmap="gray", extent=(-0.5, size - 0.5, size - 0.5, -0.5))
+        for line, style in lines:
+            ax.plot(line[:, 0].numpy(), line[:, 1].numpy(), **style)
+        ax.set_xticks([])
+        ax.set_yticks([])
+        if title:
+            ax.set_title(title, fontsize=8)
+
+    def save(fig, name):
+        write_atomic(out / name, lambda f: fig.savefig(f, format="png", dpi=110, bbox_inches="tight"))
+        plt.close(fig)
+
+    m_all = max(cfg.data.obs_counts)
+    pred = model(o, _views_mask(o, m_all))
+    mean = model.mean_trajectory(pred, times)
+    samples = model.sample(pred, times, 8, generator=g) if model.has_distribution else mean[:, None]
+    fig, axes = plt.subplots(1, len(pick), figsize=(1.6 * len(pick), 1.9))
+    for i, ax in enumerate(axes):
+        lines = [(s, {"color": "tab:orange", "lw": 0.6, "alpha": 0.7}) for s in samples[i]]
+        lines += [(y[i], {"color": "tab:green", "lw": 1.0, "ls": "--"}), (mean[i], {"color": "tab:blue", "lw": 1.2})]
+        panel(ax, o[i, 0], lines)
+    fig.suptitle(f"{cfg.name}: samples (orange), mean (blue), demonstration (green, dashed)", fontsize=8)
+    save(fig, "samples.png")
+
+    if m_all > 1:
+        counts = sorted(set(cfg.data.obs_counts))
+        fig, axes = plt.subplots(len(counts), 6, figsize=(9.6, 1.7 * len(counts)), squeeze=False)
+        for r, m in enumerate(counts):
+            pred = model(o[:6], _views_mask(o[:6], m))
+            smp = model.sample(pred, times, 8, generator=g) if model.has_distribution else \
+                model.mean_trajectory(pred, times)[:, None]
+            for c in range(6):
+                panel(axes[r, c], o[c, :m].float().amax(0), [(s, {"color": "tab:orange", "lw": 0.6}) for s in smp[c]],
+                      f"{m} view{'s' if m > 1 else ''}" if c == 0 else None)
+        save(fig, "views.png")
+
+    if cfg.data.replan_fractions:
+        executed, starts, _, _ = execute_replanning(model, o[:6], times, cfg.data.obs_counts, cfg.data.replan_fractions)
+        colors = ["tab:blue", "tab:green", "tab:red"]
+        fig, axes = plt.subplots(1, 6, figsize=(9.6, 1.9))
+        ends = [*starts[1:], times.shape[0]]
+        for c, ax in enumerate(axes):
+            segs = [(executed[c, a:b + 1], {"color": colors[i % 3], "lw": 1.4}) for i, (a, b) in
+                    enumerate(zip(starts, ends))]
+            panel(ax, o[c, :max(cfg.data.obs_counts)].float().amax(0), segs)
+        fig.suptitle("three-step writing: replanned at " + ", ".join(f"{f:.0%}" for f in cfg.data.replan_fractions),
+                     fontsize=8)
+        save(fig, "replanning.png")
