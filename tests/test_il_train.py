@@ -69,17 +69,17 @@ def test_replanning_and_noisy_configs_train(dataset, tmp_path):
         assert len(rows) == 1 and all(map(lambda v: v == v, rows[0].values())), name  # finite, no NaN
 
 
-def test_evaluate_writes_metrics_and_figures_and_replanning_is_continuous_for_prodmp_only(dataset, tmp_path):
+def test_evaluate_writes_metrics_and_figures_and_prodmp_replans_continuously(dataset, tmp_path):
     from mpil.il.evaluate import evaluate
 
-    jumps = {}
-    for kind in ("prodmp", "promp"):
-        cfg = load_config("configs/il/three_step_digit.yaml", [f"data.path={dataset}", "train.epochs=1",
-                                                              "train.progress=false", f"model.mp.kind={kind}"])
-        run = train(cfg, tmp_path / kind)
-        metrics = evaluate(run, num_samples=4)
-        for name in ("metrics.json", "samples.png", "views.png", "replanning.png"):
-            assert (run / "eval" / name).exists()
-        assert set(metrics["by_views"]) == {"1", "2", "3"}
-        jumps[kind] = metrics["replanning"]["pos_jump_px"]
-    assert max(jumps["prodmp"]) < 1e-3 < min(jumps["promp"])
+    cfg = load_config("configs/il/three_step_digit.yaml", [f"data.path={dataset}", "train.epochs=1",
+                                                          "train.progress=false"])
+    run = train(cfg, tmp_path / "run")
+    metrics = evaluate(run, num_samples=4)
+    for name in ("metrics.json", "samples.png", "views.png", "replanning.png"):
+        assert (run / "eval" / name).exists()
+    assert set(metrics["by_views"]) == {"1", "2", "3"}
+    replan = metrics["replanning"]
+    assert max(replan["pos_jump_px"]) < 1e-3
+    # finite-difference velocities of the executed and the new plan agree to < 1 % of the writing speed
+    assert max(replan["vel_jump_px_s"]) < 0.01 * replan["data_speed_px_s"]
