@@ -55,7 +55,8 @@ class ImageEncoder(nn.Module):
             raise ValueError(f"dropout must be in [0, 1), got {dropout}")
         self.image_size, self.latent_dim, self.min_var = int(image_size), int(latent_dim), float(min_var)
         self.mean_tower = _ConvTower(image_size, channels, kernel, dropout, hidden, latent_dim, act)
-        self.var_tower = _ConvTower(image_size, channels, kernel, dropout, hidden, latent_dim, act) if variance else None
+        self.var_tower = (_ConvTower(image_size, channels, kernel, dropout, hidden, latent_dim, act)
+                          if variance else None)
 
     def forward(self, images: Tensor) -> LatentGaussian:
         s = self.image_size
