@@ -18,9 +18,7 @@ Handler = Callable[[argparse.Namespace], int]
 
 # Command groups that exist in --help but are not built yet: name -> (help, plan).
 _PLANNED: dict[str, tuple[str, str]] = {
-    "train-il": ("Train an imitation-learning model from a config.", "deep ProDMP imitation-learning trainer"),
     "finetune": ("Fine-tune a policy with RL (TCE, TOP-ERL, BBRL).", "RL fine-tuning with TCE/TOP-ERL/BBRL"),
-    "eval": ("Evaluate an IL or RL run (metrics, figures).", "evaluation of IL and RL runs"),
 }
 _PLANNED_BUILDERS: dict[str, tuple[str, str]] = {
     "box-push": ("Build box-pushing teleop demonstrations.", "box-pushing demos via scripted teleop and mink IK"),
@@ -28,7 +26,6 @@ _PLANNED_BUILDERS: dict[str, tuple[str, str]] = {
 }
 _PLANNED_BENCH: dict[str, tuple[str, str]] = {
     "envs": ("Benchmark simulation environments.", "environment step benchmark"),
-    "il": ("Benchmark imitation-learning training.", "imitation-learning training benchmark"),
 }
 
 
@@ -37,7 +34,8 @@ class _Formatter(argparse.HelpFormatter):
 
     def __init__(self, prog: str) -> None:
         super().__init__(prog, max_help_position=32)
-        names = [*_PLANNED, *_PLANNED_BENCH, "build-dataset", "dataset", "export", "bench", "demo"]
+        names = [*_PLANNED, *_PLANNED_BENCH, "build-dataset", "dataset", "export", "train-il", "eval", "bench",
+                 "demo"]
         self._action_max_length = 4 + max(map(len, names))
 
 
@@ -139,6 +137,32 @@ def _bench_data(args: argparse.Namespace) -> int:
     return 0
 
 
+def _train_il(args: argparse.Namespace) -> int:
+    from mpil.il.config import load_config
+    from mpil.il.train import train
+
+    cfg = load_config(Path(args.config), args.set)
+    print(train(cfg, Path(args.out) if args.out else Path("runs/il") / cfg.name))
+    return 0
+
+
+def _eval_il(args: argparse.Namespace) -> int:
+    from mpil.il.evaluate import evaluate
+
+    evaluate(Path(args.run), Path(args.out) if args.out else None, split=args.split, num_samples=args.samples,
+             which=args.checkpoint)
+    print(Path(args.out) if args.out else Path(args.run) / "eval")
+    return 0
+
+
+def _bench_il(args: argparse.Namespace) -> int:
+    from mpil.il.bench import speed
+
+    speed(Path(args.data), Path(args.out), epochs=args.epochs)
+    print(Path(args.out) / "speed.json")
+    return 0
+
+
 def _bench_mp(args: argparse.Namespace) -> int:
     from mpil.bench.mp import run_mp_benchmark
 
@@ -178,6 +202,7 @@ def build_parser() -> Parser:
     )
 
     _add_data_commands(groups)
+    _add_il_commands(groups)
     _add_planned(groups, "", _PLANNED)
 
     bench = groups.add_parser("bench", help="Run benchmarks.", description="Run benchmarks.")
@@ -207,6 +232,12 @@ def build_parser() -> Parser:
                       help="worker counts to time; the first is the baseline (default: 1,2)")
     data.add_argument("--export-episodes", type=_positive_int, default=20, metavar="N",
                       help="digits exported to LeRobot for the export timing (default: %(default)s)")
+    il = _add(bench_cmds, "il", "Benchmark IL training: ProDMP vs NN-DMP, same network and MSE loss.", _bench_il)
+    il.add_argument("--data", default="datasets/mnist/data", metavar="DIR",
+                    help="digit dataset (default: %(default)s)")
+    il.add_argument("--out", default="runs/bench/il", metavar="DIR", help="output folder (default: %(default)s)")
+    il.add_argument("--epochs", type=_positive_int, default=2, metavar="N",
+                    help="epochs timed per pipeline (default: %(default)s)")
     _add_planned(bench_cmds, "bench ", _PLANNED_BENCH)
 
     demo = _add(groups, "demo", "Plot a ProDMP demo to PNG files.", _demo)
@@ -214,6 +245,27 @@ def build_parser() -> Parser:
         "--out", default="runs/demo", metavar="DIR", help="output folder (default: %(default)s)"
     )
     return parser
+
+
+def _add_il_commands(groups: argparse._SubParsersAction[Parser]) -> None:
+    """train-il and eval il."""
+    train = _add(groups, "train-il", "Train an imitation-learning model from a config.", _train_il)
+    train.add_argument("--config", required=True, metavar="YAML", help="e.g. configs/il/one_digit.yaml")
+    train.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                       help="override a config field, e.g. train.epochs=5 (repeatable)")
+    train.add_argument("--out", default=None, metavar="RUN_DIR",
+                       help="run folder; resumes from its checkpoint (default: runs/il/<config name>)")
+
+    evaluate = groups.add_parser("eval", help="Evaluate a run (metrics, figures).",
+                                 description="Evaluate a run (metrics, figures).")
+    kinds = evaluate.add_subparsers(dest="eval_kind", metavar="<kind>", required=True, parser_class=Parser)
+    il = _add(kinds, "il", "Test metrics and figures of an imitation-learning run.", _eval_il)
+    il.add_argument("run", metavar="RUN_DIR", help="a train-il run folder")
+    il.add_argument("--out", default=None, metavar="DIR", help="output folder (default: RUN_DIR/eval)")
+    il.add_argument("--split", default="test", help="dataset split (default: %(default)s)")
+    il.add_argument("--samples", type=_positive_int, default=20, metavar="N",
+                    help="trajectory samples per input (default: %(default)s)")
+    il.add_argument("--checkpoint", choices=("best", "last"), default="best", help="which checkpoint (default: best)")
 
 
 def _add_data_commands(groups: argparse._SubParsersAction[Parser]) -> None:

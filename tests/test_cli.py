@@ -33,8 +33,8 @@ def test_version() -> None:
 @pytest.mark.parametrize(
     ("args", "prefix"),
     [
-        (["train-il"], "mpil train-il: not built yet (planned: "),
-        (["train-il", "--config", "x"], "mpil train-il: not built yet (planned: "),
+        (["finetune"], "mpil finetune: not built yet (planned: "),
+        (["finetune", "--algo", "tce"], "mpil finetune: not built yet (planned: "),
         (["build-dataset", "pick", "--out", "x"], "mpil build-dataset pick: not built yet (planned: "),
         (["bench", "envs"], "mpil bench envs: not built yet (planned: "),
     ],
@@ -58,6 +58,8 @@ def test_not_built_group_prints_one_line(args: list[str], prefix: str) -> None:
         (["build-dataset", "mnist", "--per-digit", "0"], "(see 'mpil build-dataset mnist --help')"),
         (["export", "lerobot", "somewhere"], "(see 'mpil export lerobot --help')"),
         (["dataset", "preview", "x"], "(see 'mpil dataset preview --help')"),
+        (["train-il"], "(see 'mpil train-il --help')"),
+        (["eval", "il"], "(see 'mpil eval il --help')"),
         ([], "(see 'mpil --help')"),
     ],
 )
@@ -118,3 +120,12 @@ def test_bad_dataset_is_one_error_line(tmp_path, make: str) -> None:
     result = run_cli("dataset", "info", str(path))
     assert result.returncode == 1
     assert result.stderr.count("\n") == 1 and result.stderr.startswith(f"mpil: error: {path}: ")
+
+
+def test_train_il_reports_a_bad_config_in_one_line(tmp_path) -> None:
+    config = tmp_path / "bad.yaml"
+    config.write_text("name: x\ntrain:\n  epochs: many\n")
+    result = run_cli("train-il", "--config", str(config))
+    assert result.returncode == 1
+    assert result.stderr.count("\n") == 1 and result.stderr.startswith("mpil: error: ")
+    assert "epochs" in result.stderr
