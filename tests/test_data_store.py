@@ -251,3 +251,14 @@ def test_copied_dataset_opens_anywhere(samples_dir: Path, tmp_path: Path) -> Non
     shutil.copytree(samples_dir, tmp_path / "copy")
     with open_dataset(tmp_path / "copy" / "dataset.h5", verify=True) as ds:
         assert ds.info.builder == "toy"
+
+
+def test_preview_and_summary_of_episodes(tmp_path: Path) -> None:
+    from mpil.data.inspect import format_summary, preview, summarize
+
+    write_episodes(tmp_path / "ep", episode_info(), episodes(), {"train": [0, 1, 3], "test": [2]})
+    summary = summarize(tmp_path / "ep")
+    assert summary["items"] == 4 and summary["frames"] == 26 and summary["checksum"] == "ok"
+    assert "obs/joint_pos" in format_summary(summary)
+    png = preview(tmp_path / "ep", tmp_path / "ep.png", count=3)
+    assert png.read_bytes()[:4] == b"\x89PNG"
