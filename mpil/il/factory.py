@@ -13,7 +13,8 @@ def build_model(cfg: ModelConfig, image_size: int = 40) -> TrajectoryModel:
     encoder = ImageEncoder(image_size, cfg.latent_dim, dropout=cfg.dropout, hidden=cfg.encoder_hidden,
                            act=cfg.activation, variance=needs_var or cfg.aggregator == "bayesian")
     if cfg.type == "cnmp":
-        return CNMP(encoder, cfg.mp.num_dof, cfg.mp.tau, cfg.latent_dim, cfg.mean_hidden, cfg.activation)
+        return CNMP(encoder, cfg.mp.num_dof, cfg.mp.tau, cfg.latent_dim, cfg.mean_hidden, cfg.activation,
+                    num_points=cfg.num_points)
     head = MPHead(cfg.mp)
     aggregator = BayesianAggregator(cfg.latent_dim) if cfg.aggregator == "bayesian" else MeanAggregator()
     decoder = GaussianDecoder(cfg.latent_dim, head.num_params, cfg.mean_hidden, cfg.chol_hidden, cfg.activation,

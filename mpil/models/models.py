@@ -138,16 +138,22 @@ class CNMP(TrajectoryModel):
 
     Table A.1: decoder MLP (L + 1)-128-128-128-(2 D). Per-step, per-DoF independent Gaussians, so samples
     carry no temporal or DoF correlation, and there are no initial-condition terms (a given `state` is ignored:
-    a replan switches to the new prediction).
+    a replan switches to the new prediction). Training queries `num_points` random target times per batch
+    (as CNMPs are trained, and the same budget as the pairwise loss of the MP models): an unbiased estimate
+    of the all-steps NLL at a thirtieth of the decoder cost for 301 steps.
     """
 
     has_distribution = True
 
     def __init__(self, encoder: nn.Module, num_dof: int, tau: float, latent_dim: int = 128,
-                 hidden: Sequence[int] = (128, 128, 128), act: str = "leaky_relu", min_std: float = 1e-2) -> None:
+                 hidden: Sequence[int] = (128, 128, 128), act: str = "leaky_relu", min_std: float = 1e-2,
+                 num_points: int = 10) -> None:
         super().__init__()
         if not tau > 0 or not min_std > 0:
             raise ValueError(f"tau and min_std must be > 0, got tau={tau}, min_std={min_std}")
+        if num_points < 1:
+            raise ValueError(f"num_points must be >= 1, got {num_points}")
+        self.num_points = int(num_points)
         self.encoder, self.aggregator = encoder, MeanAggregator()
         self.num_dof, self.tau, self.min_std = int(num_dof), float(tau), float(min_std)
         self.decoder = mlp(latent_dim + 1, hidden, 2 * num_dof, act)
@@ -182,8 +188,10 @@ class CNMP(TrajectoryModel):
 
     def loss(self, pred: Tensor, traj: Tensor, times: Tensor, *, state: BoundaryState | None = None,
              start_index: int = 0, generator: torch.Generator | None = None) -> Tensor:
-        mean, std = self._steps(pred, times[start_index:])
-        return losses.diagonal_step_nll(traj[..., start_index:, :], mean, std)
+        steps = torch.randint(start_index, times.shape[-1], (self.num_points,), generator=generator,
+                              device=times.device)  # the step NLL is a mean over steps: unbiased
+        mean, std = self._steps(pred, times[steps])
+        return losses.diagonal_step_nll(traj[..., steps, :], mean, std)
 
     def nll(self, pred: Tensor, traj: Tensor, times: Tensor, *, pairs: Tensor | None = None,
             state: BoundaryState | None = None) -> Tensor:
