@@ -8,6 +8,7 @@ timed on the first `export_episodes` digits, with all arrays and with the image 
 
 from __future__ import annotations
 
+import os
 import platform
 import tempfile
 import time
@@ -24,6 +25,7 @@ def run_data_benchmark(out: Path, *, per_digit: int = 2000, workers: tuple[int, 
     from mpil.data.lerobot_export import export_lerobot
 
     cfg = MnistConfig(per_digit=per_digit, seed=seed)
+    load_before = os.getloadavg()  # timings mean little on a busy machine: record how busy it was
     builds = []
     with tempfile.TemporaryDirectory(prefix="mpil-bench-data-") as tmp:
         for w in workers:
@@ -50,7 +52,8 @@ def run_data_benchmark(out: Path, *, per_digit: int = 2000, workers: tuple[int, 
     base = builds[0]["seconds"]
     payload = {
         "benchmark": "data", "samples": cfg.num_samples, "seed": seed,
-        "machine": {"cpu": platform.processor() or platform.machine(), "python": platform.python_version()},
+        "machine": {"cpu": _cpu_name(), "cores": os.cpu_count(), "python": platform.python_version(),
+                    "load_average_before": load_before, "load_average_after": os.getloadavg()},
         "builds": [{**b, "speedup_vs_first": base / b["seconds"]} for b in builds],
         "exports": exports,
     }
@@ -59,8 +62,19 @@ def run_data_benchmark(out: Path, *, per_digit: int = 2000, workers: tuple[int, 
     return payload
 
 
+def _cpu_name() -> str:
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return platform.processor() or platform.machine()
+
+
 def _table(payload: dict) -> str:
-    lines = [f"mnist build, {payload['samples']} samples",
+    load = payload["machine"]["load_average_before"][0]
+    lines = [f"mnist build, {payload['samples']} samples ({payload['machine']['cores']} cores, load {load:.1f})",
              f"{'workers':>8} {'seconds':>9} {'speedup':>8} {'MiB':>7} {'fit RMSE mean/max px':>22}"]
     for b in payload["builds"]:
         lines.append(f"{b['workers']:>8} {b['seconds']:>9.1f} {b['speedup_vs_first']:>8.2f} {b['file_mib']:>7.1f} "
