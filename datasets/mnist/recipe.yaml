@@ -2,7 +2,7 @@
 # Build it with:  mpil build-dataset mnist --out datasets/mnist/data --per-digit 2000 --seed 0
 # tests/test_mnist_builder.py checks that these values are the builder's defaults.
 builder: mnist
-builder_version: 1
+builder_version: 2
 params:
   per_digit: 2000          # samples per digit; N = 20,000, sample i is digit i mod 10
   seed: 0

@@ -33,7 +33,7 @@ from mpil.builders.digits import IMAGE_SIZE, MnistConfig, make_chunk
 from mpil.data.schema import ArraySpec, DatasetInfo
 from mpil.data.store import write_samples
 
-BUILDER_VERSION = 1
+BUILDER_VERSION = 2  # 2: closed loops start and end at fixed angles (their start is not visible)
 LICENSE = "CC0-1.0 (generated data; the generator is part of mpil)"
 ATTRIBUTION = ("Synthetic-MNIST recipe of Pahic et al. (IJS) as used by IMEDNet, NDP and ProDMP (Li et al. 2023); "
                "clean-room re-implementation in mpil")

@@ -4,7 +4,8 @@ A clean-room re-implementation of the synthetic-MNIST recipe (dissertation Sec. 
 summarised in docs/datasets.md): each digit is an ordered list of waypoints built from lines and
 elliptic arcs in a layout box 2 units wide and 4 tall (y up), with every length and angle perturbed.
 On top of the recipe's mild parameter noise, `variation` adds what makes handwriting differ in shape:
-optional flags and hooks, slant, width, and a smooth random deformation of the whole stroke.
+optional flags and hooks, slant, width, and a smooth random deformation of the whole stroke. Only what
+shows in the image varies: where a closed loop starts or how far it overlaps itself does not, so it is fixed.
 
 The time law is the recipe's: the path is parameterised by normalised chord length and traversed with
 the minimum-jerk profile s(t) = 10 r^3 - 15 r^4 + 6 r^5, r = t / duration, through a shape-preserving
@@ -48,9 +49,10 @@ class _Pen:
 
 def _zero(pen: _Pen, u, v: float, rng: np.random.Generator) -> None:
     rx, ry = WIDTH / 2 * (1 + 0.15 * v * u()), HEIGHT / 2 * (1 + 0.06 * v * u())
-    start = 90 + 25 * v * u()  # near the top, drawn counter-clockwise as people do
-    pen.points = [(rx * math.cos(math.radians(start)), ry * math.sin(math.radians(start)))]
-    pen.arc(rx, ry, start, -(360 + 25 * v * u()), 18)
+    # From the top, counter-clockwise as people do, closing with a small overlap. Start and sweep are fixed:
+    # on a closed loop neither shows in the image, and a trajectory the image cannot tell is not learnable.
+    pen.points = [(0.0, ry)]
+    pen.arc(rx, ry, 90, -370, 18)
 
 
 def _one(pen: _Pen, u, v: float, rng: np.random.Generator) -> None:
@@ -100,7 +102,7 @@ def _six(pen: _Pen, u, v: float, rng: np.random.Generator) -> None:
     start = 60 + 12 * v * u()
     pen.arc(rx, ry, start, -(270 - start), 9)  # down the left side to the bottom
     r2 = WIDTH / 2 * (0.95 + 0.1 * v * u())
-    pen.arc(r2, r2 * (1 + 0.1 * v * u()), 270, -(330 + 20 * v * u()), 14)  # the bowl, tangent at the bottom
+    pen.arc(r2, r2 * (1 + 0.1 * v * u()), 270, -330, 14)  # the bowl, tangent at the bottom; its end hides in ink
 
 
 def _seven(pen: _Pen, u, v: float, rng: np.random.Generator) -> None:
@@ -120,7 +122,7 @@ def _eight(pen: _Pen, u, v: float, rng: np.random.Generator) -> None:
 def _nine(pen: _Pen, u, v: float, rng: np.random.Generator) -> None:
     r = WIDTH / 2 * (1 + 0.1 * v * u())
     ry = r * (1 + 0.1 * v * u())
-    pen.arc(r, ry, 0, -(360 + 10 * v * u()), 16)  # the loop, counter-clockwise from its right
+    pen.arc(r, ry, 0, -360, 16)  # the loop, counter-clockwise from its right (closed: no visible overlap)
     pen.line((HEIGHT - 2 * ry) * (1 + 0.1 * v * u()), -95 + 6 * v * u(), steps=3)
     if rng.random() < 0.5:  # a hook to the left at the foot
         pen.arc(0.4, 0.4, 0, 90, 4)
