@@ -1,7 +1,7 @@
 """`mpil eval il RUN_DIR`: test-split metrics and the figures of Sec. 3.5.2 for a train-il run.
 
 Metrics (metrics.json), per number of aggregated views m of the config's data.obs_counts:
-* rmse_px: RMS error of the mean trajectory against the ground truth; endpoint_px: mean end-point error.
+* rmse_px: RMS Euclidean distance (px) of the mean trajectory to the ground truth; endpoint_px: mean end-point error.
 * pairwise_nll: Eq. 3.22 on 45 fixed random pairs; trajectory_nll: the whole trajectory on a 0.1 s grid
   (31 times), both in nats per trajectory (distribution models only).
 * sample_asa_ratio: mean squared acceleration of sampled trajectories over that of the data (1 = as smooth
@@ -20,6 +20,7 @@ from typing import Any
 import torch
 from torch import Tensor
 
+from mpil.il import losses
 from mpil.il.losses import draw_pairs
 from mpil.il.train import load_run, load_split
 from mpil.io import write_atomic, write_json_atomic
@@ -86,13 +87,13 @@ def evaluate(run: Path | str, out: Path | str | None = None, *, split: str = "te
             o, y = obs[start:start + 256], traj[start:start + 256]
             pred = model(o, _views_mask(o, m))
             mean = model.mean_trajectory(pred, times)
-            parts = {"sq": (mean - y).pow(2).mean((1, 2)), "endpoint_px": (mean[:, -1] - y[:, -1]).norm(dim=-1)}
+            parts = {"sq": losses.mean_squared_distance(mean, y), "endpoint_px": (mean[:, -1] - y[:, -1]).norm(dim=-1)}
             if model.has_distribution:
                 parts["pairwise_nll"] = model.nll(pred, y, times, pairs=pairs)
                 parts["trajectory_nll"] = model.nll(pred, y[:, coarse], times[coarse])
                 samples = model.sample(pred, times, num_samples, generator=g)
                 parts["sample_asa"] = _asa(samples, times).mean(-1)
-                parts["sample_sq"] = (samples - y[:, None]).pow(2).mean((1, 2, 3))
+                parts["sample_sq"] = losses.mean_squared_distance(samples, y[:, None]).mean(-1)
             for key, value in parts.items():
                 sums[key] = sums.get(key, 0.0) + float(value.sum())
         n = obs.shape[0]
@@ -105,7 +106,7 @@ def evaluate(run: Path | str, out: Path | str | None = None, *, split: str = "te
     if cfg.data.replan_fractions:
         executed, _, pos_j, vel_j = execute_replanning(model, obs, times, cfg.data.obs_counts,
                                                        cfg.data.replan_fractions)
-        metrics["replanning"] = {"rmse_px": float((executed - traj).pow(2).mean().sqrt()),
+        metrics["replanning"] = {"rmse_px": float(losses.mean_squared_distance(executed, traj).mean().sqrt()),
                                  "pos_jump_px": pos_j.mean(0).tolist(), "vel_jump_px_s": vel_j.mean(0).tolist(),
                                  "data_speed_px_s": float(torch.gradient(traj, spacing=(times,), dim=1)[0]
                                                           .norm(dim=-1).mean())}

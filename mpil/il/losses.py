@@ -65,3 +65,12 @@ def diagonal_step_nll(traj: Tensor, mean: Tensor, std: Tensor) -> Tensor:
 def mse(pred: Tensor, traj: Tensor) -> Tensor:
     """Mean squared error over time and DoF (units^2), per element (...,): the NN-DMP / MSE-ablation loss."""
     return (pred - traj).pow(2).mean((-2, -1))
+
+
+def mean_squared_distance(pred: Tensor, traj: Tensor) -> Tensor:
+    """Mean over time of the squared Euclidean distance between trajectories (..., T, D) -> (...,), units^2.
+
+    The RMSE reported everywhere (validation, evaluation, dataset fit error) is the root of its mean over
+    trajectories: the RMS distance in px, not the RMS of single coordinates (which is smaller by up to sqrt(D)).
+    """
+    return (pred - traj).square().sum(-1).mean(-1)

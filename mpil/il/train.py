@@ -27,6 +27,7 @@ from torch import Tensor
 from tqdm import tqdm
 
 from mpil.data import open_dataset
+from mpil.il import losses
 from mpil.il.config import DataConfig, ILConfig, config_to_dict, load_config
 from mpil.il.factory import build_model
 from mpil.io import write_atomic
@@ -101,7 +102,7 @@ def validate(model: TrajectoryModel, arrays: dict[str, Tensor], times: Tensor, d
         views = torch.arange(obs.shape[1]) < data.obs_counts[-1]
         pred = model(obs, views.expand(obs.shape[0], -1))
         state, k = boundary(model, traj, times, fraction)
-        sq_sum += float((model.mean_trajectory(pred, times[k:], state) - traj[:, k:]).pow(2).mean((1, 2)).sum())
+        sq_sum += float(losses.mean_squared_distance(model.mean_trajectory(pred, times[k:], state), traj[:, k:]).sum())
         count += obs.shape[0]
     return {"loss": loss_sum / count, "rmse": math.sqrt(sq_sum / count)}
 
