@@ -27,7 +27,7 @@ import gymnasium as gym
 import numpy as np
 
 from mpil.envs.box_pushing import BoxPushingEnv
-from mpil.envs.execution import JointPD, frame_state
+from mpil.envs.execution import JointPD, frame_quat, frame_state
 from mpil.envs.geometry import ROD_DOWN_QUAT, quat_yaw, wrap_angle
 from mpil.envs.pick import OBJECT_HALF, PickShiftEnv
 from mpil.envs.registration import FIXED_TARGET_KWARGS
@@ -180,7 +180,8 @@ def push_demo(seed: int, *, duration: float = 3.0, config: OperatorConfig = Oper
     """One box-pushing demo on the fixed-target env (mpil/BoxPushingFixedTarget-v0 settings), seeded.
 
     Returns per-step arrays (T = duration / 0.02 steps; state entries are taken before the step's action):
-    time (T,) s; q, qd (T, 7) rad, rad/s; ee_pos, ee_vel (T, 3) m, m/s (rod tip); command, command_vel
+    time (T,) s; obs (T, 28) the env observation; q, qd (T, 7) rad, rad/s; ee_pos, ee_vel (T, 3) m, m/s and
+    ee_quat (T, 4) wxyz (rod tip); command, command_vel
     (T, 2) m, m/s (the operator's x-y rod-tip command for the step); desired_q, desired_qd (T, 7) (IK);
     action (T, 7) normalised torques; box_pos (T, 3), box_quat (T, 4); target_pos (T, 3), target_quat (T, 4);
     reward (T,); final box errors and success flags; frames (T, H, W, 3) uint8 with `render`;
@@ -215,7 +216,8 @@ def push_demo(seed: int, *, duration: float = 3.0, config: OperatorConfig = Oper
         cmd = cmd + shake[k]
         action, q_des, qd_des = _control(env, np.append(cmd, tip0[2]), dt, pd)
         ee_pos, ee_vel = frame_state(env)
-        record = {"time": t, "q": env.q, "qd": env.qdot, "ee_pos": ee_pos, "ee_vel": ee_vel, "command": cmd,
+        record = {"time": t, "obs": obs, "q": env.q, "qd": env.qdot, "ee_pos": ee_pos, "ee_quat": frame_quat(env),
+                  "ee_vel": ee_vel, "command": cmd,
                   "command_vel": cmd_vel, "desired_q": q_des, "desired_qd": qd_des, "action": action,
                   "box_pos": box_pos, "box_quat": box_quat, "target_pos": env.target_pose[0],
                   "target_quat": env.target_pose[1]}
@@ -234,14 +236,15 @@ def push_demo(seed: int, *, duration: float = 3.0, config: OperatorConfig = Oper
 
 
 def pick_demo(seed: int, *, config: OperatorConfig = OperatorConfig(), pd: JointPD = TELEOP_PD,
-              render: bool = False, episode_steps: int = 200) -> dict:
+              render: bool = False, episode_steps: int = 200, env_kwargs: dict[str, Any] | None = None) -> dict:
     """One pick demo on mpil/PickShift-v0, seeded: approach the cube, re-aim after its jump, grasp, lift.
 
-    Per-step arrays as in `push_demo` with ee_pos/ee_vel of the gripper TCP, command (T, 4) = x-y-z (m) and
+    Per-step arrays as in `push_demo` with obs (T, 23) and ee_pos/ee_quat/ee_vel of the gripper TCP, command (T, 4) = x-y-z (m) and
     gripper in [-1, 1], action (T, 8), object_pos (T, 3), object_quat (T, 4), held (T,), shifted (T,);
     per-episode facts: seed, shift (2,) m, shift_size m, shift_time s, reaction_delay s, success, final_obs.
     """
-    env = PickShiftEnv(episode_steps=episode_steps, render_mode="rgb_array" if render else None)
+    env = PickShiftEnv(episode_steps=episode_steps, render_mode="rgb_array" if render else None,
+                       **(env_kwargs or {}))
     obs, _ = env.reset(seed=seed)
     rng = _demo_rng(seed)
     dt, steps = env.dt, env.episode_steps
@@ -285,8 +288,8 @@ def pick_demo(seed: int, *, config: OperatorConfig = OperatorConfig(), pd: Joint
         action, q_des, qd_des = _control(env, cmd, dt, pd)
         action = np.append(action, np.clip(g[0], -1.0, 1.0))
         ee_pos, ee_vel = frame_state(env)
-        record = {"time": t, "q": env.q, "qd": env.qdot, "ee_pos": ee_pos, "ee_vel": ee_vel,
-                  "command": np.append(cmd, g[0]), "command_vel": cmd_vel, "desired_q": q_des, "desired_qd": qd_des,
+        record = {"time": t, "obs": obs, "q": env.q, "qd": env.qdot, "ee_pos": ee_pos, "ee_quat": frame_quat(env),
+                  "ee_vel": ee_vel, "command": np.append(cmd, g[0]), "command_vel": cmd_vel, "desired_q": q_des, "desired_qd": qd_des,
                   "action": action, "object_pos": env.object_pos, "object_quat": env.data.xquat[env._obj_body].copy()}
         if render:
             record["frames"] = env.render()

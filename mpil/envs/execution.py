@@ -93,6 +93,14 @@ def frame_state(env: gym.Env) -> tuple[np.ndarray, np.ndarray]:
     return base.data.site_xpos[site].copy(), vel[3:].copy()
 
 
+def frame_quat(env: gym.Env) -> np.ndarray:
+    """Orientation (4,) wxyz (world frame) of the env's IK frame site."""
+    base = env.unwrapped
+    quat = np.zeros(4)
+    mujoco.mju_mat2Quat(quat, base.data.site_xmat[base.model.site(base.ik.frame).id])
+    return quat
+
+
 def _measured(env: gym.Env, space: Space) -> tuple[np.ndarray, np.ndarray]:
     """The current state of the env in the ProDMP's space: position (D,), velocity (D,)."""
     base = env.unwrapped
@@ -138,8 +146,7 @@ def execute_prodmp(env: gym.Env, mp: ProDMP, params: ParamSource, *, obs: np.nda
     policy = params if callable(params) else (lambda _obs, _t: params)
 
     pos0, _ = frame_state(env)
-    quat0 = np.zeros(4)
-    mujoco.mju_mat2Quat(quat0, base.data.site_xmat[base.model.site(base.ik.frame).id])
+    quat0 = frame_quat(env)
     if space != "joint":
         base.ik.reset(base.q)
     record: dict[str, list] = {k: [] for k in ("actions", "rewards", "dpos", "dvel", "dq", "dqd", "infos")}

@@ -1,0 +1,246 @@
+"""`mpil build-dataset box-push` and `pick`: scripted-teleop robot demos (Sec. 3.5.3-3.5.4) in the episode store.
+
+Each attempt i of a build runs one demo of `mpil.builders.teleop` with its own seed, derived from
+(dataset seed, i), so the result does not depend on the number of workers. The demos are success-filtered:
+attempts go on until `num_demos` have succeeded, the first `num_demos` successes (in attempt order) are kept,
+and the rejection rate is recorded in the metadata (`extra`). Per-step arrays are stored at the control rate
+(50 Hz) in robomimic's layout; camera frames (role "image") come from the envs' offscreen renderer.
+"""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Callable, Iterator
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import dataclass
+from datetime import UTC, datetime
+from multiprocessing import get_context
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from tqdm import tqdm
+
+from mpil.builders.mnist import _mpil_version
+from mpil.data.schema import ArraySpec, DatasetInfo
+from mpil.data.store import write_episodes
+
+BUILDER_VERSION = 1
+LICENSE = "CC0-1.0 (generated data; the generator and the primitive Panda model are part of mpil, MIT)"
+ATTRIBUTION = ("Tasks after Li et al., ProDMP (dissertation Sec. 3.5.3-3.5.4) and the fancy_gym box-pushing "
+               "environment; scripted operator, scenes and IK (mink) in mpil")
+CAMERA = "front"
+CAMERA_SIZE = (160, 120)  # (width, height) px of stored frames: small enough for 225 demos in a few hundred MB
+SPLIT_FRACTIONS = (0.8, 0.1, 0.1)
+
+# (store name, demo key, dtype, unit, description, role, names)
+Column = tuple[str, str, str, str, str, str | None, tuple[str, ...] | None]
+_XYZ, _QUAT = ("x", "y", "z"), ("w", "x", "y", "z")
+_JOINTS = tuple(f"joint{i}" for i in range(1, 8))
+_ARM: tuple[Column, ...] = (
+    ("time", "time", "float64", "s", "time of the step", "time", None),
+    ("obs/joint_pos", "q", "float64", "rad", "arm joint positions", None, _JOINTS),
+    ("obs/joint_vel", "qd", "float64", "rad/s", "arm joint velocities", None, _JOINTS),
+    ("desired/joint_pos", "desired_q", "float64", "rad", "joint target from mink IK", None, _JOINTS),
+    ("desired/joint_vel", "desired_qd", "float64", "rad/s", "joint velocity target from mink IK", None, _JOINTS),
+    ("rewards", "reward", "float64", "1", "the env's reward for the step", "reward", None),
+    ("success", "is_success", "bool", "1", "the env's success flag after the step (end of episode only)", None,
+     None),
+    ("dones", "done", "bool", "1", "True at the last step", "done", None),
+)
+_PUSH: tuple[Column, ...] = (
+    ("obs/state", "obs", "float64", "mixed",
+     "env observation: q (rad), qdot (rad/s), box position (m) and quaternion, target position (m) and "
+     "quaternion", "state", None),
+    ("obs/ee_pos", "ee_pos", "float64", "m", "rod tip position", None, _XYZ),
+    ("obs/ee_quat", "ee_quat", "float64", "1", "rod tip orientation (wxyz)", None, _QUAT),
+    ("obs/ee_vel", "ee_vel", "float64", "m/s", "rod tip linear velocity", None, _XYZ),
+    ("obs/box_pos", "box_pos", "float64", "m", "box position", None, _XYZ),
+    ("obs/box_quat", "box_quat", "float64", "1", "box orientation (wxyz)", None, _QUAT),
+    ("obs/target_pos", "target_pos", "float64", "m", "target position", None, _XYZ),
+    ("obs/target_quat", "target_quat", "float64", "1", "target orientation (wxyz)", None, _QUAT),
+    ("operator/command", "command", "float64", "m", "operator's x-y rod-tip command for the step", None,
+     ("x", "y")),
+    ("operator/command_vel", "command_vel", "float64", "m/s", "velocity of the operator's command", None,
+     ("x", "y")),
+    ("actions", "action", "float32", "1", "normalised joint torques (x 10 Nm) sent to the env", "action", _JOINTS),
+    ("info/box_goal_pos_dist", "box_goal_pos_dist", "float64", "m", "box-to-target distance after the step", None,
+     None),
+    ("info/box_goal_rot_dist", "box_goal_rot_dist", "float64", "rad", "box-to-target rotation after the step",
+     None, None),
+)
+_PICK: tuple[Column, ...] = (
+    ("obs/state", "obs", "float64", "mixed",
+     "env observation: q (rad), qdot (rad/s), finger positions (m), cube position (m) and quaternion", "state",
+     None),
+    ("obs/ee_pos", "ee_pos", "float64", "m", "gripper TCP position", None, _XYZ),
+    ("obs/ee_quat", "ee_quat", "float64", "1", "gripper TCP orientation (wxyz)", None, _QUAT),
+    ("obs/ee_vel", "ee_vel", "float64", "m/s", "gripper TCP linear velocity", None, _XYZ),
+    ("obs/object_pos", "object_pos", "float64", "m", "cube position", None, _XYZ),
+    ("obs/object_quat", "object_quat", "float64", "1", "cube orientation (wxyz)", None, _QUAT),
+    ("operator/command", "command", "float64", "mixed",
+     "operator's TCP command x-y-z (m) and gripper (-1 closed, 1 open) for the step", None,
+     ("x", "y", "z", "gripper")),
+    ("operator/command_vel", "command_vel", "float64", "m/s", "velocity of the operator's x-y-z command", None,
+     _XYZ),
+    ("actions", "action", "float32", "1", "normalised joint torques (x 10 Nm) and gripper command sent to the env",
+     "action", (*_JOINTS, "gripper")),
+    ("info/held", "held", "bool", "1", "both finger pads touch the cube after the step", None, None),
+    ("info/shifted", "shifted", "bool", "1", "the cube has jumped (after the step)", None, None),
+)
+
+
+@dataclass(frozen=True)
+class RobotTask:
+    """What a robot demo builder stores: columns of the teleop demo, episode facts, task string."""
+
+    builder: str
+    columns: tuple[Column, ...]
+    facts: tuple[str, ...]  # per-episode scalars of the demo dict kept as episode attributes
+    task: str
+    demo: Callable[..., dict]
+
+
+def _tasks() -> dict[str, RobotTask]:
+    from mpil.builders.teleop import pick_demo, push_demo
+
+    return {
+        "box_push": RobotTask("box_push", _ARM + _PUSH, ("final_x_err", "final_y_err", "final_yaw_err"),
+                              "push the box to the target pose", push_demo),
+        "pick": RobotTask("pick", _ARM + _PICK, ("shift_size", "shift_time", "reaction_delay"),
+                          "pick up the cube, which jumps once", pick_demo),
+    }
+
+
+def demo_seed(seed: int, index: int) -> int:
+    """The env and operator seed of attempt `index` of a build with dataset seed `seed`."""
+    return int(np.random.SeedSequence([seed, index]).generate_state(1)[0])
+
+
+def attempt(builder: str, seed: int, index: int, cameras: bool) -> tuple[dict[str, Any], dict[str, Any] | None]:
+    """Run attempt `index`: its facts (success, seed, the task's facts), and the stored episode when it succeeded."""
+    task = _tasks()[builder]
+    width, height = CAMERA_SIZE
+    s = demo_seed(seed, index)
+    demo = task.demo(s, render=cameras, env_kwargs=dict(width=width, height=height, camera=CAMERA))
+    facts = {"index": index, "seed": s, "success": bool(demo["success"]),
+             **{k: float(demo[k]) for k in task.facts}}
+    if builder == "pick":
+        facts["shift"] = [float(v) for v in demo["shift"]]
+    if not demo["success"]:
+        return facts, None
+    demo["done"] = np.arange(len(demo["time"])) == len(demo["time"]) - 1
+    steps = {name: np.asarray(demo[key]).astype(dtype) for name, key, dtype, *_ in task.columns}
+    if cameras:
+        steps[f"obs/{CAMERA}_image"] = demo["frames"].astype(np.uint8)
+    attrs = {"attempt": index, "seed": s, "env_kwargs": json.dumps(demo.get("env_kwargs", {}), default=float),
+             **{k: v for k, v in facts.items() if k not in ("index", "seed", "success")}}
+    return facts, {"steps": steps, "attrs": attrs}
+
+
+def array_specs(task: RobotTask, cameras: bool) -> tuple[ArraySpec, ...]:
+    """The stored arrays of `task` (per step), with the camera when `cameras`."""
+    shapes = _column_shapes(task)
+    specs = [ArraySpec(name, dtype, shapes[name], unit, desc, role=role, names=names)
+             for name, _, dtype, unit, desc, role, names in task.columns]
+    if cameras:
+        width, height = CAMERA_SIZE
+        specs.append(ArraySpec(f"obs/{CAMERA}_image", "uint8", (height, width, 3), "intensity",
+                               f"RGB frame of camera '{CAMERA}' before the step", role="image", camera=CAMERA))
+    return tuple(specs)
+
+
+def _column_shapes(task: RobotTask) -> dict[str, tuple[int, ...]]:
+    """Per-step shapes of the columns, read off a short demo (the teleop functions define them)."""
+    kwargs = {"duration": 0.04} if task.builder == "box_push" else {"episode_steps": 2}
+    demo = task.demo(0, **kwargs)
+    demo["done"] = np.zeros(len(demo["time"]), bool)
+    return {name: np.asarray(demo[key]).shape[1:] for name, key, *_ in task.columns}
+
+
+def splits(num_demos: int, seed: int) -> dict[str, list[int]]:
+    """Train/valid/test episode indices in the SPLIT_FRACTIONS, drawn with the dataset seed."""
+    order = np.random.default_rng(np.random.SeedSequence(seed, spawn_key=(1,))).permutation(num_demos)
+    n_train = round(SPLIT_FRACTIONS[0] * num_demos)
+    n_valid = round(SPLIT_FRACTIONS[1] * num_demos)
+    parts = np.split(order, [n_train, n_train + n_valid])
+    return {name: sorted(int(i) for i in part) for name, part in zip(("train", "valid", "test"), parts)}
+
+
+def build_robot_demos(builder: str, out_dir: Path | str, *, num_demos: int, seed: int = 0, workers: int = 1,
+                      progress: bool = True, cameras: bool = False, max_attempts: int | None = None) -> Path:
+    """Build `num_demos` successful demos of `builder` ("box_push" or "pick") into `out_dir/dataset.h5`.
+
+    Attempts run in `workers` spawned processes, in batches; at most `max_attempts` (default 4 num_demos)
+    are tried before a RuntimeError. The result is identical for any `workers`.
+    """
+    tasks = _tasks()
+    if builder not in tasks:
+        raise ValueError(f"builder must be one of {sorted(tasks)}, got {builder!r}")
+    if num_demos < 1:
+        raise ValueError(f"num_demos must be >= 1, got {num_demos}")
+    if workers < 1:
+        raise ValueError(f"workers must be >= 1, got {workers}")
+    max_attempts = 4 * num_demos if max_attempts is None else int(max_attempts)
+    if max_attempts < num_demos:
+        raise ValueError(f"max_attempts must be >= num_demos ({num_demos}), got {max_attempts}")
+    task = tasks[builder]
+    facts: list[dict[str, Any]] = []
+
+    def episodes() -> Iterator[tuple[dict[str, np.ndarray], dict[str, Any]]]:
+        kept = 0
+        bar = tqdm(total=num_demos, desc=f"{builder} demos", unit="demo", disable=not progress)
+        # spawn: workers start clean (no torch, no inherited threads, no EGL context of the parent)
+        pool = ProcessPoolExecutor(workers, mp_context=get_context("spawn")) if workers > 1 else None
+        try:
+            while kept < num_demos:
+                start = len(facts)
+                if start >= max_attempts:
+                    raise RuntimeError(f"{builder}: only {kept} of {num_demos} demos succeeded in {start} attempts")
+                batch = range(start, min(start + max(2 * workers, num_demos - kept), max_attempts))
+                args = ([builder] * len(batch), [seed] * len(batch), batch, [cameras] * len(batch))
+                results = pool.map(attempt, *args) if pool else map(attempt, *args)
+                for fact, episode in results:
+                    if kept == num_demos:
+                        break  # later attempts of the batch are not part of the dataset
+                    facts.append(fact)
+                    if episode is not None:
+                        kept += 1
+                        bar.update(1)
+                        yield episode["steps"], episode["attrs"]
+            # write_episodes stores `info` only after the last episode, so the summary still gets in
+            extra.update(_attempt_summary(facts))
+        finally:
+            if pool:
+                pool.shutdown(cancel_futures=True)
+            bar.close()
+
+    extra: dict[str, Any] = {"mpil_version": _mpil_version(), "camera_size": list(CAMERA_SIZE) if cameras else None,
+                             "seed_rule": "demo seed = SeedSequence([seed, attempt]).generate_state(1)[0]"}
+    info = DatasetInfo(builder=builder, builder_version=BUILDER_VERSION, layout="episodes", seed=seed,
+                       params=dict(num_demos=num_demos, seed=seed, cameras=cameras, max_attempts=max_attempts),
+                       arrays=array_specs(task, cameras), splits=("train", "valid", "test"), fps=50.0,
+                       task=task.task, license=LICENSE, attribution=ATTRIBUTION,
+                       created=datetime.now(UTC).isoformat(timespec="seconds"), extra=extra)
+    return write_episodes(out_dir, info, episodes(), splits(num_demos, seed))
+
+
+def _attempt_summary(facts: list[dict[str, Any]]) -> dict[str, Any]:
+    """What the metadata records about the attempts: counts, rejection rate, the rejected seeds."""
+    rejected = [f["seed"] for f in facts if not f["success"]]
+    return {"attempts": len(facts), "rejected": len(rejected), "rejection_rate": len(rejected) / len(facts),
+            "rejected_seeds": rejected}
+
+
+def build_box_push(out_dir: Path | str, num_demos: int = 225, seed: int = 0, workers: int = 1,
+                   progress: bool = True, cameras: bool = False) -> Path:
+    """The box-pushing demo set of Sec. 3.5.3 (default 225 demos of 3 s); see `build_robot_demos`."""
+    return build_robot_demos("box_push", out_dir, num_demos=num_demos, seed=seed, workers=workers,
+                             progress=progress, cameras=cameras)
+
+
+def build_pick(out_dir: Path | str, num_demos: int = 100, seed: int = 0, workers: int = 1,
+               progress: bool = True, cameras: bool = False) -> Path:
+    """The picking-with-a-shift demo set of Sec. 3.5.4 (default 100 demos of 4 s); see `build_robot_demos`."""
+    return build_robot_demos("pick", out_dir, num_demos=num_demos, seed=seed, workers=workers,
+                             progress=progress, cameras=cameras)
