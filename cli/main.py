@@ -22,12 +22,7 @@ _PLANNED: dict[str, tuple[str, str]] = {
     "finetune": ("Fine-tune a policy with RL (TCE, TOP-ERL, BBRL).", "RL fine-tuning with TCE/TOP-ERL/BBRL"),
     "eval": ("Evaluate an IL or RL run (metrics, figures).", "evaluation of IL and RL runs"),
 }
-_PLANNED_BUILDERS: dict[str, tuple[str, str]] = {
-    "box-push": ("Build box-pushing teleop demonstrations.", "box-pushing demos via scripted teleop and mink IK"),
-    "pick": ("Build pick-with-shift teleop demonstrations.", "picking demos via scripted teleop and mink IK"),
-}
 _PLANNED_BENCH: dict[str, tuple[str, str]] = {
-    "envs": ("Benchmark simulation environments.", "environment step benchmark"),
     "il": ("Benchmark imitation-learning training.", "imitation-learning training benchmark"),
 }
 
@@ -105,6 +100,15 @@ def _build_mnist(args: argparse.Namespace) -> int:
     return 0
 
 
+def _build_robot(builder: str, args: argparse.Namespace) -> int:
+    from mpil.builders.mnist import default_workers
+    from mpil.builders.robot_demos import build_robot_demos
+
+    print(build_robot_demos(builder, Path(args.out), num_demos=args.num_demos, seed=args.seed,
+                            workers=args.workers or default_workers(), progress=not args.quiet, cameras=args.cameras))
+    return 0
+
+
 def _dataset_info(args: argparse.Namespace) -> int:
     import json
 
@@ -135,6 +139,15 @@ def _bench_data(args: argparse.Namespace) -> int:
 
     out = Path(args.out)
     run_data_benchmark(out, per_digit=args.per_digit, workers=args.workers, export_episodes=args.export_episodes)
+    print(out)
+    return 0
+
+
+def _bench_envs(args: argparse.Namespace) -> int:
+    from mpil.bench.envs import run_envs_benchmark
+
+    out = Path(args.out)
+    run_envs_benchmark(out, steps=args.steps, seed=args.seed, build_demos=args.build_demos)
     print(out)
     return 0
 
@@ -207,6 +220,14 @@ def build_parser() -> Parser:
                       help="worker counts to time; the first is the baseline (default: 1,2)")
     data.add_argument("--export-episodes", type=_positive_int, default=20, metavar="N",
                       help="digits exported to LeRobot for the export timing (default: %(default)s)")
+    envs = _add(bench_cmds, "envs", "Benchmark the box-pushing env and the demo builds.", _bench_envs)
+    envs.add_argument("--out", default="runs/bench/envs.json", metavar="FILE",
+                      help="JSON result file (default: %(default)s)")
+    envs.add_argument("--steps", type=_positive_int, default=20_000, metavar="N",
+                      help="control steps per timing (default: %(default)s)")
+    envs.add_argument("--seed", type=int, default=0, metavar="S", help="seed (default: %(default)s)")
+    envs.add_argument("--build-demos", type=int, default=10, metavar="N",
+                      help="demos of each set to build for the build timing, 0 to skip (default: %(default)s)")
     _add_planned(bench_cmds, "bench ", _PLANNED_BENCH)
 
     demo = _add(groups, "demo", "Plot a ProDMP demo to PNG files.", _demo)
@@ -232,7 +253,19 @@ def _add_data_commands(groups: argparse._SubParsersAction[Parser]) -> None:
     mnist.add_argument("--variation", type=float, default=1.0, metavar="V",
                        help="scale of the shape variability of the strokes (default: %(default)s)")
     mnist.add_argument("--quiet", action="store_true", help="no progress bar")
-    _add_planned(builders, "build-dataset ", _PLANNED_BUILDERS)
+    for name, builder, what, demos in (("box-push", "box_push", "box-pushing", 225),
+                                       ("pick", "pick", "pick-with-shift", 100)):
+        sub = _add(builders, name, f"Build {what} teleop demos (scripted operator, mink IK).",
+                   functools.partial(_build_robot, builder))
+        sub.add_argument("--out", default=f"datasets/{builder}/data", metavar="DIR",
+                         help="dataset folder (default: %(default)s)")
+        sub.add_argument("--num-demos", type=_positive_int, default=demos, metavar="N",
+                         help="successful demos to keep (default: %(default)s)")
+        sub.add_argument("--seed", type=int, default=0, metavar="S", help="dataset seed (default: %(default)s)")
+        sub.add_argument("--workers", type=_positive_int, default=None, metavar="W",
+                         help="worker processes (default: the usable cores); the result does not depend on it")
+        sub.add_argument("--cameras", action="store_true", help="also store frames of the front camera")
+        sub.add_argument("--quiet", action="store_true", help="no progress bar")
 
     dataset = groups.add_parser("dataset", help="Inspect a built dataset (info, preview).",
                                 description="Inspect a built dataset (info, preview).")

@@ -35,8 +35,7 @@ def test_version() -> None:
     [
         (["train-il"], "mpil train-il: not built yet (planned: "),
         (["train-il", "--config", "x"], "mpil train-il: not built yet (planned: "),
-        (["build-dataset", "pick", "--out", "x"], "mpil build-dataset pick: not built yet (planned: "),
-        (["bench", "envs"], "mpil bench envs: not built yet (planned: "),
+        (["bench", "il"], "mpil bench il: not built yet (planned: "),
     ],
 )
 def test_not_built_group_prints_one_line(args: list[str], prefix: str) -> None:
@@ -56,6 +55,9 @@ def test_not_built_group_prints_one_line(args: list[str], prefix: str) -> None:
         (["bench", "frobnicate"], "(see 'mpil bench --help')"),
         (["frobnicate"], "(see 'mpil --help')"),
         (["build-dataset", "mnist", "--per-digit", "0"], "(see 'mpil build-dataset mnist --help')"),
+        (["build-dataset", "box-push", "--num-demos", "0"], "(see 'mpil build-dataset box-push --help')"),
+        (["build-dataset", "pick", "--workers", "x"], "(see 'mpil build-dataset pick --help')"),
+        (["bench", "envs", "--steps", "0"], "(see 'mpil bench envs --help')"),
         (["export", "lerobot", "somewhere"], "(see 'mpil export lerobot --help')"),
         (["dataset", "preview", "x"], "(see 'mpil dataset preview --help')"),
         ([], "(see 'mpil --help')"),
@@ -118,3 +120,12 @@ def test_bad_dataset_is_one_error_line(tmp_path, make: str) -> None:
     result = run_cli("dataset", "info", str(path))
     assert result.returncode == 1
     assert result.stderr.count("\n") == 1 and result.stderr.startswith(f"mpil: error: {path}: ")
+
+
+def test_build_pick_demos(tmp_path) -> None:
+    out = tmp_path / "pick"
+    result = run_cli("build-dataset", "pick", "--out", str(out), "--num-demos", "1", "--workers", "1", "--quiet")
+    assert result.returncode == 0, result.stderr
+    assert result.stdout.strip() == str(out / "dataset.h5")
+    summary = json.loads(run_cli("dataset", "info", str(out), "--json").stdout)
+    assert summary["items"] == 1 and summary["checksum"] == "ok"
