@@ -244,3 +244,20 @@ def build_pick(out_dir: Path | str, num_demos: int = 100, seed: int = 0, workers
     """The picking-with-a-shift demo set of Sec. 3.5.4 (default 100 demos of 4 s); see `build_robot_demos`."""
     return build_robot_demos("pick", out_dir, num_demos=num_demos, seed=seed, workers=workers,
                              progress=progress, cameras=cameras)
+
+
+def frame_strip(builder: str, seed: int, path: Path | str, count: int = 6, size: tuple[int, int] = (320, 240)) -> Path:
+    """Render one demo of `builder` with env seed `seed` and save `count` evenly spaced frames side by side
+    as a PNG (each `size` = (width, height) px); the dataset cards show one of each task."""
+    import cv2
+
+    if count < 2:
+        raise ValueError(f"count must be >= 2, got {count}")
+    tasks = _tasks()
+    if builder not in tasks:
+        raise ValueError(f"builder must be one of {sorted(tasks)}, got {builder!r}")
+    demo = tasks[builder].demo(seed, render=True, env_kwargs=dict(width=size[0], height=size[1], camera=CAMERA))
+    frames = demo["frames"][np.linspace(0, len(demo["frames"]) - 1, count).round().astype(int)]
+    path = Path(path)
+    cv2.imwrite(str(path), cv2.cvtColor(np.concatenate(list(frames), axis=1), cv2.COLOR_RGB2BGR))
+    return path

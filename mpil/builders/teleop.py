@@ -4,13 +4,14 @@ The person commanded the end-effector with a mouse (x-y for pushing; x-y-z and t
 IK turned the command into joint angles. The operator here:
 
 * moves by superposed minimum-jerk submovements (Flash & Hogan 1985; overlapping submovements as in Flash &
-  Henis 1991): every `decision_period` s it looks at the scene and adds a submovement from the end point of
-  the ongoing ones to its new goal, x(t) = x_0 + sum_k Delta_k s((t - t_k) / D), s(u) = 10u^3 - 15u^4 + 6u^5,
+  Henis 1991): every `decision_period` s it looks at the scene and may add a submovement from the end point
+  of the ongoing ones to a new goal (pushing: a planned tow into the target, then correction nudges,
+  `PushOperator`; picking: approach, descend, grasp, lift), x(t) = x_0 + sum_k Delta_k s((t - t_k) / D), s(u) = 10u^3 - 15u^4 + 6u^5,
   so the command is smooth (C2) with bell-shaped speed profiles;
 * sees the scene `perception_delay` s late, and reacts to the pick object's jump only after a reaction
   delay ~ U(reaction_delay) s;
 * has a small tremor (band-limited noise around `tremor_hz`, std `tremor_std` m) and occasional aiming errors
-  (probability `slip_prob` per decision, std `slip_std` m), which the next decisions correct.
+  (probability `slip_prob` per added submovement, std `slip_std` m), which the next decisions correct.
 
 mink differential IK (`mpil.envs.ik.DiffIK`: frame task on the rod tip or gripper TCP, posture task,
 configuration and velocity limits, daqp) turns the command into a joint target each control step; the joint
@@ -102,15 +103,27 @@ class OperatorConfig:
     tremor_hz: float = 9.0
     slip_prob: float = 0.05
     slip_std: float = 0.004
-    # pushing
-    push_preload: float = 0.0  # m the rod aims beyond the wall at least: the lag at which it overcomes friction
-    push_gain: float = 1.0  # further aim depth per m of remaining error
-    push_depth_max: float = 0.06
-    rotate_gain: float = 0.06  # m of contact offset per rad of yaw error
-    rotate_offset_max: float = 0.03
-    rotate_depth: float = 0.02  # extra aim depth per rad of yaw error
-    pos_tolerance: float = 0.002
-    yaw_tolerance: float = np.deg2rad(0.8)
+    # pushing (`PushOperator`)
+    approach_time: float = 0.25  # s for the rod to cross the box to the chosen corner
+    transport_base: float = 0.3  # s of a transport move ...
+    transport_rate: float = 3.0  # ... plus this many s per m
+    blend: float = 0.6  # the last stretch starts when this fraction of the first move is done
+    own_weight: float = 1.0  # weight of the box's own diagonal against the final line in the corner choice
+    final_stretch: float = 0.12  # m of straight push along the diagonal into the target, at most
+    push_preload: float = 0.006  # m the rod aims beyond the final contact: the PD lag that overcomes friction
+    # correction nudges (`correction_goal`)
+    rotate_rate: float = 13.0  # rad of yaw per m pushed at a wall's end (~0.75 deg/mm, measured)
+    contact_tolerance: float = 0.006  # m: farther from the contact point, the rod first moves there ...
+    reposition_time: float = 0.5  # ... in this many s
+    reposition_cost: float = 0.05  # weight of the way to a contact against the error it removes
+    pos_scale: float = 0.005  # m of position error that weighs as much as ...
+    yaw_scale: float = np.deg2rad(2.0)  # ... this much yaw error
+    nudge_max: float = 0.04  # m pushed per nudge at most ...
+    nudge_min: float = 0.002  # ... and at least
+    lag_along: float = 0.002  # m of spring lag pushing along the world x axis (along the arm) ...
+    lag_across: float = 0.006  # ... and along y (across it)
+    pos_tolerance: float = 0.002  # m and ...
+    yaw_tolerance: float = np.deg2rad(1.0)  # ... rad within which the operator holds still
     # picking
     hover_height: float = 0.06
     lift_height: float = 0.12
@@ -134,29 +147,108 @@ def _rot(yaw: float) -> np.ndarray:
     return np.array([[c, -s], [s, c]])
 
 
-def push_goal(box_xy: np.ndarray, box_yaw: float, target_xy: np.ndarray, target_yaw: float,
-              cfg: OperatorConfig) -> np.ndarray | None:
-    """Where the operator aims the rod tip (x-y, m) to push the box towards the target, or None to hold.
+_NORMALS = np.array([[1.0, 0.0], [0.0, 1.0], [-1.0, 0.0], [0.0, -1.0]])
 
-    In the box frame, with u the direction of the remaining error e: the rod touches the inner walls where
-    the ray from the centre along u meets them (a wall, or the corner for diagonal pushes), offset sideways by
-    s = -rotate_gain * yaw error along t = u rotated by +90 deg (a push along u at offset s t has the moment
-    s (t x u) = -s about z), and aims depth = clip(push_preload + push_gain |e| + rotate_depth |yaw error|, 0, push_depth_max)
-    beyond that point. The rod tip friction (mu = 1) holds any push within 45 deg of a wall normal.
+
+def correction_goal(box_xy: np.ndarray, box_yaw: float, rod_xy: np.ndarray, target: np.ndarray,
+                    cfg: OperatorConfig) -> tuple[np.ndarray, float] | None:
+    """A correction nudge near the target: where the operator aims the rod tip (x-y, m) and in how many s,
+    or None to hold.
+
+    The operator's rule of thumb, in the box frame: a push by s along a wall normal n moves the box by s n; at
+    the wall's middle it does not turn it, at its end (a corner c, offset o = c . t along t = n rotated by
+    +90 deg) it turns it by -sign(o) `rotate_rate` s. Of the four middle pushes, the eight corner pushes and
+    holding still, it takes the one whose predicted error |e - s n| / pos_scale + |psi - turn| / yaw_scale
+    plus `reposition_cost` x the way to the contact is smallest, with s chosen to null the error the push
+    addresses (at most `nudge_max`). The rod first moves to the contact (5 mm inside the wall, in
+    `reposition_time` s) if it is not there, and every push aims `lag` further: the arm's spring lag under the
+    PD at which the push overcomes friction (larger across the arm than along it).
     """
     rot = _rot(box_yaw)
-    e = rot.T @ (target_xy - box_xy)
-    yaw_err = float(wrap_angle(target_yaw - box_yaw))
-    dist = float(np.linalg.norm(e))
-    if dist < cfg.pos_tolerance and abs(yaw_err) < cfg.yaw_tolerance:
+    e = rot.T @ (target[:2] - box_xy)
+    psi = float(wrap_angle(target[2] - box_yaw))
+    if np.linalg.norm(e) < cfg.pos_tolerance and abs(psi) < cfg.yaw_tolerance:
         return None
-    u = e / dist if dist > 1e-9 else np.array([1.0, 0.0])
-    t = np.array([-u[1], u[0]])
-    offset = float(np.clip(-cfg.rotate_gain * yaw_err, -cfg.rotate_offset_max, cfg.rotate_offset_max))
-    contact = np.clip(ROD_REACH * u / np.abs(u).max() + offset * t, -ROD_REACH, ROD_REACH)
-    depth = float(np.clip(cfg.push_preload + cfg.push_gain * dist + cfg.rotate_depth * abs(yaw_err), 0.0,
-                          cfg.push_depth_max))
-    return box_xy + rot @ (contact + depth * u)
+    rod = rot.T @ (rod_xy - box_xy)
+
+    def cost(move: np.ndarray, turn: float) -> float:
+        return float(np.linalg.norm(e - move)) / cfg.pos_scale + abs(psi - turn) / cfg.yaw_scale
+
+    best, choice = cost(np.zeros(2), 0.0), None
+    for n in _NORMALS:
+        tangent = np.array([-n[1], n[0]])
+        for offset in (0.0, ROD_REACH, -ROD_REACH):
+            rate = -np.sign(offset) * cfg.rotate_rate
+            want = float(n @ e) if offset == 0.0 else psi / rate
+            travel = min(want, cfg.nudge_max)
+            if travel < cfg.nudge_min:
+                continue  # below what a push through the friction dead zone can do
+            contact = ROD_REACH * n + offset * tangent
+            c = cost(travel * n, rate * travel) + cfg.reposition_cost * np.linalg.norm(rod - contact) / cfg.pos_scale
+            if c < best:
+                best, choice = c, (n, contact, travel)
+    if choice is None:
+        return None
+    n, contact, travel = choice
+    if np.linalg.norm(rod - contact) > cfg.contact_tolerance:
+        return box_xy + rot @ (contact - 0.005 * n), cfg.reposition_time
+    n_world = rot @ n
+    lag = cfg.lag_along * n_world[0] ** 2 + cfg.lag_across * n_world[1] ** 2
+    return box_xy + rot @ contact + (lag + travel) * n_world, cfg.move_duration
+
+
+class PushOperator:
+    """The push operator's decisions: a transport push with the rod in a corner of the box, along a path whose
+    last stretch runs into the target along the corner's diagonal, then correction nudges (`correction_goal`) until
+    the box rests within the tolerances.
+
+    A rod pushing an inner wall slides along it as soon as its motion has a tangential part, but in a corner
+    it sits as in a V-groove, and the box trails behind it like a towed sled: it turns until its diagonal
+    through that corner points along the motion. So the operator picks the corner whose diagonal, at the
+    target's yaw and (weighted by `own_weight`) at the box's yaw, best points from the box to the target, and
+    moves the rod first to a waypoint on the line
+    through the target along that diagonal, then along the line to the target plus the corner offset: the box
+    arrives with (about) the target's yaw. Both moves are minimum-jerk submovements of
+    transport_base + transport_rate * distance s, slow enough that the box never outruns the rod.
+    """
+
+    def __init__(self, target: np.ndarray, cfg: OperatorConfig) -> None:
+        self.target, self.cfg = np.asarray(target, dtype=float), cfg
+        self.transport_end: float | None = None
+
+    def decide(self, t: float, box_xy: np.ndarray, box_yaw: float, rod_xy: np.ndarray,
+               command: Submovements) -> None:
+        """Add the submovements decided at time t from what the operator sees (box pose, rod tip)."""
+        cfg, target = self.cfg, self.target
+        if self.transport_end is None:
+            self._plan(t, box_xy, box_yaw, command)
+        elif t >= self.transport_end:
+            nudge = correction_goal(box_xy, box_yaw, rod_xy, target, cfg)
+            if nudge is not None:
+                command.add(t, *nudge)
+
+    def _plan(self, t: float, box_xy: np.ndarray, box_yaw: float, command: Submovements) -> None:
+        cfg, target = self.cfg, self.target
+        corners = ROD_REACH * np.array([[1.0, 1.0], [-1.0, 1.0], [-1.0, -1.0], [1.0, -1.0]])
+        lines = corners @ _rot(target[2]).T / (ROD_REACH * np.sqrt(2))  # diagonals at the target's yaw
+        e = target[:2] - box_xy
+        # the final line should point where the target lies, and the box's own diagonal too (the rod tows
+        # inside the corner's friction cone from the start): the corner that is best on both counts
+        own = corners @ _rot(box_yaw).T / (ROD_REACH * np.sqrt(2))
+        k = int(np.argmax(lines @ e + cfg.own_weight * (own @ e)))
+        corner, line = corners[k], lines[k]
+        final = target[:2] + _rot(target[2]) @ corner + cfg.push_preload * line
+        start = box_xy + _rot(box_yaw) @ corner
+        along = float(line @ (final - start))
+        waypoint = final - line * min(cfg.final_stretch, 0.6 * along)
+        command.add(t, box_xy + _rot(box_yaw) @ (0.8 * corner), cfg.approach_time)
+        onset = t + 0.7 * cfg.approach_time
+        first = cfg.transport_base + cfg.transport_rate * float(np.linalg.norm(waypoint - start))
+        command.add(onset, waypoint, first)
+        onset += cfg.blend * first
+        second = cfg.transport_base + cfg.transport_rate * float(np.linalg.norm(final - waypoint))
+        command.add(onset, final, second)
+        self.transport_end = onset + second
 
 
 def _demo_rng(seed: int) -> np.random.Generator:
@@ -200,18 +292,18 @@ def push_demo(seed: int, *, duration: float = 3.0, config: OperatorConfig = Oper
     seen: deque = deque(maxlen=delay + 1)
     every = max(1, int(round(config.decision_period / dt)))
     env.ik.reset(env.q)
+    target_pos, target_quat = env.target_pose
+    operator = PushOperator(np.array([*target_pos[:2], quat_yaw(target_quat)]), config)
     records = []
     for k in range(steps):
         t = k * dt
         box_pos, box_quat = env.box_pose
-        seen.append((box_pos[:2].copy(), quat_yaw(box_quat)))
+        seen.append((box_pos[:2].copy(), quat_yaw(box_quat), env.rod_tip[:2]))
         if k % every == 0:
-            target_pos, target_quat = env.target_pose
-            goal = push_goal(*seen[0], target_pos[:2], quat_yaw(target_quat), config)
-            if goal is not None:
-                if rng.random() < config.slip_prob:
-                    goal = goal + rng.normal(0.0, config.slip_std, 2)
-                command.add(t, goal)
+            count = len(command.deltas)
+            operator.decide(t, *seen[0], command)
+            if len(command.deltas) > count and rng.random() < config.slip_prob:
+                command.deltas[-1] = command.deltas[-1] + rng.normal(0.0, config.slip_std, 2)
         cmd, cmd_vel = command(t + dt)
         cmd = cmd + shake[k]
         action, q_des, qd_des = _control(env, np.append(cmd, tip0[2]), dt, pd)
