@@ -112,6 +112,13 @@ def _tasks() -> dict[str, RobotTask]:
     }
 
 
+def _task(builder: str) -> RobotTask:
+    tasks = _tasks()
+    if builder not in tasks:
+        raise ValueError(f"builder must be one of {sorted(tasks)}, got {builder!r}")
+    return tasks[builder]
+
+
 def demo_seed(seed: int, index: int) -> int:
     """The env and operator seed of attempt `index` of a build with dataset seed `seed`."""
     return int(np.random.SeedSequence([seed, index]).generate_state(1)[0])
@@ -119,7 +126,7 @@ def demo_seed(seed: int, index: int) -> int:
 
 def attempt(builder: str, seed: int, index: int, cameras: bool) -> tuple[dict[str, Any], dict[str, Any] | None]:
     """Run attempt `index`: its facts (success, seed, the task's facts), and the stored episode when it succeeded."""
-    task = _tasks()[builder]
+    task = _task(builder)
     width, height = CAMERA_SIZE
     s = demo_seed(seed, index)
     demo = task.demo(s, render=cameras, env_kwargs=dict(width=width, height=height, camera=CAMERA))
@@ -174,9 +181,7 @@ def build_robot_demos(builder: str, out_dir: Path | str, *, num_demos: int, seed
     Attempts run in `workers` spawned processes, in batches; at most `max_attempts` (default 4 num_demos)
     are tried before a RuntimeError. The result is identical for any `workers`.
     """
-    tasks = _tasks()
-    if builder not in tasks:
-        raise ValueError(f"builder must be one of {sorted(tasks)}, got {builder!r}")
+    task = _task(builder)
     if num_demos < 1:
         raise ValueError(f"num_demos must be >= 1, got {num_demos}")
     if workers < 1:
@@ -184,7 +189,6 @@ def build_robot_demos(builder: str, out_dir: Path | str, *, num_demos: int, seed
     max_attempts = 4 * num_demos if max_attempts is None else int(max_attempts)
     if max_attempts < num_demos:
         raise ValueError(f"max_attempts must be >= num_demos ({num_demos}), got {max_attempts}")
-    task = tasks[builder]
     facts: list[dict[str, Any]] = []
 
     def episodes() -> Iterator[tuple[dict[str, np.ndarray], dict[str, Any]]]:
@@ -253,10 +257,7 @@ def frame_strip(builder: str, seed: int, path: Path | str, count: int = 6, size:
 
     if count < 2:
         raise ValueError(f"count must be >= 2, got {count}")
-    tasks = _tasks()
-    if builder not in tasks:
-        raise ValueError(f"builder must be one of {sorted(tasks)}, got {builder!r}")
-    demo = tasks[builder].demo(seed, render=True, env_kwargs=dict(width=size[0], height=size[1], camera=CAMERA))
+    demo = _task(builder).demo(seed, render=True, env_kwargs=dict(width=size[0], height=size[1], camera=CAMERA))
     frames = demo["frames"][np.linspace(0, len(demo["frames"]) - 1, count).round().astype(int)]
     path = Path(path)
     cv2.imwrite(str(path), cv2.cvtColor(np.concatenate(list(frames), axis=1), cv2.COLOR_RGB2BGR))
