@@ -35,8 +35,6 @@ def test_version() -> None:
     [
         (["finetune"], "mpil finetune: not built yet (planned: "),
         (["finetune", "--algo", "tce"], "mpil finetune: not built yet (planned: "),
-        (["build-dataset", "pick", "--out", "x"], "mpil build-dataset pick: not built yet (planned: "),
-        (["bench", "envs"], "mpil bench envs: not built yet (planned: "),
     ],
 )
 def test_not_built_group_prints_one_line(args: list[str], prefix: str) -> None:
@@ -56,6 +54,9 @@ def test_not_built_group_prints_one_line(args: list[str], prefix: str) -> None:
         (["bench", "frobnicate"], "(see 'mpil bench --help')"),
         (["frobnicate"], "(see 'mpil --help')"),
         (["build-dataset", "mnist", "--per-digit", "0"], "(see 'mpil build-dataset mnist --help')"),
+        (["build-dataset", "box-push", "--num-demos", "0"], "(see 'mpil build-dataset box-push --help')"),
+        (["build-dataset", "pick", "--workers", "x"], "(see 'mpil build-dataset pick --help')"),
+        (["bench", "envs", "--steps", "0"], "(see 'mpil bench envs --help')"),
         (["export", "lerobot", "somewhere"], "(see 'mpil export lerobot --help')"),
         (["dataset", "preview", "x"], "(see 'mpil dataset preview --help')"),
         (["train-il"], "(see 'mpil train-il --help')"),
@@ -129,3 +130,12 @@ def test_train_il_reports_a_bad_config_in_one_line(tmp_path) -> None:
     assert result.returncode == 1
     assert result.stderr.count("\n") == 1 and result.stderr.startswith("mpil: error: ")
     assert "epochs" in result.stderr
+
+
+def test_build_pick_demos(tmp_path) -> None:
+    out = tmp_path / "pick"
+    result = run_cli("build-dataset", "pick", "--out", str(out), "--num-demos", "1", "--workers", "1", "--quiet")
+    assert result.returncode == 0, result.stderr
+    assert result.stdout.strip() == str(out / "dataset.h5")
+    summary = json.loads(run_cli("dataset", "info", str(out), "--json").stdout)
+    assert summary["items"] == 1 and summary["checksum"] == "ok"
