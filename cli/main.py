@@ -66,6 +66,17 @@ def _int_list(text: str) -> tuple[int, ...]:
     return tuple(_positive_int(part) for part in text.split(","))
 
 
+def _fraction_list(text: str) -> tuple[float, ...]:
+    """argparse type: comma-separated fractions in [0, 1), increasing, e.g. '0,0.25,0.5'."""
+    try:
+        values = tuple(float(part) for part in text.split(","))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected comma-separated numbers, got {text!r}") from None
+    if any(not 0 <= v < 1 for v in values) or list(values) != sorted(set(values)):
+        raise argparse.ArgumentTypeError(f"expected increasing fractions in [0, 1), got {text!r}")
+    return values
+
+
 def _name_list(text: str) -> tuple[str, ...]:
     """argparse type: comma-separated names, e.g. 'images,labels'."""
     names = tuple(part.strip() for part in text.split(",") if part.strip())
@@ -152,7 +163,7 @@ def _eval_il(args: argparse.Namespace) -> int:
     from mpil.il.evaluate import evaluate
 
     evaluate(Path(args.run), Path(args.out) if args.out else None, split=args.split, num_samples=args.samples,
-             which=args.checkpoint)
+             which=args.checkpoint, replan=list(args.replan) if args.replan else None)
     print(Path(args.out) if args.out else Path(args.run) / "eval")
     return 0
 
@@ -284,6 +295,8 @@ def _add_il_commands(groups: argparse._SubParsersAction[Parser]) -> None:
     il.add_argument("--samples", type=_positive_int, default=20, metavar="N",
                     help="trajectory samples per input (default: %(default)s)")
     il.add_argument("--checkpoint", choices=("best", "last"), default="best", help="which checkpoint (default: best)")
+    il.add_argument("--replan", type=_fraction_list, default=None, metavar="F,F",
+                    help="also execute with replanning at these fractions of the motion, e.g. 0,0.25,0.5")
 
 
 def _add_data_commands(groups: argparse._SubParsersAction[Parser]) -> None:

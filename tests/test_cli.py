@@ -139,3 +139,9 @@ def test_build_pick_demos(tmp_path) -> None:
     assert result.stdout.strip() == str(out / "dataset.h5")
     summary = json.loads(run_cli("dataset", "info", str(out), "--json").stdout)
     assert summary["items"] == 1 and summary["checksum"] == "ok"
+
+
+def test_eval_il_rejects_bad_replanning_fractions() -> None:
+    result = run_cli("eval", "il", "runs/none", "--replan", "0.5,0.2")
+    assert result.returncode == 2
+    assert "expected increasing fractions in [0, 1)" in result.stderr

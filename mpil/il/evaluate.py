@@ -67,8 +67,13 @@ def execute_replanning(model: TrajectoryModel, obs: Tensor, times: Tensor, count
 
 @torch.no_grad()
 def evaluate(run: Path | str, out: Path | str | None = None, *, split: str = "test", num_samples: int = 20,
-             seed: int = 0, which: str = "best") -> dict[str, Any]:
-    """Metrics and figures of a run on `split`; written to `out` (default RUN/eval). Returns the metrics."""
+             seed: int = 0, which: str = "best", replan: list[float] | None = None) -> dict[str, Any]:
+    """Metrics and figures of a run on `split`; written to `out` (default RUN/eval). Returns the metrics.
+
+    `replan` (fractions of the motion, e.g. [0, 0.25, 0.5]) also executes every model with replanning from
+    the executed state, with the largest view count at each step, so models trained without replanning can
+    be compared on position and velocity jumps; by default the config's own replanning setting is used.
+    """
     run = Path(run)
     out = run / "eval" if out is None else Path(out)
     cfg, model, ckpt = load_run(run, which)
@@ -103,10 +108,12 @@ def evaluate(run: Path | str, out: Path | str | None = None, *, split: str = "te
             row["sample_asa_ratio"] = sums.pop("sample_asa") / n / float(asa_data)
         row.update({k: v / n for k, v in sums.items()})
         metrics["by_views"][str(m)] = row
-    if cfg.data.replan_fractions:
-        executed, _, pos_j, vel_j = execute_replanning(model, obs, times, cfg.data.obs_counts,
-                                                       cfg.data.replan_fractions)
-        metrics["replanning"] = {"rmse_px": float(losses.mean_squared_distance(executed, traj).mean().sqrt()),
+    fractions = replan if replan is not None else cfg.data.replan_fractions
+    if fractions:
+        counts = cfg.data.obs_counts if len(cfg.data.obs_counts) == len(fractions) and replan is None \
+            else [max(cfg.data.obs_counts)] * len(fractions)
+        executed, _, pos_j, vel_j = execute_replanning(model, obs, times, counts, list(fractions))
+        metrics["replanning"] = {"fractions": list(fractions), "rmse_px": float(losses.mean_squared_distance(executed, traj).mean().sqrt()),
                                  "pos_jump_px": pos_j.mean(0).tolist(), "vel_jump_px_s": vel_j.mean(0).tolist(),
                                  "data_speed_px_s": float(torch.gradient(traj, spacing=(times,), dim=1)[0]
                                                           .norm(dim=-1).mean())}
