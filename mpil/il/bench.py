@@ -33,4 +33,7 @@ def speed(data_path: Path | str, out: Path | str, *, epochs: int = 2, threads: i
         result[name] = {"epoch_time_s": times, "median_epoch_s": statistics.median(times)}
     result["speedup"] = result["nn_dmp"]["median_epoch_s"] / result["prodmp_mse"]["median_epoch_s"]
     write_json_atomic(out / "speed.json", result)
+    print(f"{'pipeline':<12} {'median epoch s':>15}\n"
+          + "\n".join(f"{name:<12} {result[name]['median_epoch_s']:>15.2f}" for name in CONFIGS)
+          + f"\nNN-DMP / ProDMP epoch time: {result['speedup']:.2f}x ({epochs} epochs each)")
     return result
