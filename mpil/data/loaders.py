@@ -122,7 +122,7 @@ def to_hf_dataset(path: Path | str, split: str | None = None, cache_dir: str | N
     import datasets
 
     with open_dataset(path) as ds:
-        info, file = ds.info, ds.path
+        info, file, checksum = ds.info, ds.path, ds.checksum
         indices = (ds.split(split) if split is not None else np.arange(len(ds))).tolist()
     episodic = info.layout == "episodes"
     features = {}
@@ -131,13 +131,8 @@ def to_hf_dataset(path: Path | str, split: str | None = None, cache_dir: str | N
         features[spec.name] = _hf_feature(shape, spec.dtype)
     return datasets.Dataset.from_generator(
         _hf_rows, features=datasets.Features(features), cache_dir=cache_dir,
-        gen_kwargs={"path": str(file), "indices": indices, "fingerprint": _fingerprint(file)},
+        gen_kwargs={"path": str(file), "indices": indices, "fingerprint": checksum},
     )
-
-
-def _fingerprint(file: Path) -> str:
-    with open_dataset(file) as ds:
-        return ds.checksum
 
 
 def _hf_feature(shape: tuple[int | None, ...], dtype: str):
