@@ -61,10 +61,11 @@ def test_digits_round_trip_frame_for_frame(tmp_path: Path) -> None:
 
 def test_selected_arrays_only(tmp_path: Path) -> None:
     src = build_mnist(tmp_path / "mnist", MnistConfig(per_digit=1), progress=False)
-    lr = load(export_lerobot(src, tmp_path / "lr", max_episodes=2, arrays=["images", "labels"], progress=False))
+    lr = load(export_lerobot(src, tmp_path / "lr", max_episodes=2, arrays=["images"], progress=False))
     names = set(lr.meta.features)
     assert {"observation.state", "action", "observation.images.digit", "episode.labels"} <= names
     assert not any("noisy" in n or "prodmp" in n for n in names)
+    assert lr[301]["task"] == "write the digit 1"  # labels come along: the task string needs them
     with pytest.raises(ValueError, match="--arrays: no array 'imgs'"):
         export_lerobot(src, tmp_path / "lr2", arrays=["imgs"], progress=False)
 

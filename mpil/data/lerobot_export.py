@@ -64,7 +64,8 @@ class _Plan:
             if unknown:
                 raise ValueError(f"--arrays: no array {', '.join(map(repr, unknown))} in dataset "
                                  f"'{info.builder}'; arrays: {', '.join(sorted(known))}")
-            needed = set(arrays) | {s.name for s in per_item if s.role == "state"}
+            task_fields = {f for _, f, _, _ in string.Formatter().parse(info.task) if f}
+            needed = set(arrays) | task_fields | {s.name for s in per_item if s.role == "state"}
             per_item = [s for s in per_item if s.name in needed]
         self.per_step = [s for s in per_item if self.episodic or s.per_step]
         self.constant = [s for s in per_item if s not in self.per_step]
@@ -87,8 +88,7 @@ class _Plan:
                 self._camera(spec, video=False)
             else:
                 self.features[f"episode.{spec.name.replace('/', '.')}"] = _numeric(spec.shape, _lerobot_dtype(spec.dtype))
-        self.attrs = dict(episode_attrs)
-        for key, value in self.attrs.items():
+        for key, value in episode_attrs.items():
             if isinstance(value, str | bytes):
                 self.features[f"episode.{key}"] = {"dtype": "string", "shape": (1,), "names": None}
             else:
@@ -149,7 +149,8 @@ def export_lerobot(source: Path | str, out: Path | str, *, repo_id: str | None =
     Args:
         repo_id: the dataset's name in LeRobot (default ``local/<builder>``).
         max_episodes: export only the first items (all by default).
-        arrays: the store arrays to export (default all; the state array is always exported). lerobot's
+        arrays: the store arrays to export (default all; the state array and the arrays the task string
+            names are always exported). lerobot's
             writer spends time per frame and feature, so leaving out what a user does not need pays.
         use_videos: per-step camera frames as video (True) or as images in the parquet files (False).
     """
