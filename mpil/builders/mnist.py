@@ -19,10 +19,12 @@ Pixel convention: 0-based (x = column, y = row, y down), pixel (r, c) covers [c-
 
 from __future__ import annotations
 
+import contextlib
 import os
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import asdict
 from datetime import UTC, datetime
+from itertools import repeat
 from multiprocessing import get_context
 from pathlib import Path
 
@@ -101,25 +103,17 @@ def build_mnist(out_dir: Path | str, cfg: MnistConfig = MnistConfig(), *, worker
         raise ValueError(f"workers must be >= 1, got {workers}")
     n = cfg.num_samples
     chunks = [range(s, min(s + chunk_size, n)) for s in range(0, n, chunk_size)]
-    parts: dict[str, list[np.ndarray]] = {}
-    order: list[tuple[int, dict[str, np.ndarray]]] = []
+    done: list[dict[str, np.ndarray]] = []
     bar = tqdm(total=n, desc="mnist samples", unit="sample", disable=not progress)
-    if workers == 1:
-        results = (make_chunk(c, cfg) for c in chunks)
-        for indices, arrays in results:
-            order.append((indices.start, arrays))
+    # spawn: workers start clean (no torch, no inherited threads), whatever the parent imported.
+    pool = ProcessPoolExecutor(workers, mp_context=get_context("spawn")) if workers > 1 else None
+    with pool or contextlib.nullcontext():
+        results = (pool.map if pool else map)(make_chunk, chunks, repeat(cfg))  # both keep the chunk order
+        for indices, chunk in results:
+            done.append(chunk)
             bar.update(len(indices))
-    else:
-        # spawn: workers start clean (no torch, no inherited threads), whatever the parent imported.
-        with ProcessPoolExecutor(workers, mp_context=get_context("spawn")) as pool:
-            for indices, arrays in pool.map(make_chunk, chunks, [cfg] * len(chunks)):
-                order.append((indices.start, arrays))
-                bar.update(len(indices))
     bar.close()
-    for _, arrays in sorted(order, key=lambda item: item[0]):
-        for key, value in arrays.items():
-            parts.setdefault(key, []).append(value)
-    arrays = {k: np.concatenate(v) for k, v in parts.items()}
+    arrays = {k: np.concatenate([chunk[k] for chunk in done]) for k in done[0]}
 
     if progress:
         tqdm.write("fitting ProDMP parameters ...")
