@@ -155,8 +155,6 @@ def export_lerobot(source: Path | str, out: Path | str, *, repo_id: str | None =
         use_videos: per-step camera frames as video (True) or as images in the parquet files (False).
     """
     import datasets
-    from PIL import Image
-
     # lerobot warns at length at import when torchcodec finds no system FFmpeg; it then decodes with PyAV.
     logging.getLogger("lerobot.utils.import_utils").setLevel(logging.ERROR)
     from lerobot.datasets import LeRobotDataset
@@ -164,14 +162,14 @@ def export_lerobot(source: Path | str, out: Path | str, *, repo_id: str | None =
     bars_were_enabled = datasets.is_progress_bar_enabled()
     datasets.disable_progress_bars()  # lerobot maps every episode through `datasets`: one bar per episode
     try:
-        return _export(source, Path(out), repo_id, max_episodes, arrays, use_videos, progress, LeRobotDataset, Image)
+        return _export(source, Path(out), repo_id, max_episodes, arrays, use_videos, progress, LeRobotDataset)
     finally:
         if bars_were_enabled:
             datasets.enable_progress_bars()
 
 
 def _export(source: Path | str, out: Path, repo_id: str | None, max_episodes: int | None,
-            arrays: Sequence[str] | None, use_videos: bool, progress: bool, LeRobotDataset, Image) -> Path:
+            arrays: Sequence[str] | None, use_videos: bool, progress: bool, LeRobotDataset) -> Path:
 
     if out.exists():
         raise ValueError(f"--out {out} exists; LeRobot export needs a new folder")
@@ -193,8 +191,7 @@ def _export(source: Path | str, out: Path, repo_id: str | None, max_episodes: in
                                        features=plan.features, root=tmp, use_videos=use_videos)
             bar = tqdm(total=count, desc="lerobot episodes", unit="episode", disable=not progress)
             for i, item, attrs in _items(ds, plan, count):
-                lr.save_episode(episode_data=_episode_buffer(plan, lr, tmp, i, item, attrs, split_of.get(i, ""),
-                                                             Image))
+                lr.save_episode(episode_data=_episode_buffer(plan, lr, tmp, i, item, attrs, split_of.get(i, "")))
                 shutil.rmtree(tmp / "images", ignore_errors=True)
                 bar.update()
             bar.close()
@@ -211,7 +208,7 @@ def _export(source: Path | str, out: Path, repo_id: str | None, max_episodes: in
 
 
 def _episode_buffer(plan: _Plan, lr, root: Path, index: int, arrays: dict[str, np.ndarray],
-                    attrs: dict[str, Any], split: str, image_module) -> dict[str, Any]:
+                    attrs: dict[str, Any], split: str) -> dict[str, Any]:
     """The frames of one item in the form `LeRobotDataset.save_episode(episode_data=...)` takes."""
     state_spec = next(s for s in plan.per_step if s.role == "state")
     length = len(arrays[state_spec.name])
@@ -236,9 +233,9 @@ def _episode_buffer(plan: _Plan, lr, root: Path, index: int, arrays: dict[str, n
         paths = []
         if spec in plan.per_step:  # one image per frame
             for t in range(length):
-                paths.append(_write_png(root, name, episode, t, _rgb(frames[t]), image_module))
+                paths.append(_write_png(root, name, episode, t, _rgb(frames[t])))
         else:  # one image for the whole episode, referenced by every frame
-            paths = [_write_png(root, name, episode, 0, _rgb(frames), image_module)] * length
+            paths = [_write_png(root, name, episode, 0, _rgb(frames))] * length
         buf[name] = paths
     for spec in plan.constant:
         if spec.role != "image":
@@ -263,8 +260,10 @@ def _episode_buffer(plan: _Plan, lr, root: Path, index: int, arrays: dict[str, n
     return buf
 
 
-def _write_png(root: Path, key: str, episode: int, frame: int, image: np.ndarray, image_module) -> str:
+def _write_png(root: Path, key: str, episode: int, frame: int, image: np.ndarray) -> str:
+    from PIL import Image  # Pillow comes with lerobot; imported here so the module loads without it
+
     path = root / IMAGE_PATH.format(key=key, episode=episode, frame=frame)
     path.parent.mkdir(parents=True, exist_ok=True)
-    image_module.fromarray(np.ascontiguousarray(image)).save(path, compress_level=1)
+    Image.fromarray(np.ascontiguousarray(image)).save(path, compress_level=1)
     return str(path)
