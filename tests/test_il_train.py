@@ -62,7 +62,7 @@ def test_resume_after_kill_continues_exactly(dataset, tmp_path):
 
 
 def test_replanning_and_noisy_configs_train(dataset, tmp_path):
-    for name in ("three_step_digit", "noisy_digit", "one_digit_cnmp", "one_digit_nn_dmp"):
+    for name in ("three_step_digit", "three_step_digit_cnmp", "noisy_digit", "one_digit_cnmp", "one_digit_nn_dmp"):
         cfg = load_config(f"configs/il/{name}.yaml", [f"data.path={dataset}", "train.epochs=1",
                                                      "train.batch_size=64", "train.progress=false"])
         rows = _rows(train(cfg, tmp_path / name))
@@ -83,3 +83,37 @@ def test_evaluate_writes_metrics_and_figures_and_prodmp_replans_continuously(dat
     assert max(replan["pos_jump_px"]) < 1e-3
     # finite-difference velocities of the executed and the new plan agree to < 1 % of the writing speed
     assert max(replan["vel_jump_px_s"]) < 0.01 * replan["data_speed_px_s"]
+
+
+@pytest.mark.parametrize("name", ["three_step_digit_promp", "three_step_digit_cnmp", "three_step_digit"])
+def test_only_prodmp_replans_from_the_executed_state(name):
+    """Each replan aggregates one more (random) view, so the new prediction differs from the executed plan.
+    A ProMP or CNMP has no initial-condition terms: it switches to the new prediction, and the jump is exactly
+    the gap between the two predictions at the switch. A ProDMP starts from the executed state: no jump."""
+    from mpil.il.evaluate import execute_replanning
+    from mpil.il.factory import build_model
+
+    torch.manual_seed(0)
+    model = build_model(load_config(f"configs/il/{name}.yaml").model).double().eval()
+    times = torch.linspace(0.0, 3.0, 301, dtype=torch.float64)
+    model.fit_normalization(times, 10 * torch.randn(16, 1, 2).cumsum(0) + 5 * torch.sin(times)[None, :, None])
+    obs = torch.rand(8, 3, 40, 40, dtype=torch.float64)
+    with torch.no_grad():
+        _, starts, pos_jump, _ = execute_replanning(model, obs, times, [1, 2, 3], [0.0, 0.25, 0.5])
+        plans = [model.mean_trajectory(model(obs, (torch.arange(3) < m).expand(8, 3)), times) for m in (1, 2, 3)]
+    gaps = torch.stack([(plans[i + 1][:, k] - plans[i][:, k]).norm(dim=-1) for i, k in enumerate(starts[1:])], 1)
+    assert gaps.min() > 1e-6  # the predictions do change (px)
+    if name == "three_step_digit":
+        assert pos_jump.max() < 1e-2 * gaps.min()
+    else:
+        torch.testing.assert_close(pos_jump, gaps, rtol=1e-6, atol=1e-10)
+
+
+def test_bench_il_times_epochs_and_the_layer_alone(dataset, tmp_path):
+    from mpil.il.bench import speed
+
+    result = speed(dataset, tmp_path, epochs=1, threads=1)
+    assert json.loads((tmp_path / "speed.json").read_text()) == result
+    assert all(result[name]["median_epoch_s"] > 0 for name in ("prodmp_mse", "nn_dmp"))
+    layer = result["layer_ms"]
+    assert layer["batch"] == 512 and layer["time_steps"] == 301 and layer["prodmp_mse"] > 0 < layer["nn_dmp"]

@@ -32,7 +32,8 @@ HYPERPARAMS = dict(num_dof=2, num_basis=10, tau=6.0, alpha=25.0, alpha_phase=2.0
 PASSES = ("fp", "fp_ic", "bp", "bp_ic")
 
 
-def _median_ms(fn: Callable[[], None], repeats: int) -> float:
+def median_ms(fn: Callable[[], None], repeats: int) -> float:
+    """Median wall time of `repeats` calls of `fn` in ms, after one warm-up call."""
     fn()  # warm-up
     times = []
     for _ in range(repeats):
@@ -110,7 +111,7 @@ def run_mp_benchmark(out: Path, repeats: int = 20, batches: tuple[int, ...] = (1
                         if backward:
                             (pos.square().mean() + vel.square().mean()).backward()
 
-                    results.append({"method": name, "pass": pass_name, "batch": batch, "ms": _median_ms(step, n)})
+                    results.append({"method": name, "pass": pass_name, "batch": batch, "ms": median_ms(step, n)})
     ms = {(r["method"], r["pass"], r["batch"]): r["ms"] for r in results}
     speedup = {
         f"{p}@{b}": {"vs_dmp_euler": ms["dmp_euler", p, b] / ms["prodmp", p, b],
