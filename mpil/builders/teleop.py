@@ -112,7 +112,10 @@ class OperatorConfig:
     final_stretch: float = 0.12  # m of straight push along the diagonal into the target, at most
     push_preload: float = 0.006  # m the rod aims beyond the final contact: the PD lag that overcomes friction
     # correction nudges (`correction_goal`)
-    rotate_rate: float = 13.0  # rad of yaw per m pushed at a wall's end (~0.75 deg/mm, measured)
+    # rad of yaw per m pushed at a wall's end. 10-mm probe pushes turn the box by ~0.5 deg/mm (8.7 rad/m) and
+    # slide it ~4 mm along the wall; the operator assumes more turn (so it under-pushes), which gave smaller
+    # final errors over 80 demos than the measured model (yaw 2.7 vs 4.0 deg)
+    rotate_rate: float = 13.0
     contact_tolerance: float = 0.006  # m: farther from the contact point, the rod first moves there ...
     reposition_time: float = 0.5  # ... in this many s
     reposition_cost: float = 0.05  # weight of the way to a contact against the error it removes
