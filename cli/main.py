@@ -160,10 +160,12 @@ def _train_il(args: argparse.Namespace) -> int:
 
 
 def _eval_il(args: argparse.Namespace) -> int:
-    from mpil.il.evaluate import evaluate
+    from mpil.il.evaluate import evaluate, format_metrics
 
-    evaluate(Path(args.run), Path(args.out) if args.out else None, split=args.split, num_samples=args.samples,
-             which=args.checkpoint, replan=list(args.replan) if args.replan else None)
+    metrics = evaluate(Path(args.run), Path(args.out) if args.out else None, split=args.split,
+                       num_samples=args.samples, which=args.checkpoint,
+                       replan=list(args.replan) if args.replan else None)
+    print(format_metrics(metrics))
     print(Path(args.out) if args.out else Path(args.run) / "eval")
     return 0
 

@@ -109,6 +109,21 @@ def test_only_prodmp_replans_from_the_executed_state(name):
         torch.testing.assert_close(pos_jump, gaps, rtol=1e-6, atol=1e-10)
 
 
+def test_temporal_correlation_of_an_ar1_process_is_rho_to_the_lag():
+    from mpil.il.evaluate import _correlations, _lag_products
+
+    g = torch.Generator().manual_seed(0)
+    rho, steps = 0.97, 400
+    noise = torch.randn(2000, steps, 2, generator=g, dtype=torch.float64)
+    dev = torch.empty_like(noise)
+    dev[:, 0] = noise[:, 0]
+    for t in range(1, steps):  # stationary AR(1): corr(d_t, d_(t+l)) = rho^l
+        dev[:, t] = rho * dev[:, t - 1] + (1 - rho**2) ** 0.5 * noise[:, t]
+    lags = [1, 10, 30]
+    measured = _correlations(_lag_products(dev, lags))
+    assert measured == pytest.approx([rho**lag for lag in lags], abs=0.01)
+
+
 def test_bench_il_times_epochs_and_the_layer_alone(dataset, tmp_path):
     from mpil.il.bench import speed
 

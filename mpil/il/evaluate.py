@@ -6,6 +6,10 @@ Metrics (metrics.json), per number of aggregated views m of the config's data.ob
   (31 times), both in nats per trajectory (distribution models only).
 * sample_asa_ratio: mean squared acceleration of sampled trajectories over that of the data (1 = as smooth
   as the demonstrations; independent per-step samples are far rougher); sample_rmse_px.
+* temporal correlation, at lags of CORRELATION_LAGS_S: residual_corr, the correlation of the demo's deviation
+  from the predicted mean at t and t + lag (how the data departs from the prediction), sample_corr, the same
+  for sampled trajectories (how the model says it departs), and corr_gap, their mean absolute difference
+  (0: the samples reproduce the data's temporal correlation).
 * with replan_fractions: pos_jump_px and vel_jump_px_s, the mean jump of the executed trajectory at the
   replanning points (0 for a ProDMP, which starts from the executed state).
 Figures: samples.png (Fig. 3.6), views.png (Fig. 3.7, several views), replanning.png (Fig. 3.8).
@@ -25,6 +29,22 @@ from mpil.il.losses import draw_pairs
 from mpil.il.train import load_run, load_split
 from mpil.io import write_atomic, write_json_atomic
 from mpil.models import BoundaryState, TrajectoryModel
+
+
+CORRELATION_LAGS_S = (0.1, 0.3, 0.5, 1.0)
+
+
+def _lag_products(dev: Tensor, lags: list[int]) -> Tensor:
+    """(len(lags), 3) sums of d_t d_(t+l), d_t^2 and d_(t+l)^2 over deviations `dev` (..., T, D)."""
+    rows = []
+    for lag in lags:
+        a, b = dev[..., :-lag, :], dev[..., lag:, :]
+        rows.append(torch.stack([(a * b).sum(), a.pow(2).sum(), b.pow(2).sum()]))
+    return torch.stack(rows)
+
+
+def _correlations(products: Tensor) -> list[float]:
+    return (products[:, 0] / (products[:, 1] * products[:, 2]).sqrt()).tolist()
 
 
 def _views_mask(obs: Tensor, m: int) -> Tensor:
@@ -85,9 +105,12 @@ def evaluate(run: Path | str, out: Path | str | None = None, *, split: str = "te
     metrics: dict[str, Any] = {"run": str(run), "checkpoint": which, "epoch": ckpt["epoch"], "split": split,
                                "samples": int(obs.shape[0]), "by_views": {}}
     asa_data = _asa(traj, times).mean()
+    dt = float(times[1] - times[0])
+    lags = [round(lag / dt) for lag in CORRELATION_LAGS_S]
     for m in sorted(set(cfg.data.obs_counts)):
-        row: dict[str, float] = {}
+        row: dict[str, Any] = {}
         sums: dict[str, float] = {}
+        residual_products, sample_products = torch.zeros(len(lags), 3), torch.zeros(len(lags), 3)
         for start in range(0, obs.shape[0], 256):
             o, y = obs[start:start + 256], traj[start:start + 256]
             pred = model(o, _views_mask(o, m))
@@ -99,6 +122,8 @@ def evaluate(run: Path | str, out: Path | str | None = None, *, split: str = "te
                 samples = model.sample(pred, times, num_samples, generator=g)
                 parts["sample_asa"] = _asa(samples, times).mean(-1)
                 parts["sample_sq"] = losses.mean_squared_distance(samples, y[:, None]).mean(-1)
+                residual_products += _lag_products(y - mean, lags)
+                sample_products += _lag_products(samples - mean[:, None], lags)
             for key, value in parts.items():
                 sums[key] = sums.get(key, 0.0) + float(value.sum())
         n = obs.shape[0]
@@ -106,6 +131,10 @@ def evaluate(run: Path | str, out: Path | str | None = None, *, split: str = "te
         if "sample_sq" in sums:
             row["sample_rmse_px"] = math.sqrt(sums.pop("sample_sq") / n)
             row["sample_asa_ratio"] = sums.pop("sample_asa") / n / float(asa_data)
+            residual, sample = _correlations(residual_products), _correlations(sample_products)
+            row["correlation_lags_s"] = list(CORRELATION_LAGS_S)
+            row["residual_corr"], row["sample_corr"] = residual, sample
+            row["corr_gap"] = sum(abs(a - b) for a, b in zip(residual, sample)) / len(lags)
         row.update({k: v / n for k, v in sums.items()})
         metrics["by_views"][str(m)] = row
     fractions = replan if replan is not None else cfg.data.replan_fractions
@@ -120,6 +149,26 @@ def evaluate(run: Path | str, out: Path | str | None = None, *, split: str = "te
     write_json_atomic(out / "metrics.json", metrics)
     _figures(model, cfg, obs, traj, times, out, seed)
     return metrics
+
+
+def format_metrics(metrics: dict[str, Any]) -> str:
+    """A plain-text table of `evaluate`'s metrics: one row per view count, then the replanning jumps."""
+    cols = [("rmse_px", "RMSE px", ".2f"), ("endpoint_px", "end px", ".2f"), ("pairwise_nll", "pair NLL", ".2f"),
+            ("trajectory_nll", "traj NLL", ".1f"), ("sample_asa_ratio", "ASA ratio", ".3g"),
+            ("corr_gap", "corr gap", ".3f")]
+    lines = [f"{metrics['run']} ({metrics['checkpoint']} checkpoint, epoch {metrics['epoch']}), "
+             f"{metrics['split']} split, {metrics['samples']} samples",
+             f"{'views':>5} " + " ".join(f"{title:>10}" for _, title, _ in cols)]
+    for m, row in metrics["by_views"].items():
+        lines.append(f"{m:>5} " + " ".join(f"{row[key]:>10{fmt}}" if key in row else f"{'-':>10}"
+                                           for key, _, fmt in cols))
+    if "replanning" in metrics:
+        r = metrics["replanning"]
+        jumps = ", ".join(f"{f:.0%}: {p:.2g} px, {v:.2g} px/s" for f, p, v in
+                          zip(r["fractions"][1:], r["pos_jump_px"], r["vel_jump_px_s"]))
+        lines.append(f"replanning: executed RMSE {r['rmse_px']:.2f} px; jumps (position, velocity) at {jumps}; "
+                     f"mean pen speed {r['data_speed_px_s']:.1f} px/s")
+    return "\n".join(lines)
 
 
 def _figures(model: TrajectoryModel, cfg, obs: Tensor, traj: Tensor, times: Tensor, out: Path, seed: int) -> None:
