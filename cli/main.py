@@ -126,6 +126,16 @@ def _dataset_info(args: argparse.Namespace) -> int:
     return 0
 
 
+def _dataset_quality(args: argparse.Namespace) -> int:
+    import json
+
+    from mpil.builders.robot_demos import demo_quality, format_quality
+
+    quality = demo_quality(Path(args.dir))
+    print(json.dumps(quality, indent=2) if args.json else format_quality(quality))
+    return 0
+
+
 def _dataset_preview(args: argparse.Namespace) -> int:
     from mpil.data.inspect import preview
 
@@ -331,13 +341,17 @@ def _add_data_commands(groups: argparse._SubParsersAction[Parser]) -> None:
         sub.add_argument("--cameras", action="store_true", help="also store frames of the front camera")
         sub.add_argument("--quiet", action="store_true", help="no progress bar")
 
-    dataset = groups.add_parser("dataset", help="Inspect a built dataset (info, preview).",
-                                description="Inspect a built dataset (info, preview).")
+    dataset = groups.add_parser("dataset", help="Inspect a built dataset (info, quality, preview).",
+                                description="Inspect a built dataset (info, quality, preview).")
     cmds = dataset.add_subparsers(dest="dataset_command", metavar="<command>", required=True, parser_class=Parser)
     info = _add(cmds, "info", "Print a summary of a dataset.", _dataset_info)
     info.add_argument("dir", metavar="DIR", help="dataset folder (or its dataset.h5)")
     info.add_argument("--json", action="store_true", help="print the summary as JSON")
     info.add_argument("--no-verify", action="store_true", help="skip the checksum verification")
+    quality = _add(cmds, "quality", "Demo quality of a box-push or pick set: final errors, shifts, smoothness.",
+                   _dataset_quality)
+    quality.add_argument("dir", metavar="DIR", help="dataset folder (or its dataset.h5)")
+    quality.add_argument("--json", action="store_true", help="print the report as JSON")
     prev = _add(cmds, "preview", "Draw a grid of dataset items to a PNG file.", _dataset_preview)
     prev.add_argument("dir", metavar="DIR", help="dataset folder (or its dataset.h5)")
     prev.add_argument("--out", required=True, metavar="PNG", help="output image")

@@ -9,7 +9,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from mpil.builders.robot_demos import build_box_push, build_pick, build_robot_demos, demo_seed
+from mpil.builders.robot_demos import (_smoothness, build_box_push, build_pick, build_robot_demos, demo_quality,
+                                       demo_seed)
 from mpil.builders.teleop import TELEOP_PD
 from mpil.data import open_dataset
 from mpil.data.lerobot_export import export_lerobot
@@ -47,6 +48,37 @@ def test_box_push_round_trip_and_worker_independence(push_sets) -> None:
             assert final == pytest.approx(steps["info/box_goal_pos_dist"][-2], rel=1e-12)
         # the kept attempts are the successful ones, in attempt order
         assert kept == sorted(set(range(extra["attempts"])) - set(_rejected_attempts(extra)))
+
+
+def test_demo_quality_matches_replayed_final_poses(push_sets) -> None:
+    """The quality report's final errors, recomputed from the box and target poses after replaying each
+    episode's stored torques in a fresh env (yaw from the quaternion by atan2)."""
+    quality = demo_quality(push_sets[0])
+    errors = []
+    with open_dataset(push_sets[0]) as ds:
+        for i in range(len(ds)):
+            steps, attrs = ds.episode(i)
+            env = BoxPushingEnv(**json.loads(attrs["env_kwargs"]))
+            env.reset(seed=int(attrs["seed"]))
+            for action in steps["actions"]:
+                env.step(action)
+            (bp, bq), (tp, tq) = env.box_pose, env.target_pose
+            yaw = [np.arctan2(2 * (q[0] * q[3] + q[1] * q[2]), 1 - 2 * (q[2] ** 2 + q[3] ** 2)) for q in (bq, tq)]
+            errors.append([1e3 * abs(bp[0] - tp[0]), 1e3 * abs(bp[1] - tp[1]),
+                           np.rad2deg(abs((yaw[0] - yaw[1] + np.pi) % (2 * np.pi) - np.pi))])
+    errors = np.array(errors)
+    for j, key in enumerate(("x_mm", "y_mm", "yaw_deg")):
+        assert quality["final_error"][key] == pytest.approx([errors[:, j].mean(), errors[:, j].std()], abs=1e-6)
+    assert quality["demos"] == 3 and quality["command_asa"] > 0
+
+
+def test_smoothness_of_a_cubic_is_known():
+    dt = 0.02
+    t = np.arange(0, 1, dt)
+    path = np.stack([t**3, 2 * t], axis=1)  # acceleration 6t, jerk 6; the second axis is straight
+    asa, jerk = _smoothness(path, dt)
+    assert asa == pytest.approx(np.mean((6 * t[1:-1]) ** 2), rel=1e-9)
+    assert jerk == pytest.approx(36.0, rel=1e-9)
 
 
 def _rejected_attempts(extra: dict) -> list[int]:

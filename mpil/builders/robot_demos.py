@@ -23,9 +23,9 @@ from tqdm import tqdm
 
 from mpil.builders.mnist import _mpil_version
 from mpil.data.schema import ArraySpec, DatasetInfo
-from mpil.data.store import write_episodes
+from mpil.data.store import open_dataset, write_episodes
 
-BUILDER_VERSION = 1
+BUILDER_VERSION = 2  # 2: push corrections at 5 points per wall, 0.25 s pushes
 LICENSE = "CC0-1.0 (generated data; the generator and the primitive Panda model are part of mpil, MIT)"
 ATTRIBUTION = ("Tasks after Li et al., ProDMP (dissertation Sec. 3.5.3-3.5.4) and the fancy_gym box-pushing "
                "environment; scripted operator, scenes and IK (mink) in mpil")
@@ -262,3 +262,74 @@ def frame_strip(builder: str, seed: int, path: Path | str, count: int = 6, size:
     path = Path(path)
     cv2.imwrite(str(path), cv2.cvtColor(np.concatenate(list(frames), axis=1), cv2.COLOR_RGB2BGR))
     return path
+
+
+# Table 3.2 of the dissertation: final box errors of the human box-pushing demos
+HUMAN_PUSH_ERRORS = {"x_mm": (4.2, 2.9), "y_mm": (4.8, 3.4), "yaw_deg": (1.76, 1.28)}
+
+
+def _mean_std(values: list[float]) -> list[float]:
+    return [float(np.mean(values)), float(np.std(values))]
+
+
+def _smoothness(pos: np.ndarray, dt: float) -> tuple[float, float]:
+    """Mean squared acceleration (units^2/s^4) and squared jerk (units^2/s^6) of a path (T, D), by finite
+    differences at step dt (s), summed over D and averaged over the steps."""
+    acc = np.diff(pos, 2, axis=0) / dt**2
+    jerk = np.diff(pos, 3, axis=0) / dt**3
+    return float((acc**2).sum(-1).mean()), float((jerk**2).sum(-1).mean())
+
+
+def demo_quality(path: Path | str) -> dict[str, Any]:
+    """Quality of a built box_push or pick demo set (`mpil dataset quality`).
+
+    box_push: final box error per axis (mean and std over the demos, mm and deg) next to the human demos of
+    Table 3.2; pick: the shift size (cm), time and the operator's reaction delay (s). Both: the rejection rate
+    of the build, and the smoothness of the operator's command and of the measured end-effector path
+    (`_smoothness` per demo, averaged over demos; the command's x-y, or x-y-z for pick).
+    """
+    with open_dataset(path) as ds:
+        builder, extra, n = ds.info.builder, ds.info.extra, len(ds)
+        if builder not in ("box_push", "pick"):
+            raise ValueError(f"{ds.path}: demo_quality needs a box_push or pick dataset, got builder {builder!r}")
+        dt = 1.0 / ds.info.fps
+        attrs, command, ee = [], [], []
+        for i in range(n):
+            steps, a = ds.episode(i)
+            attrs.append(a)
+            command.append(_smoothness(steps["operator/command"][:, :3], dt))
+            ee.append(_smoothness(steps["obs/ee_pos"], dt))
+    result: dict[str, Any] = {"path": str(path), "builder": builder, "demos": n,
+                              "attempts": extra.get("attempts"), "rejection_rate": extra.get("rejection_rate"),
+                              "command_asa": float(np.mean([c[0] for c in command])),
+                              "command_sq_jerk": float(np.mean([c[1] for c in command])),
+                              "ee_asa": float(np.mean([e[0] for e in ee])),
+                              "ee_sq_jerk": float(np.mean([e[1] for e in ee]))}
+    if builder == "box_push":
+        result["final_error"] = {"x_mm": _mean_std([1e3 * a["final_x_err"] for a in attrs]),
+                                 "y_mm": _mean_std([1e3 * a["final_y_err"] for a in attrs]),
+                                 "yaw_deg": _mean_std([float(np.rad2deg(a["final_yaw_err"])) for a in attrs])}
+        result["human_final_error"] = {k: list(v) for k, v in HUMAN_PUSH_ERRORS.items()}
+    else:
+        result["shift_cm"] = _mean_std([100 * a["shift_size"] for a in attrs])
+        result["shift_time_s"] = _mean_std([a["shift_time"] for a in attrs])
+        result["reaction_delay_s"] = _mean_std([a["reaction_delay"] for a in attrs])
+    return result
+
+
+def format_quality(q: dict[str, Any]) -> str:
+    """`demo_quality` as text."""
+    rate = q["rejection_rate"]
+    lines = [f"{q['path']}: {q['builder']}, {q['demos']} demos from {q['attempts']} attempts "
+             f"(rejected {'?' if rate is None else f'{100 * rate:.1f} %'})"]
+    if "final_error" in q:
+        lines.append(f"{'final box error':<16} {'x (mm)':>14} {'y (mm)':>14} {'yaw (deg)':>14}")
+        for name, key in (("these demos", "final_error"), ("human, Tab. 3.2", "human_final_error")):
+            lines.append(f"{name:<16} " + " ".join(f"{m:>7.2f} +- {s:<4.2f}" for m, s in q[key].values()))
+    else:
+        for key, title in (("shift_cm", "shift (cm)"), ("shift_time_s", "shift time (s)"),
+                           ("reaction_delay_s", "reaction delay (s)")):
+            lines.append(f"{title:<19} {q[key][0]:.2f} +- {q[key][1]:.2f}")
+    lines.append(f"smoothness: command ASA {q['command_asa']:.3g} m^2/s^4, squared jerk {q['command_sq_jerk']:.3g} "
+                 f"m^2/s^6; end effector ASA {q['ee_asa']:.3g}, squared jerk {q['ee_sq_jerk']:.3g}")
+    return "\n".join(lines)

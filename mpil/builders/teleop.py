@@ -96,7 +96,7 @@ class OperatorConfig:
     """Behaviour of the scripted operator (times in s, distances in m, angles in rad)."""
 
     decision_period: float = 0.1
-    move_duration: float = 0.3
+    move_duration: float = 0.25  # s of a correction push
     perception_delay: float = 0.1
     reaction_delay: tuple[float, float] = (0.2, 0.35)
     tremor_std: float = 3e-4
@@ -116,6 +116,7 @@ class OperatorConfig:
     # slide it ~4 mm along the wall; the operator assumes more turn (so it under-pushes), which gave smaller
     # final errors over 80 demos than the measured model (yaw 2.7 vs 4.0 deg)
     rotate_rate: float = 13.0
+    contact_count: int = 5  # push points per wall, evenly from one end to the other (odd: one at the middle)
     contact_tolerance: float = 0.006  # m: farther from the contact point, the rod first moves there ...
     reposition_time: float = 0.5  # ... in this many s
     reposition_cost: float = 0.05  # weight of the way to a contact against the error it removes
@@ -138,6 +139,8 @@ class OperatorConfig:
         for name in ("decision_period", "move_duration", "approach_duration", "vertical_duration", "close_time"):
             if getattr(self, name) <= 0:
                 raise ValueError(f"{name} must be > 0 s, got {getattr(self, name)}")
+        if self.contact_count < 3 or self.contact_count % 2 == 0:
+            raise ValueError(f"contact_count must be odd and >= 3 (ends and middle of a wall), got {self.contact_count}")
         if not 0.0 <= self.slip_prob <= 1.0:
             raise ValueError(f"slip_prob must be in [0, 1], got {self.slip_prob}")
 
@@ -159,9 +162,10 @@ def correction_goal(box_xy: np.ndarray, box_yaw: float, rod_xy: np.ndarray, targ
     or None to hold.
 
     The operator's rule of thumb, in the box frame: a push by s along a wall normal n moves the box by s n; at
-    the wall's middle it does not turn it, at its end (a corner c, offset o = c . t along t = n rotated by
-    +90 deg) it turns it by -sign(o) `rotate_rate` s. Of the four middle pushes, the eight corner pushes and
-    holding still, it takes the one whose predicted error |e - s n| / pos_scale + |psi - turn| / yaw_scale
+    the wall's middle it does not turn it, at offset o along t = n rotated by +90 deg it turns it by
+    -(o / ROD_REACH) `rotate_rate` s (most at the wall's ends, o = +-ROD_REACH). Of the pushes at
+    `contact_count` points per wall (from end to end) and holding still, it takes the one whose predicted
+    error |e - s n| / pos_scale + |psi - turn| / yaw_scale
     plus `reposition_cost` x the way to the contact is smallest, with s chosen to null the error the push
     addresses (at most `nudge_max`). The rod first moves to the contact (5 mm inside the wall, in
     `reposition_time` s) if it is not there, and every push aims `lag` further: the arm's spring lag under the
@@ -180,8 +184,8 @@ def correction_goal(box_xy: np.ndarray, box_yaw: float, rod_xy: np.ndarray, targ
     best, choice = cost(np.zeros(2), 0.0), None
     for n in _NORMALS:
         tangent = np.array([-n[1], n[0]])
-        for offset in (0.0, ROD_REACH, -ROD_REACH):
-            rate = -np.sign(offset) * cfg.rotate_rate
+        for offset in ROD_REACH * np.linspace(-1.0, 1.0, cfg.contact_count):
+            rate = -offset / ROD_REACH * cfg.rotate_rate
             want = float(n @ e) if offset == 0.0 else psi / rate
             travel = min(want, cfg.nudge_max)
             if travel < cfg.nudge_min:
