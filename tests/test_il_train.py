@@ -76,7 +76,7 @@ def test_evaluate_writes_metrics_and_figures_and_prodmp_replans_continuously(dat
                                                           "train.progress=false"])
     run = train(cfg, tmp_path / "run")
     metrics = evaluate(run, num_samples=4)
-    for name in ("metrics.json", "samples.png", "views.png", "replanning.png"):
+    for name in ("metrics.json", "samples.png", "views.png", "replanning.png", "replanning_xy.png"):
         assert (run / "eval" / name).exists()
     assert set(metrics["by_views"]) == {"1", "2", "3"}
     replan = metrics["replanning"]

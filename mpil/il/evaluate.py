@@ -12,7 +12,8 @@ Metrics (metrics.json), per number of aggregated views m of the config's data.ob
   (0: the samples reproduce the data's temporal correlation).
 * with replan_fractions: pos_jump_px and vel_jump_px_s, the mean jump of the executed trajectory at the
   replanning points (0 for a ProDMP, which starts from the executed state).
-Figures: samples.png (Fig. 3.6), views.png (Fig. 3.7, several views), replanning.png (Fig. 3.8).
+Figures: samples.png (Fig. 3.6), views.png (Fig. 3.7, several views), replanning.png (Fig. 3.8) and
+replanning_xy.png (the executed x and y over time, where jumps at the replanning points show).
 """
 
 from __future__ import annotations
@@ -172,7 +173,7 @@ def format_metrics(metrics: dict[str, Any]) -> str:
 
 
 def _figures(model: TrajectoryModel, cfg, obs: Tensor, traj: Tensor, times: Tensor, out: Path, seed: int) -> None:
-    """samples.png (Fig. 3.6), views.png (Fig. 3.7) and replanning.png (Fig. 3.8)."""
+    """samples.png (Fig. 3.6), views.png (Fig. 3.7), replanning.png (Fig. 3.8) and replanning_xy.png."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -232,3 +233,20 @@ def _figures(model: TrajectoryModel, cfg, obs: Tensor, traj: Tensor, times: Tens
         fig.suptitle("three-step writing: replanned at " + ", ".join(f"{f:.0%}" for f in cfg.data.replan_fractions),
                      fontsize=8)
         save(fig, "replanning.png")
+        # the pen's x and y over time (as Fig. 3.10): a jump at a replanning point is a step in the curve
+        fig, axes = plt.subplots(2, 3, figsize=(9.6, 3.6), sharex=True)
+        t = times.numpy()
+        for c in range(3):
+            for row, label in enumerate(("x px", "y px")):
+                ax = axes[row, c]
+                ax.plot(t, y[c, :, row], color="0.6", ls="--", lw=1.0)
+                for i, (a, b) in enumerate(zip(starts, ends)):
+                    ax.plot(t[a:b], executed[c, a:b, row], color=colors[i % 3], lw=1.4)
+                for k in starts[1:]:
+                    ax.axvline(t[k], color="0.8", lw=0.8)
+                ax.tick_params(labelsize=6)
+                if c == 0:
+                    ax.set_ylabel(label, fontsize=7)
+            axes[1, c].set_xlabel("time s", fontsize=7)
+        fig.suptitle("executed pen position (segments by plan) and demonstration (dashed)", fontsize=8)
+        save(fig, "replanning_xy.png")
