@@ -188,6 +188,8 @@ def _figures(model: TrajectoryModel, cfg, obs: Tensor, traj: Tensor, times: Tens
         ax.imshow(image.float().numpy(), cmap="gray", extent=(-0.5, size - 0.5, size - 0.5, -0.5))
         for line, style in lines:
             ax.plot(line[:, 0].numpy(), line[:, 1].numpy(), **style)
+        ax.set_xlim(-0.5, size - 0.5)  # the image's frame, also where samples leave it
+        ax.set_ylim(size - 0.5, -0.5)
         ax.set_xticks([])
         ax.set_yticks([])
         if title:
