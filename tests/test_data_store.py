@@ -102,6 +102,11 @@ def test_episodes_round_trip_in_robomimic_layout(tmp_path: Path) -> None:
             for key, value in steps.items():
                 np.testing.assert_array_equal(got[key], value)
             assert {k: (v.item() if hasattr(v, "item") else v) for k, v in got_attrs.items()} == attrs
+        some, some_attrs = ds.episode(1, ["actions"])
+        assert list(some) == ["actions"] and some_attrs.keys() == ds.episode(1)[1].keys()
+        np.testing.assert_array_equal(some["actions"], eps[1][0]["actions"])
+        with pytest.raises(KeyError, match="no array 'nope'"):
+            ds.episode(1, ["nope"])
     loader = EpisodeDataset(tmp_path / "ep", split="test", keys=["obs/joint_pos"])
     np.testing.assert_array_equal(loader[0]["obs/joint_pos"].numpy(), eps[2][0]["obs/joint_pos"])
 

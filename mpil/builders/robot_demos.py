@@ -295,7 +295,7 @@ def demo_quality(path: Path | str) -> dict[str, Any]:
         dt = 1.0 / ds.info.fps
         attrs, command, ee = [], [], []
         for i in range(n):
-            steps, a = ds.episode(i)
+            steps, a = ds.episode(i, ("operator/command", "obs/ee_pos"))
             attrs.append(a)
             command.append(_smoothness(steps["operator/command"][:, :3], dt))
             ee.append(_smoothness(steps["obs/ee_pos"], dt))

@@ -165,9 +165,8 @@ def correction_goal(box_xy: np.ndarray, box_yaw: float, rod_xy: np.ndarray, targ
     the wall's middle it does not turn it, at offset o along t = n rotated by +90 deg it turns it by
     -(o / ROD_REACH) `rotate_rate` s (most at the wall's ends, o = +-ROD_REACH). Of the pushes at
     `contact_count` points per wall (from end to end) and holding still, it takes the one whose predicted
-    error |e - s n| / pos_scale + |psi - turn| / yaw_scale
-    plus `reposition_cost` x the way to the contact is smallest, with s chosen to null the error the push
-    addresses (at most `nudge_max`). The rod first moves to the contact (5 mm inside the wall, in
+    error |e - s n| / pos_scale + |psi - turn| / yaw_scale plus `reposition_cost` x the way to the contact is
+    smallest, with s chosen to null the error the push addresses (at most `nudge_max`). The rod first moves to the contact (5 mm inside the wall, in
     `reposition_time` s) if it is not there, and every push aims `lag` further: the arm's spring lag under the
     PD at which the push overcomes friction (larger across the arm than along it).
     """

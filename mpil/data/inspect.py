@@ -145,7 +145,7 @@ def _episode_plots(ds: StoredDataset, count: int, seed: int, plt) -> Any:
     picks = _pick(len(ds), min(count, 8), seed)
     fig, axes = plt.subplots(len(arrays), 1, figsize=(8, 1.8 * len(arrays)), squeeze=False, sharex=True)
     for i in picks:
-        steps, _ = ds.episode(int(i))
+        steps, _ = ds.episode(int(i), [s.name for s in arrays])
         t = np.arange(len(next(iter(steps.values())))) / info.fps
         for ax, spec in zip(axes[:, 0], arrays):
             ax.plot(t, steps[spec.name].reshape(len(t), -1), lw=0.8, alpha=0.8)

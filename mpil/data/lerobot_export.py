@@ -135,8 +135,7 @@ def _items(ds: StoredDataset, plan: _Plan, count: int) -> Iterator[tuple[int, di
     names = [s.name for s in (*plan.per_step, *plan.constant)]
     for i in range(count):
         if ds.info.layout == "episodes":
-            steps, attrs = ds.episode(i)
-            yield i, {k: steps[k] for k in names}, attrs
+            yield i, *ds.episode(i, names)
         else:
             yield i, {k: ds.read(k, i) for k in names}, {}
 
@@ -181,7 +180,7 @@ def _export(source: Path | str, out: Path, repo_id: str | None, max_episodes: in
         count = len(ds) if max_episodes is None else min(len(ds), max_episodes)
         if count == 0:
             raise ValueError(f"{ds.path}: nothing to export (0 items)")
-        first_attrs = ds.episode(0)[1] if info.layout == "episodes" else {}
+        first_attrs = ds.episode(0, names=())[1] if info.layout == "episodes" else {}
         plan = _Plan(info, first_attrs, use_videos, arrays)
         tmp = out.with_name(f".{out.name}.partial")
         shutil.rmtree(tmp, ignore_errors=True)  # left over by a killed export

@@ -108,7 +108,7 @@ class EpisodeDataset(Dataset[dict[str, torch.Tensor]]):
         return len(self._src.indices)
 
     def __getitem__(self, i: int) -> dict[str, torch.Tensor]:
-        steps, _ = self._src.file.episode(int(self._src.indices[i]))
+        steps, _ = self._src.file.episode(int(self._src.indices[i]), self._src.keys)
         return {k: torch.from_numpy(steps[k]) for k in self._src.keys}
 
 
@@ -154,7 +154,6 @@ def _hf_rows(path: str, indices: list[int], fingerprint: str) -> Iterator[dict[s
         names = [s.name for s in ds.info.arrays if not s.shared]
         for i in indices:
             if ds.info.layout == "episodes":
-                steps, _ = ds.episode(i)
-                yield {k: steps[k] for k in names}
+                yield ds.episode(i, names)[0]
             else:
                 yield {k: ds.read(k, i) for k in names}

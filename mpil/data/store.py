@@ -288,14 +288,17 @@ class StoredDataset:
         self.info.spec(name)
         return self.file[f"data/{name}"][index]
 
-    def episode(self, i: int) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
-        """The per-step arrays and the attributes of episode `i` (episodes layout)."""
+    def episode(self, i: int, names: Sequence[str] | None = None) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
+        """The per-step arrays (all, or only `names`) and the attributes of episode `i` (episodes layout).
+
+        Reading only the arrays one needs skips the rest on disk (camera frames are most of a robot set)."""
         if self.info.layout != "episodes":
             raise ValueError("episode() is for the episodes layout; use read(name, i) for samples")
         if not 0 <= i < self._length:
             raise IndexError(f"episode {i} out of range [0, {self._length})")
+        names = [s.name for s in self.info.arrays] if names is None else [self.info.spec(n).name for n in names]
         demo = self.file[f"data/demo_{i}"]
-        return ({s.name: demo[s.name][()] for s in self.info.arrays},
+        return ({name: demo[name][()] for name in names},
                 {k: v for k, v in demo.attrs.items() if k != "num_samples"})
 
     def verify(self) -> None:
