@@ -8,7 +8,7 @@ import pytest
 import torch
 
 import mpil.envs  # noqa: F401
-from mpil.builders.teleop import TELEOP_PD, Submovements, pick_demo, push_demo
+from mpil.builders.teleop import TELEOP_PD, OperatorConfig, Submovements, pick_demo, push_demo
 from mpil.envs import BoxPushingEnv
 from mpil.envs.execution import execute_prodmp
 from mpil.mp import ProDMP
@@ -76,13 +76,25 @@ def test_push_demo_succeeds_and_replays(seed):
 
 
 def test_push_demos_are_accurate_on_average():
-    """Final box errors over 12 demos: bounds about 1.5x the means of the 225-demo set (6.3 mm, 3.6 mm,
-    2.1 deg), a few standard errors above them."""
-    demos = [push_demo(seed) for seed in range(100, 112)]
-    assert all(d["success"] for d in demos)
-    assert np.mean([d["final_x_err"] for d in demos]) < 0.010
-    assert np.mean([d["final_y_err"] for d in demos]) < 0.010
-    assert np.rad2deg(np.mean([d["final_yaw_err"] for d in demos])) < 5.0
+    """Final box errors over 24 demos: the builder keeps the successful ones (0-1 % of attempts fail); their
+    mean errors stay below about 1.6x the means of the 225-demo set (5.7 mm, 4.0 mm, 2.2 deg), a few standard
+    errors of a 24-demo mean above them."""
+    demos = [push_demo(seed) for seed in range(100, 124)]
+    kept = [d for d in demos if d["success"]]
+    assert len(kept) >= 22
+    assert np.mean([d["final_x_err"] for d in kept]) < 0.010
+    assert np.mean([d["final_y_err"] for d in kept]) < 0.008
+    assert np.rad2deg(np.mean([d["final_yaw_err"] for d in kept])) < 4.0
+
+
+@pytest.mark.parametrize(("field", "value", "message"), [
+    ("decision_period", 0.0, "decision_period must be > 0"), ("reposition_base", -0.1, "reposition_base must be > 0"),
+    ("reposition_rate", -1.0, "reposition_rate must be >= 0"), ("slide_across", -0.1, "slide_across must be >= 0"),
+    ("contact_count", 4, "contact_count must be odd"), ("slip_prob", 1.5, "slip_prob must be in"),
+])
+def test_operator_config_rejects_bad_values(field, value, message):
+    with pytest.raises(ValueError, match=message):
+        OperatorConfig(**{field: value})
 
 
 @pytest.mark.parametrize("seed", [0, 1])

@@ -95,7 +95,7 @@ def tremor(rng: np.random.Generator, steps: int, dims: int, std: float, freq: fl
 class OperatorConfig:
     """Behaviour of the scripted operator (times in s, distances in m, angles in rad)."""
 
-    decision_period: float = 0.1
+    decision_period: float = 0.08
     move_duration: float = 0.25  # s of a correction push
     perception_delay: float = 0.1
     reaction_delay: tuple[float, float] = (0.2, 0.35)
@@ -117,8 +117,13 @@ class OperatorConfig:
     # final errors over 80 demos than the measured model (yaw 2.7 vs 4.0 deg)
     rotate_rate: float = 13.0
     contact_count: int = 5  # push points per wall, evenly from one end to the other (odd: one at the middle)
+    # m of slide along the wall per m pushed at a wall's end, for walls facing across the arm (y): the box
+    # slides along world x. Probe pushes measure ~0.25 (and ~0 for walls facing x); the operator assumes
+    # less, since with the measured value the final x error falls but the yaw error rises (docs in the card)
+    slide_across: float = 0.05
     contact_tolerance: float = 0.006  # m: farther from the contact point, the rod first moves there ...
-    reposition_time: float = 0.5  # ... in this many s
+    reposition_base: float = 0.3  # ... in this many s ...
+    reposition_rate: float = 3.0  # ... plus this many s per m of the way
     reposition_cost: float = 0.05  # weight of the way to a contact against the error it removes
     pos_scale: float = 0.005  # m of position error that weighs as much as ...
     yaw_scale: float = np.deg2rad(2.0)  # ... this much yaw error
@@ -136,9 +141,13 @@ class OperatorConfig:
     close_time: float = 0.3
 
     def __post_init__(self) -> None:
-        for name in ("decision_period", "move_duration", "approach_duration", "vertical_duration", "close_time"):
+        for name in ("decision_period", "move_duration", "reposition_base", "approach_duration", "vertical_duration",
+                     "close_time"):
             if getattr(self, name) <= 0:
                 raise ValueError(f"{name} must be > 0 s, got {getattr(self, name)}")
+        for name in ("reposition_rate", "slide_across"):
+            if getattr(self, name) < 0:
+                raise ValueError(f"{name} must be >= 0, got {getattr(self, name)}")
         if self.contact_count < 3 or self.contact_count % 2 == 0:
             raise ValueError(f"contact_count must be odd and >= 3 (ends and middle of a wall), got {self.contact_count}")
         if not 0.0 <= self.slip_prob <= 1.0:
@@ -161,14 +170,16 @@ def correction_goal(box_xy: np.ndarray, box_yaw: float, rod_xy: np.ndarray, targ
     """A correction nudge near the target: where the operator aims the rod tip (x-y, m) and in how many s,
     or None to hold.
 
-    The operator's rule of thumb, in the box frame: a push by s along a wall normal n moves the box by s n; at
-    the wall's middle it does not turn it, at offset o along t = n rotated by +90 deg it turns it by
-    -(o / ROD_REACH) `rotate_rate` s (most at the wall's ends, o = +-ROD_REACH). Of the pushes at
-    `contact_count` points per wall (from end to end) and holding still, it takes the one whose predicted
-    error |e - s n| / pos_scale + |psi - turn| / yaw_scale plus `reposition_cost` x the way to the contact is
-    smallest, with s chosen to null the error the push addresses (at most `nudge_max`). The rod first moves to the contact (5 mm inside the wall, in
-    `reposition_time` s) if it is not there, and every push aims `lag` further: the arm's spring lag under the
-    PD at which the push overcomes friction (larger across the arm than along it).
+    The operator's rule of thumb, in the box frame: a push by s along a wall normal n at offset o along the
+    wall's tangent t = n rotated by +90 deg (o = +-ROD_REACH at the wall's ends) moves the box by
+    s (n + (o / ROD_REACH) `slide_across` n_y^2 t), n_y the world-y part of n (the slide is seen on walls
+    facing across the arm), and turns it by -(o / ROD_REACH) `rotate_rate` s: a push at the middle
+    translates only. Of the pushes at `contact_count` points per wall (from end to end) and holding still, it
+    takes the one whose predicted error |e - move| / pos_scale + |psi - turn| / yaw_scale plus
+    `reposition_cost` x the way to the contact is smallest, with s chosen to null the error the push addresses
+    (at most `nudge_max`). The rod first moves to the contact (5 mm inside the wall, in `reposition_base` +
+    `reposition_rate` x distance s) if it is not there, and every push aims `lag` further: the arm's spring
+    lag under the PD at which the push overcomes friction (larger across the arm than along it).
     """
     rot = _rot(box_yaw)
     e = rot.T @ (target[:2] - box_xy)
@@ -183,6 +194,7 @@ def correction_goal(box_xy: np.ndarray, box_yaw: float, rod_xy: np.ndarray, targ
     best, choice = cost(np.zeros(2), 0.0), None
     for n in _NORMALS:
         tangent = np.array([-n[1], n[0]])
+        slide = cfg.slide_across * (rot @ n)[1] ** 2
         for offset in ROD_REACH * np.linspace(-1.0, 1.0, cfg.contact_count):
             rate = -offset / ROD_REACH * cfg.rotate_rate
             want = float(n @ e) if offset == 0.0 else psi / rate
@@ -190,14 +202,16 @@ def correction_goal(box_xy: np.ndarray, box_yaw: float, rod_xy: np.ndarray, targ
             if travel < cfg.nudge_min:
                 continue  # below what a push through the friction dead zone can do
             contact = ROD_REACH * n + offset * tangent
-            c = cost(travel * n, rate * travel) + cfg.reposition_cost * np.linalg.norm(rod - contact) / cfg.pos_scale
+            move = travel * (n + offset / ROD_REACH * slide * tangent)
+            c = cost(move, rate * travel) + cfg.reposition_cost * np.linalg.norm(rod - contact) / cfg.pos_scale
             if c < best:
                 best, choice = c, (n, contact, travel)
     if choice is None:
         return None
     n, contact, travel = choice
     if np.linalg.norm(rod - contact) > cfg.contact_tolerance:
-        return box_xy + rot @ (contact - 0.005 * n), cfg.reposition_time
+        approach = contact - 0.005 * n
+        return box_xy + rot @ approach, cfg.reposition_base + cfg.reposition_rate * float(np.linalg.norm(rod - approach))
     n_world = rot @ n
     lag = cfg.lag_along * n_world[0] ** 2 + cfg.lag_across * n_world[1] ** 2
     return box_xy + rot @ contact + (lag + travel) * n_world, cfg.move_duration
