@@ -77,8 +77,8 @@ def test_push_demo_succeeds_and_replays(seed):
 
 def test_push_demos_are_accurate_on_average():
     """Final box errors over 24 demos: the builder keeps the successful ones (0-1 % of attempts fail); their
-    mean errors stay below about 1.6x the means of the 225-demo set (5.7 mm, 4.0 mm, 2.2 deg), a few standard
-    errors of a 24-demo mean above them."""
+    mean errors stay below about 2x the means of the 225-demo set (5.1 mm, 3.4 mm, 2.2 deg), a few standard
+    errors of a 24-demo mean above them (these 24: 6.7 mm, 3.6 mm, 1.8 deg)."""
     demos = [push_demo(seed) for seed in range(100, 124)]
     kept = [d for d in demos if d["success"]]
     assert len(kept) >= 22

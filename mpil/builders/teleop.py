@@ -109,7 +109,7 @@ class OperatorConfig:
     transport_rate: float = 3.0  # ... plus this many s per m
     blend: float = 0.6  # the last stretch starts when this fraction of the first move is done
     own_weight: float = 1.0  # weight of the box's own diagonal against the final line in the corner choice
-    final_stretch: float = 0.12  # m of straight push along the diagonal into the target, at most
+    final_stretch: float = 0.13  # m of straight push along the diagonal into the target, at most
     push_preload: float = 0.006  # m the rod aims beyond the final contact: the PD lag that overcomes friction
     # correction nudges (`correction_goal`)
     # rad of yaw per m pushed at a wall's end. 10-mm probe pushes turn the box by ~0.5 deg/mm (8.7 rad/m) and
