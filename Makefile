@@ -8,7 +8,7 @@ PYTEST_ARGS ?=
 FIND_PYTHON := if python3.12 --version >/dev/null 2>&1; then echo python3.12; \
 	else echo "env PYENV_VERSION=3.12 python3.12"; fi
 
-.PHONY: venv demo test test-slow bench clean
+.PHONY: venv demo lint test test-slow bench clean
 
 venv: $(VENV)/.installed
 
@@ -23,7 +23,10 @@ $(VENV)/.installed: pyproject.toml | $(PY)
 demo: venv
 	$(VENV)/bin/mpil demo --out runs/demo
 
-test: venv
+lint: venv
+	$(VENV)/bin/ruff check mpil cli tests
+
+test: lint
 	$(PY) -m pytest $(PYTEST_ARGS)
 
 test-slow: venv

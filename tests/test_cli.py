@@ -98,7 +98,8 @@ def test_build_info_preview_export(tmp_path) -> None:
     assert result.returncode == 0, result.stderr
     summary = json.loads(result.stdout)
     assert summary["items"] == 20 and summary["checksum"] == "ok"
-    assert summary["splits"] == {"train": 10, "valid": 0, "test": 10}  # per class: round(0.7 * 2), round(0.15 * 2), rest
+    # per class: round(0.7 * 2), round(0.15 * 2), the rest
+    assert summary["splits"] == {"train": 10, "valid": 0, "test": 10}
     text = run_cli("dataset", "info", str(data)).stdout
     assert "trajectories" in text and "[px]" in text
 

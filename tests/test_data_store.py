@@ -78,7 +78,8 @@ def episodes(count: int = 4) -> list[tuple[dict[str, np.ndarray], dict]]:
     out = []
     for i in range(count):
         t = 5 + i
-        out.append(({"obs/joint_pos": rng.normal(size=(t, 3)), "obs/camera": rng.integers(0, 255, (t, 6, 8, 3), np.uint8),
+        out.append(({"obs/joint_pos": rng.normal(size=(t, 3)),
+                     "obs/camera": rng.integers(0, 255, (t, 6, 8, 3), np.uint8),
                      "actions": rng.normal(size=(t, 3)).astype(np.float32),
                      "rewards": rng.normal(size=t).astype(np.float32)},
                     {"seed": 100 + i, "success": bool(i % 2), "operator": f"op{i}"}))
@@ -203,7 +204,8 @@ def test_array_of_the_wrong_shape(samples_dir: Path) -> None:
     with h5py.File(path, "a") as f:
         del f["data/paths"]
         f["data/paths"] = np.zeros((12, 6, 2), np.float32)
-    with pytest.raises(DatasetError, match=r"array 'data/paths' is float32\[12, 6, 2\], the schema says float32\[12, 7, 2\]"):
+    message = r"array 'data/paths' is float32\[12, 6, 2\], the schema says float32\[12, 7, 2\]"
+    with pytest.raises(DatasetError, match=message):
         open_dataset(path)
 
 

@@ -48,7 +48,8 @@ def test_cov_std_and_pairs_match_monte_carlo(mp, generator):
     cov = mp.cov(chol, times, **ic).reshape(24, 24)
     tol = 0.02 * cov.diagonal().max()
     assert (cov - mc_cov).abs().max() < tol
-    assert torch.allclose(mp.trajectory(mean, times, **ic).pos.flatten(), pos.mean(0), atol=0.02 * cov.diagonal().max().sqrt())
+    atol = 0.02 * cov.diagonal().max().sqrt()
+    assert torch.allclose(mp.trajectory(mean, times, **ic).pos.flatten(), pos.mean(0), atol=atol)
     std = mp.std(chol, times, **ic)
     assert torch.allclose(std**2, cov.diagonal().reshape(12, 2), rtol=1e-10, atol=1e-14)
     vel_cov = mp.cov(chol, times, velocity=True, **ic).reshape(24, 24)

@@ -48,7 +48,8 @@ def test_digits_round_trip_frame_for_frame(tmp_path: Path) -> None:
                 assert float(item["timestamp"]) == pytest.approx(t / 100, abs=1e-6)
                 np.testing.assert_array_equal(item["observation.state"].numpy(), traj[t])
                 np.testing.assert_array_equal(item["action"].numpy(), traj[min(t + 1, 300)])
-                np.testing.assert_array_equal(np.round(item["observation.images.digit"].numpy() * 255), np.stack([image] * 3))
+                frame = np.round(item["observation.images.digit"].numpy() * 255)
+                np.testing.assert_array_equal(frame, np.stack([image] * 3))
                 np.testing.assert_array_equal(np.round(item["observation.images.noisy_2"][0].numpy() * 255), noisy[2])
                 assert item["task"] == f"write the digit {episode}"
                 assert int(item["episode.labels"]) == episode
@@ -111,7 +112,8 @@ def test_robot_episodes_with_a_video_camera(tmp_path: Path) -> None:
             item = lr[start + t]
             np.testing.assert_array_equal(item["observation.state"].numpy(), steps["obs/joint_pos"][t])
             # stored as float64; lerobot's reader hands out float32 tensors
-            np.testing.assert_array_equal(item["observation.box_pos"].numpy(), steps["obs/box_pos"][t].astype(np.float32))
+            expected = steps["obs/box_pos"][t].astype(np.float32)
+            np.testing.assert_array_equal(item["observation.box_pos"].numpy(), expected)
             np.testing.assert_array_equal(item["action"].numpy(), steps["actions"][t])
             assert float(item["next.reward"]) == steps["rewards"][t]
             assert bool(item["next.done"]) == steps["dones"][t]

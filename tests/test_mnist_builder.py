@@ -81,7 +81,8 @@ def test_every_image_is_the_rendering_of_its_own_trajectory(digits) -> None:
         own.append((ink & pen).sum() / (ink | pen).sum())
         far = distance_to_polyline(centres[ink], digits["trajectories"][i])
         assert far.max() < digits["pen_width"][i] / 2 + 1.0  # no ink away from the stroke
-        j = rng.choice(np.flatnonzero((digits["labels"] == digits["labels"][i]) & (np.arange(len(digits["labels"])) != i)))
+        same_class = (digits["labels"] == digits["labels"][i]) & (np.arange(len(digits["labels"])) != i)
+        j = rng.choice(np.flatnonzero(same_class))
         pen_j = distance_to_polyline(centres, digits["trajectories"][j]) <= digits["pen_width"][j] / 2
         other.append((ink & pen_j).sum() / (ink | pen_j).sum())
     assert min(own) > 0.6 and np.mean(own) > 0.75

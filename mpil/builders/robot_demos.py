@@ -25,7 +25,8 @@ from mpil.builders.mnist import _mpil_version
 from mpil.data.schema import ArraySpec, DatasetInfo
 from mpil.data.store import open_dataset, write_episodes
 
-BUILDER_VERSION = 3  # 3: push model with slide, repositioning timed by distance, 13-cm final stretch, looks every 0.08 s
+# 3: push model with slide, repositioning timed by distance, 13-cm final stretch, looks every 0.08 s
+BUILDER_VERSION = 3
 LICENSE = "CC0-1.0 (generated data; the generator and the primitive Panda model are part of mpil, MIT)"
 ATTRIBUTION = ("Tasks after Li et al., ProDMP (dissertation Sec. 3.5.3-3.5.4) and the fancy_gym box-pushing "
                "environment; scripted operator, scenes and IK (mink) in mpil")

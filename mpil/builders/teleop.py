@@ -6,8 +6,9 @@ IK turned the command into joint angles. The operator here:
 * moves by superposed minimum-jerk submovements (Flash & Hogan 1985; overlapping submovements as in Flash &
   Henis 1991): every `decision_period` s it looks at the scene and may add a submovement from the end point
   of the ongoing ones to a new goal (pushing: a planned tow into the target, then correction nudges,
-  `PushOperator`; picking: approach, descend, grasp, lift), x(t) = x_0 + sum_k Delta_k s((t - t_k) / D), s(u) = 10u^3 - 15u^4 + 6u^5,
-  so the command is smooth (C2) with bell-shaped speed profiles;
+  `PushOperator`; picking: approach, descend, grasp, lift),
+  x(t) = x_0 + sum_k Delta_k s((t - t_k) / D), s(u) = 10u^3 - 15u^4 + 6u^5, so the command is smooth (C2)
+  with bell-shaped speed profiles;
 * sees the scene `perception_delay` s late, and reacts to the pick object's jump only after a reaction
   delay ~ U(reaction_delay) s;
 * has a small tremor (band-limited noise around `tremor_hz`, std `tremor_std` m) and occasional aiming errors
@@ -149,7 +150,8 @@ class OperatorConfig:
             if getattr(self, name) < 0:
                 raise ValueError(f"{name} must be >= 0, got {getattr(self, name)}")
         if self.contact_count < 3 or self.contact_count % 2 == 0:
-            raise ValueError(f"contact_count must be odd and >= 3 (ends and middle of a wall), got {self.contact_count}")
+            raise ValueError(f"contact_count must be odd and >= 3 (ends and middle of a wall), "
+                             f"got {self.contact_count}")
         if not 0.0 <= self.slip_prob <= 1.0:
             raise ValueError(f"slip_prob must be in [0, 1], got {self.slip_prob}")
 
@@ -211,7 +213,8 @@ def correction_goal(box_xy: np.ndarray, box_yaw: float, rod_xy: np.ndarray, targ
     n, contact, travel = choice
     if np.linalg.norm(rod - contact) > cfg.contact_tolerance:
         approach = contact - 0.005 * n
-        return box_xy + rot @ approach, cfg.reposition_base + cfg.reposition_rate * float(np.linalg.norm(rod - approach))
+        way = float(np.linalg.norm(rod - approach))
+        return box_xy + rot @ approach, cfg.reposition_base + cfg.reposition_rate * way
     n_world = rot @ n
     lag = cfg.lag_along * n_world[0] ** 2 + cfg.lag_across * n_world[1] ** 2
     return box_xy + rot @ contact + (lag + travel) * n_world, cfg.move_duration
@@ -351,8 +354,9 @@ def pick_demo(seed: int, *, config: OperatorConfig = OperatorConfig(), pd: Joint
               render: bool = False, episode_steps: int = 200, env_kwargs: dict[str, Any] | None = None) -> dict:
     """One pick demo on mpil/PickShift-v0, seeded: approach the cube, re-aim after its jump, grasp, lift.
 
-    Per-step arrays as in `push_demo` with obs (T, 23) and ee_pos/ee_quat/ee_vel of the gripper TCP, command (T, 4) = x-y-z (m) and
-    gripper in [-1, 1], action (T, 8), object_pos (T, 3), object_quat (T, 4), held (T,), shifted (T,);
+    Per-step arrays as in `push_demo` with obs (T, 23) and ee_pos/ee_quat/ee_vel of the gripper TCP,
+    command (T, 4) = x-y-z (m) and gripper in [-1, 1], action (T, 8), object_pos (T, 3), object_quat (T, 4),
+    held (T,), shifted (T,);
     per-episode facts: seed, shift (2,) m, shift_size m, shift_time s, reaction_delay s, success, final_obs.
     """
     env = PickShiftEnv(episode_steps=episode_steps, render_mode="rgb_array" if render else None,
@@ -401,7 +405,8 @@ def pick_demo(seed: int, *, config: OperatorConfig = OperatorConfig(), pd: Joint
         action = np.append(action, np.clip(g[0], -1.0, 1.0))
         ee_pos, ee_vel = frame_state(env)
         record = {"time": t, "obs": obs, "q": env.q, "qd": env.qdot, "ee_pos": ee_pos, "ee_quat": frame_quat(env),
-                  "ee_vel": ee_vel, "command": np.append(cmd, g[0]), "command_vel": cmd_vel, "desired_q": q_des, "desired_qd": qd_des,
+                  "ee_vel": ee_vel, "command": np.append(cmd, g[0]), "command_vel": cmd_vel, "desired_q": q_des,
+                  "desired_qd": qd_des,
                   "action": action, "object_pos": env.object_pos, "object_quat": env.data.xquat[env._obj_body].copy()}
         if render:
             record["frames"] = env.render()

@@ -45,8 +45,8 @@ def format_summary(summary: dict[str, Any]) -> str:
     size = summary["file_bytes"] / 2**20
     lines = [
         f"{summary['path']}",
-        f"  builder   {summary['builder']} v{summary['builder_version']} ({summary['layout']}), seed {summary['seed']}, "
-        f"created {summary['created']}",
+        f"  builder   {summary['builder']} v{summary['builder_version']} ({summary['layout']}), "
+        f"seed {summary['seed']}, created {summary['created']}",
         f"  items     {summary['items']} ({summary['frames']} frames at {summary['fps']:g} Hz); "
         + ", ".join(f"{k} {v}" for k, v in summary["splits"].items()),
         f"  task      {summary['task']!r}",

@@ -87,7 +87,8 @@ class _Plan:
             if spec.role == "image":
                 self._camera(spec, video=False)
             else:
-                self.features[f"episode.{spec.name.replace('/', '.')}"] = _numeric(spec.shape, _lerobot_dtype(spec.dtype))
+                name = f"episode.{spec.name.replace('/', '.')}"
+                self.features[name] = _numeric(spec.shape, _lerobot_dtype(spec.dtype))
         for key, value in episode_attrs.items():
             if isinstance(value, str | bytes):
                 self.features[f"episode.{key}"] = {"dtype": "string", "shape": (1,), "names": None}

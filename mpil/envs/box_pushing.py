@@ -8,7 +8,8 @@ and quaternion (4, wxyz), target position (3, m) and quaternion (4, wxyz).
 Rewards (environments.md Sec. 1.6; a = 10 clip(action) Nm, d = |box - target| m, rot = rotation distance rad):
 
 * every step: joint_penalty + tcp_box + rod_pen - c_e sum(a^2), with
-  joint_penalty = -(|sum_{q>q_max}(q - q_max)| + |sum_{q<q_min}(q_min - q)|) - |sum_{|qdot|>qdot_max}(|qdot| - qdot_max)|,
+  joint_penalty = -(|sum_{q>q_max}(q - q_max)| + |sum_{q<q_min}(q_min - q)|)
+                  - |sum_{|qdot|>qdot_max}(|qdot| - qdot_max)|,
   tcp_box = -2 clip(|box - rod_tip|, 0.05, 100), rod_pen = -angle/pi if angle(rod, down) > pi/4 else 0;
 * "dense": also -3.5 d - rot/pi every step, c_e = 5e-4;
 * "temporal_sparse": c_e = 0.02; at the last step -350 d - 100 rot/pi - 50 |qdot|;
@@ -189,7 +190,8 @@ class BoxPushingEnv(PandaTorqueEnv):
         errors = self.task_errors()
         rod_angle = rotation_distance(self.data.xquat[self._rod_body], ROD_DOWN_QUAT)
         return {
-            "joint_penalty": float(-(abs(over[over > 0].sum()) + abs(under[under > 0].sum())) - abs(speed[speed > 0].sum())),
+            "joint_penalty": float(-(abs(over[over > 0].sum()) + abs(under[under > 0].sum()))
+                                   - abs(speed[speed > 0].sum())),
             "tcp_box": float(-2.0 * np.clip(np.linalg.norm(self.box_pose[0] - self.rod_tip), 0.05, 100.0)),
             "rod_penalty": -rod_angle / np.pi if rod_angle > np.pi / 4 else 0.0,
             "distance": errors["box_goal_pos_dist"],

@@ -69,7 +69,7 @@ def execute_replanning(model: TrajectoryModel, obs: Tensor, times: Tensor, count
     dt = float(times[1] - times[0])
     starts = [round(f * (times.shape[0] - 1)) for f in fractions]
     executed, pos_jumps, vel_jumps = None, [], []
-    for i, (m, k) in enumerate(zip(counts, starts)):
+    for m, k in zip(counts, starts):
         pred = model(obs, _views_mask(obs, m))
         if executed is None:
             plan = model.mean_trajectory(pred, times)
@@ -143,7 +143,8 @@ def evaluate(run: Path | str, out: Path | str | None = None, *, split: str = "te
         counts = cfg.data.obs_counts if len(cfg.data.obs_counts) == len(fractions) and replan is None \
             else [max(cfg.data.obs_counts)] * len(fractions)
         executed, _, pos_j, vel_j = execute_replanning(model, obs, times, counts, list(fractions))
-        metrics["replanning"] = {"fractions": list(fractions), "rmse_px": float(losses.mean_squared_distance(executed, traj).mean().sqrt()),
+        rmse = float(losses.mean_squared_distance(executed, traj).mean().sqrt())
+        metrics["replanning"] = {"fractions": list(fractions), "rmse_px": rmse,
                                  "pos_jump_px": pos_j.mean(0).tolist(), "vel_jump_px_s": vel_j.mean(0).tolist(),
                                  "data_speed_px_s": float(torch.gradient(traj, spacing=(times,), dim=1)[0]
                                                           .norm(dim=-1).mean())}

@@ -115,7 +115,8 @@ class ProDMP(LinearMP):
         m = torch.arange(6, dtype=torch.float64)
         exponent = (m - torch.arange(3, dtype=torch.float64)[:, None]).clamp(min=0)
         falling = torch.stack([torch.ones(6), m, m * (m - 1)]).to(torch.float64)  # d^j/du^j u^m = m!/(m-j)! u^(m-j)
-        chain = (1.0 / (self.grid_step * self.tau)) ** torch.arange(3, dtype=torch.float64)[:, None]  # du/dt = 1/(h tau)
+        # du/dt = 1/(h tau)
+        chain = (1.0 / (self.grid_step * self.tau)) ** torch.arange(3, dtype=torch.float64)[:, None]
         self.register_buffer("_pow_exponent", exponent, persistent=False)
         self.register_buffer("_pow_factor", falling * chain, persistent=False)
 
