@@ -129,10 +129,12 @@ def _dataset_info(args: argparse.Namespace) -> int:
 def _dataset_quality(args: argparse.Namespace) -> int:
     import json
 
-    from mpil.builders.robot_demos import demo_quality, format_quality
+    from mpil.builders.robot_demos import demo_quality, format_quality, plot_quality
 
     quality = demo_quality(Path(args.dir))
     print(json.dumps(quality, indent=2) if args.json else format_quality(quality))
+    if args.plot:
+        print(f"wrote {plot_quality(quality, args.plot)}")
     return 0
 
 
@@ -351,7 +353,8 @@ def _add_data_commands(groups: argparse._SubParsersAction[Parser]) -> None:
     quality = _add(cmds, "quality", "Demo quality of a box-push or pick set: final errors, shifts, smoothness.",
                    _dataset_quality)
     quality.add_argument("dir", metavar="DIR", help="dataset folder (or its dataset.h5)")
-    quality.add_argument("--json", action="store_true", help="print the report as JSON")
+    quality.add_argument("--json", action="store_true", help="print the report as JSON (with the per-demo values)")
+    quality.add_argument("--plot", metavar="FILE", help="also write histograms of the per-demo values (PNG)")
     prev = _add(cmds, "preview", "Draw a grid of dataset items to a PNG file.", _dataset_preview)
     prev.add_argument("dir", metavar="DIR", help="dataset folder (or its dataset.h5)")
     prev.add_argument("--out", required=True, metavar="PNG", help="output image")

@@ -6,11 +6,12 @@ import json
 import os
 from pathlib import Path
 
+import cv2
 import numpy as np
 import pytest
 
 from mpil.builders.robot_demos import (_smoothness, build_box_push, build_pick, build_robot_demos, demo_quality,
-                                       demo_seed)
+                                       demo_seed, plot_quality)
 from mpil.builders.teleop import TELEOP_PD
 from mpil.data import open_dataset
 from mpil.data.lerobot_export import export_lerobot
@@ -50,7 +51,7 @@ def test_box_push_round_trip_and_worker_independence(push_sets) -> None:
         assert kept == sorted(set(range(extra["attempts"])) - set(_rejected_attempts(extra)))
 
 
-def test_demo_quality_matches_replayed_final_poses(push_sets) -> None:
+def test_demo_quality_matches_replayed_final_poses(push_sets, tmp_path) -> None:
     """The quality report's final errors, recomputed from the box and target poses after replaying each
     episode's stored torques in a fresh env (yaw from the quaternion by atan2)."""
     quality = demo_quality(push_sets[0])
@@ -68,8 +69,11 @@ def test_demo_quality_matches_replayed_final_poses(push_sets) -> None:
                            np.rad2deg(abs((yaw[0] - yaw[1] + np.pi) % (2 * np.pi) - np.pi))])
     errors = np.array(errors)
     for j, key in enumerate(("x_mm", "y_mm", "yaw_deg")):
+        assert quality["per_demo"][key] == pytest.approx(errors[:, j], abs=1e-6)
         assert quality["final_error"][key] == pytest.approx([errors[:, j].mean(), errors[:, j].std()], abs=1e-6)
     assert quality["demos"] == 3 and quality["command_asa"] > 0
+    height, width, _ = cv2.imread(str(plot_quality(quality, tmp_path / "quality.png"))).shape
+    assert width > 3 * height  # three panels side by side
 
 
 def test_smoothness_of_a_cubic_is_known():
@@ -119,6 +123,14 @@ def test_pick_set_is_worker_independent_and_replays(tmp_path) -> None:
         np.testing.assert_allclose(env._obs(), steps["obs/state"][k], atol=1e-9)
         *_, info = env.step(steps["actions"][k])
     assert info["is_success"]
+    # the quality report's shifts against each episode's shift vector and the step its shifted flag rises
+    quality = demo_quality(one)
+    with open_dataset(one) as ds:
+        for i in range(len(ds)):
+            steps, attrs = ds.episode(i, ("time", "info/shifted"))
+            assert quality["per_demo"]["shift_cm"][i] == pytest.approx(100 * np.linalg.norm(attrs["shift"]))
+            t = steps["time"][np.argmax(steps["info/shifted"])]  # flags are taken after the step from t to t + dt
+            assert t - 1e-9 <= quality["per_demo"]["shift_time_s"][i] <= t + 0.02 + 1e-9
 
 
 def test_bad_arguments_name_themselves(tmp_path) -> None:

@@ -24,6 +24,7 @@ from tqdm import tqdm
 from mpil.builders.mnist import _mpil_version
 from mpil.data.schema import ArraySpec, DatasetInfo
 from mpil.data.store import open_dataset, write_episodes
+from mpil.io import write_atomic
 
 # 3: push model with slide, repositioning timed by distance, 13-cm final stretch, looks every 0.08 s
 BUILDER_VERSION = 3
@@ -285,9 +286,10 @@ def demo_quality(path: Path | str) -> dict[str, Any]:
     """Quality of a built box_push or pick demo set (`mpil dataset quality`).
 
     box_push: final box error per axis (mean and std over the demos, mm and deg) next to the human demos of
-    Table 3.2; pick: the shift size (cm), time and the operator's reaction delay (s). Both: the rejection rate
-    of the build, and the smoothness of the operator's command and of the measured end-effector path
-    (`_smoothness` per demo, averaged over demos; the command's x-y, or x-y-z for pick).
+    Table 3.2; pick: the shift size (cm), time and the operator's reaction delay (s); the per-demo values of
+    either under "per_demo". Both: the rejection rate of the build, and the smoothness of the operator's
+    command and of the measured end-effector path (`_smoothness` per demo, averaged over demos; the command's
+    x-y, or x-y-z for pick).
     """
     with open_dataset(path) as ds:
         builder, extra, n = ds.info.builder, ds.info.extra, len(ds)
@@ -307,15 +309,59 @@ def demo_quality(path: Path | str) -> dict[str, Any]:
                               "ee_asa": float(np.mean([e[0] for e in ee])),
                               "ee_sq_jerk": float(np.mean([e[1] for e in ee]))}
     if builder == "box_push":
-        result["final_error"] = {"x_mm": _mean_std([1e3 * a["final_x_err"] for a in attrs]),
-                                 "y_mm": _mean_std([1e3 * a["final_y_err"] for a in attrs]),
-                                 "yaw_deg": _mean_std([float(np.rad2deg(a["final_yaw_err"])) for a in attrs])}
+        per_demo = {"x_mm": [1e3 * float(a["final_x_err"]) for a in attrs],
+                    "y_mm": [1e3 * float(a["final_y_err"]) for a in attrs],
+                    "yaw_deg": [float(np.rad2deg(a["final_yaw_err"])) for a in attrs]}
+        result["final_error"] = {k: _mean_std(v) for k, v in per_demo.items()}
         result["human_final_error"] = {k: list(v) for k, v in HUMAN_PUSH_ERRORS.items()}
     else:
-        result["shift_cm"] = _mean_std([100 * a["shift_size"] for a in attrs])
-        result["shift_time_s"] = _mean_std([a["shift_time"] for a in attrs])
-        result["reaction_delay_s"] = _mean_std([a["reaction_delay"] for a in attrs])
+        per_demo = {"shift_cm": [100 * float(a["shift_size"]) for a in attrs],
+                    "shift_time_s": [float(a["shift_time"]) for a in attrs],
+                    "reaction_delay_s": [float(a["reaction_delay"]) for a in attrs]}
+        result.update({k: _mean_std(v) for k, v in per_demo.items()})
+    result["per_demo"] = per_demo
     return result
+
+
+# Table 3.3's shift distribution (cm), drawn over the pick histogram
+HUMAN_SHIFT_CM = (22.8, 5.6)
+_AXIS_LABELS = {"x_mm": "final |x error| (mm)", "y_mm": "final |y error| (mm)", "yaw_deg": "final |yaw error| (deg)",
+                "shift_cm": "shift (cm)", "shift_time_s": "shift time (s)", "reaction_delay_s": "reaction delay (s)"}
+
+
+def plot_quality(q: dict[str, Any], out: Path | str) -> Path:
+    """Histograms of the per-demo values of `demo_quality` (written atomically as PNG): box_push, the final
+    errors with this set's mean and the human mean +- std of Table 3.2; pick, the shift with Table 3.3's
+    N(22.8, 5.6) cm density, the shift time and the reaction delay."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    per_demo = q["per_demo"]
+    fig, axes = plt.subplots(1, len(per_demo), figsize=(4.2 * len(per_demo), 3.2))
+    for ax, (key, values) in zip(axes, per_demo.items()):
+        values = np.asarray(values)
+        ax.hist(values, bins=30, color="tab:blue", alpha=0.75, density=True, label=f"these {len(values)} demos")
+        ax.axvline(values.mean(), color="tab:blue", lw=2, label=f"mean {values.mean():.2f}")
+        if key in HUMAN_PUSH_ERRORS:
+            mean, std = HUMAN_PUSH_ERRORS[key]
+            ax.axvspan(mean - std, mean + std, color="tab:orange", alpha=0.15)
+            ax.axvline(mean, color="tab:orange", ls="--", lw=2, label=f"human {mean} +- {std}")
+        elif key == "shift_cm":
+            mean, std = HUMAN_SHIFT_CM
+            grid = np.linspace(values.min(), values.max(), 200)
+            density = np.exp(-0.5 * ((grid - mean) / std) ** 2) / (std * np.sqrt(2 * np.pi))
+            ax.plot(grid, density, color="tab:orange", ls="--", lw=2, label=f"Table 3.3: N({mean}, {std})")
+        ax.set_xlabel(_AXIS_LABELS[key])
+        ax.legend(fontsize=8)
+    axes[0].set_ylabel("density")
+    fig.suptitle(f"{q['builder']}: {q['demos']} demos ({q['path']})")
+    fig.tight_layout()
+    try:
+        return write_atomic(Path(out), lambda f: fig.savefig(f, format="png", dpi=110, bbox_inches="tight"))
+    finally:
+        plt.close(fig)
 
 
 def format_quality(q: dict[str, Any]) -> str:
