@@ -131,6 +131,8 @@ def test_pick_set_is_worker_independent_and_replays(tmp_path) -> None:
             assert quality["per_demo"]["shift_cm"][i] == pytest.approx(100 * np.linalg.norm(attrs["shift"]))
             t = steps["time"][np.argmax(steps["info/shifted"])]  # flags are taken after the step from t to t + dt
             assert t - 1e-9 <= quality["per_demo"]["shift_time_s"][i] <= t + 0.02 + 1e-9
+    height, width, _ = cv2.imread(str(plot_quality(quality, tmp_path / "shifts.png"))).shape
+    assert width > 3 * height  # shift, shift time, reaction delay
 
 
 def test_bad_arguments_name_themselves(tmp_path) -> None:

@@ -323,8 +323,6 @@ def demo_quality(path: Path | str) -> dict[str, Any]:
     return result
 
 
-# Table 3.3's shift distribution (cm), drawn over the pick histogram
-HUMAN_SHIFT_CM = (22.8, 5.6)
 _AXIS_LABELS = {"x_mm": "final |x error| (mm)", "y_mm": "final |y error| (mm)", "yaw_deg": "final |yaw error| (deg)",
                 "shift_cm": "shift (cm)", "shift_time_s": "shift time (s)", "reaction_delay_s": "reaction delay (s)"}
 
@@ -338,6 +336,8 @@ def plot_quality(q: dict[str, Any], out: Path | str) -> Path:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
+    from mpil.envs.pick import SHIFT_MEAN, SHIFT_STD
+
     per_demo = q["per_demo"]
     fig, axes = plt.subplots(1, len(per_demo), figsize=(4.2 * len(per_demo), 3.2))
     for ax, (key, values) in zip(axes, per_demo.items()):
@@ -348,11 +348,11 @@ def plot_quality(q: dict[str, Any], out: Path | str) -> Path:
             mean, std = HUMAN_PUSH_ERRORS[key]
             ax.axvspan(mean - std, mean + std, color="tab:orange", alpha=0.15)
             ax.axvline(mean, color="tab:orange", ls="--", lw=2, label=f"human {mean} +- {std}")
-        elif key == "shift_cm":
-            mean, std = HUMAN_SHIFT_CM
+        elif key == "shift_cm":  # the pick env draws the shift size from Table 3.3's distribution
+            mean, std = 100 * SHIFT_MEAN, 100 * SHIFT_STD
             grid = np.linspace(values.min(), values.max(), 200)
             density = np.exp(-0.5 * ((grid - mean) / std) ** 2) / (std * np.sqrt(2 * np.pi))
-            ax.plot(grid, density, color="tab:orange", ls="--", lw=2, label=f"Table 3.3: N({mean}, {std})")
+            ax.plot(grid, density, color="tab:orange", ls="--", lw=2, label=f"Table 3.3: N({mean:.1f}, {std:.1f})")
         ax.set_xlabel(_AXIS_LABELS[key])
         ax.legend(fontsize=8)
     axes[0].set_ylabel("density")
