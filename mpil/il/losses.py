@@ -14,7 +14,7 @@ import torch
 from torch import Tensor
 
 from mpil.mp import LinearMP, random_time_pairs
-from mpil.mp.linear import add_jitter, gaussian_log_prob
+from mpil.gaussian import add_jitter, gaussian_log_prob
 
 JITTER = 1e-6  # relative regulariser, per batch element (never batch-global, see reference notes Sec. 5)
 

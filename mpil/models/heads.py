@@ -21,7 +21,7 @@ import torch
 from torch import Tensor, nn
 
 from mpil.mp import DMP, LinearMP, ProDMP, ProMP, Trajectory
-from mpil.mp.linear import add_jitter
+from mpil.gaussian import add_jitter
 from mpil.models.decoders import ParamGaussian
 
 
