@@ -129,7 +129,7 @@ def _dataset_info(args: argparse.Namespace) -> int:
 def _dataset_quality(args: argparse.Namespace) -> int:
     import json
 
-    from mpil.builders.robot_demos import demo_quality, format_quality, plot_quality
+    from mpil.builders.quality import demo_quality, format_quality, plot_quality
 
     quality = demo_quality(Path(args.dir))
     print(json.dumps(quality, indent=2) if args.json else format_quality(quality))

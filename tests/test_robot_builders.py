@@ -10,8 +10,9 @@ import cv2
 import numpy as np
 import pytest
 
-from mpil.builders.robot_demos import (_smoothness, build_box_push, build_pick, build_robot_demos, demo_quality,
-                                       demo_seed, plot_quality)
+from mpil.builders.quality import demo_quality, plot_quality
+from mpil.builders.robot_demos import build_box_push, build_pick, build_robot_demos, demo_seed
+from mpil.metrics import smoothness
 from mpil.builders.teleop import TELEOP_PD
 from mpil.data import open_dataset
 from mpil.data.lerobot_export import export_lerobot
@@ -80,7 +81,7 @@ def test_smoothness_of_a_cubic_is_known():
     dt = 0.02
     t = np.arange(0, 1, dt)
     path = np.stack([t**3, 2 * t], axis=1)  # acceleration 6t, jerk 6; the second axis is straight
-    asa, jerk = _smoothness(path, dt)
+    asa, jerk = smoothness(path, dt)
     assert asa == pytest.approx(np.mean((6 * t[1:-1]) ** 2), rel=1e-9)
     assert jerk == pytest.approx(36.0, rel=1e-9)
 
