@@ -7,7 +7,7 @@ import pytest
 import torch
 from scipy import stats
 
-from mpil.il import losses
+from mpil.models import losses
 from mpil.mp import ProDMP
 from mpil.models.nets import num_tril, tril_from_vector
 

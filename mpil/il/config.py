@@ -17,6 +17,7 @@ from typing import Any, Literal
 import yaml
 
 from mpil.models.heads import MPSpec
+from mpil.models.losses import NOISE_VAR
 
 
 @dataclass
@@ -74,7 +75,7 @@ class ModelConfig:
     activation: str = "leaky_relu"
     min_std: float = 1e-3
     num_points: int = 10
-    noise_var: float = 1e-2
+    noise_var: float = NOISE_VAR
 
     def __post_init__(self) -> None:
         if self.type not in ("mp", "cnmp"):

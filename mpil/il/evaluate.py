@@ -25,8 +25,8 @@ from typing import Any
 import torch
 from torch import Tensor
 
-from mpil.il import losses
-from mpil.il.losses import draw_pairs
+from mpil.models import losses
+from mpil.models.losses import draw_pairs
 from mpil.il.train import load_run, load_split
 from mpil.io import write_atomic, write_json_atomic
 from mpil.models import BoundaryState, TrajectoryModel

@@ -27,7 +27,7 @@ from torch import Tensor
 from tqdm import tqdm
 
 from mpil.data import open_dataset
-from mpil.il import losses
+from mpil.models import losses
 from mpil.il.config import DataConfig, ILConfig, config_to_dict, load_config
 from mpil.il.factory import build_model
 from mpil.io import write_atomic

@@ -19,7 +19,7 @@ from typing import Any, Literal
 import torch
 from torch import Tensor, nn
 
-from mpil.il import losses
+from mpil.models import losses
 from mpil.models.aggregation import MeanAggregator
 from mpil.models.decoders import GaussianDecoder, ParamGaussian
 from mpil.models.heads import BoundaryState, MPHead
@@ -78,7 +78,8 @@ class MPModel(TrajectoryModel):
     """
 
     def __init__(self, encoder: nn.Module, aggregator: nn.Module, decoder: GaussianDecoder, head: MPHead, *,
-                 loss_kind: LossKind = "pairwise_nll", num_points: int = 10, noise_var: float = 1e-2) -> None:
+                 loss_kind: LossKind = "pairwise_nll", num_points: int = 10,
+                 noise_var: float = losses.NOISE_VAR) -> None:
         super().__init__()
         if loss_kind not in LOSSES:
             raise ValueError(f"loss_kind must be one of {LOSSES}, got {loss_kind!r}")

@@ -1,4 +1,4 @@
-"""Imitation-learning losses on trajectory distributions from a linear movement primitive (ProDMP, ProMP).
+"""Losses on trajectory distributions from a linear movement primitive (ProDMP, ProMP).
 
 All take observed trajectories `traj` (..., T, D) on the time grid `times` (T,) and a Gaussian over the flat
 parameters (mean (..., P), chol (..., P, P)) of `mp`, plus the primitive's initial conditions, and return one
@@ -17,6 +17,7 @@ from mpil.mp import LinearMP, random_time_pairs
 from mpil.gaussian import add_jitter, gaussian_log_prob
 
 JITTER = 1e-6  # relative regulariser, per batch element (never batch-global, see reference notes Sec. 5)
+NOISE_VAR = 1e-2  # default sigma_n^2 (units^2): 0.1 px on the digits' px scale
 
 
 def draw_pairs(num_times: int, num_points: int = 10, start_index: int = 0,
@@ -31,13 +32,13 @@ def draw_pairs(num_times: int, num_points: int = 10, start_index: int = 0,
 
 
 def pairwise_nll(mp: LinearMP, traj: Tensor, mean: Tensor, chol: Tensor, times: Tensor, *, pairs: Tensor,
-                 noise_var: float = 1e-4, **init) -> Tensor:
+                 noise_var: float = NOISE_VAR, **init) -> Tensor:
     """Pairwise-time NLL, Eq. 3.22: -1/K sum_k log N(y(t_k), y(t'_k) | pair marginal), per element (...,)."""
     return mp.pairwise_nll(traj, mean, chol, times, pairs, jitter=JITTER, min_var=noise_var, **init)
 
 
 def step_nll(mp: LinearMP, traj: Tensor, mean: Tensor, chol: Tensor, times: Tensor, *,
-             noise_var: float = 1e-4, **init) -> Tensor:
+             noise_var: float = NOISE_VAR, **init) -> Tensor:
     """Single-time-step NLL: -1/T sum_t log N(y(t) | per-step marginal over the D DoFs), per element (...,).
 
     The ablation of Fig. 3.5 (d): it sees each step's variance (and the DoF correlation within a step) but no
@@ -48,7 +49,7 @@ def step_nll(mp: LinearMP, traj: Tensor, mean: Tensor, chol: Tensor, times: Tens
 
 
 def trajectory_nll(mp: LinearMP, traj: Tensor, mean: Tensor, chol: Tensor, times: Tensor, *,
-                   noise_var: float = 1e-4, **init) -> Tensor:
+                   noise_var: float = NOISE_VAR, **init) -> Tensor:
     """Exact NLL of whole trajectories under the (T D)-dimensional Gaussian of Eq. 3.20, per element (...,).
 
     O((T D)^3): use a coarse time grid for long trajectories.
