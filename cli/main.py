@@ -163,10 +163,10 @@ def _bench_data(args: argparse.Namespace) -> int:
 
 
 def _train_il(args: argparse.Namespace) -> int:
-    from mpil.il.config import load_config
+    from mpil.il.config import load_il_config
     from mpil.il.train import train
 
-    cfg = load_config(Path(args.config), args.set)
+    cfg = load_il_config(Path(args.config), args.set)
     print(train(cfg, Path(args.out) if args.out else Path("runs/il") / cfg.name))
     return 0
 
@@ -183,7 +183,7 @@ def _eval_il(args: argparse.Namespace) -> int:
 
 
 def _bench_il(args: argparse.Namespace) -> int:
-    from mpil.il.bench import speed
+    from mpil.bench.il import speed
 
     speed(Path(args.data), Path(args.out), epochs=args.epochs)
     print(Path(args.out) / "speed.json")

@@ -7,7 +7,7 @@ import json
 import pytest
 import torch
 
-from mpil.il.config import load_config
+from mpil.il.config import load_il_config
 from mpil.il.train import load_run, train
 
 mnist = pytest.importorskip("mpil.builders.mnist")
@@ -22,7 +22,7 @@ def dataset(tmp_path_factory):
 
 
 def _cfg(dataset, *extra):
-    return load_config("configs/il/one_digit.yaml", [f"data.path={dataset}", "train.batch_size=32",
+    return load_il_config("configs/il/one_digit.yaml", [f"data.path={dataset}", "train.batch_size=32",
                                                     "train.lr=1e-3", "train.progress=false", *extra])
 
 
@@ -35,7 +35,7 @@ def test_validation_loss_falls_and_run_folder_is_complete(dataset, tmp_path):
     rows = _rows(run)
     assert [r["epoch"] for r in rows] == list(range(1, 13))
     assert rows[-1]["valid_loss"] < rows[0]["valid_loss"] - 0.5
-    assert rows[-1]["valid_rmse_px"] < rows[0]["valid_rmse_px"]
+    assert rows[-1]["valid_rmse"] < rows[0]["valid_rmse"]
     for name in ("config.yaml", "git.txt", "metrics.csv", "checkpoints/best.pt", "checkpoints/last.pt"):
         assert (run / name).exists(), name
     assert any((run / "tb").iterdir())
@@ -63,7 +63,7 @@ def test_resume_after_kill_continues_exactly(dataset, tmp_path):
 
 def test_replanning_and_noisy_configs_train(dataset, tmp_path):
     for name in ("three_step_digit", "three_step_digit_cnmp", "noisy_digit", "one_digit_cnmp", "one_digit_nn_dmp"):
-        cfg = load_config(f"configs/il/{name}.yaml", [f"data.path={dataset}", "train.epochs=1",
+        cfg = load_il_config(f"configs/il/{name}.yaml", [f"data.path={dataset}", "train.epochs=1",
                                                      "train.batch_size=64", "train.progress=false"])
         rows = _rows(train(cfg, tmp_path / name))
         assert len(rows) == 1 and all(map(lambda v: v == v, rows[0].values())), name  # finite, no NaN
@@ -72,7 +72,7 @@ def test_replanning_and_noisy_configs_train(dataset, tmp_path):
 def test_evaluate_writes_metrics_and_figures_and_prodmp_replans_continuously(dataset, tmp_path):
     from mpil.il.evaluate import evaluate
 
-    cfg = load_config("configs/il/three_step_digit.yaml", [f"data.path={dataset}", "train.epochs=1",
+    cfg = load_il_config("configs/il/three_step_digit.yaml", [f"data.path={dataset}", "train.epochs=1",
                                                           "train.progress=false"])
     run = train(cfg, tmp_path / "run")
     metrics = evaluate(run, num_samples=4)
@@ -91,10 +91,10 @@ def test_only_prodmp_replans_from_the_executed_state(name):
     A ProMP or CNMP has no initial-condition terms: it switches to the new prediction, and the jump is exactly
     the gap between the two predictions at the switch. A ProDMP starts from the executed state: no jump."""
     from mpil.il.evaluate import execute_replanning
-    from mpil.il.factory import build_model
+    from mpil.models.config import build_model
 
     torch.manual_seed(0)
-    model = build_model(load_config(f"configs/il/{name}.yaml").model).double().eval()
+    model = build_model(load_il_config(f"configs/il/{name}.yaml").model).double().eval()
     times = torch.linspace(0.0, 3.0, 301, dtype=torch.float64)
     model.fit_normalization(times, 10 * torch.randn(16, 1, 2).cumsum(0) + 5 * torch.sin(times)[None, :, None])
     obs = torch.rand(8, 3, 40, 40, dtype=torch.float64)

@@ -1,4 +1,4 @@
-"""Typed IL experiment configs: YAML -> nested dataclasses, validated, with `key.sub=value` overrides.
+"""Typed IL experiment configs (loaded by `mpil.config.load_config` with `key.sub=value` overrides).
 
 Defaults are the dissertation's digit settings (Sec. 3.5.2, Tables A.1-A.3, reference notes Sec. 2.3 of the
 digit dataset): Adam, lr 2e-4, weight decay 5e-5, gradient-norm clip 20, batch 512, latent 128, ProDMP with
@@ -7,29 +7,30 @@ digit dataset): Adam, lr 2e-4, weight decay 5e-5, gradient-norm clip 20, batch 5
 
 from __future__ import annotations
 
-import dataclasses
-import types
-import typing
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Literal
+from typing import Literal
 
-import yaml
-
-from mpil.models.heads import MPSpec
-from mpil.models.losses import NOISE_VAR
+from mpil.config import load_config
+from mpil.models.config import ModelConfig
 
 
 @dataclass
 class DataConfig:
     """Which dataset and how observations are formed.
 
-    path: dataset folder (holding dataset.h5). observation: the per-sample image array, "images" (one clean
-    image) or "noisy_images" (M noisy views). obs_counts: the loss is averaged over the aggregation of the
+    path: dataset folder (holding dataset.h5).
+    Samples layout (digits): observation: the per-sample image array, "images" (one clean image) or
+    "noisy_images" (M noisy views). obs_counts: the loss is averaged over the aggregation of the
     first m views for each m here (views shuffled per sample and batch). replan_fractions: per entry of
     obs_counts, the fraction of the motion at which that prediction starts from the ground-truth state
     (three-step writing, Table A.3); empty = all start at t = 0. labels: keep only these digits (empty = all).
     normalization_samples: training trajectories fitted to set the parameter normalisation.
+    Episodes layout (robot demos, segments cut at every `segment_stride`-th step; see `mpil.il.data`):
+    observation_keys: per-step arrays concatenated into one observation vector; history_steps: observations
+    of the last this many steps up to the replanning time, each one observation of the aggregation;
+    target: the array whose future the model predicts (its first `target_dims` columns, 0 = all), target_vel:
+    its velocity array ("" = finite differences); horizon_steps: predicted steps after the replanning time.
     A split is read into memory once (the digits: ~120 MB for 14,000 samples with noisy views).
     """
 
@@ -39,6 +40,13 @@ class DataConfig:
     replan_fractions: list[float] = field(default_factory=list)
     labels: list[int] = field(default_factory=list)
     normalization_samples: int = 2000
+    observation_keys: list[str] = field(default_factory=list)
+    history_steps: int = 5
+    target: str = "operator/command"
+    target_dims: int = 0
+    target_vel: str = ""
+    horizon_steps: int = 25
+    segment_stride: int = 1
 
     def __post_init__(self) -> None:
         if not self.obs_counts or any(m < 1 for m in self.obs_counts):
@@ -48,40 +56,14 @@ class DataConfig:
                              f"({len(self.obs_counts)} entries), got {self.replan_fractions}")
         if any(not 0.0 <= f < 1.0 for f in self.replan_fractions):
             raise ValueError(f"data.replan_fractions must lie in [0, 1), got {self.replan_fractions}")
+        for name in ("history_steps", "horizon_steps", "segment_stride", "normalization_samples"):
+            if getattr(self, name) < 1:
+                raise ValueError(f"data.{name} must be >= 1, got {getattr(self, name)}")
+        if self.target_dims < 0:
+            raise ValueError(f"data.target_dims must be >= 0 (0: all columns), got {self.target_dims}")
         if self.observation == "images" and max(self.obs_counts) > 1:
             raise ValueError("data.obs_counts > 1 needs several views per sample: set data.observation to "
                              "'noisy_images'")
-
-
-@dataclass
-class ModelConfig:
-    """The network and its likelihood.
-
-    type: "mp" (encoder -> aggregator -> decoder -> MP head; ProDMP, ProMP, NN-DMP, ProDMP+MSE) or "cnmp".
-    mp: the primitive (`MPSpec`). aggregator: "bayesian" (Eq. 3.21) or "mean". loss: "pairwise_nll",
-    "step_nll", "trajectory_nll" or "mse". full_cov: predict the Cholesky factor (False: mean only).
-    """
-
-    type: Literal["mp", "cnmp"] = "mp"
-    mp: MPSpec = field(default_factory=MPSpec)
-    aggregator: Literal["bayesian", "mean"] = "bayesian"
-    loss: Literal["pairwise_nll", "step_nll", "trajectory_nll", "mse"] = "pairwise_nll"
-    full_cov: bool = True
-    latent_dim: int = 128
-    encoder_hidden: list[int] = field(default_factory=lambda: [128, 128, 128])
-    mean_hidden: list[int] = field(default_factory=lambda: [128, 128, 128])
-    chol_hidden: list[int] = field(default_factory=lambda: [256, 256, 256, 256])
-    dropout: float = 0.5
-    activation: str = "leaky_relu"
-    min_std: float = 1e-3
-    num_points: int = 10
-    noise_var: float = NOISE_VAR
-
-    def __post_init__(self) -> None:
-        if self.type not in ("mp", "cnmp"):
-            raise ValueError(f"model.type must be 'mp' or 'cnmp', got {self.type!r}")
-        if self.aggregator not in ("bayesian", "mean"):
-            raise ValueError(f"model.aggregator must be 'bayesian' or 'mean', got {self.aggregator!r}")
 
 
 @dataclass
@@ -103,6 +85,14 @@ class TrainConfig:
         if self.epochs < 1 or self.batch_size < 1:
             raise ValueError(f"train.epochs and train.batch_size must be >= 1, got {self.epochs}, "
                              f"{self.batch_size}")
+        if not 0.0 < self.lr <= 1.0:  # Adam's step is about lr per parameter: above 1 nothing trains
+            raise ValueError(f"train.lr must be in (0, 1], got {self.lr}")
+        if not self.grad_clip > 0.0:  # a clip <= 0 zeroes or flips every gradient
+            raise ValueError(f"train.grad_clip must be > 0 (the largest gradient norm), got {self.grad_clip}")
+        if not self.weight_decay >= 0.0:
+            raise ValueError(f"train.weight_decay must be >= 0, got {self.weight_decay}")
+        if self.threads < 0:
+            raise ValueError(f"train.threads must be >= 0 (0: torch's default), got {self.threads}")
         if self.select_by not in ("loss", "rmse"):
             raise ValueError(f"train.select_by must be 'loss' or 'rmse', got {self.select_by!r}")
 
@@ -117,73 +107,6 @@ class ILConfig:
     train: TrainConfig = field(default_factory=TrainConfig)
 
 
-def _convert(tp: Any, value: Any, where: str) -> Any:
-    """`value` checked against / converted to the annotated type `tp`; ValueError naming `where`."""
-    origin = typing.get_origin(tp)
-    if dataclasses.is_dataclass(tp):
-        if isinstance(value, tp):
-            return value
-        if not isinstance(value, dict):
-            raise ValueError(f"{where} must be a mapping, got {value!r}")
-        hints = typing.get_type_hints(tp)
-        names = {f.name for f in dataclasses.fields(tp)}
-        unknown = sorted(set(value) - names)
-        if unknown:
-            raise ValueError(f"{where}: unknown key(s) {', '.join(unknown)}; known: {', '.join(sorted(names))}")
-        return tp(**{k: _convert(hints[k], v, f"{where}.{k}".lstrip(".")) for k, v in value.items()})
-    if origin is Literal:
-        if value not in typing.get_args(tp):
-            raise ValueError(f"{where} must be one of {list(typing.get_args(tp))}, got {value!r}")
-        return value
-    if origin is list:
-        if not isinstance(value, list):
-            raise ValueError(f"{where} must be a list, got {value!r}")
-        (item,) = typing.get_args(tp)
-        return [_convert(item, v, f"{where}[{i}]") for i, v in enumerate(value)]
-    if origin in (typing.Union, types.UnionType):
-        errors = []
-        for option in typing.get_args(tp):
-            try:
-                return _convert(option, value, where)
-            except ValueError as e:
-                errors.append(str(e))
-        raise ValueError(errors[0])
-    if tp is float and isinstance(value, (int, float, str)) and not isinstance(value, bool):
-        try:  # YAML 1.1 reads "1e-3" (no dot) as a string
-            return float(value)
-        except ValueError:
-            pass
-    if tp is type(None) and value is None:
-        return None
-    if isinstance(tp, type) and isinstance(value, tp) and not (tp is int and isinstance(value, bool)):
-        return value
-    raise ValueError(f"{where} must be of type {getattr(tp, '__name__', tp)}, got {value!r}")
-
-
-def _set(tree: dict, dotted: str, value: Any) -> None:
-    *parents, leaf = dotted.split(".")
-    for key in parents:
-        tree = tree.setdefault(key, {})
-        if not isinstance(tree, dict):
-            raise ValueError(f"--set {dotted}: {key} is not a section")
-    tree[leaf] = value
-
-
-def load_config(path: Path | str | None = None, overrides: list[str] | tuple[str, ...] = ()) -> ILConfig:
-    """Read a YAML config (or the defaults) and apply overrides "key.sub=value" (values parsed as YAML)."""
-    tree: dict = {}
-    if path is not None:
-        tree = yaml.safe_load(Path(path).read_text()) or {}
-        if not isinstance(tree, dict):
-            raise ValueError(f"{path}: the config must be a YAML mapping")
-    for item in overrides:
-        key, sep, raw = item.partition("=")
-        if not sep or not key:
-            raise ValueError(f"--set expects key=value, got {item!r}")
-        _set(tree, key.strip(), yaml.safe_load(raw))
-    return _convert(ILConfig, tree, "")
-
-
-def config_to_dict(cfg: ILConfig) -> dict:
-    """Plain nested dict of a config (what is saved as the run's resolved config.yaml)."""
-    return dataclasses.asdict(cfg)
+def load_il_config(path: Path | str | None = None, overrides: list[str] | tuple[str, ...] = ()) -> ILConfig:
+    """An `ILConfig` from a YAML file (or the defaults) with "key.sub=value" overrides."""
+    return load_config(ILConfig, path, overrides)

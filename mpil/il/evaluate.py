@@ -25,11 +25,12 @@ from typing import Any
 import torch
 from torch import Tensor
 
-from mpil.models import losses
-from mpil.models.losses import draw_pairs
-from mpil.il.train import load_run, load_split
+from mpil.il.data import load_split
+from mpil.il.train import load_run
 from mpil.io import write_atomic, write_json_atomic
-from mpil.models import BoundaryState, TrajectoryModel
+from mpil.models import BoundaryState, TrajectoryModel, losses
+from mpil.models.losses import draw_pairs
+from mpil.mp import finite_difference_velocity
 
 
 CORRELATION_LAGS_S = (0.1, 0.3, 0.5, 1.0)
@@ -66,7 +67,6 @@ def execute_replanning(model: TrajectoryModel, obs: Tensor, times: Tensor, count
     Returns the executed mean trajectory (B, T, D), the switch indices, and the position and velocity jumps
     (B, number of replans) of the new plan against the executed one at each switch.
     """
-    dt = float(times[1] - times[0])
     starts = [round(f * (times.shape[0] - 1)) for f in fractions]
     executed, pos_jumps, vel_jumps = None, [], []
     for m, k in zip(counts, starts):
@@ -75,11 +75,11 @@ def execute_replanning(model: TrajectoryModel, obs: Tensor, times: Tensor, count
             plan = model.mean_trajectory(pred, times)
             executed = plan
             continue
-        # state of the executed trajectory at t_k: velocity by the one-sided second-order difference
-        vel = (3 * executed[:, k] - 4 * executed[:, k - 1] + executed[:, k - 2]) / (2 * dt)
+        # state of the executed trajectory at t_k, its velocity from the past steps only
+        vel = finite_difference_velocity(executed[:, :k + 1], times[:k + 1])[:, -1]
         state = BoundaryState(times[k].expand(obs.shape[0]), executed[:, k], vel)
         plan = model.mean_trajectory(pred, times[k:], state)
-        new_vel = (-3 * plan[:, 0] + 4 * plan[:, 1] - plan[:, 2]) / (2 * dt)
+        new_vel = finite_difference_velocity(plan[:, :3], times[k:k + 3])[:, 0]
         pos_jumps.append((plan[:, 0] - executed[:, k]).norm(dim=-1))
         vel_jumps.append((new_vel - vel).norm(dim=-1))
         executed = torch.cat([executed[:, :k], plan], 1)
@@ -98,8 +98,10 @@ def evaluate(run: Path | str, out: Path | str | None = None, *, split: str = "te
     run = Path(run)
     out = run / "eval" if out is None else Path(out)
     cfg, model, ckpt = load_run(run, which)
-    data, times = load_split(cfg.data, split)
-    obs, traj = data["obs"], data["trajectories"]
+    data_set = load_split(cfg.data, split)
+    if data_set.is_segments:
+        raise ValueError(f"{run} was trained on robot episode segments; this evaluation is for digit runs")
+    obs, traj, times = data_set.arrays["obs"], data_set.arrays["trajectories"], data_set.times
     g = torch.Generator().manual_seed(seed)
     pairs = draw_pairs(times.shape[0], 10, generator=g)
     coarse = torch.arange(0, times.shape[0], 10)
@@ -146,7 +148,7 @@ def evaluate(run: Path | str, out: Path | str | None = None, *, split: str = "te
         rmse = float(losses.mean_squared_distance(executed, traj).mean().sqrt())
         metrics["replanning"] = {"fractions": list(fractions), "rmse_px": rmse,
                                  "pos_jump_px": pos_j.mean(0).tolist(), "vel_jump_px_s": vel_j.mean(0).tolist(),
-                                 "data_speed_px_s": float(torch.gradient(traj, spacing=(times,), dim=1)[0]
+                                 "data_speed_px_s": float(finite_difference_velocity(traj, times)
                                                           .norm(dim=-1).mean())}
     write_json_atomic(out / "metrics.json", metrics)
     _figures(model, cfg, obs, traj, times, out, seed)

@@ -75,7 +75,9 @@ class ImageEncoder(nn.Module):
 class VectorEncoder(nn.Module):
     """MLP encoder for vector observations (..., in_features) (robot state, object pose, ...).
 
-    Arguments as for `ImageEncoder`.
+    Arguments as for `ImageEncoder`. Inputs are standardised by fixed buffers `loc`, `scale` (saved in
+    checkpoints; set from the training observations by `fit_normalization`), since state features mix units
+    and scales (m, rad, m/s).
     """
 
     def __init__(self, in_features: int, latent_dim: int = 128, hidden: Sequence[int] = (128, 128, 128),
@@ -84,10 +86,19 @@ class VectorEncoder(nn.Module):
         self.in_features, self.latent_dim, self.min_var = int(in_features), int(latent_dim), float(min_var)
         self.mean_net = mlp(in_features, hidden, latent_dim, act)
         self.var_net = mlp(in_features, hidden, latent_dim, act) if variance else None
+        self.register_buffer("loc", torch.zeros(in_features))
+        self.register_buffer("scale", torch.ones(in_features))
+
+    def fit_normalization(self, obs: Tensor, min_scale: float = 1e-6) -> None:
+        """Set loc/scale to the per-feature mean and std of observations `obs` (..., in_features)."""
+        flat = obs.reshape(-1, self.in_features).to(self.loc.dtype)
+        self.loc.copy_(flat.mean(0))
+        self.scale.copy_(flat.std(0).clamp(min=min_scale))
 
     def forward(self, obs: Tensor) -> LatentGaussian:
         if obs.dim() < 1 or obs.shape[-1] != self.in_features:
             raise ValueError(f"obs must have shape (..., {self.in_features}), got {tuple(obs.shape)}")
+        obs = (obs - self.loc) / self.scale
         mean = self.mean_net(obs)
         if self.var_net is None:
             return LatentGaussian(mean, torch.ones_like(mean))

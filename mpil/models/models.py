@@ -22,6 +22,7 @@ from torch import Tensor, nn
 from mpil.models import losses
 from mpil.models.aggregation import MeanAggregator
 from mpil.models.decoders import GaussianDecoder, ParamGaussian
+from mpil.models.encoders import VectorEncoder
 from mpil.models.heads import BoundaryState, MPHead
 from mpil.models.nets import LatentGaussian, mlp, positive
 
@@ -36,8 +37,14 @@ class TrajectoryModel(nn.Module):
     has_distribution: bool
     needs_state = False  # True when every prediction must be given a BoundaryState (robot state)
 
-    def fit_normalization(self, times: Tensor, trajs: Tensor) -> None:
-        """Set the fixed output normalisation from demos `trajs` (N, T, D) on `times` (T,)."""
+    def fit_normalization(self, times: Tensor, trajs: Tensor, obs: Tensor | None = None) -> None:
+        """Set the fixed normalisations from training data: outputs from demos `trajs` (N, T, D) on `times`
+        (T,), and, for a vector encoder, its inputs from observations `obs` (N, M, F)."""
+        self.fit_output_normalization(times, trajs)
+        if obs is not None and isinstance(self.encoder, VectorEncoder):
+            self.encoder.fit_normalization(obs)
+
+    def fit_output_normalization(self, times: Tensor, trajs: Tensor) -> None:
         raise NotImplementedError  # pragma: no cover
 
     def encode(self, obs: Tensor) -> LatentGaussian:
@@ -97,7 +104,7 @@ class MPModel(TrajectoryModel):
         self.loss_kind, self.num_points, self.noise_var = loss_kind, int(num_points), float(noise_var)
         self.needs_state = head.spec.init == "given"
 
-    def fit_normalization(self, times: Tensor, trajs: Tensor) -> None:
+    def fit_output_normalization(self, times: Tensor, trajs: Tensor) -> None:
         self.head.fit_normalization(times, trajs)
 
     def predict(self, latents: LatentGaussian, mask: Tensor | None = None) -> ParamGaussian:
@@ -161,7 +168,7 @@ class CNMP(TrajectoryModel):
         self.register_buffer("loc", torch.zeros(num_dof))
         self.register_buffer("scale", torch.ones(num_dof))
 
-    def fit_normalization(self, times: Tensor, trajs: Tensor) -> None:
+    def fit_output_normalization(self, times: Tensor, trajs: Tensor) -> None:
         """Output normalisation: per-DoF mean and std of the demos `trajs` (N, T, D)."""
         self.loc.copy_(trajs.mean((0, 1)))
         self.scale.copy_(trajs.std((0, 1)).clamp(min=1e-6))

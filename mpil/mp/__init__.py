@@ -6,6 +6,7 @@ float32/float64, CPU/GPU, usable under torch.compile and torch.func.vmap.
 
 from mpil.mp._checks import set_validation, validation
 from mpil.mp.basis import NormalizedRBF
+from mpil.mp.differences import finite_difference_velocity
 from mpil.mp.dmp import DMP
 from mpil.mp.linear import Features, LinearMP, Trajectory, combine, random_time_pairs
 from mpil.mp.phase import ExponentialPhase, LinearPhase
@@ -14,5 +15,5 @@ from mpil.mp.promp import ProMP
 
 __all__ = [
     "DMP", "ExponentialPhase", "Features", "LinearMP", "LinearPhase", "NormalizedRBF", "ProDMP", "ProMP", "TimeBasis",
-    "Trajectory", "combine", "random_time_pairs", "set_validation", "validation",
+    "Trajectory", "combine", "finite_difference_velocity", "random_time_pairs", "set_validation", "validation",
 ]

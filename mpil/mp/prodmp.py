@@ -29,6 +29,7 @@ import numpy as np
 import torch
 from torch import Tensor
 
+from mpil.mp.differences import finite_difference_velocity
 from mpil.mp._checks import as_tensor, check_count, check_positive, check_trailing, check_within
 from mpil.mp.basis import NormalizedRBF
 from mpil.mp.linear import Features, LinearMP, Trajectory, ridge_solve
@@ -328,11 +329,7 @@ class ProDMP(LinearMP):
         t_b = times[..., 0] if init_time is None else init_time
         y_b = trajs[..., 0, :] if init_pos is None else check_trailing("init_pos", init_pos, (d,), f"(..., {d})")
         if init_vel is None:
-            h1 = (times[..., 1] - times[..., 0])[..., None]
-            h2 = (times[..., 2] - times[..., 1])[..., None]
-            y0, y1, y2 = trajs[..., 0, :], trajs[..., 1, :], trajs[..., 2, :]
-            init_vel = (-(2 * h1 + h2) / (h1 * (h1 + h2)) * y0 + (h1 + h2) / (h1 * h2) * y1
-                        - h1 / (h2 * (h1 + h2)) * y2)
+            init_vel = finite_difference_velocity(trajs[..., :3, :], times[..., :3])[..., 0, :]
         v_b = check_trailing("init_vel", init_vel, (d,), f"(..., {d})")
         feats = self._features(self.basis(times), t_b, y_b, v_b, with_init_column=False)
         blocks = ridge_solve(feats.pos_basis, trajs - feats.pos_offset, ridge).flatten(-2)

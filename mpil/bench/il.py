@@ -18,7 +18,7 @@ import torch
 
 from mpil.bench.mp import median_ms
 from mpil.data.store import open_dataset
-from mpil.il.config import load_config
+from mpil.il.config import load_il_config
 from mpil.il.train import train
 from mpil.io import write_json_atomic
 from mpil.models.decoders import ParamGaussian
@@ -52,7 +52,7 @@ def speed(data_path: Path | str, out: Path | str, *, epochs: int = 2, threads: i
     """Epoch times (s) of both pipelines trained for `epochs` into out/<name>; writes out/speed.json."""
     out = Path(out)
     result: dict[str, Any] = {"epochs": epochs, "data": str(data_path)}
-    cfgs = {name: load_config(Path(config_dir) / path, [f"data.path={data_path}", f"train.epochs={epochs}",
+    cfgs = {name: load_il_config(Path(config_dir) / path, [f"data.path={data_path}", f"train.epochs={epochs}",
                                                         f"train.threads={threads}", "train.progress=false"])
             for name, path in CONFIGS.items()}
     for name, cfg in cfgs.items():

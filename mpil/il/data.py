@@ -1,0 +1,112 @@
+"""What the IL trainer learns from: digit samples and segments of robot episodes, as tensors in memory.
+
+Both loaders return a `TrainingSet`: per-sample tensors indexed along dim 0 and the time grid (T,) s the
+trajectories live on.
+* Digit samples (samples layout, Sec. 3.5.2): obs (N, M views, H, W), trajectories (N, T, D), labels (N,).
+* Episode segments (episodes layout, the robot demos, Sec. 3.5.3-3.5.4): one sample per replanning time t_b of
+  an episode. obs (N, M, F + 1): the observation vectors of the last M steps up to t_b, each with its time
+  stamp relative to t_b (s, <= 0) as the last feature, one observation each for the Bayesian aggregation;
+  mask (N, M): False for steps before the episode start; state_pos / state_vel (N, D): the target's position
+  and velocity at t_b (the boundary state the prediction starts from); trajectories (N, H + 1, D): the target
+  from t_b on, on the segment's local time grid 0, dt, ..., H dt (held at its last value past the episode's
+  end, where the operator's command rests).
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import numpy as np
+import torch
+from torch import Tensor
+
+from mpil.data import open_dataset
+from mpil.data.store import StoredDataset
+from mpil.il.config import DataConfig
+from mpil.mp import finite_difference_velocity
+
+
+class TrainingSet(NamedTuple):
+    """Per-sample tensors (dim 0 indexes samples) and the shared time grid (T,) s."""
+
+    arrays: dict[str, Tensor]
+    times: Tensor
+
+    def __len__(self) -> int:
+        return self.arrays["obs"].shape[0]
+
+    @property
+    def is_segments(self) -> bool:
+        """Whether the samples are episode segments that start from a given boundary state."""
+        return "state_pos" in self.arrays
+
+    def take(self, index: Tensor) -> dict[str, Tensor]:
+        """The rows `index` of every array."""
+        return {k: v[index] for k, v in self.arrays.items()}
+
+
+def load_split(data: DataConfig, split: str) -> TrainingSet:
+    """The samples of one split of the dataset at data.path, in memory (see the module doc)."""
+    with open_dataset(data.path) as ds:
+        if ds.info.layout == "episodes":
+            return _segments(ds, data, split)
+        return _samples(ds, data, split)
+
+
+def _samples(ds: StoredDataset, data: DataConfig, split: str) -> TrainingSet:
+    index = ds.split(split)
+    labels = torch.from_numpy(ds.read("labels", index))
+    if data.labels:
+        index = index[torch.isin(labels, torch.tensor(data.labels)).numpy()]
+    if len(index) == 0:
+        raise ValueError(f"split {split!r} of {data.path} has no samples with labels {data.labels}")
+    arrays = {key: torch.from_numpy(ds.read(key, index)) for key in (data.observation, "trajectories", "labels")}
+    times = torch.from_numpy(ds.shared("times")).float()
+    obs = arrays.pop(data.observation)
+    arrays["obs"] = obs[:, None] if obs.dim() == 3 else obs  # always (N, M views, H, W)
+    if max(data.obs_counts) > arrays["obs"].shape[1]:
+        raise ValueError(f"data.obs_counts asks for {max(data.obs_counts)} views but {data.observation!r} has "
+                         f"{arrays['obs'].shape[1]}")
+    return TrainingSet(arrays, times)
+
+
+def _segments(ds: StoredDataset, data: DataConfig, split: str) -> TrainingSet:
+    if not data.observation_keys:
+        raise ValueError(f"{ds.path} holds episodes: set data.observation_keys to the per-step arrays that form "
+                         "an observation (e.g. obs/box_pos, obs/ee_pos)")
+    known = {spec.name for spec in ds.info.arrays}
+    for key in (*data.observation_keys, data.target, *([data.target_vel] if data.target_vel else [])):
+        if key not in known:
+            raise ValueError(f"data: {key!r} is not an array of {ds.path} (it has {', '.join(sorted(known))})")
+    fps = ds.info.fps
+    if not fps:
+        raise ValueError(f"{ds.path}: the dataset has no fps, so its steps have no time")
+    dt, m, h = 1.0 / fps, data.history_steps, data.horizon_steps
+    columns: dict[str, list[np.ndarray]] = {k: [] for k in ("obs", "mask", "state_pos", "state_vel",
+                                                            "trajectories", "episode")}
+    names = [*data.observation_keys, data.target, *([data.target_vel] if data.target_vel else [])]
+    for e in ds.split(split):
+        steps, _ = ds.episode(int(e), names)
+        obs = np.concatenate([steps[k].reshape(len(steps[k]), -1) for k in data.observation_keys], -1)
+        target = steps[data.target][:, :data.target_dims or None]
+        n = len(target)
+        if data.target_vel:
+            vel = steps[data.target_vel][:, :target.shape[1]]
+        else:
+            vel = finite_difference_velocity(torch.from_numpy(target), dt, dim=0).numpy()
+        padded = np.concatenate([target, np.repeat(target[-1:], h, 0)])  # the command rests after the end
+        for b in range(0, n - 1, data.segment_stride):
+            rows = np.arange(b - m + 1, b + 1)
+            stamps = (rows - b) * dt
+            columns["obs"].append(np.concatenate([obs[rows.clip(0)], stamps[:, None]], -1))
+            columns["mask"].append(rows >= 0)
+            columns["state_pos"].append(target[b])
+            columns["state_vel"].append(vel[b])
+            columns["trajectories"].append(padded[b:b + h + 1])
+            columns["episode"].append(np.asarray(e))
+    if not columns["obs"]:
+        raise ValueError(f"split {split!r} of {ds.path} has no episode segments")
+    arrays = {k: torch.from_numpy(np.stack(v)) for k, v in columns.items()}
+    for k in ("obs", "state_pos", "state_vel", "trajectories"):
+        arrays[k] = arrays[k].float()
+    return TrainingSet(arrays, torch.arange(h + 1, dtype=torch.float32) * dt)
