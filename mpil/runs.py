@@ -178,23 +178,28 @@ def write_metrics(run: Path, history: list[dict[str, Any]]) -> None:
 
 
 class DivergenceGuard:
-    """Stops a run whose loss is non-finite or explodes (IL epochs and RL iterations alike).
+    """Stops a run whose monitored values (losses, errors) go non-finite or explode: IL epochs and RL
+    iterations alike.
 
-    A loss explodes when it exceeds the best loss seen so far by more than `factor` times max(|best|, 1):
-    training uphill by orders of magnitude, not noise. `check` raises `DivergedError` naming `where`.
+    A value explodes when it exceeds the best (smallest) value of the same name so far by more than `factor`
+    times max(|best|, 1): training uphill by orders of magnitude, not noise. A likelihood loss alone can miss
+    it (the predicted covariance grows with the error), so trainers also watch an error such as the RMSE.
+    `check` raises `DivergedError` naming `where`.
     """
 
     def __init__(self, factor: float = 1e3) -> None:
-        self.factor, self.best = float(factor), math.inf
+        self.factor = float(factor)
+        self.best: dict[str, float] = {}
 
-    def check(self, loss: float, where: str) -> None:
-        if not math.isfinite(loss):
-            raise DivergedError(f"{where}: the loss is {loss}; stopped, the last good checkpoint is kept (lower "
+    def check(self, name: str, value: float, where: str) -> None:
+        if not math.isfinite(value):
+            raise DivergedError(f"{where}: the {name} is {value}; stopped, the last good checkpoint is kept (lower "
                                 "the learning rate or check the data)")
-        if math.isfinite(self.best) and loss > self.best + self.factor * max(abs(self.best), 1.0):
-            raise DivergedError(f"{where}: the loss exploded to {loss:.3g} (best so far {self.best:.3g}); stopped, "
+        best = self.best.get(name, math.inf)
+        if math.isfinite(best) and value > best + self.factor * max(abs(best), 1.0):
+            raise DivergedError(f"{where}: the {name} exploded to {value:.3g} (best so far {best:.3g}); stopped, "
                                 "the last good checkpoint is kept (lower the learning rate)")
-        self.best = min(self.best, loss)
+        self.best[name] = min(best, value)
 
 
 def load_model(run: Path | str, which: str = "best") -> tuple[TrajectoryModel, dict[str, Any]]:

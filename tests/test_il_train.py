@@ -3,12 +3,14 @@
 from __future__ import annotations
 
 import json
+import shutil
 
 import pytest
 import torch
 
 from mpil.il.config import load_il_config
 from mpil.il.train import load_run, train
+from mpil.runs import DivergedError
 
 mnist = pytest.importorskip("mpil.builders.mnist")
 digits = pytest.importorskip("mpil.builders.digits")
@@ -57,8 +59,60 @@ def test_resume_after_kill_continues_exactly(dataset, tmp_path):
     wb = torch.load(resumed / "checkpoints/last.pt", weights_only=False)["model"]
     for key in wa:
         torch.testing.assert_close(wa[key], wb[key], rtol=1e-5, atol=1e-6)
-    with pytest.raises(ValueError, match="different config"):
-        train(_cfg(dataset, "train.epochs=5", "model.mp.kind=promp"), part)
+    # a finished run can be extended; bookkeeping and an equivalent path spelling do not count as changes
+    extended = train(_cfg(dataset, "train.epochs=5", "model.mp.kind=promp", "train.threads=1",
+                          f"data.path={dataset}/"), part)
+    assert [r["epoch"] for r in _rows(extended)] == [1, 2, 3, 4, 5]
+    with pytest.raises(ValueError, match=r"different config: train\.lr \(0\.001 -> 0\.002\)"):
+        train(_cfg(dataset, "train.epochs=5", "model.mp.kind=promp", "train.lr=2e-3"), part)
+
+
+def test_resume_on_another_dataset_is_refused(dataset, tmp_path):
+    other = tmp_path / "other"
+    mnist.build_mnist(other, digits.MnistConfig(per_digit=24, seed=4), workers=1, progress=False)
+    run = train(_cfg(other, "train.epochs=1", "model.mp.kind=promp"), tmp_path / "run")
+    shutil.rmtree(other)
+    shutil.copytree(dataset, other)  # same path, other contents
+    with pytest.raises(ValueError, match="trained on other data"):
+        train(_cfg(other, "train.epochs=2", "model.mp.kind=promp"), run)
+
+
+@pytest.mark.parametrize("override, message", [("train.grad_clip=-1", "train.grad_clip must be > 0"),
+                                               ("train.grad_clip=0", "train.grad_clip must be > 0"),
+                                               ("train.lr=10", r"train.lr must be in \(0, 1\]"),
+                                               ("train.threads=-1", "train.threads must be >= 0")])
+def test_config_ranges_are_checked(dataset, override, message):
+    with pytest.raises(ValueError, match=message):
+        _cfg(dataset, override)
+
+
+def test_a_diverging_run_stops_and_keeps_its_last_good_checkpoint(dataset, tmp_path):
+    run = tmp_path / "run"
+    train(_cfg(dataset, "train.epochs=1", "model.mp.kind=promp"), run)
+    with pytest.raises(DivergedError, match=r"epoch 1, batch \d+: the train loss exploded"):
+        train(_cfg(dataset, "train.epochs=6", "model.mp.kind=promp", "train.lr=1.0"), tmp_path / "lr1")
+    good = (_with_config(run, "1.0") / "checkpoints" / "last.pt").read_bytes()
+    # resumed with a huge step from the good checkpoint
+    with pytest.raises(DivergedError, match=r"epoch 2: the valid rmse exploded"):
+        train(_cfg(dataset, "train.epochs=6", "model.mp.kind=promp", "train.lr=1.0"), run)
+    assert (run / "checkpoints" / "last.pt").read_bytes() == good
+
+
+def _with_config(run, lr):
+    """The run folder with its learning rate edited (config and optimiser state), as if started with it."""
+    text = (run / "config.yaml").read_text().replace("lr: 0.001", f"lr: {lr}").replace("epochs: 1", "epochs: 6")
+    (run / "config.yaml").write_text(text)
+    last = run / "checkpoints" / "last.pt"
+    state = torch.load(last, weights_only=False)
+    state["optimizer"]["param_groups"][0]["lr"] = float(lr)
+    torch.save(state, last)
+    return run
+
+
+def test_a_run_that_fails_during_setup_leaves_nothing(tmp_path, dataset):
+    with pytest.raises(ValueError, match="labels"):
+        train(_cfg(dataset, "data.labels=[11]"), tmp_path / "run")
+    assert not (tmp_path / "run").exists() or not any((tmp_path / "run").iterdir())
 
 
 def test_replanning_and_noisy_configs_train(dataset, tmp_path):
@@ -125,7 +179,7 @@ def test_temporal_correlation_of_an_ar1_process_is_rho_to_the_lag():
 
 
 def test_bench_il_times_epochs_and_the_layer_alone(dataset, tmp_path):
-    from mpil.il.bench import speed
+    from mpil.bench.il import speed
 
     result = speed(dataset, tmp_path, epochs=1, threads=1)
     assert json.loads((tmp_path / "speed.json").read_text()) == result

@@ -152,7 +152,8 @@ def train(cfg: ILConfig, out: Path | str) -> Path:
 
     guard = DivergenceGuard()
     for row in run.history:
-        guard.check(row["train_loss"], f"epoch {row['epoch']}")
+        for name in ("train_loss", "valid_rmse"):
+            guard.check(name.replace("_", " "), row[name], f"epoch {row['epoch']}")
     clock = time.perf_counter()
     try:
         for epoch in range(start_epoch, cfg.train.epochs):
@@ -172,7 +173,8 @@ def train(cfg: ILConfig, out: Path | str) -> Path:
                 except torch.linalg.LinAlgError as e:  # a covariance that is no longer positive definite
                     raise DivergedError(f"epoch {epoch + 1}: the predicted covariance broke down ({e}); stopped, "
                                         "the last good checkpoint is kept (lower the learning rate)") from None
-                guard.check(loss.item(), f"epoch {epoch + 1}, batch {start // cfg.train.batch_size + 1}")
+                where = f"epoch {epoch + 1}, batch {start // cfg.train.batch_size + 1}"
+                guard.check("train loss", loss.item(), where)
                 opt.zero_grad(set_to_none=True)
                 loss.backward()
                 grad_norm = torch.nn.utils.clip_grad_norm_(model.parameters(), cfg.train.grad_clip)
@@ -181,7 +183,8 @@ def train(cfg: ILConfig, out: Path | str) -> Path:
                 bar.set_postfix(loss=f"{loss.item():.3f}", grad=f"{float(grad_norm):.1f}")
             epoch_time = time.perf_counter() - t0
             valid = validate(model, valid_set, cfg.data, cfg.train.batch_size, seed)
-            guard.check(valid["loss"], f"epoch {epoch + 1} (validation)")
+            guard.check("valid loss", valid["loss"], f"epoch {epoch + 1}")
+            guard.check("valid rmse", valid["rmse"], f"epoch {epoch + 1}")
 
             row = {"epoch": epoch + 1, "train_loss": loss_sum / n_train, "valid_loss": valid["loss"],
                    "valid_rmse": valid["rmse"], "epoch_time_s": epoch_time,
