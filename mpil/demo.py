@@ -21,6 +21,7 @@ from matplotlib.figure import Figure
 
 from mpil.io import write_atomic
 from mpil.mp import ProDMP, Trajectory
+from mpil.rollout import ExecutedState, replan
 
 DTYPE = torch.float64
 # A 3 s movement with the usual ProDMP settings (alpha = 25, beta = alpha / 4: critically damped).
@@ -119,14 +120,18 @@ def _replanning_figure() -> Figure:
     params = torch.randn(mp.num_dof, mp.num_basis + 1, generator=g, dtype=DTYPE)
     params[:, -1] = torch.tensor([1.0, 0.5], dtype=DTYPE)  # goals
     params = params.flatten()
-    plans = [_Plan(0.0, 0, params, mp.trajectory(params, times, init_pos=init_pos))]
-    for t_b in REPLAN_TIMES:
-        old = plans[-1]
-        k = round(t_b / STEP)  # t_b = times[k]
-        pos_b, vel_b = old.traj.pos[k - old.k], old.traj.vel[k - old.k]  # the old plan's state at t_b
-        new_params = old.params + 0.7 * torch.randn(mp.num_params, generator=g, dtype=DTYPE)
-        new = mp.trajectory(new_params, times[k:], init_time=times[k], init_pos=pos_b, init_vel=vel_b)
-        plans.append(_Plan(t_b, k, new_params, new))
+    starts = [0, *(round(t_b / STEP) for t_b in REPLAN_TIMES)]  # t_b = times[k]
+    plans: list[_Plan] = []
+
+    def plan(i: int, at: ExecutedState | None) -> torch.Tensor:
+        k = starts[i]
+        p = params if at is None else plans[-1].params + 0.7 * torch.randn(mp.num_params, generator=g, dtype=DTYPE)
+        traj = (mp.trajectory(p, times, init_pos=init_pos) if at is None else
+                mp.trajectory(p, times[k:], init_time=at.time, init_pos=at.pos, init_vel=at.vel))
+        plans.append(_Plan(float(times[k]), k, p, traj))
+        return traj.pos
+
+    replan(plan, times, starts)  # each plan starts from the state of the path executed so far
 
     fig = Figure(figsize=(11.0, 10.0), layout="constrained")
     axes = fig.subplots(3, 2)

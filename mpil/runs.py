@@ -30,8 +30,9 @@ from mpil.models.config import ModelConfig, build_model
 from mpil.models.models import TrajectoryModel
 
 
-class DivergedError(RuntimeError):
-    """A loss went non-finite or exploded; the run stopped and its last good checkpoint is kept."""
+class DivergedError(ValueError):
+    """A loss went non-finite or exploded; the run stopped and its last good checkpoint is kept. A ValueError,
+    since its cause is a setting (learning rate, data), so the CLI reports it as one line."""
 
 
 def git_commit() -> str:

@@ -10,7 +10,7 @@ import torch
 import mpil.envs  # noqa: F401
 from mpil.builders.teleop import TELEOP_PD, OperatorConfig, Submovements, pick_demo, push_demo
 from mpil.envs import BoxPushingEnv
-from mpil.envs.execution import execute_prodmp
+from mpil.rollout.sim import execute_prodmp
 from mpil.mp import ProDMP
 
 

@@ -29,7 +29,7 @@ import gymnasium as gym
 import numpy as np
 
 from mpil.envs.box_pushing import BoxPushingEnv
-from mpil.envs.execution import JointPD, frame_quat, frame_state
+from mpil.envs.control import JointPD, frame_quat, frame_state
 from mpil.envs.geometry import ROD_DOWN_QUAT, quat_yaw, wrap_angle
 from mpil.envs.pick import OBJECT_HALF, PickShiftEnv
 from mpil.envs.registration import FIXED_TARGET_KWARGS

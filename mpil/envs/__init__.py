@@ -1,4 +1,4 @@
-"""MuJoCo scenes, gymnasium environments, IK and trajectory execution for the Panda tasks.
+"""MuJoCo scenes, gymnasium environments, IK and PD tracking for the Panda tasks.
 
 Importing this package registers the gymnasium ids of `mpil.envs.registration`. On a machine without a
 display it defaults MUJOCO_GL to "egl" (MuJoCo reads it when it is first imported), so that

@@ -31,6 +31,7 @@ from mpil.io import write_atomic, write_json_atomic
 from mpil.models import BoundaryState, TrajectoryModel, losses
 from mpil.models.losses import draw_pairs
 from mpil.mp import finite_difference_velocity
+from mpil.rollout import ExecutedState, replan
 
 
 CORRELATION_LAGS_S = (0.1, 0.3, 0.5, 1.0)
@@ -68,22 +69,16 @@ def execute_replanning(model: TrajectoryModel, obs: Tensor, times: Tensor, count
     (B, number of replans) of the new plan against the executed one at each switch.
     """
     starts = [round(f * (times.shape[0] - 1)) for f in fractions]
-    executed, pos_jumps, vel_jumps = None, [], []
-    for m, k in zip(counts, starts):
-        pred = model(obs, _views_mask(obs, m))
-        if executed is None:
-            plan = model.mean_trajectory(pred, times)
-            executed = plan
-            continue
-        # state of the executed trajectory at t_k, its velocity from the past steps only
-        vel = finite_difference_velocity(executed[:, :k + 1], times[:k + 1])[:, -1]
-        state = BoundaryState(times[k].expand(obs.shape[0]), executed[:, k], vel)
-        plan = model.mean_trajectory(pred, times[k:], state)
-        new_vel = finite_difference_velocity(plan[:, :3], times[k:k + 3])[:, 0]
-        pos_jumps.append((plan[:, 0] - executed[:, k]).norm(dim=-1))
-        vel_jumps.append((new_vel - vel).norm(dim=-1))
-        executed = torch.cat([executed[:, :k], plan], 1)
-    return executed, starts, torch.stack(pos_jumps, 1), torch.stack(vel_jumps, 1)
+
+    def plan(i: int, at: ExecutedState | None) -> Tensor:
+        pred = model(obs, _views_mask(obs, counts[i]))
+        if at is None:
+            return model.mean_trajectory(pred, times)
+        state = BoundaryState(at.time.expand(obs.shape[0]), at.pos, at.vel)
+        return model.mean_trajectory(pred, times[starts[i]:], state)
+
+    done = replan(plan, times, starts)
+    return done.executed, done.starts, done.pos_jumps, done.vel_jumps
 
 
 @torch.no_grad()

@@ -1,0 +1,68 @@
+"""Joint PD tracking and the state of the IK frame: numpy only, so the teleop builder runs without torch.
+
+The reference MP wrapper's tracking law (environments.md Sec. 1.8-1.9): at each control step the joint PD
+u = clip((Kp (q_des - q) + Kd (qdot_des - qdot)) / 10, -1, 1) becomes the normalised torque action (the env
+adds gravity compensation).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Literal
+
+import gymnasium as gym
+import mujoco
+import numpy as np
+
+from mpil.envs.base import TORQUE_SCALE
+from mpil.envs.scene import FINGER_MAX
+
+Space = Literal["joint", "xy", "xyz_gripper"]
+SPACE_DOF = {"joint": 7, "xy": 2, "xyz_gripper": 4}
+
+
+@dataclass(frozen=True)
+class JointPD:
+    """Joint PD gains: kp (7,) Nm/rad and kd (7,) Nm s/rad, applied through the env's x10 torque scale."""
+
+    kp: np.ndarray
+    kd: np.ndarray
+
+    def action(self, q_des: np.ndarray, qd_des: np.ndarray, q: np.ndarray, qd: np.ndarray) -> np.ndarray:
+        """Normalised torque action (7,) in [-1, 1]: the PD torque saturates at +-10 Nm per joint."""
+        return np.clip((self.kp * (q_des - q) + self.kd * (qd_des - qd)) / TORQUE_SCALE, -1.0, 1.0)
+
+
+# box-pushing gains of the reference ProDMP config, p = 0.01 [120 120 120 120 50 30 10], d = 0.01 [10 10 10 10 6
+# 5 3], times the env's torque scale 10 (environments.md Sec. 1.8)
+BOX_PUSHING_PD = JointPD(kp=np.array([12.0, 12.0, 12.0, 12.0, 5.0, 3.0, 1.0]),
+                         kd=np.array([1.0, 1.0, 1.0, 1.0, 0.6, 0.5, 0.3]))
+
+
+def frame_state(env: gym.Env) -> tuple[np.ndarray, np.ndarray]:
+    """Position (3,) m and linear velocity (3,) m/s (world frame) of the env's IK frame site."""
+    base = env.unwrapped
+    site = base.model.site(base.ik.frame).id
+    vel = np.zeros(6)
+    mujoco.mj_objectVelocity(base.model, base.data, mujoco.mjtObj.mjOBJ_SITE, site, vel, 0)
+    return base.data.site_xpos[site].copy(), vel[3:].copy()
+
+
+def frame_quat(env: gym.Env) -> np.ndarray:
+    """Orientation (4,) wxyz (world frame) of the env's IK frame site."""
+    base = env.unwrapped
+    quat = np.zeros(4)
+    mujoco.mju_mat2Quat(quat, base.data.site_xmat[base.model.site(base.ik.frame).id])
+    return quat
+
+
+def measured_state(env: gym.Env, space: Space) -> tuple[np.ndarray, np.ndarray]:
+    """The current state of the env in the ProDMP's space: position (D,), velocity (D,)."""
+    base = env.unwrapped
+    if space == "joint":
+        return base.q, base.qdot
+    pos, vel = frame_state(env)
+    if space == "xy":
+        return pos[:2], vel[:2]
+    grip = 2.0 * float(base.data.ctrl[7]) / FINGER_MAX - 1.0  # the commanded opening, in [-1, 1]
+    return np.append(pos, grip), np.append(vel, 0.0)
