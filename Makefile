@@ -25,6 +25,7 @@ demo: venv
 
 lint: venv
 	$(VENV)/bin/ruff check mpil cli tests
+	$(VENV)/bin/lint-imports
 
 test: lint
 	$(PY) -m pytest $(PYTEST_ARGS)

@@ -10,9 +10,10 @@ import argparse
 import functools
 import sys
 from collections.abc import Callable
-from importlib.metadata import PackageNotFoundError, version
 from pathlib import Path
 from typing import Any, NoReturn
+
+from mpil.io import package_version
 
 Handler = Callable[[argparse.Namespace], int]
 
@@ -41,13 +42,6 @@ class Parser(argparse.ArgumentParser):
 
     def error(self, message: str) -> NoReturn:
         self.exit(2, f"mpil: error: {message} (see '{self.prog} --help')\n")
-
-
-def _version() -> str:
-    try:
-        return version("mpil")
-    except PackageNotFoundError:
-        return "unknown"
 
 
 def _positive_int(text: str) -> int:
@@ -232,7 +226,7 @@ def _add_planned(
 def build_parser() -> Parser:
     """Build the `mpil` argument parser."""
     parser = Parser(prog="mpil", description="Robot skill learning with movement primitives.")
-    parser.add_argument("--version", action="version", version=f"mpil {_version()}")
+    parser.add_argument("--version", action="version", version=f"mpil {package_version()}")
     groups = parser.add_subparsers(
         dest="command", metavar="<command>", required=True, parser_class=Parser
     )

@@ -19,7 +19,7 @@ import torch
 from matplotlib.axes import Axes
 from matplotlib.figure import Figure
 
-from mpil.io import write_atomic
+from mpil.io import save_figure
 from mpil.mp import ProDMP, Trajectory
 from mpil.rollout import ExecutedState, replan
 
@@ -35,14 +35,9 @@ def prodmp_demo(out_dir: Path) -> list[Path]:
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     return [
-        _save_atomic(_basis_figure(), out_dir / "basis.png"),
-        _save_atomic(_replanning_figure(), out_dir / "replanning.png"),
+        save_figure(_basis_figure(), out_dir / "basis.png", dpi=100),
+        save_figure(_replanning_figure(), out_dir / "replanning.png", dpi=100),
     ]
-
-
-def _save_atomic(fig: Figure, path: Path) -> Path:
-    """Save `fig` as PNG to `path` atomically."""
-    return write_atomic(path, lambda f: fig.savefig(f, format="png", dpi=100))
 
 
 def _times() -> torch.Tensor:

@@ -40,3 +40,23 @@ def write_atomic(path: Path, write: Callable[[IO[bytes]], None]) -> Path:
 def write_json_atomic(path: Path, payload: Any) -> Path:
     """Write `payload` as indented JSON to `path` atomically (see `write_atomic`)."""
     return write_atomic(path, lambda f: f.write((json.dumps(payload, indent=2) + "\n").encode()))
+
+
+def save_figure(fig: Any, path: Path | str, dpi: int = 110) -> Path:
+    """Write a matplotlib figure to `path` as PNG atomically (tight bounding box), then close it."""
+    import matplotlib.pyplot as plt
+
+    try:
+        return write_atomic(Path(path), lambda f: fig.savefig(f, format="png", dpi=dpi, bbox_inches="tight"))
+    finally:
+        plt.close(fig)
+
+
+def package_version() -> str:
+    """The installed mpil version ("unknown" when run from a source tree that was never installed)."""
+    from importlib.metadata import PackageNotFoundError, version
+
+    try:
+        return version("mpil")
+    except PackageNotFoundError:
+        return "unknown"

@@ -34,6 +34,7 @@ from tqdm import tqdm
 from mpil.builders.digits import IMAGE_SIZE, MnistConfig, make_chunk
 from mpil.data.schema import ArraySpec, DatasetInfo
 from mpil.data.store import write_samples
+from mpil.io import package_version
 
 BUILDER_VERSION = 2  # 2: closed loops start and end at fixed angles (their start is not visible)
 LICENSE = "CC0-1.0 (generated data; the generator is part of mpil)"
@@ -127,18 +128,9 @@ def build_mnist(out_dir: Path | str, cfg: MnistConfig = MnistConfig(), *, worker
         extra={"prodmp": dict(num_dof=2, num_basis=cfg.num_basis, tau=cfg.duration, alpha=cfg.alpha,
                               alpha_phase=cfg.alpha_phase, basis_width=cfg.basis_width, init_pos_in_params=True),
                "pixel_convention": "0-based, x = column, y = row (down); pixel centres at integers",
-               "mpil_version": _mpil_version()},
+               "mpil_version": package_version()},
     )
     return write_samples(out_dir, info, arrays, stratified_splits(arrays["labels"], cfg.split_fractions, cfg.seed))
-
-
-def _mpil_version() -> str:
-    from importlib.metadata import PackageNotFoundError, version
-
-    try:
-        return version("mpil")
-    except PackageNotFoundError:
-        return "unknown"
 
 
 def default_workers() -> int:

@@ -9,7 +9,7 @@ from typing import Any
 import numpy as np
 
 from mpil.data.store import open_dataset
-from mpil.io import write_atomic
+from mpil.io import save_figure
 from mpil.metrics import smoothness
 
 # Table 3.2 of the dissertation: final box errors of the human box-pushing demos
@@ -96,10 +96,7 @@ def plot_quality(q: dict[str, Any], out: Path | str) -> Path:
     axes[0].set_ylabel("density")
     fig.suptitle(f"{q['builder']}: {q['demos']} demos ({q['path']})")
     fig.tight_layout()
-    try:
-        return write_atomic(Path(out), lambda f: fig.savefig(f, format="png", dpi=110, bbox_inches="tight"))
-    finally:
-        plt.close(fig)
+    return save_figure(fig, out)
 
 
 def format_quality(q: dict[str, Any]) -> str:

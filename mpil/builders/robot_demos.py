@@ -21,9 +21,9 @@ from typing import Any
 import numpy as np
 from tqdm import tqdm
 
-from mpil.builders.mnist import _mpil_version
 from mpil.data.schema import ArraySpec, DatasetInfo
 from mpil.data.store import write_episodes
+from mpil.io import package_version
 
 # 3: push model with slide, repositioning timed by distance, 13-cm final stretch, looks every 0.08 s
 BUILDER_VERSION = 3
@@ -220,7 +220,7 @@ def build_robot_demos(builder: str, out_dir: Path | str, *, num_demos: int, seed
                 pool.shutdown(cancel_futures=True)
             bar.close()
 
-    extra: dict[str, Any] = {"mpil_version": _mpil_version(), "camera_size": list(CAMERA_SIZE) if cameras else None,
+    extra: dict[str, Any] = {"mpil_version": package_version(), "camera_size": list(CAMERA_SIZE) if cameras else None,
                              "seed_rule": "demo seed = SeedSequence([seed, attempt]).generate_state(1)[0]"}
     info = DatasetInfo(builder=builder, builder_version=BUILDER_VERSION, layout="episodes", seed=seed,
                        params=dict(num_demos=num_demos, seed=seed, cameras=cameras, max_attempts=max_attempts),

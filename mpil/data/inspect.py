@@ -8,7 +8,7 @@ from typing import Any
 import numpy as np
 
 from mpil.data.store import StoredDataset, open_dataset
-from mpil.io import write_atomic
+from mpil.io import save_figure
 
 
 def summarize(path: Path | str, *, verify: bool = True) -> dict[str, Any]:
@@ -75,10 +75,7 @@ def preview(path: Path | str, out: Path | str, *, count: int = 30, seed: int = 0
             fig = _sample_grid(ds, count, seed, plt)
         else:
             fig = _episode_plots(ds, count, seed, plt)
-    try:
-        return write_atomic(Path(out), lambda f: fig.savefig(f, format="png", dpi=110, bbox_inches="tight"))
-    finally:
-        plt.close(fig)
+    return save_figure(fig, out)
 
 
 def _pick(n: int, count: int, seed: int) -> np.ndarray:

@@ -27,7 +27,7 @@ from torch import Tensor
 
 from mpil.il.data import load_split
 from mpil.il.train import load_run
-from mpil.io import write_atomic, write_json_atomic
+from mpil.io import save_figure, write_json_atomic
 from mpil.models import BoundaryState, TrajectoryModel, losses
 from mpil.models.losses import draw_pairs
 from mpil.mp import finite_difference_velocity
@@ -193,10 +193,6 @@ def _figures(model: TrajectoryModel, cfg, obs: Tensor, traj: Tensor, times: Tens
         if title:
             ax.set_title(title, fontsize=8)
 
-    def save(fig, name):
-        write_atomic(out / name, lambda f: fig.savefig(f, format="png", dpi=110, bbox_inches="tight"))
-        plt.close(fig)
-
     m_all = max(cfg.data.obs_counts)
     pred = model(o, _views_mask(o, m_all))
     mean = model.mean_trajectory(pred, times)
@@ -207,7 +203,7 @@ def _figures(model: TrajectoryModel, cfg, obs: Tensor, traj: Tensor, times: Tens
         lines += [(y[i], {"color": "tab:green", "lw": 1.0, "ls": "--"}), (mean[i], {"color": "tab:blue", "lw": 1.2})]
         panel(ax, o[i, 0], lines)
     fig.suptitle(f"{cfg.name}: samples (orange), mean (blue), demonstration (green, dashed)", fontsize=8)
-    save(fig, "samples.png")
+    save_figure(fig, out / "samples.png")
 
     if m_all > 1:
         counts = sorted(set(cfg.data.obs_counts))
@@ -219,7 +215,7 @@ def _figures(model: TrajectoryModel, cfg, obs: Tensor, traj: Tensor, times: Tens
             for c in range(6):
                 panel(axes[r, c], o[c, :m].float().amax(0), [(s, {"color": "tab:orange", "lw": 0.6}) for s in smp[c]],
                       f"{m} view{'s' if m > 1 else ''}" if c == 0 else None)
-        save(fig, "views.png")
+        save_figure(fig, out / "views.png")
 
     if cfg.data.replan_fractions:
         executed, starts, _, _ = execute_replanning(model, o[:6], times, cfg.data.obs_counts, cfg.data.replan_fractions)
@@ -232,7 +228,7 @@ def _figures(model: TrajectoryModel, cfg, obs: Tensor, traj: Tensor, times: Tens
             panel(ax, o[c, :max(cfg.data.obs_counts)].float().amax(0), segs)
         fig.suptitle("three-step writing: replanned at " + ", ".join(f"{f:.0%}" for f in cfg.data.replan_fractions),
                      fontsize=8)
-        save(fig, "replanning.png")
+        save_figure(fig, out / "replanning.png")
         # the pen's x and y over time (as Fig. 3.10): a jump at a replanning point is a step in the curve
         fig, axes = plt.subplots(2, 3, figsize=(9.6, 3.6), sharex=True)
         t = times.numpy()
@@ -249,4 +245,4 @@ def _figures(model: TrajectoryModel, cfg, obs: Tensor, traj: Tensor, times: Tens
                     ax.set_ylabel(label, fontsize=7)
             axes[1, c].set_xlabel("time s", fontsize=7)
         fig.suptitle("executed pen position (segments by plan) and demonstration (dashed)", fontsize=8)
-        save(fig, "replanning_xy.png")
+        save_figure(fig, out / "replanning_xy.png")
