@@ -14,9 +14,9 @@ model:
   full_cov: true
   num_points: 10
 train:
-  epochs: 40
+  epochs: 150
   batch_size: 512
-  lr: 2.0e-4
+  lr: 1.0e-3  # Table A.1 has 2e-4 (one_digit_table_a1.yaml): 3.9 px after 40 epochs, 0.72 px here
   weight_decay: 5.0e-5
   grad_clip: 20.0
   seed: 1234

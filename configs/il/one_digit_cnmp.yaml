@@ -4,4 +4,4 @@ data: {path: datasets/mnist/data, observation: images}
 model:
   type: cnmp
   aggregator: mean
-train: {epochs: 40}
+train: {epochs: 150}

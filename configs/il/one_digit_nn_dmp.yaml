@@ -6,4 +6,4 @@ model:
   mp: {kind: dmp, dmp_method: euler}
   loss: mse
   full_cov: false
-train: {epochs: 40}
+train: {epochs: 150}

@@ -4,4 +4,4 @@ data: {path: datasets/mnist/data, observation: images}
 model:
   mp: {kind: promp}
   loss: pairwise_nll
-train: {epochs: 40}
+train: {epochs: 150}

@@ -11,4 +11,4 @@ model:
   type: cnmp
   aggregator: mean
 train:
-  epochs: 100
+  epochs: 40

@@ -12,4 +12,4 @@ model:
   aggregator: bayesian
   loss: pairwise_nll
 train:
-  epochs: 100
+  epochs: 40

@@ -1,8 +1,10 @@
 """Typed IL experiment configs (loaded by `mpil.config.load_config` with `key.sub=value` overrides).
 
 Defaults are the dissertation's digit settings (Sec. 3.5.2, Tables A.1-A.3, reference notes Sec. 2.3 of the
-digit dataset): Adam, lr 2e-4, weight decay 5e-5, gradient-norm clip 20, batch 512, latent 128, ProDMP with
-25 bases, tau 3 s, alpha 25, alpha_phase 2, pairwise NLL over 10 random points (45 pairs) per batch.
+digit dataset) except the learning rate: Adam, lr 1e-3 (Table A.1: 2e-4, which reaches 3.9 px instead of
+0.72 px; configs/il/one_digit_table_a1.yaml keeps it), weight decay 5e-5, gradient-norm clip 20, batch 512,
+latent 128, ProDMP with 25 bases, tau 3 s, alpha 25, alpha_phase 2, pairwise NLL over 10 random points (45
+pairs) per batch.
 """
 
 from __future__ import annotations
@@ -73,7 +75,7 @@ class TrainConfig:
 
     epochs: int = 40
     batch_size: int = 512
-    lr: float = 2e-4
+    lr: float = 1e-3
     weight_decay: float = 5e-5
     grad_clip: float = 20.0
     seed: int = 1234
