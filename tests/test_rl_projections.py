@@ -272,8 +272,10 @@ def test_batch_of_one_equals_row_in_batch(generator: torch.Generator, kind: str)
     batched = project(kind, *args, MEAN_BOUND, COV_BOUND)
     for b in range(6):
         single = project(kind, *(x[b:b + 1] for x in args), MEAN_BOUND, COV_BOUND)
-        for s, full in zip(single, batched):
+        unbatched = project(kind, *(x[b] for x in args), MEAN_BOUND, COV_BOUND)  # no batch dimension at all
+        for s, u, full in zip(single, unbatched, batched):
             torch.testing.assert_close(s[0], full[b], rtol=1e-12, atol=1e-14)
+            torch.testing.assert_close(u, full[b], rtol=1e-12, atol=1e-14)
 
 
 def test_bad_input_raises_value_error(generator: torch.Generator) -> None:
