@@ -14,7 +14,7 @@ import pytest
 ROOT = Path(__file__).resolve().parents[1]
 
 
-@pytest.mark.parametrize("doc", ["README.md", "docs/guide.md", "docs/envs.md"])
+@pytest.mark.parametrize("doc", ["README.md", "docs/guide.md", "docs/envs.md", "docs/rl.md"])
 def test_python_examples_run(doc: str, tmp_path: Path) -> None:
     blocks = re.findall(r"```python\n(.*?)```", (ROOT / doc).read_text(), re.S)
     assert blocks, f"{doc} has no python example"
