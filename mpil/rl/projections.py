@@ -20,6 +20,7 @@ covariance measure ||S - S_o||_F^2; the KL layer ignores the flag (every referen
 from __future__ import annotations
 
 import math
+import numbers
 from typing import Literal
 
 import torch
@@ -44,7 +45,7 @@ def _check_kind(kind: str) -> None:
 
 
 def _check_bound(name: str, value: float) -> float:
-    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value) or value <= 0:
+    if isinstance(value, bool) or not isinstance(value, numbers.Real) or not math.isfinite(value) or value <= 0:
         raise ValueError(f"{name} must be a finite number > 0, got {value!r}")
     return float(value)
 
@@ -267,8 +268,9 @@ def kl_cov_projection(chol: Tensor, old_chol: Tensor, bound: float) -> Tensor:
     The solution Sigma~^-1 = (eta* Sigma_o^-1 + Sigma^-1) / (eta* + 1) (Eq. 2.44 without the entropy term) with
     the dual's root eta* per element, found in batched float64 torch from the eigenvalues of Sigma in Sigma_o's
     whitened coordinates; gradients by implicit differentiation (reference notes Sec. 3.2, 11). It flows into both
-    chol and old_chol. Returns the lower Cholesky factor (..., n, n). A non-contextual covariance needs one call on
-    its single (n, n) factor, not one per batch element.
+    chol and old_chol, first order only (the implicit backward is not itself differentiable). Returns the lower
+    Cholesky factor (..., n, n). A non-contextual covariance needs one call on its single (n, n) factor, not one per
+    batch element.
     """
     _check_chols(chol, old_chol)
     bound = _check_bound("bound", bound)
