@@ -282,9 +282,9 @@ def test_bad_input_raises_value_error(generator: torch.Generator) -> None:
     mean, chol, old_mean, old_chol = instance(generator, 2, 3)
     cases = [
         (dict(kind="kl2"), "kind"),
-        (dict(mean_bound=0.0), "bound"),
-        (dict(cov_bound=-1e-3), "bound"),
-        (dict(cov_bound=float("nan")), "bound"),
+        (dict(mean_bound=0.0), "mean_bound"),
+        (dict(cov_bound=-1e-3), "cov_bound"),
+        (dict(cov_bound=float("nan")), "cov_bound"),
         (dict(old_mean=old_mean[:1]), "old_mean"),
         (dict(old_chol=old_chol[..., :2, :2]), "old_chol"),
         (dict(chol=chol[:1]), "chol"),

@@ -303,6 +303,7 @@ def project(kind: Kind, mean: Tensor, chol: Tensor, old_mean: Tensor, old_chol: 
     """
     if chol.shape[:-1] != mean.shape:
         raise ValueError(f"chol must have shape {(*mean.shape, mean.shape[-1])} (from mean), got {tuple(chol.shape)}")
+    mean_bound, cov_bound = _check_bound("mean_bound", mean_bound), _check_bound("cov_bound", cov_bound)
     return (project_mean(kind, mean, old_mean, old_chol, mean_bound, scale_prec=scale_prec),
             project_cov(kind, chol, old_chol, cov_bound, scale_prec=scale_prec))
 
