@@ -1,13 +1,15 @@
 """The `mpil` command line: parses arguments and calls library functions.
 
-No logic lives here. Library modules are imported inside the handlers so that
-`mpil --help` stays fast and never imports torch.
+No logic lives here. Every command is one row of `COMMANDS`: its words, its help, the handler that calls the
+library, and its options (shared ones from `_OPTIONS`). Library modules are imported inside the handlers so
+that `mpil --help` stays fast and never imports torch.
 """
 
 from __future__ import annotations
 
 import argparse
 import functools
+import json
 import sys
 from collections.abc import Callable
 from pathlib import Path
@@ -17,20 +19,13 @@ from mpil.io import package_version
 
 Handler = Callable[[argparse.Namespace], int]
 
-# Command groups that exist in --help but are not built yet: name -> (help, plan).
-_PLANNED: dict[str, tuple[str, str]] = {
-    "finetune": ("Fine-tune a policy with RL (TCE, TOP-ERL, BBRL).", "RL fine-tuning with TCE/TOP-ERL/BBRL"),
-}
-
 
 class _Formatter(argparse.HelpFormatter):
     """Keeps subcommand help on one line (argparse under-counts the subcommand indent)."""
 
     def __init__(self, prog: str) -> None:
         super().__init__(prog, max_help_position=32)
-        names = [*_PLANNED, "build-dataset", "dataset", "export", "train-il", "eval", "bench",
-                 "demo"]
-        self._action_max_length = 4 + max(map(len, names))
+        self._action_max_length = 4 + len("build-dataset")  # the longest command word
 
 
 class Parser(argparse.ArgumentParser):
@@ -44,6 +39,7 @@ class Parser(argparse.ArgumentParser):
         self.exit(2, f"mpil: error: {message} (see '{self.prog} --help')\n")
 
 
+# -- argument types -------------------------------------------------------------------------------------------
 def _positive_int(text: str) -> int:
     """argparse type: an integer >= 1."""
     try:
@@ -79,10 +75,11 @@ def _name_list(text: str) -> tuple[str, ...]:
     return names
 
 
-def _not_built(name: str, plan: str, args: argparse.Namespace) -> int:
-    """Handler of a planned command: one line on stderr, exit status 2."""
-    print(f"mpil {name}: not built yet (planned: {plan})", file=sys.stderr)
-    return 2
+# -- handlers: call the library, print where the output went ----------------------------------------------------
+def _workers(args: argparse.Namespace) -> int:
+    from mpil.builders.mnist import default_workers
+
+    return args.workers or default_workers()
 
 
 def _demo(args: argparse.Namespace) -> int:
@@ -94,25 +91,22 @@ def _demo(args: argparse.Namespace) -> int:
 
 
 def _build_mnist(args: argparse.Namespace) -> int:
-    from mpil.builders.mnist import MnistConfig, build_mnist, default_workers
+    from mpil.builders.mnist import MnistConfig, build_mnist
 
     cfg = MnistConfig(per_digit=args.per_digit, seed=args.seed, variation=args.variation)
-    print(build_mnist(Path(args.out), cfg, workers=args.workers or default_workers(), progress=not args.quiet))
+    print(build_mnist(Path(args.out), cfg, workers=_workers(args), progress=not args.quiet))
     return 0
 
 
 def _build_robot(builder: str, args: argparse.Namespace) -> int:
-    from mpil.builders.mnist import default_workers
     from mpil.builders.robot_demos import build_robot_demos
 
     print(build_robot_demos(builder, Path(args.out), num_demos=args.num_demos, seed=args.seed,
-                            workers=args.workers or default_workers(), progress=not args.quiet, cameras=args.cameras))
+                            workers=_workers(args), progress=not args.quiet, cameras=args.cameras))
     return 0
 
 
 def _dataset_info(args: argparse.Namespace) -> int:
-    import json
-
     from mpil.data.inspect import format_summary, summarize
 
     summary = summarize(Path(args.dir), verify=not args.no_verify)
@@ -121,8 +115,6 @@ def _dataset_info(args: argparse.Namespace) -> int:
 
 
 def _dataset_quality(args: argparse.Namespace) -> int:
-    import json
-
     from mpil.builders.quality import demo_quality, format_quality, plot_quality
 
     quality = demo_quality(Path(args.dir))
@@ -147,15 +139,6 @@ def _export_lerobot(args: argparse.Namespace) -> int:
     return 0
 
 
-def _bench_data(args: argparse.Namespace) -> int:
-    from mpil.bench.data import run_data_benchmark
-
-    out = Path(args.out)
-    run_data_benchmark(out, per_digit=args.per_digit, workers=args.workers, export_episodes=args.export_episodes)
-    print(out)
-    return 0
-
-
 def _train_il(args: argparse.Namespace) -> int:
     from mpil.il.config import load_il_config
     from mpil.il.train import train
@@ -176,6 +159,23 @@ def _eval_il(args: argparse.Namespace) -> int:
     return 0
 
 
+def _bench_mp(args: argparse.Namespace) -> int:
+    from mpil.bench.mp import run_mp_benchmark
+
+    run_mp_benchmark(out=Path(args.out), repeats=args.repeats)
+    print(args.out)
+    return 0
+
+
+def _bench_data(args: argparse.Namespace) -> int:
+    from mpil.bench.data import run_data_benchmark
+
+    run_data_benchmark(Path(args.out), per_digit=args.per_digit, workers=args.workers,
+                       export_episodes=args.export_episodes)
+    print(args.out)
+    return 0
+
+
 def _bench_il(args: argparse.Namespace) -> int:
     from mpil.bench.il import speed
 
@@ -187,186 +187,148 @@ def _bench_il(args: argparse.Namespace) -> int:
 def _bench_envs(args: argparse.Namespace) -> int:
     from mpil.bench.envs import run_envs_benchmark
 
-    out = Path(args.out)
-    run_envs_benchmark(out, steps=args.steps, seed=args.seed, build_demos=args.build_demos)
-    print(out)
+    run_envs_benchmark(Path(args.out), steps=args.steps, seed=args.seed, build_demos=args.build_demos)
+    print(args.out)
     return 0
 
 
-def _bench_mp(args: argparse.Namespace) -> int:
-    from mpil.bench.mp import run_mp_benchmark
-
-    out = Path(args.out)
-    run_mp_benchmark(out=out, repeats=args.repeats)
-    print(out)
-    return 0
+def _not_built(name: str, plan: str, args: argparse.Namespace) -> int:
+    """Handler of a planned command: one line on stderr, exit status 2."""
+    print(f"mpil {name}: not built yet (planned: {plan})", file=sys.stderr)
+    return 2
 
 
-def _add(
-    subparsers: argparse._SubParsersAction[Parser], name: str, help: str, handler: Handler
-) -> Parser:
-    """Add a subcommand whose parser is remembered so later errors can point at its --help."""
-    sub = subparsers.add_parser(name, help=help, description=help)
-    sub.set_defaults(handler=handler, _parser=sub, _accepts_extra=False)
-    return sub
+# -- the command table ------------------------------------------------------------------------------------------
+Option = tuple[tuple[str, ...], dict[str, Any]]
 
 
-def _add_planned(
-    subparsers: argparse._SubParsersAction[Parser],
-    prefix: str,
-    planned: dict[str, tuple[str, str]],
-) -> None:
-    """Add subcommands that only say they are not built yet; they accept any extra argument."""
-    for name, (help, plan) in planned.items():
-        full = f"{prefix}{name}"
-        sub = _add(subparsers, name, help, functools.partial(_not_built, full, plan))
-        sub.set_defaults(_accepts_extra=True)
+def _opt(*flags: str, **kwargs: Any) -> Option:
+    return flags, kwargs
+
+
+def _out(default: str | None, what: str = "output folder", metavar: str = "DIR", **kwargs: Any) -> Option:
+    text = f"{what} (default: %(default)s)" if default is not None else what
+    return _opt("--out", default=default, metavar=metavar, help=text, **kwargs)
+
+
+_OPTIONS: dict[str, Option] = {
+    "seed": _opt("--seed", type=int, default=0, metavar="S", help="seed (default: %(default)s)"),
+    "workers": _opt("--workers", type=_positive_int, default=None, metavar="W",
+                    help="worker processes (default: the usable cores); the result does not depend on it"),
+    "quiet": _opt("--quiet", action="store_true", help="no progress bar"),
+    "json": _opt("--json", action="store_true", help="print the result as JSON"),
+    "dir": _opt("dir", metavar="DIR", help="dataset folder (or its dataset.h5)"),
+}
+_BUILD = ("seed", "workers", "quiet")
+
+
+def _robot_build(name: str, builder: str, what: str, demos: int) -> tuple:
+    return (("build-dataset", name), f"Build {what} teleop demos (scripted operator, mink IK).",
+            functools.partial(_build_robot, builder),
+            [_out(f"datasets/{builder}/data", "dataset folder"),
+             _opt("--num-demos", type=_positive_int, default=demos, metavar="N",
+                  help="successful demos to keep (default: %(default)s)"),
+             _opt("--cameras", action="store_true", help="also store frames of the front camera"), *_BUILD])
+
+
+GROUPS: dict[str, str] = {
+    "build-dataset": "Build a dataset (mnist, box-push, pick).",
+    "dataset": "Inspect a built dataset (info, quality, preview).",
+    "export": "Export a dataset (lerobot).",
+    "eval": "Evaluate a run (metrics, figures).",
+    "bench": "Run benchmarks.",
+}
+
+# (words, help, handler, options): an option is a name of _OPTIONS or an (flags, kwargs) pair
+COMMANDS: list[tuple] = [
+    (("build-dataset", "mnist"), "Build synthetic-MNIST digits with their pen trajectories.", _build_mnist,
+     [_out("datasets/mnist/data", "dataset folder"),
+      _opt("--per-digit", type=_positive_int, default=2000, metavar="N",
+           help="samples per digit (default: %(default)s)"),
+      _opt("--variation", type=float, default=1.0, metavar="V",
+           help="scale of the shape variability of the strokes (default: %(default)s)"), *_BUILD]),
+    _robot_build("box-push", "box_push", "box-pushing", 225),
+    _robot_build("pick", "pick", "pick-with-shift", 100),
+    (("dataset", "info"), "Print a summary of a dataset.", _dataset_info,
+     ["dir", "json", _opt("--no-verify", action="store_true", help="skip the checksum verification")]),
+    (("dataset", "quality"), "Demo quality of a box-push or pick set: final errors, shifts, smoothness.",
+     _dataset_quality,
+     ["dir", "json", _opt("--plot", metavar="FILE", help="also write histograms of the per-demo values (PNG)")]),
+    (("dataset", "preview"), "Draw a grid of dataset items to a PNG file.", _dataset_preview,
+     ["dir", _out(None, "output image", metavar="PNG", required=True),
+      _opt("--count", type=_positive_int, default=30, metavar="N", help="items (default: %(default)s)"),
+      _opt("--seed", type=int, default=0, metavar="S", help="which items (default: %(default)s)")]),
+    (("export", "lerobot"), "Write a dataset in the LeRobot v3.0 format.", _export_lerobot,
+     ["dir", _out(None, "new LeRobot dataset folder (must not exist)", metavar="OUT", required=True),
+      _opt("--repo-id", default=None, metavar="ID", help="dataset name (default: local/<builder>)"),
+      _opt("--max-episodes", type=_positive_int, default=None, metavar="N",
+           help="export only the first N items (default: all)"),
+      _opt("--arrays", type=_name_list, default=None, metavar="A,B",
+           help="store arrays to export (default: all); fewer features export faster"),
+      _opt("--no-video", action="store_true", help="per-step cameras as images, not video"), "quiet"]),
+    (("train-il",), "Train an imitation-learning model from a config.", _train_il,
+     [_opt("--config", required=True, metavar="YAML", help="e.g. configs/il/one_digit.yaml"),
+      _opt("--set", action="append", default=[], metavar="KEY=VALUE",
+           help="override a config field, e.g. train.epochs=5 (repeatable)"),
+      _out(None, "run folder; resumes from its checkpoint (default: runs/il/<config name>)", metavar="RUN_DIR")]),
+    (("eval", "il"), "Test metrics and figures of an imitation-learning run.", _eval_il,
+     [_opt("run", metavar="RUN_DIR", help="a train-il run folder"),
+      _out(None, "output folder (default: RUN_DIR/eval)"),
+      _opt("--split", default="test", help="dataset split (default: %(default)s)"),
+      _opt("--samples", type=_positive_int, default=20, metavar="N",
+           help="trajectory samples per input (default: %(default)s)"),
+      _opt("--checkpoint", choices=("best", "last"), default="best", help="which checkpoint (default: best)"),
+      _opt("--replan", type=_fraction_list, default=None, metavar="F,F",
+           help="also execute with replanning at these fractions of the motion, e.g. 0,0.25,0.5")]),
+    (("finetune",), "Fine-tune a policy with RL (TCE, TOP-ERL, BBRL).",
+     functools.partial(_not_built, "finetune", "RL fine-tuning with TCE/TOP-ERL/BBRL"), None),
+    (("bench", "mp"), "Benchmark the movement-primitive math.", _bench_mp,
+     [_out("runs/bench/mp.json", "JSON result file", metavar="FILE"),
+      _opt("--repeats", type=_positive_int, default=20, metavar="N", help="timed repeats (default: %(default)s)")]),
+    (("bench", "data"), "Benchmark the digit dataset build and the LeRobot export.", _bench_data,
+     [_out("runs/bench/data.json", "JSON result file", metavar="FILE"),
+      _opt("--per-digit", type=_positive_int, default=2000, metavar="N",
+           help="samples per digit (default: %(default)s)"),
+      _opt("--workers", type=_int_list, default=(1, 2), metavar="W,W",
+           help="worker counts to time; the first is the baseline (default: 1,2)"),
+      _opt("--export-episodes", type=_positive_int, default=20, metavar="N",
+           help="digits exported to LeRobot for the export timing (default: %(default)s)")]),
+    (("bench", "il"), "Benchmark IL training: ProDMP vs NN-DMP, both MSE.", _bench_il,
+     [_opt("--data", default="datasets/mnist/data", metavar="DIR", help="digit dataset (default: %(default)s)"),
+      _out("runs/bench/il"),
+      _opt("--epochs", type=_positive_int, default=2, metavar="N",
+           help="epochs timed per pipeline (default: %(default)s)")]),
+    (("bench", "envs"), "Benchmark the box-pushing env and the demo builds.", _bench_envs,
+     [_out("runs/bench/envs.json", "JSON result file", metavar="FILE"),
+      _opt("--steps", type=_positive_int, default=20_000, metavar="N",
+           help="control steps per timing (default: %(default)s)"), "seed",
+      _opt("--build-demos", type=int, default=10, metavar="N",
+           help="demos of each set to build for the build timing, 0 to skip (default: %(default)s)")]),
+    (("demo",), "Plot a ProDMP demo to PNG files.", _demo, [_out("runs/demo")]),
+]
 
 
 def build_parser() -> Parser:
-    """Build the `mpil` argument parser."""
+    """The `mpil` argument parser, built from `COMMANDS`."""
     parser = Parser(prog="mpil", description="Robot skill learning with movement primitives.")
     parser.add_argument("--version", action="version", version=f"mpil {package_version()}")
-    groups = parser.add_subparsers(
-        dest="command", metavar="<command>", required=True, parser_class=Parser
-    )
-
-    _add_data_commands(groups)
-    _add_il_commands(groups)
-    _add_planned(groups, "", _PLANNED)
-
-    bench = groups.add_parser("bench", help="Run benchmarks.", description="Run benchmarks.")
-    bench_cmds = bench.add_subparsers(
-        dest="bench_command", metavar="<benchmark>", required=True, parser_class=Parser
-    )
-    mp = _add(bench_cmds, "mp", "Benchmark the movement-primitive math.", _bench_mp)
-    mp.add_argument(
-        "--out",
-        default="runs/bench/mp.json",
-        metavar="FILE",
-        help="JSON result file (default: %(default)s)",
-    )
-    mp.add_argument(
-        "--repeats",
-        type=_positive_int,
-        default=20,
-        metavar="N",
-        help="timed repeats (default: %(default)s)",
-    )
-    data = _add(bench_cmds, "data", "Benchmark the digit dataset build and the LeRobot export.", _bench_data)
-    data.add_argument("--out", default="runs/bench/data.json", metavar="FILE",
-                      help="JSON result file (default: %(default)s)")
-    data.add_argument("--per-digit", type=_positive_int, default=2000, metavar="N",
-                      help="samples per digit (default: %(default)s)")
-    data.add_argument("--workers", type=_int_list, default=(1, 2), metavar="W,W",
-                      help="worker counts to time; the first is the baseline (default: 1,2)")
-    data.add_argument("--export-episodes", type=_positive_int, default=20, metavar="N",
-                      help="digits exported to LeRobot for the export timing (default: %(default)s)")
-    il = _add(bench_cmds, "il", "Benchmark IL training: ProDMP vs NN-DMP, both MSE.", _bench_il)
-    il.add_argument("--data", default="datasets/mnist/data", metavar="DIR",
-                    help="digit dataset (default: %(default)s)")
-    il.add_argument("--out", default="runs/bench/il", metavar="DIR", help="output folder (default: %(default)s)")
-    il.add_argument("--epochs", type=_positive_int, default=2, metavar="N",
-                    help="epochs timed per pipeline (default: %(default)s)")
-    envs = _add(bench_cmds, "envs", "Benchmark the box-pushing env and the demo builds.", _bench_envs)
-    envs.add_argument("--out", default="runs/bench/envs.json", metavar="FILE",
-                      help="JSON result file (default: %(default)s)")
-    envs.add_argument("--steps", type=_positive_int, default=20_000, metavar="N",
-                      help="control steps per timing (default: %(default)s)")
-    envs.add_argument("--seed", type=int, default=0, metavar="S", help="seed (default: %(default)s)")
-    envs.add_argument("--build-demos", type=int, default=10, metavar="N",
-                      help="demos of each set to build for the build timing, 0 to skip (default: %(default)s)")
-
-    demo = _add(groups, "demo", "Plot a ProDMP demo to PNG files.", _demo)
-    demo.add_argument(
-        "--out", default="runs/demo", metavar="DIR", help="output folder (default: %(default)s)"
-    )
+    top = parser.add_subparsers(dest="command", metavar="<command>", required=True, parser_class=Parser)
+    groups: dict[str, argparse._SubParsersAction] = {}
+    for words, help, handler, options in COMMANDS:
+        where = top
+        if len(words) == 2:
+            if words[0] not in groups:
+                group = top.add_parser(words[0], help=GROUPS[words[0]], description=GROUPS[words[0]])
+                groups[words[0]] = group.add_subparsers(dest=f"{words[0]}_command", metavar="<command>",
+                                                        required=True, parser_class=Parser)
+            where = groups[words[0]]
+        sub = where.add_parser(words[-1], help=help, description=help)
+        # a planned command (options None) accepts anything and only says it is not built
+        sub.set_defaults(handler=handler, _parser=sub, _accepts_extra=options is None)
+        for option in options or ():
+            flags, kwargs = _OPTIONS[option] if isinstance(option, str) else option
+            sub.add_argument(*flags, **kwargs)
     return parser
-
-
-def _add_il_commands(groups: argparse._SubParsersAction[Parser]) -> None:
-    """train-il and eval il."""
-    train = _add(groups, "train-il", "Train an imitation-learning model from a config.", _train_il)
-    train.add_argument("--config", required=True, metavar="YAML", help="e.g. configs/il/one_digit.yaml")
-    train.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
-                       help="override a config field, e.g. train.epochs=5 (repeatable)")
-    train.add_argument("--out", default=None, metavar="RUN_DIR",
-                       help="run folder; resumes from its checkpoint (default: runs/il/<config name>)")
-
-    evaluate = groups.add_parser("eval", help="Evaluate a run (metrics, figures).",
-                                 description="Evaluate a run (metrics, figures).")
-    kinds = evaluate.add_subparsers(dest="eval_kind", metavar="<kind>", required=True, parser_class=Parser)
-    il = _add(kinds, "il", "Test metrics and figures of an imitation-learning run.", _eval_il)
-    il.add_argument("run", metavar="RUN_DIR", help="a train-il run folder")
-    il.add_argument("--out", default=None, metavar="DIR", help="output folder (default: RUN_DIR/eval)")
-    il.add_argument("--split", default="test", help="dataset split (default: %(default)s)")
-    il.add_argument("--samples", type=_positive_int, default=20, metavar="N",
-                    help="trajectory samples per input (default: %(default)s)")
-    il.add_argument("--checkpoint", choices=("best", "last"), default="best", help="which checkpoint (default: best)")
-    il.add_argument("--replan", type=_fraction_list, default=None, metavar="F,F",
-                    help="also execute with replanning at these fractions of the motion, e.g. 0,0.25,0.5")
-
-
-def _add_data_commands(groups: argparse._SubParsersAction[Parser]) -> None:
-    """build-dataset, dataset info/preview and export lerobot."""
-    build = groups.add_parser("build-dataset", help="Build a dataset (mnist, box-push, pick).",
-                              description="Build a dataset (mnist, box-push, pick).")
-    builders = build.add_subparsers(dest="builder", metavar="<dataset>", required=True, parser_class=Parser)
-    mnist = _add(builders, "mnist", "Build synthetic-MNIST digits with their pen trajectories.", _build_mnist)
-    mnist.add_argument("--out", default="datasets/mnist/data", metavar="DIR",
-                       help="dataset folder (default: %(default)s)")
-    mnist.add_argument("--per-digit", type=_positive_int, default=2000, metavar="N",
-                       help="samples per digit (default: %(default)s)")
-    mnist.add_argument("--seed", type=int, default=0, metavar="S", help="dataset seed (default: %(default)s)")
-    mnist.add_argument("--workers", type=_positive_int, default=None, metavar="W",
-                       help="worker processes (default: the usable cores); the result does not depend on it")
-    mnist.add_argument("--variation", type=float, default=1.0, metavar="V",
-                       help="scale of the shape variability of the strokes (default: %(default)s)")
-    mnist.add_argument("--quiet", action="store_true", help="no progress bar")
-    for name, builder, what, demos in (("box-push", "box_push", "box-pushing", 225),
-                                       ("pick", "pick", "pick-with-shift", 100)):
-        sub = _add(builders, name, f"Build {what} teleop demos (scripted operator, mink IK).",
-                   functools.partial(_build_robot, builder))
-        sub.add_argument("--out", default=f"datasets/{builder}/data", metavar="DIR",
-                         help="dataset folder (default: %(default)s)")
-        sub.add_argument("--num-demos", type=_positive_int, default=demos, metavar="N",
-                         help="successful demos to keep (default: %(default)s)")
-        sub.add_argument("--seed", type=int, default=0, metavar="S", help="dataset seed (default: %(default)s)")
-        sub.add_argument("--workers", type=_positive_int, default=None, metavar="W",
-                         help="worker processes (default: the usable cores); the result does not depend on it")
-        sub.add_argument("--cameras", action="store_true", help="also store frames of the front camera")
-        sub.add_argument("--quiet", action="store_true", help="no progress bar")
-
-    dataset = groups.add_parser("dataset", help="Inspect a built dataset (info, quality, preview).",
-                                description="Inspect a built dataset (info, quality, preview).")
-    cmds = dataset.add_subparsers(dest="dataset_command", metavar="<command>", required=True, parser_class=Parser)
-    info = _add(cmds, "info", "Print a summary of a dataset.", _dataset_info)
-    info.add_argument("dir", metavar="DIR", help="dataset folder (or its dataset.h5)")
-    info.add_argument("--json", action="store_true", help="print the summary as JSON")
-    info.add_argument("--no-verify", action="store_true", help="skip the checksum verification")
-    quality = _add(cmds, "quality", "Demo quality of a box-push or pick set: final errors, shifts, smoothness.",
-                   _dataset_quality)
-    quality.add_argument("dir", metavar="DIR", help="dataset folder (or its dataset.h5)")
-    quality.add_argument("--json", action="store_true", help="print the report as JSON (with the per-demo values)")
-    quality.add_argument("--plot", metavar="FILE", help="also write histograms of the per-demo values (PNG)")
-    prev = _add(cmds, "preview", "Draw a grid of dataset items to a PNG file.", _dataset_preview)
-    prev.add_argument("dir", metavar="DIR", help="dataset folder (or its dataset.h5)")
-    prev.add_argument("--out", required=True, metavar="PNG", help="output image")
-    prev.add_argument("--count", type=_positive_int, default=30, metavar="N", help="items (default: %(default)s)")
-    prev.add_argument("--seed", type=int, default=0, metavar="S", help="which items (default: %(default)s)")
-
-    export = groups.add_parser("export", help="Export a dataset (lerobot).", description="Export a dataset (lerobot).")
-    formats = export.add_subparsers(dest="format", metavar="<format>", required=True, parser_class=Parser)
-    lerobot = _add(formats, "lerobot", "Write a dataset in the LeRobot v3.0 format.", _export_lerobot)
-    lerobot.add_argument("dir", metavar="DIR", help="dataset folder (or its dataset.h5)")
-    lerobot.add_argument("--out", required=True, metavar="OUT", help="new LeRobot dataset folder (must not exist)")
-    lerobot.add_argument("--repo-id", default=None, metavar="ID", help="dataset name (default: local/<builder>)")
-    lerobot.add_argument("--max-episodes", type=_positive_int, default=None, metavar="N",
-                         help="export only the first N items (default: all)")
-    lerobot.add_argument("--arrays", type=_name_list, default=None, metavar="A,B",
-                         help="store arrays to export (default: all); fewer features export faster")
-    lerobot.add_argument("--no-video", action="store_true", help="per-step cameras as images, not video")
-    lerobot.add_argument("--quiet", action="store_true", help="no progress bar")
 
 
 def main(argv: list[str] | None = None) -> int:
