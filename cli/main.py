@@ -83,10 +83,9 @@ def _workers(args: argparse.Namespace) -> int:
 
 
 def _demo(args: argparse.Namespace) -> int:
-    from mpil.demo import prodmp_demo
+    from mpil.demo import run_demo
 
-    for path in prodmp_demo(Path(args.out)):
-        print(path)
+    run_demo(Path(args.out), seed=args.seed, progress=not args.quiet)
     return 0
 
 
@@ -304,7 +303,8 @@ COMMANDS: list[tuple] = [
            help="control steps per timing (default: %(default)s)"), "seed",
       _opt("--build-demos", type=int, default=10, metavar="N",
            help="demos of each set to build for the build timing, 0 to skip (default: %(default)s)")]),
-    (("demo",), "Plot a ProDMP demo to PNG files.", _demo, [_out("runs/demo")]),
+    (("demo",), "Run the whole pipeline on small defaults: digits -> IL, demos -> LeRobot (a few minutes).", _demo,
+     [_out("runs/demo"), "seed", "quiet"]),
 ]
 
 

@@ -1,16 +1,23 @@
-"""`mpil demo`: two PNG figures that show what the ProDMP of `mpil.mp` does.
+"""`mpil demo`: the whole pipeline that exists, end to end on small defaults (a few minutes on 2 cores).
 
-* `basis.png`: the position basis Phi(t), its velocity basis dPhi/dt and the normalised RBFs of the forcing
-  term.
-* `replanning.png`: a 2-DoF trajectory replanned at t = 1 s and t = 2 s from the current state (position and
-  velocity stay continuous), its 2-D path, and samples from a Gaussian over the parameters with a +-2 std
-  band.
+Steps, each printing where its output went (all under one folder):
+1. `prodmp/`: what the ProDMP layer does: `basis.png` (the position basis Phi(t), dPhi/dt and the normalised
+   RBFs) and `replanning.png` (a 2-DoF trajectory replanned at 1 s and 2 s from the current state, its path,
+   and samples from a Gaussian over the parameters).
+2. `mnist/`: a small synthetic-MNIST digit set with its pen trajectories, and a preview.
+3. `il_digits/`: deep ProDMP imitation (one image -> trajectory distribution) trained briefly, then
+   evaluated on the test split with its figures.
+4. `box_push/`: a few box-pushing teleop demos (scripted operator, mink IK) and their quality plot.
+5. `box_push_lerobot/`: the demos exported to the LeRobot v3.0 format and loaded back with lerobot's own
+   `LeRobotDataset`.
+Later stages of the toolkit (robot imitation, RL fine-tuning) add their step here.
 
 Figures are drawn with `matplotlib.figure.Figure` (no pyplot, no global backend state) and written atomically.
 """
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any, NamedTuple
 
@@ -28,6 +35,50 @@ DTYPE = torch.float64
 HYPERPARAMS: dict[str, Any] = dict(num_basis=8, tau=3.0, alpha=25.0, alpha_phase=2.0, duration=3.0, basis_width=2.0)
 REPLAN_TIMES = (1.0, 2.0)
 STEP = 0.01  # s; both replanning times lie on the grid
+
+
+def run_demo(out_dir: Path | str, *, seed: int = 0, progress: bool = True,
+             say: Callable[[str], None] = print) -> dict[str, Path]:
+    """Run the pipeline of the module doc into `out_dir`; `say` gets one line per output. Returns the outputs.
+
+    Small defaults: 2,000 digits, 60 epochs of the deep ProDMP model, 8 box-pushing demos.
+    """
+    from mpil.builders.mnist import MnistConfig, build_mnist
+    from mpil.builders.quality import demo_quality, plot_quality
+    from mpil.builders.robot_demos import build_robot_demos
+    from mpil.data.inspect import preview
+    from mpil.data.lerobot_export import export_lerobot, load_lerobot
+    from mpil.il.config import load_il_config
+    from mpil.il.evaluate import evaluate
+    from mpil.il.train import train
+
+    out = Path(out_dir)
+    done: dict[str, Path] = {}
+
+    def note(key: str, path: Path, what: str) -> None:
+        done[key] = Path(path)
+        say(f"{what}: {path}")
+
+    for path in prodmp_demo(out / "prodmp"):
+        note(path.stem, path, f"ProDMP figure {path.name}")
+    digits = build_mnist(out / "mnist", MnistConfig(per_digit=200, seed=seed), workers=1, progress=progress)
+    note("mnist", digits, "digit dataset (2,000 digits)")
+    note("mnist_preview", preview(digits, out / "mnist" / "preview.png", count=24, seed=seed), "digit preview")
+    cfg = load_il_config(None, [f"data.path={digits.parent}", "train.epochs=60", "train.batch_size=128",
+                                f"train.seed={seed}", f"train.progress={progress}"])
+    run = train(cfg, out / "il_digits")
+    metrics = evaluate(run, num_samples=8)
+    note("il_run", run, f"deep ProDMP run (60 epochs; test RMSE {metrics['by_views']['1']['rmse_px']:.2f} px)")
+    note("il_eval", run / "eval", "its metrics.json and figures (samples.png)")
+    demos = build_robot_demos("box_push", out / "box_push", num_demos=8, seed=seed, workers=1, progress=progress)
+    note("box_push", demos, "box-pushing demos (8)")
+    note("box_push_quality", plot_quality(demo_quality(demos), out / "box_push" / "quality.png"),
+         "their quality plot (final errors vs Table 3.2)")
+    exported = export_lerobot(demos, out / "box_push_lerobot", progress=progress)
+    loaded = load_lerobot(exported)
+    note("lerobot", exported, f"LeRobot v3.0 export, loaded back: {loaded.num_episodes} episodes, "
+                              f"{loaded.num_frames} frames")
+    return done
 
 
 def prodmp_demo(out_dir: Path) -> list[Path]:

@@ -267,3 +267,14 @@ def _write_png(root: Path, key: str, episode: int, frame: int, image: np.ndarray
     path.parent.mkdir(parents=True, exist_ok=True)
     Image.fromarray(np.ascontiguousarray(image)).save(path, compress_level=1)
     return str(path)
+
+
+def load_lerobot(root: Path | str, repo_id: str | None = None):
+    """Open an export with lerobot's own `LeRobotDataset` (offline, PyAV video decoding); ValueError if the
+    folder holds no LeRobot dataset."""
+    from lerobot.datasets import LeRobotDataset
+
+    root = Path(root)
+    if not (root / "meta" / "info.json").exists():
+        raise ValueError(f"{root}: not a LeRobot dataset (no meta/info.json)")
+    return LeRobotDataset(repo_id or "local/export", root=root, video_backend="pyav")
