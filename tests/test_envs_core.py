@@ -143,3 +143,25 @@ def test_envs_benchmark(tmp_path):
     saved = json.loads((tmp_path / "envs.json").read_text())
     assert set(saved["results"]) == {"raw_mj_step", "env_step", "env_episode"}
     assert payload["results"]["env_step"] > 0
+
+@pytest.mark.parametrize("env_id", list(ENV_IDS))
+@pytest.mark.parametrize("kind", ["nan", "inf", "short", "long"])
+def test_step_rejects_bad_actions(env_id, kind):
+    env = gym.make(env_id)
+    env.reset(seed=0)
+    n = env.action_space.shape[0]
+    action = {"nan": np.full(n, np.nan), "inf": np.r_[np.inf, np.zeros(n - 1)], "short": np.zeros(n - 1),
+              "long": np.zeros(n + 1)}[kind]
+    with pytest.raises(ValueError, match="action must"):
+        env.step(action)
+
+
+@pytest.mark.parametrize("env_id", ["mpil/BoxPushingDense-v0", "mpil/PickShift-v0"])
+def test_simulation_failure_ends_the_episode_with_minus_50(env_id, tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)  # MuJoCo logs its warning to MUJOCO_LOG.TXT in the working directory
+    env = gym.make(env_id)
+    env.reset(seed=0)
+    env.unwrapped.data.qvel[:] = 1e12  # MuJoCo flags the state as unstable (and resets it)
+    obs, reward, terminated, truncated, info = env.step(np.zeros(env.action_space.shape[0]))
+    assert reward == -50.0 and terminated and not truncated and info["simulation_failed"]
+    assert np.all(np.isfinite(obs)) and not info.get("is_success", False)

@@ -16,8 +16,10 @@ Rewards (environments.md Sec. 1.6; a = 10 clip(action) Nm, d = |box - target| m,
 * "temporal_spatial_sparse": c_e = 0.02; at the last step, only if d < 0.1,
   300 + clip(-1050 d, -100, 0) + clip(-150 rot/pi, -100, 0).
 
-Success (last step only): d < 0.05 m and rot < 0.5 rad. As in the reference, the episode always lasts
-`episode_steps` steps and ends with terminated = success, truncated = not success.
+Success (last step only): d < 0.05 m and rot < 0.5 rad. As in the reference, the episode lasts
+`episode_steps` steps and ends with terminated = success, truncated = not success. A control step whose
+simulation fails (MuJoCo's instability warning or a non-finite state, `mpil.envs.base`) gets the reference's
+reward -50 and ends the episode there (terminated, info["simulation_failed"]).
 """
 
 from __future__ import annotations
@@ -28,7 +30,7 @@ import gymnasium as gym
 import mujoco
 import numpy as np
 
-from mpil.envs.base import PandaTorqueEnv
+from mpil.envs.base import SIMULATION_FAILURE_REWARD, PandaTorqueEnv
 from mpil.envs.geometry import ROD_DOWN_QUAT, quat_yaw, rotation_distance, wrap_angle, yaw_quat
 from mpil.envs.ik import QDOT_MAX, DiffIK, NEUTRAL_Q
 from mpil.envs.scene import Q_MAX, Q_MIN, compile_xml, panda_xml
@@ -214,13 +216,17 @@ class BoxPushingEnv(PandaTorqueEnv):
         return float(r)
 
     def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict]:
-        torque = self._simulate(np.asarray(action, dtype=float)[:7])
+        torque, ok = self._simulate(self.check_action(action))
         self.steps += 1
         self.energy += float(np.sum(np.square(torque)))
+        if not ok:
+            info = {**self.task_errors(), "episode_end": True, "is_success": False, "num_steps": self.steps,
+                    "episode_energy": self.energy, "simulation_failed": True}
+            return self._obs(), SIMULATION_FAILURE_REWARD, True, False, info
         end = self.steps >= self.episode_steps
         terms = self.reward_terms(torque)
         reward = self.reward(terms, end)
         success = bool(end and terms["distance"] < SUCCESS_DISTANCE and terms["rotation"] < SUCCESS_ROTATION)
         info = {**self.task_errors(), "episode_end": end, "is_success": success, "num_steps": self.steps,
-                "episode_energy": self.energy}
+                "episode_energy": self.energy, "simulation_failed": False}
         return self._obs(), reward, end and success, end and not success, info

@@ -11,7 +11,8 @@ Action (8,) in [-1, 1]: normalised joint torques (7, the box-pushing path of `mp
 gripper command g: each finger's position servo targets FINGER_MAX (g + 1) / 2 m (-1 closed, 1 open).
 Observation (23,): q (7, rad), qdot (7, rad/s), finger positions (2, m), cube position (3, m), quaternion
 (4, wxyz). The shaped reward (ours; the reference has no Panda picking task) is
--clip(|tcp - cube|, 0.01, inf) + 2 held min(lift / LIFT_HEIGHT, 1) - 5e-4 sum(a^2) per step.
+-clip(|tcp - cube|, 0.01, inf) + 2 held min(lift / LIFT_HEIGHT, 1) - 5e-4 sum(a^2) per step; a step whose
+simulation fails ends the episode with reward -50, as in box pushing.
 """
 
 from __future__ import annotations
@@ -22,7 +23,7 @@ import gymnasium as gym
 import mujoco
 import numpy as np
 
-from mpil.envs.base import PandaTorqueEnv
+from mpil.envs.base import SIMULATION_FAILURE_REWARD, PandaTorqueEnv
 from mpil.envs.geometry import ROD_DOWN_QUAT
 from mpil.envs.ik import NEUTRAL_Q, DiffIK
 from mpil.envs.scene import FINGER_JOINTS, FINGER_MAX, TABLE_TOP_Z, compile_xml, panda_xml
@@ -137,10 +138,13 @@ class PickShiftEnv(PandaTorqueEnv):
                 "is_success": bool(end and held and lift >= LIFT_HEIGHT)}
 
     def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict]:
-        action = np.asarray(action, dtype=float)
+        action = self.check_action(action)
         self.data.ctrl[7:9] = FINGER_MAX * (np.clip(action[7], -1.0, 1.0) + 1.0) / 2
-        torque = self._simulate(action[:7])
+        torque, ok = self._simulate(action[:7])
         self.steps += 1
+        if not ok:  # as box pushing: the failed step ends the episode with the reference's -50
+            return self._obs(), SIMULATION_FAILURE_REWARD, True, False, {**self._info(True), "is_success": False,
+                                                                          "simulation_failed": True}
         if not self.shifted and self.data.time >= self.shift_time:
             self.shifted = True
             self.data.qpos[self._obj_qpos:self._obj_qpos + 2] += self.shift
@@ -150,4 +154,5 @@ class PickShiftEnv(PandaTorqueEnv):
         info = self._info(end)
         held_lift = float(info["held"]) * min(max(info["lift"], 0.0) / LIFT_HEIGHT, 1.0)
         reward = -max(info["tcp_object_dist"], 0.01) + 2.0 * held_lift - 5e-4 * float(np.sum(np.square(torque)))
+        info["simulation_failed"] = False
         return self._obs(), reward, end and info["is_success"], end and not info["is_success"], info
