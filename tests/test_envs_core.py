@@ -14,6 +14,16 @@ from mpil.envs import ENV_IDS, BoxPushingEnv
 from mpil.envs.geometry import ROD_DOWN_QUAT
 from mpil.envs.scene import Q_MAX
 
+# zero-action and zero-parameter returns of the reference box pushing at seed 0 (environments.md Sec. 6)
+REFERENCE_ZERO_ACTION = -194.518
+REFERENCE_ZERO_PRODMP = -576.357
+# The zero-parameter ProDMP drives the arm to q = 0 (straight up). On the reference's own MJCF (run on mujoco 4.0.1
+# through this pipeline: -569.3, zero action -194.49) its light wrist links let the 50 Hz PD spin joints 1/3/5 at
+# 10-20 rad/s near that singular pose, paying ~-224 of joint-velocity penalty. Our arm has 0.1 kg m^2 of armature per
+# joint (it keeps the PD stable on the capsule links): the same armature on the reference MJCF gives -380.8, a gap
+# of +188.5 that is the dynamics, not the wrapper (ProDMP, PD gains, rewards). docs/envs.md, "Reference parity".
+ARMATURE_GAP = 188.5
+
 
 @pytest.mark.parametrize("env_id", list(ENV_IDS))
 def test_check_env(env_id):
@@ -119,7 +129,7 @@ def test_zero_action_episode():
         done = terminated or truncated
     assert steps == 100 and truncated and not info["is_success"] and np.isfinite(total)
     np.testing.assert_allclose(obs[14:21], box0, atol=1e-3)  # the box stays put
-    assert -400 < total < -100  # reference zero-action return -194.5 for its own seed-0 poses
+    assert -400 < total < -100  # random-init poses; the fixed-start parity is test_zero_action_parity_with_reference
 
 
 def test_rgb_array_render():
@@ -143,6 +153,53 @@ def test_envs_benchmark(tmp_path):
     saved = json.loads((tmp_path / "envs.json").read_text())
     assert set(saved["results"]) == {"raw_mj_step", "env_step", "env_episode"}
     assert payload["results"]["env_step"] > 0
+
+
+@pytest.mark.parametrize("reward_type", ["dense", "temporal_sparse"])
+def test_zero_action_parity_with_reference(reward_type):
+    # fancy/BoxPushing{Dense,TemporalSparse}-v0 (fixed box start, target drawn in the reference's order), seed 0
+    env = BoxPushingEnv(reward_type, random_init=False)
+    obs, _ = env.reset(seed=0)
+    np.testing.assert_allclose(obs[14:17], [0.4, 0.3, -0.01])
+    total = sum(env.step(np.zeros(7))[1] for _ in range(100))
+    assert total == pytest.approx(REFERENCE_ZERO_ACTION, abs=0.5)
+
+
+def test_zero_parameter_prodmp_parity_with_reference():
+    import torch
+
+    from mpil.envs.execution import BOX_PUSHING_PD, execute_prodmp
+    from mpil.mp import ProDMP
+
+    env = BoxPushingEnv("dense", random_init=False)
+    obs, _ = env.reset(seed=0)
+    # the reference's ProDMP config: 5 basis functions, tau 1.5 s, alpha 10, 2 s, bandwidth 2, absolute goal
+    mp = ProDMP(num_dof=7, num_basis=5, tau=1.5, alpha=10.0, duration=2.0, basis_width=2.0)
+    rollout = execute_prodmp(env, mp, torch.zeros(42, dtype=torch.float64), obs=obs, pd=BOX_PUSHING_PD)
+    assert rollout.rewards.shape == (100,)
+    np.testing.assert_allclose(rollout.desired_q[-1], 0.0, atol=0.05)  # the goal is q = 0, not the start
+    assert rollout.episode_return == pytest.approx(REFERENCE_ZERO_PRODMP + ARMATURE_GAP, abs=25.0)
+
+
+def test_joint_ranges_are_the_reference_xml_ranges():
+    import mujoco
+
+    env = BoxPushingEnv()
+    reference = [(-2.9671, 2.9671), (-1.8326, 1.8326), (-2.9671, 2.9671), (-3.1416, 0.0873), (-2.9671, 2.9671),
+                 (-0.0873, 3.8223), (-2.9671, 2.9671)]
+    ids = [env.model.joint(f"panda_joint{i}").id for i in range(1, 8)]
+    np.testing.assert_allclose(env.model.jnt_range[ids], reference)
+    np.testing.assert_allclose(env.ik.model.jnt_range[:7, 1], Q_MAX)  # the IK clips to Franka's limits
+    # joint 4 past Franka's -0.0698 but inside the XML range: no limit pushes it back, the penalty charges it
+    env.reset(seed=0)
+    q = env.q
+    q[3] = -0.03
+    env.data.qpos[env.arm_qpos] = q
+    mujoco.mj_forward(env.model, env.data)
+    env.step(np.zeros(7))
+    assert env.q[3] == pytest.approx(-0.03, abs=2e-3)
+    assert env.reward_terms(np.zeros(7))["joint_penalty"] <= -(0.0698 - 0.03) + 2e-3
+
 
 @pytest.mark.parametrize("env_id", list(ENV_IDS))
 @pytest.mark.parametrize("kind", ["nan", "inf", "short", "long"])

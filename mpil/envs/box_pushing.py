@@ -20,6 +20,11 @@ Success (last step only): d < 0.05 m and rot < 0.5 rad. As in the reference, the
 `episode_steps` steps and ends with terminated = success, truncated = not success. A control step whose
 simulation fails (MuJoCo's instability warning or a non-finite state, `mpil.envs.base`) gets the reference's
 reward -50 and ends the episode there (terminated, info["simulation_failed"]).
+
+Draws (environments.md Sec. 1.5): the reference's context draw, position ~ U(BOX_POS_BOUND) then
+theta ~ U(0, 2 pi) with quaternion (sin theta/2, 0, 0, cos theta/2), i.e. yaw pi - theta, in the reference's
+order (box if `random_init`, then the target until it is far enough), so a seed gives the reference's poses.
+The imitation variant (`fixed_target`) keeps its own draw order, which its demo sets were built with.
 """
 
 from __future__ import annotations
@@ -144,7 +149,14 @@ class BoxPushingEnv(PandaTorqueEnv):
                 "box_goal_yaw_err": float(abs(wrap_angle(quat_yaw(bq) - quat_yaw(tq))))}
 
     # -- reset -----------------------------------------------------------------------------------------------
-    def _sample_pose(self) -> np.ndarray:
+    def _reference_pose(self) -> np.ndarray:
+        """The reference's `sample_context` as (x, y, yaw): U(BOX_POS_BOUND) (3 draws, z fixed), theta ~ U(0, 2 pi);
+        its quaternion (sin theta/2, 0, 0, cos theta/2) is a yaw of pi - theta."""
+        pos = self.np_random.uniform(BOX_POS_BOUND[0], BOX_POS_BOUND[1])
+        return np.array([pos[0], pos[1], np.pi - self.np_random.uniform(0.0, 2 * np.pi)])
+
+    def _imitation_pose(self) -> np.ndarray:
+        """Box pose of the fixed-target (imitation) variant: (x, y) ~ U(BOX_POS_BOUND), yaw ~ U(0, 2 pi)."""
         lo, hi = BOX_POS_BOUND[0, :2], BOX_POS_BOUND[1, :2]
         return np.array([*self.np_random.uniform(lo, hi), self.np_random.uniform(0.0, 2 * np.pi)])
 
@@ -153,14 +165,14 @@ class BoxPushingEnv(PandaTorqueEnv):
         far = lambda a, b: np.linalg.norm(a[:2] - b[:2]) >= self.min_target_distance  # noqa: E731
         if self.fixed_target is not None:
             target = np.array(self.fixed_target)
-            box = self._sample_pose() if self.random_init else np.array(FIXED_INIT_BOX)
+            box = self._imitation_pose() if self.random_init else np.array(FIXED_INIT_BOX)
             while self.random_init and not far(box, target):
-                box = self._sample_pose()
+                box = self._imitation_pose()
         else:
-            box = self._sample_pose() if self.random_init else np.array(FIXED_INIT_BOX)
-            target = self._sample_pose()
+            box = self._reference_pose() if self.random_init else np.array(FIXED_INIT_BOX)
+            target = self._reference_pose()
             while not far(box, target):
-                target = self._sample_pose()
+                target = self._reference_pose()
         if self.box_yaw_range is not None and self.random_init:
             box[2] = target[2] + self.np_random.uniform(*self.box_yaw_range)
         return box, target

@@ -35,7 +35,9 @@ class DiffIK:
 
     def __init__(self, tool: Tool, frame: str, *, posture: np.ndarray | None = None, posture_cost: float = 1e-4,
                  orientation_cost: float = 1.0, velocity_scale: float = 1.0) -> None:
-        self.model = compile_xml(panda_xml(tool, fingers=False, actuated=False, name=f"panda_{tool}_ik"))
+        # Franka's limits, which the reference IK clips to (the simulated arm has the reference's wider ranges)
+        self.model = compile_xml(panda_xml(tool, fingers=False, actuated=False, name=f"panda_{tool}_ik",
+                                           joint_limits="franka"))
         if self.model.site(frame).id < 0:  # pragma: no cover - model.site raises KeyError first
             raise ValueError(f"frame {frame!r} is not a site of the {tool} Panda")
         if not 0.0 < velocity_scale <= 1.0:

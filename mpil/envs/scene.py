@@ -26,9 +26,14 @@ Tool = Literal["rod", "gripper"]
 
 ARM_JOINTS = tuple(f"panda_joint{i}" for i in range(1, 8))
 FINGER_JOINTS = ("finger_joint1", "finger_joint2")
-# Franka joint limits (rad), environments.md Sec. 1.4
+JointLimits = Literal["reference", "franka"]
+# Franka joint limits (rad), environments.md Sec. 1.4: the reward's joint-position penalty and the IK use them
 Q_MIN = (-2.8973, -1.7628, -2.8973, -3.0718, -2.8973, -0.0175, -2.8973)
 Q_MAX = (2.8973, 1.7628, 2.8973, -0.0698, 2.8973, 3.7525, 2.8973)
+# joint ranges (rad) of the reference MJCF (environments.md Sec. 1.1), wider than Franka's, so that the simulated
+# arm can pass Q_MIN/Q_MAX and pay the joint-position penalty there instead of stopping at the limit
+XML_Q_RANGE = ((-2.9671, 2.9671), (-1.8326, 1.8326), (-2.9671, 2.9671), (-3.1416, 0.0873), (-2.9671, 2.9671),
+               (-0.0873, 3.8223), (-2.9671, 2.9671))
 # motor force ranges (Nm) of the reference XML: the binding torque limits (environments.md Sec. 1.2)
 FORCE_RANGE = (87.0, 87.0, 87.0, 87.0, 12.0, 12.0, 12.0)
 TABLE_TOP_Z = -0.02  # m; the box base (half-height 0.01) rests with its centre at z = -0.01
@@ -48,15 +53,16 @@ _LINKS = (
 _ARMATURE = 0.1  # kg m^2 reflected rotor inertia; also keeps the 50 Hz PD loop stable on the light wrist
 
 
-def _arm(tool: Tool, fingers: bool) -> str:
+def _arm(tool: Tool, fingers: bool, joint_limits: JointLimits) -> str:
     """The kinematic chain from link0 to the tool as nested MJCF bodies."""
+    ranges = XML_Q_RANGE if joint_limits == "reference" else tuple(zip(Q_MIN, Q_MAX))
     opening = []
     closing = []
     for i, (name, pos, quat, capsules, mass) in enumerate(_LINKS):
         geoms = "".join(
             f'<geom type="capsule" fromto="{ft}" size="{r}" mass="{mass / len(capsules):.4f}" class="visual"/>'
             for ft, r in capsules)
-        lo, hi = Q_MIN[i], Q_MAX[i]
+        lo, hi = ranges[i]
         opening.append(f'<body name="{name}" pos="{pos}" quat="{quat}">'
                        f'<joint name="{ARM_JOINTS[i]}" range="{lo} {hi}" armature="{_ARMATURE}"/>{geoms}')
         closing.append("</body>")
@@ -83,14 +89,18 @@ def _arm(tool: Tool, fingers: bool) -> str:
 
 
 def panda_xml(tool: Tool, *, fingers: bool = True, objects: str = "", actuated: bool = True,
-              name: str = "panda") -> str:
+              name: str = "panda", joint_limits: JointLimits = "reference") -> str:
     """A complete MJCF document: table, Panda with `tool`, extra worldbody XML `objects`.
 
     Physics options follow environments.md Sec. 1.1: dt 0.002 s, Newton solver, elliptic cones, impratio 3.
     `actuated=False` and `fingers=False` give the kinematic model used for IK (arm joints only).
+    `joint_limits`: the joint ranges, "reference" (XML_Q_RANGE, the simulated arm) or "franka" (Q_MIN/Q_MAX,
+    which the reference IK clips to).
     """
     if tool not in ("rod", "gripper"):
         raise ValueError(f"tool must be 'rod' or 'gripper', got {tool!r}")
+    if joint_limits not in ("reference", "franka"):
+        raise ValueError(f"joint_limits must be 'reference' or 'franka', got {joint_limits!r}")
     actuators = ""
     if actuated:
         motors = "".join(f'<motor name="motor{i + 1}" joint="{j}" forcerange="{-f} {f}" ctrlrange="{-f} {f}"/>'
@@ -124,7 +134,7 @@ def panda_xml(tool: Tool, *, fingers: bool = True, objects: str = "", actuated: 
           contype="1" conaffinity="1"/>
     <body name="panda_link0" pos="0 0 {TABLE_TOP_Z}">
       <geom type="cylinder" pos="0 0 0.07" size="0.07 0.07" class="visual"/>
-      {_arm(tool, fingers)}
+      {_arm(tool, fingers, joint_limits)}
     </body>
     {objects}
   </worldbody>
