@@ -213,7 +213,7 @@ def test_step_rejects_bad_actions(env_id, kind):
         env.step(action)
 
 
-@pytest.mark.parametrize("env_id", ["mpil/BoxPushingDense-v0", "mpil/PickShift-v0"])
+@pytest.mark.parametrize("env_id", ["mpil/BoxPushingDense-v0", "mpil/PickShift-v0", "mpil/HopperJump-v0"])
 def test_simulation_failure_ends_the_episode_with_minus_50(env_id, tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)  # MuJoCo logs its warning to MUJOCO_LOG.TXT in the working directory
     env = gym.make(env_id)

@@ -7,7 +7,7 @@ adds gravity compensation). Replanning every k steps starts the next segment at 
 last *desired* state (condition_on_desired, the reference setting) or from the measured state.
 
 Spaces of the ProDMP:
-* "joint": the 7 arm joints (rad);
+* "joint": the env's joints `env.q` (rad): the 7 arm joints, or the hopper's 3 (with `HOPPER_JUMP_PD`);
 * "xy": the env's IK frame (rod tip or gripper TCP) in x-y (m), height and orientation held at their start
   values; mink differential IK (`DiffIK.step`) turns each desired point into a joint target and velocity;
 * "xyz_gripper": the IK frame in x-y-z (m) plus the gripper command in [-1, 1] (pick env only).
@@ -25,6 +25,7 @@ import numpy as np
 import torch
 
 from mpil.envs.base import TORQUE_SCALE
+from mpil.envs.hopper_jump import GEAR, PD_KD, PD_KP
 from mpil.envs.scene import FINGER_MAX
 from mpil.mp import ProDMP
 
@@ -34,20 +35,24 @@ SPACE_DOF = {"joint": 7, "xy": 2, "xyz_gripper": 4}
 
 @dataclass(frozen=True)
 class JointPD:
-    """Joint PD gains: kp (7,) Nm/rad and kd (7,) Nm s/rad, applied through the env's x10 torque scale."""
+    """Joint PD gains: kp (D,) Nm/rad and kd (D,) Nm s/rad, applied through the env's torque per unit action
+    `torque_scale` (Nm; 10 for the Panda envs, the motor gear 200 for the hopper)."""
 
     kp: np.ndarray
     kd: np.ndarray
+    torque_scale: float = TORQUE_SCALE
 
     def action(self, q_des: np.ndarray, qd_des: np.ndarray, q: np.ndarray, qd: np.ndarray) -> np.ndarray:
-        """Normalised torque action (7,) in [-1, 1]: the PD torque saturates at +-10 Nm per joint."""
-        return np.clip((self.kp * (q_des - q) + self.kd * (qd_des - qd)) / TORQUE_SCALE, -1.0, 1.0)
+        """Normalised torque action (D,) in [-1, 1]: the PD torque saturates at +-torque_scale Nm per joint."""
+        return np.clip((self.kp * (q_des - q) + self.kd * (qd_des - qd)) / self.torque_scale, -1.0, 1.0)
 
 
 # box-pushing gains of the reference ProDMP config, p = 0.01 [120 120 120 120 50 30 10], d = 0.01 [10 10 10 10 6
 # 5 3], times the env's torque scale 10 (environments.md Sec. 1.8)
 BOX_PUSHING_PD = JointPD(kp=np.array([12.0, 12.0, 12.0, 12.0, 5.0, 3.0, 1.0]),
                          kd=np.array([1.0, 1.0, 1.0, 1.0, 0.6, 0.5, 0.3]))
+# hopper gains p 1.0, d 0.1 in normalised action on the 3 joints (environments.md Sec. 1.8), in Nm via the gear
+HOPPER_JUMP_PD = JointPD(kp=np.full(3, PD_KP * GEAR), kd=np.full(3, PD_KD * GEAR), torque_scale=GEAR)
 
 
 @dataclass
@@ -122,7 +127,8 @@ def execute_prodmp(env: gym.Env, mp: ProDMP, params: ParamSource, *, obs: np.nda
     """Run ProDMP trajectories in a freshly reset `env` (whose last observation is `obs`) until it ends.
 
     Args:
-        mp: ProDMP with mp.num_dof == SPACE_DOF[space] and mp.duration covering the executed time (s).
+        mp: ProDMP with mp.num_dof == SPACE_DOF[space] (env.q.size for "joint") and mp.duration covering the
+            executed time (s).
         params: a parameter vector (P,) (DoF-major [w_1..w_M, g] per DoF), or a policy
             `params(obs, t) -> (P,)` asked at every (re)planning time t (s) with the latest observation.
         replan_every: plan a new segment every this many control steps (None: one plan for the episode).
@@ -132,8 +138,9 @@ def execute_prodmp(env: gym.Env, mp: ProDMP, params: ParamSource, *, obs: np.nda
     base = env.unwrapped
     if space not in SPACE_DOF:
         raise ValueError(f"space must be one of {tuple(SPACE_DOF)}, got {space!r}")
-    if mp.num_dof != SPACE_DOF[space]:
-        raise ValueError(f"mp.num_dof must be {SPACE_DOF[space]} for space {space!r}, got {mp.num_dof}")
+    dof = base.q.size if space == "joint" else SPACE_DOF[space]
+    if mp.num_dof != dof:
+        raise ValueError(f"mp.num_dof must be {dof} for space {space!r}, got {mp.num_dof}")
     if space == "xyz_gripper" and base.action_space.shape[0] < 8:
         raise ValueError("space 'xyz_gripper' needs an env with a gripper action (8 entries)")
     if replan_every is not None and replan_every < 1:
@@ -145,9 +152,9 @@ def execute_prodmp(env: gym.Env, mp: ProDMP, params: ParamSource, *, obs: np.nda
     segment = limit if replan_every is None else replan_every
     policy = params if callable(params) else (lambda _obs, _t: params)
 
-    pos0, _ = frame_state(env)
-    quat0 = frame_quat(env)
-    if space != "joint":
+    if space != "joint":  # task spaces hold the IK frame's start height and orientation
+        pos0, _ = frame_state(env)
+        quat0 = frame_quat(env)
         base.ik.reset(base.q)
     record: dict[str, list] = {k: [] for k in ("actions", "rewards", "dpos", "dvel", "dq", "dqd", "infos")}
     observations, qs, qds, plan_steps = [obs], [base.q], [base.qdot], []

@@ -7,6 +7,8 @@
 | mpil/BoxPushingTemporalSpatialSparse-v0 | same | temporal-spatial sparse | 100 |
 | mpil/BoxPushingFixedTarget-v0 | random box, fixed target FIXED_TARGET (imitation, Sec. 3.5.3) | dense | 150 (3 s) |
 | mpil/PickShift-v0 | picking with one object shift (Sec. 3.5.4) | shaped | 200 (4 s) |
+| mpil/HopperJump-v0 | gymnasium's hopper jumping to a random goal (environments.md Sec. 2) | dense | 250 (2 s) |
+| mpil/HopperJumpSparse-v0 | same | sparse (paid at the last step; TCE/TOP-ERL) | 250 |
 """
 
 from __future__ import annotations
@@ -27,6 +29,8 @@ ENV_IDS = {
                                                 dict(reward_type="temporal_spatial_sparse"), 100),
     "mpil/BoxPushingFixedTarget-v0": ("mpil.envs.box_pushing:BoxPushingEnv", FIXED_TARGET_KWARGS, 150),
     "mpil/PickShift-v0": ("mpil.envs.pick:PickShiftEnv", dict(episode_steps=200), 200),
+    "mpil/HopperJump-v0": ("mpil.envs.hopper_jump:HopperJumpEnv", dict(reward_type="dense"), 250),
+    "mpil/HopperJumpSparse-v0": ("mpil.envs.hopper_jump:HopperJumpEnv", dict(reward_type="sparse"), 250),
 }
 
 
