@@ -155,6 +155,20 @@ def test_envs_benchmark(tmp_path):
     assert payload["results"]["env_step"] > 0
 
 
+def test_raw_baseline_replays_the_env_torques():
+    from mpil.bench.envs import _env_steps, _raw_steps
+
+    env = BoxPushingEnv()
+    actions = np.random.default_rng(0).uniform(-1, 1, (150, 7))  # crosses one reset
+    _, controls, starts = _env_steps(env, actions, seed=0)
+    assert sorted(starts) == [0, 100]
+    final = env.data.qpos.copy()
+    assert np.abs(controls[:, :7]).max() > 5.0  # torques that move the arm, not a static hold
+    env.reset(seed=5)  # somewhere else entirely
+    _raw_steps(env.model, env.data, controls, starts)
+    np.testing.assert_array_equal(env.data.qpos, final)  # the same physics as the env's steps
+
+
 @pytest.mark.parametrize("reward_type", ["dense", "temporal_sparse"])
 def test_zero_action_parity_with_reference(reward_type):
     # fancy/BoxPushing{Dense,TemporalSparse}-v0 (fixed box start, target drawn in the reference's order), seed 0

@@ -2,10 +2,12 @@
 
 Three timings over the same number of control steps, in the same run:
 
-* `raw_mj_step`: the floor, `mujoco.mj_step(model, data, nstep=10)` per control step on the box-pushing model
-  with constant gravity-compensating torques (no Python work per step);
 * `env_step`: `BoxPushingEnv.step` with random actions (torque path, rewards, observation, info), resets
-  (with their IK) excluded;
+  (with their IK) excluded; the applied torques (gravity compensation included) and the state at every reset
+  are recorded;
+* `raw_mj_step`: the floor, `mujoco.mj_step(model, data, nstep=10)` per control step replaying exactly those
+  torques from those states, so the raw physics moves the same arm through the same contacts (no Python work
+  per step besides writing the controls);
 * `env_episode`: whole 100-step episodes including `reset` (the IK start configuration), as RL sees them.
 
 With `build_demos` > 0 it also times building that many demos of each teleop set (one worker, no cameras,
@@ -25,6 +27,9 @@ import numpy as np
 from mpil.envs.box_pushing import BoxPushingEnv
 from mpil.io import write_json_atomic
 
+# everything mj_step reads: time, qpos, qvel, act, warm start, controls, mocap poses, ...
+_STATE = mujoco.mjtState.mjSTATE_INTEGRATION
+
 
 def _steps_per_s(n: int, seconds: float) -> float:
     return n / seconds if seconds > 0 else float("inf")
@@ -43,6 +48,48 @@ def _demo_build_times(num_demos: int, seed: int) -> dict[str, float]:
     return times
 
 
+def _get_state(model: mujoco.MjModel, data: mujoco.MjData) -> np.ndarray:
+    """The physics state mj_step needs (`_STATE`), as a flat array."""
+    state = np.empty(mujoco.mj_stateSize(model, _STATE))
+    mujoco.mj_getState(model, data, state, _STATE)
+    return state
+
+
+def _env_steps(env: BoxPushingEnv, actions: np.ndarray, seed: int) -> tuple[float, np.ndarray, dict[int, np.ndarray]]:
+    """Time `env.step` over `actions` (resetting with seed + k after the episode ending at step k).
+
+    Returns the seconds spent in `step`, the applied controls (steps, nu) and the full physics state at every
+    (re)start, keyed by the index of the first step from it.
+    """
+    model, data = env.model, env.data
+    state = lambda: _get_state(model, data)  # noqa: E731
+    env.reset(seed=seed)
+    starts = {0: state()}
+    controls = np.empty((len(actions), model.nu))
+    elapsed = 0.0
+    for k, action in enumerate(actions):
+        start = time.perf_counter()
+        _, _, terminated, truncated, _ = env.step(action)
+        elapsed += time.perf_counter() - start
+        controls[k] = data.ctrl
+        if terminated or truncated:
+            env.reset(seed=seed + k)
+            starts[k + 1] = state()
+    return elapsed, controls, starts
+
+
+def _raw_steps(model: mujoco.MjModel, data: mujoco.MjData, controls: np.ndarray,
+               starts: dict[int, np.ndarray]) -> float:
+    """Seconds of bare `mj_step` (10 substeps) replaying `controls` from the recorded `starts`."""
+    start = time.perf_counter()
+    for k, ctrl in enumerate(controls):
+        if k in starts:
+            mujoco.mj_setState(model, data, starts[k], _STATE)
+        data.ctrl[:] = ctrl
+        mujoco.mj_step(model, data, nstep=10)
+    return time.perf_counter() - start
+
+
 def run_envs_benchmark(out: Path, steps: int = 20_000, seed: int = 0, build_demos: int = 0) -> dict:
     """Time box-pushing control steps on one thread; print a table and write JSON to `out`.
 
@@ -55,26 +102,10 @@ def run_envs_benchmark(out: Path, steps: int = 20_000, seed: int = 0, build_demo
     if build_demos < 0:
         raise ValueError(f"build_demos must be >= 0, got {build_demos}")
     env = BoxPushingEnv()
-    rng = np.random.default_rng(seed)
-    actions = rng.uniform(-1.0, 1.0, (steps, 7))
-
-    env.reset(seed=seed)
-    model, data = env.model, env.data
-    data.ctrl[:7] = data.qfrc_bias[env.arm_dof]
-    start = time.perf_counter()
-    for _ in range(steps):
-        mujoco.mj_step(model, data, nstep=10)
-    raw = _steps_per_s(steps, time.perf_counter() - start)
-
-    env.reset(seed=seed)
-    elapsed = 0.0
-    for k in range(steps):
-        start = time.perf_counter()
-        _, _, terminated, truncated, _ = env.step(actions[k])
-        elapsed += time.perf_counter() - start
-        if terminated or truncated:
-            env.reset(seed=seed + k)
-    stepped = _steps_per_s(steps, elapsed)
+    actions = np.random.default_rng(seed).uniform(-1.0, 1.0, (steps, 7))
+    stepped_s, controls, starts = _env_steps(env, actions, seed)
+    stepped = _steps_per_s(steps, stepped_s)
+    raw = _steps_per_s(steps, _raw_steps(env.model, env.data, controls, starts))
 
     episodes = steps // env.episode_steps
     start = time.perf_counter()
@@ -87,7 +118,8 @@ def run_envs_benchmark(out: Path, steps: int = 20_000, seed: int = 0, build_demo
     results = {"raw_mj_step": raw, "env_step": stepped, "env_episode": episode}
     payload = {
         "benchmark": "envs (box pushing, no rendering)",
-        "config": {"control_steps": steps, "substeps": 10, "episode_steps": env.episode_steps, "seed": seed},
+        "config": {"control_steps": steps, "substeps": 10, "episode_steps": env.episode_steps, "seed": seed,
+                   "raw_baseline": "mj_step replaying the env's torques from its states"},
         "machine": {"cpu": platform.processor() or platform.machine(), "mujoco": mujoco.__version__},
         "results": results,
         "env_vs_raw": stepped / raw,
