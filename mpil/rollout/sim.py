@@ -7,7 +7,7 @@ Replanning every k steps starts the next segment at t = steps_so_far dt from the
 (condition_on_desired, the reference setting) or from the measured state.
 
 Spaces of the ProDMP:
-* "joint": the 7 arm joints (rad);
+* "joint": the env's joints `env.q` (rad): the 7 arm joints, or the hopper's 3 (with `HOPPER_JUMP_PD`);
 * "xy": the env's IK frame (rod tip or gripper TCP) in x-y (m), height and orientation held at their start
   values; mink differential IK (`DiffIK.step`) turns each desired point into a joint target and velocity;
 * "xyz_gripper": the IK frame in x-y-z (m) plus the gripper command in [-1, 1] (pick env only).
@@ -70,7 +70,8 @@ def execute_prodmp(env: gym.Env, mp: ProDMP, params: ParamSource, *, obs: np.nda
     """Run ProDMP trajectories in a freshly reset `env` (whose last observation is `obs`) until it ends.
 
     Args:
-        mp: ProDMP with mp.num_dof == SPACE_DOF[space] and mp.duration covering the executed time (s).
+        mp: ProDMP with mp.num_dof == SPACE_DOF[space] (env.q.size for "joint") and mp.duration covering the
+            executed time (s).
         params: a parameter vector (P,) (DoF-major [w_1..w_M, g] per DoF), or a policy
             `params(obs, t) -> (P,)` asked at every (re)planning time t (s) with the latest observation.
         replan_every: plan a new segment every this many control steps (None: one plan for the episode).
@@ -80,8 +81,9 @@ def execute_prodmp(env: gym.Env, mp: ProDMP, params: ParamSource, *, obs: np.nda
     base = env.unwrapped
     if space not in SPACE_DOF:
         raise ValueError(f"space must be one of {tuple(SPACE_DOF)}, got {space!r}")
-    if mp.num_dof != SPACE_DOF[space]:
-        raise ValueError(f"mp.num_dof must be {SPACE_DOF[space]} for space {space!r}, got {mp.num_dof}")
+    dof = base.q.size if space == "joint" else SPACE_DOF[space]
+    if mp.num_dof != dof:
+        raise ValueError(f"mp.num_dof must be {dof} for space {space!r}, got {mp.num_dof}")
     if space == "xyz_gripper" and base.action_space.shape[0] < 8:
         raise ValueError("space 'xyz_gripper' needs an env with a gripper action (8 entries)")
     if replan_every is not None and replan_every < 1:
@@ -93,9 +95,9 @@ def execute_prodmp(env: gym.Env, mp: ProDMP, params: ParamSource, *, obs: np.nda
     segment = limit if replan_every is None else replan_every
     policy = params if callable(params) else (lambda _obs, _t: params)
 
-    pos0, _ = frame_state(env)
-    quat0 = frame_quat(env)
-    if space != "joint":
+    if space != "joint":  # task spaces hold the IK frame's start height and orientation
+        pos0, _ = frame_state(env)
+        quat0 = frame_quat(env)
         base.ik.reset(base.q)
     record: dict[str, list] = {k: [] for k in ("actions", "rewards", "dpos", "dvel", "dq", "dqd", "infos")}
     observations, qs, qds, plan_steps = [obs], [base.q], [base.qdot], []
