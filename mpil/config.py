@@ -75,15 +75,29 @@ def load_config(schema: type[T], path: Path | str | None = None, overrides: list
     (values parsed as YAML); returns the validated `schema` instance."""
     tree: dict = {}
     if path is not None:
-        tree = yaml.safe_load(Path(path).read_text()) or {}
+        path = Path(path)
+        if not path.is_file():
+            raise ValueError(f"{path}: no such config file")
+        tree = _parse_yaml(path.read_text(), str(path)) or {}
         if not isinstance(tree, dict):
             raise ValueError(f"{path}: the config must be a YAML mapping")
     for item in overrides:
         key, sep, raw = item.partition("=")
         if not sep or not key:
             raise ValueError(f"--set expects key=value, got {item!r}")
-        _set(tree, key.strip(), yaml.safe_load(raw))
+        _set(tree, key.strip(), _parse_yaml(raw, f"--set {item}"))
     return convert(schema, tree, "")
+
+
+def _parse_yaml(text: str, where: str) -> Any:
+    """YAML -> Python, with a syntax error (a tab indent, an unclosed bracket) as one ValueError naming `where`."""
+    try:
+        return yaml.safe_load(text)
+    except yaml.YAMLError as e:
+        mark = getattr(e, "problem_mark", None)
+        at = f" (line {mark.line + 1}, column {mark.column + 1})" if mark is not None else ""
+        problem = getattr(e, "problem", None) or str(e).splitlines()[0]
+        raise ValueError(f"{where}: not valid YAML{at}: {problem}") from None
 
 
 def config_to_dict(cfg: Any) -> dict:

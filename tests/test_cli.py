@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import shutil
 import subprocess
 import sys
 
@@ -146,3 +147,65 @@ def test_eval_il_rejects_bad_replanning_fractions() -> None:
     result = run_cli("eval", "il", "runs/none", "--replan", "0.5,0.2")
     assert result.returncode == 2
     assert "expected increasing fractions in [0, 1)" in result.stderr
+
+
+@pytest.fixture(scope="module")
+def digit_run(tmp_path_factory):
+    """A tiny digit set and a one-epoch train-il run on it."""
+    root = tmp_path_factory.mktemp("il")
+    data, run = root / "digits", root / "run"
+    assert run_cli("build-dataset", "mnist", "--out", str(data), "--per-digit", "6", "--workers", "1",
+                   "--quiet").returncode == 0
+    result = run_cli("train-il", "--config", "configs/il/one_digit.yaml", "--out", str(run), "--set",
+                     f"data.path={data}", "--set", "train.epochs=1", "--set", "train.batch_size=16",
+                     "--set", "train.progress=false")
+    assert result.returncode == 0, result.stderr
+    return data, run
+
+
+def _one_error_line(result: subprocess.CompletedProcess[str], *needles: str) -> None:
+    assert result.returncode == 1, (result.returncode, result.stderr)
+    assert result.stderr.count("\n") == 1 and result.stderr.startswith("mpil: error: "), result.stderr
+    for needle in needles:
+        assert needle in result.stderr, (needle, result.stderr)
+
+
+@pytest.mark.parametrize(("override", "needles"), [
+    ("train.lr=[1,", ("--set train.lr=[1,", "not valid YAML")),
+    ("train.threads=-1", ("train.threads must be >= 0",)),
+    ("data.observation=labels", ("data.observation must name an image array", "'labels'")),
+])
+def test_train_il_bad_overrides_are_one_line(digit_run, tmp_path, override: str, needles: tuple[str, ...]) -> None:
+    data, _ = digit_run
+    result = run_cli("train-il", "--config", "configs/il/one_digit.yaml", "--out", str(tmp_path / "r"),
+                     "--set", f"data.path={data}", "--set", override)
+    _one_error_line(result, *needles)
+
+
+def test_tab_indented_config_is_one_line(tmp_path) -> None:
+    config = tmp_path / "tabs.yaml"
+    config.write_text("name: x\ntrain:\n\tepochs: 2\n")
+    _one_error_line(run_cli("train-il", "--config", str(config)), str(config), "not valid YAML", "line 3")
+
+
+def test_eval_and_resume_refuse_broken_checkpoints_in_one_line(digit_run, tmp_path) -> None:
+    data, run = digit_run
+    copy = tmp_path / "run"
+    shutil.copytree(run, copy)
+    best = copy / "checkpoints" / "best.pt"
+    best.write_bytes(best.read_bytes()[:1000])  # truncated
+    _one_error_line(run_cli("eval", "il", str(copy)), "best.pt", "not a readable checkpoint")
+    last = copy / "checkpoints" / "last.pt"
+    last.write_bytes(b"garbage")
+    _one_error_line(run_cli("train-il", "--config", "configs/il/one_digit.yaml", "--out", str(copy), "--set",
+                            f"data.path={data}", "--set", "train.epochs=1", "--set", "train.batch_size=16"),
+                    "last.pt", "not a readable checkpoint")
+
+
+def test_eval_refuses_a_config_that_does_not_match_the_checkpoint(digit_run, tmp_path) -> None:
+    _, run = digit_run
+    copy = tmp_path / "run"
+    shutil.copytree(run, copy)
+    config = copy / "config.yaml"
+    config.write_text(config.read_text().replace("num_basis: 25", "num_basis: 20"))
+    _one_error_line(run_cli("eval", "il", str(copy)), "config.yaml's model does not match")

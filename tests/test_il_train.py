@@ -178,10 +178,14 @@ def test_temporal_correlation_of_an_ar1_process_is_rho_to_the_lag():
     assert measured == pytest.approx([rho**lag for lag in lags], abs=0.01)
 
 
-def test_bench_il_times_epochs_and_the_layer_alone(dataset, tmp_path):
+def test_bench_il_times_epochs_and_the_layer_alone(dataset, tmp_path, monkeypatch):
     from mpil.bench.il import speed
 
-    result = speed(dataset, tmp_path, epochs=1, threads=1)
+    monkeypatch.chdir(tmp_path)  # the configs are found from any working directory
+    first = speed(dataset, tmp_path, epochs=1, threads=1)
+    result = speed(dataset, tmp_path, epochs=1, threads=1)  # the same --out measures again
+    assert result["prodmp_mse"]["epoch_time_s"] != first["prodmp_mse"]["epoch_time_s"]
+    assert len(result["nn_dmp"]["epoch_time_s"]) == 1
     assert json.loads((tmp_path / "speed.json").read_text()) == result
     assert all(result[name]["median_epoch_s"] > 0 for name in ("prodmp_mse", "nn_dmp"))
     layer = result["layer_ms"]

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import json
 import statistics
+import tempfile
 from pathlib import Path
 from typing import Any
 
@@ -24,7 +25,9 @@ from mpil.io import write_json_atomic
 from mpil.models.decoders import ParamGaussian
 from mpil.models.heads import MPHead
 
-CONFIGS = {"prodmp_mse": "configs/il/one_digit_prodmp_mse.yaml", "nn_dmp": "configs/il/one_digit_nn_dmp.yaml"}
+# the repository's configs/ (beside the package), so the benchmark runs from any working directory
+CONFIG_DIR = Path(__file__).resolve().parents[2] / "configs" / "il"
+CONFIGS = {"prodmp_mse": "one_digit_prodmp_mse.yaml", "nn_dmp": "one_digit_nn_dmp.yaml"}
 
 
 def layer_times(cfgs: dict[str, Any], times: torch.Tensor, *, batch: int, repeats: int = 10,
@@ -48,16 +51,21 @@ def layer_times(cfgs: dict[str, Any], times: torch.Tensor, *, batch: int, repeat
 
 
 def speed(data_path: Path | str, out: Path | str, *, epochs: int = 2, threads: int = 0,
-          config_dir: Path | str = ".") -> dict[str, Any]:
-    """Epoch times (s) of both pipelines trained for `epochs` into out/<name>; writes out/speed.json."""
-    out = Path(out)
+          config_dir: Path | str = CONFIG_DIR) -> dict[str, Any]:
+    """Epoch times (s) of both pipelines, each trained for `epochs` from scratch (in a temporary run folder,
+    so a second benchmark into the same `out` measures again); writes out/speed.json."""
+    out, config_dir = Path(out), Path(config_dir)
+    if not config_dir.is_dir():
+        raise ValueError(f"bench il needs the IL configs of the repository, not found at {config_dir}")
     result: dict[str, Any] = {"epochs": epochs, "data": str(data_path)}
-    cfgs = {name: load_il_config(Path(config_dir) / path, [f"data.path={data_path}", f"train.epochs={epochs}",
-                                                        f"train.threads={threads}", "train.progress=false"])
+    cfgs = {name: load_il_config(config_dir / path, [f"data.path={data_path}", f"train.epochs={epochs}",
+                                                     f"train.threads={threads}", "train.progress=false"])
             for name, path in CONFIGS.items()}
+    out.mkdir(parents=True, exist_ok=True)
     for name, cfg in cfgs.items():
-        run = train(cfg, out / name)
-        rows = [json.loads(line) for line in (run / "metrics.jsonl").read_text().splitlines()]
+        with tempfile.TemporaryDirectory(dir=out, prefix=f".{name}-") as tmp:
+            run = train(cfg, Path(tmp) / name)
+            rows = [json.loads(line) for line in (run / "metrics.jsonl").read_text().splitlines()]
         times = [r["epoch_time_s"] for r in rows]
         result[name] = {"epoch_time_s": times, "median_epoch_s": statistics.median(times)}
     result["speedup"] = result["nn_dmp"]["median_epoch_s"] / result["prodmp_mse"]["median_epoch_s"]

@@ -54,6 +54,11 @@ def load_split(data: DataConfig, split: str) -> TrainingSet:
 
 
 def _samples(ds: StoredDataset, data: DataConfig, split: str) -> TrainingSet:
+    spec = next((a for a in ds.info.arrays if a.name == data.observation), None)
+    if spec is None or spec.role != "image":
+        images = [a.name for a in ds.info.arrays if a.role == "image"]
+        raise ValueError(f"data.observation must name an image array of {ds.path} ({', '.join(images)}), got "
+                         f"{data.observation!r}")
     index = ds.split(split)
     labels = torch.from_numpy(ds.read("labels", index))
     if data.labels:

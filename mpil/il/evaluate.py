@@ -196,13 +196,15 @@ def _figures(model: TrajectoryModel, cfg, obs: Tensor, traj: Tensor, times: Tens
     m_all = max(cfg.data.obs_counts)
     pred = model(o, _views_mask(o, m_all))
     mean = model.mean_trajectory(pred, times)
-    samples = model.sample(pred, times, 8, generator=g) if model.has_distribution else mean[:, None]
-    fig, axes = plt.subplots(1, len(pick), figsize=(1.6 * len(pick), 1.9))
-    for i, ax in enumerate(axes):
+    samples = model.sample(pred, times, 20, generator=g) if model.has_distribution else mean[:, None]
+    fig, axes = plt.subplots(2, (len(pick) + 1) // 2, figsize=(2.6 * ((len(pick) + 1) // 2), 5.6), squeeze=False)
+    for i, ax in enumerate(axes.flat[:len(pick)]):
         lines = [(s, {"color": "tab:orange", "lw": 0.6, "alpha": 0.7}) for s in samples[i]]
         lines += [(y[i], {"color": "tab:green", "lw": 1.0, "ls": "--"}), (mean[i], {"color": "tab:blue", "lw": 1.2})]
         panel(ax, o[i, 0], lines)
-    fig.suptitle(f"{cfg.name}: samples (orange), mean (blue), demonstration (green, dashed)", fontsize=8)
+    for ax in axes.flat[len(pick):]:
+        ax.axis("off")
+    fig.suptitle(f"{cfg.name}: 20 samples (orange), mean (blue), demonstration (green, dashed)", fontsize=10)
     save_figure(fig, out / "samples.png")
 
     if m_all > 1:
