@@ -1,12 +1,13 @@
-"""Integrated DMP (Euler, RK4) against the ODE reference and ProDMP; ProMP operators."""
+"""Integrated DMP (Euler, RK4) against the ODE reference and ProDMP; ProMP operators; the normalised RBFs."""
 
 from __future__ import annotations
 
 import numpy as np
+import pytest
 import torch
 
 from conftest import dmp_ode_reference
-from mpil.mp import DMP, ProDMP, ProMP, combine
+from mpil.mp import DMP, ExponentialPhase, LinearPhase, NormalizedRBF, ProDMP, ProMP, combine
 
 HP = dict(tau=2.0, alpha=25.0, alpha_phase=3.0, duration=2.0, basis_width=3.0)
 
@@ -36,6 +37,23 @@ def test_euler_and_rk4_converge_to_scipy_at_their_order(generator):
     closed = prodmp.trajectory(params, times, init_pos=y_b, init_vel=v_b)
     fine = dmp.trajectory(params, times, init_pos=y_b, init_vel=v_b, method="rk4", substeps=64)
     assert torch.allclose(closed.pos, fine.pos, atol=1e-7) and torch.allclose(closed.vel, fine.vel, atol=1e-5)
+
+
+@pytest.mark.parametrize("phase", [LinearPhase(2.0), ExponentialPhase(2.0, 3.0)], ids=["linear", "exponential"])
+@pytest.mark.parametrize("num_basis", [1, 2, 7])
+@pytest.mark.parametrize("width", [0.5, 3.0, 30.0])
+def test_rbf_values_sum_to_one(phase, num_basis, width):
+    """sum_i phi_i = 1 at every phase, so the slopes sum to 0; a single basis is the constant 1."""
+    rbf = NormalizedRBF(num_basis, phase, width=width)
+    x = phase(torch.linspace(0.0, 2.0, 201, dtype=torch.float64))
+    values, slopes = rbf.with_derivative(x)
+    assert torch.allclose(values.sum(-1), torch.ones(201, dtype=torch.float64), rtol=0, atol=1e-14)
+    assert torch.allclose(slopes.sum(-1), torch.zeros(201, dtype=torch.float64), rtol=0, atol=1e-9)
+    assert torch.equal(rbf(x), values)
+    # the slopes are d/dx of the values (central differences in x)
+    eps = 1e-6
+    numeric = (rbf(x + eps) - rbf(x - eps)) / (2 * eps)
+    assert torch.allclose(slopes, numeric, rtol=1e-5, atol=1e-5 * numeric.abs().max())
 
 
 def test_promp_velocity_is_derivative_of_position(generator):

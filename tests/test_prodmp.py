@@ -14,6 +14,7 @@ SETTINGS = [  # alpha, alpha_phase, tau, duration, num_basis, basis_width
     (10.0, 3.0, 2.0, 2.0, 8, 3.0),  # TCE box pushing
     (25.0, 3.0, 1.0, 6.0, 5, 3.0),  # far beyond the reference library's 6-tau table (here 6 tau exactly)
     (60.0, 2.0, 0.5, 5.0, 6, 3.0),  # stiff and long: 10 tau, alpha*s up to 600
+    (10.0, 3.0, 2.0, 2.0, 1, 3.0),  # a single basis: the forcing is x w
 ]
 
 

@@ -28,6 +28,9 @@ class NormalizedRBF:
         num_zero_start: extra bases before the learnable ones whose weights are fixed at zero (ProMP padding:
             they pull the trajectory to rest at the start); they take part in the normalisation only.
         num_zero_goal: the same at the end.
+
+    The values sum to 1 over all num_total bases at every phase; a single basis (num_total = 1) is therefore
+    the constant 1, whatever `width` (mp_pytorch leaves a single basis unnormalised with h = 1).
     """
 
     num_basis: int
@@ -54,28 +57,30 @@ class NormalizedRBF:
         return self.num_basis + self.num_zero_start + self.num_zero_goal
 
     def centres_and_bandwidths(self, dtype: torch.dtype = torch.float64, device=None) -> tuple[Tensor, Tensor]:
-        """Phase centres c (num_total,) and bandwidths h (num_total,)."""
+        """Phase centres c (num_total,) and bandwidths h (num_total,).
+
+        A single basis sits at tau / 2 with the auxiliary centre one tau later (spacing tau).
+        """
         tau, n, out = self.phase.tau, self.num_total, self.num_basis_outside
-        if n == 1:
-            t = torch.tensor([tau / 2], dtype=dtype, device=device)
-            return self.phase.unbounded(t), torch.ones(1, dtype=dtype, device=device)
-        spacing = tau / (n - 2 * out - 1)
-        times = -out * spacing + spacing * torch.arange(n + 1, dtype=dtype, device=device)
+        spacing = tau if n == 1 else tau / (n - 2 * out - 1)
+        start = tau / 2 if n == 1 else -out * spacing
+        times = start + spacing * torch.arange(n + 1, dtype=dtype, device=device)
         c = self.phase.unbounded(times)
         h = self.width / (c[1:] - c[:-1]) ** 2
         return c[:-1], h
 
     def _normalized(self, x: Tensor) -> tuple[Tensor, Tensor]:
+        if self.num_total == 1:
+            # phi / sum(phi) with one basis: exactly 1 with zero slope, also where phi underflows
+            one = torch.ones_like(x)[..., None]
+            return one, torch.zeros_like(one)
         c, h = self.centres_and_bandwidths(x.dtype, x.device)
         diff = x[..., None] - c
         phi = torch.exp(-0.5 * h * diff**2)
-        total = phi.sum(-1, keepdim=True)
-        if self.num_total == 1:
-            return phi, -h * diff * phi
         # d/dx of phi_i / sum: (phi_i' sum - phi_i sum') / sum^2
         dphi = -h * diff * phi
+        total = phi.sum(-1, keepdim=True) + (1e-300 if x.dtype == torch.float64 else 1e-30)
         dtotal = dphi.sum(-1, keepdim=True)
-        total = total + 1e-300 if x.dtype == torch.float64 else total + 1e-30
         return phi / total, (dphi * total - phi * dtotal) / total**2
 
     def __call__(self, x: Tensor) -> Tensor:
