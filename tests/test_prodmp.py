@@ -1,4 +1,4 @@
-"""ProDMP against an independent ODE solution, exact boundary conditions, replanning, numerics."""
+"""ProDMP against an independent ODE solution, exact boundary conditions, replanning, numerics, auto-scaling."""
 
 from __future__ import annotations
 
@@ -92,6 +92,34 @@ def test_float32_no_overflow_for_stiff_long_settings():
                                  init_pos=torch.zeros(3, 2, dtype=torch.float64),
                                  init_vel=torch.ones(3, 2, dtype=torch.float64))
     assert torch.allclose(traj.pos.double(), ref.pos, rtol=1e-4, atol=1e-4)
+
+
+def test_auto_scale_does_not_depend_on_duration(generator):
+    """The same auto-scaled parameters give the same trajectory on [0, tau] whatever the covered duration."""
+    kw = dict(tau=2.0, alpha=10.0, alpha_phase=3.0, basis_width=3.0, auto_scale_basis=True)  # TCE box pushing
+    mps = [ProDMP(2, 8, duration=duration, **kw) for duration in (2.0, 4.0, 5.3, 16.0)]
+    params = torch.randn(4, mps[0].num_params, generator=generator, dtype=torch.float64)
+    y_b = torch.randn(4, 2, generator=generator, dtype=torch.float64)
+    times = torch.linspace(0.0, 2.0, 201, dtype=torch.float64)
+    ref = mps[0].trajectory(params, times, init_pos=y_b).pos
+    for mp in mps[1:]:
+        assert (mp.trajectory(params, times, init_pos=y_b).pos - ref).abs().max() < 1e-10 * ref.abs().max()
+
+
+def test_auto_scale_divides_by_the_peaks_over_six_tau():
+    """Scale = weights_scale / max over [0, 6 tau] of each column's unit response (mp_pytorch 0.1.4's range):
+    weight peaks from DOP853 unit-weight solves, the goal peak by hand: Phi_g(6) = 1 - (1 + 3 alpha) e^{-3 alpha}."""
+    tau, alpha = 2.0, 10.0
+    mp = ProDMP(1, 6, tau=tau, alpha=alpha, alpha_phase=3.0, basis_width=3.0, duration=tau, auto_scale_basis=True,
+                weights_scale=0.3, goal_scale=0.5)
+    times = np.linspace(0.0, 6 * tau, 24001)
+    for i in range(mp.num_basis):
+        unit = torch.zeros(mp.num_params, dtype=torch.float64)
+        unit[i] = 1.0
+        pos, _ = dmp_ode_reference(mp, unit, 0.0, [0.0], [0.0], times)
+        assert abs(float(mp.param_scale[i]) * pos.max() / 0.3 - 1) < 1e-6, f"weight column {i}"
+    goal_peak = 1 - (1 + 3 * alpha) * np.exp(-3 * alpha)
+    assert abs(float(mp.param_scale[-1]) * goal_peak / 0.5 - 1) < 1e-14
 
 
 def test_goal_is_reached_and_goal_basis_closed_form():

@@ -23,7 +23,14 @@ def test_bad_hyperparameters(kwargs, name):
         ProDMP(2, 5, **kwargs)
     if name != "basis_width":
         with pytest.raises(ValueError, match=name):
-            DMP(2, 5, **kwargs) if name != "duration" else ProMP(2, 5, **kwargs)
+            DMP(2, 5, **kwargs) if name not in ("duration", "weights_scale") else ProMP(2, 5, **kwargs)
+
+
+@pytest.mark.parametrize("grid_step", [1e-12, 1e-7])
+def test_grid_step_too_fine_for_memory(grid_step):
+    # 1e-12 would need 1e12 cells (8 TB); the limit is on the table size, so it names duration too
+    with pytest.raises(ValueError, match="grid_step.*duration"):
+        ProDMP(2, 5, grid_step=grid_step)
 
 
 def test_bad_counts():

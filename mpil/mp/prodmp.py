@@ -36,6 +36,11 @@ from mpil.mp.linear import Features, LinearMP, Trajectory, ridge_solve
 from mpil.mp.phase import ExponentialPhase
 
 _QUADRATURE_ORDER = 6
+# auto_scale_basis takes the column peaks over s = t / tau in [0, 6] whatever the duration: the range of
+# mp_pytorch 0.1.4's pre-computed table (pre_compute_length_factor), so its auto-scaled parameters carry over
+_SCALE_RANGE = 6.0
+# largest basis table (grid cells x columns); building it peaks at ~250 bytes per entry, ~2 GB here
+_MAX_TABLE_ENTRIES = 1 << 23
 
 
 class TimeBasis(NamedTuple):
@@ -71,13 +76,14 @@ class ProDMP(LinearMP):
         alpha_phase: decay rate of the phase x = exp(-alpha_phase t / tau).
         duration: end of the covered time range (s), default tau. Any length works; the table grows with it.
         basis_width: RBF bandwidth factor. num_basis_outside: extra centres beyond [0, tau].
-        weights_scale, goal_scale: fixed multipliers of the weights and the goal (a parameter scaling that
-            keeps network outputs O(1)).
-        auto_scale_basis: also divide each weight column by its peak |Phi_w| and the goal column by max Phi_g
-            over the covered range, so every parameter moves the trajectory by O(scale).
+        weights_scale, goal_scale: fixed multipliers (> 0) of the weights and the goal (a parameter scaling
+            that keeps network outputs O(1)).
+        auto_scale_basis: also divide each weight column by its peak Phi_w and the goal column by its peak
+            Phi_g over t in [0, 6 tau] (mp_pytorch 0.1.4's convention), whatever `duration`, so every
+            parameter moves the trajectory by at most its scale and means the same for every duration.
         relative_goal: the goal is relative to the initial position: g_eff = goal_scale g + y_b.
         init_pos_in_params: the initial position y_b is part of the (random) parameter vector, in front.
-        grid_step: step of the internal s-grid; default resolves the narrowest RBF and 1/alpha.
+        grid_step: step of the internal grid in s = t / tau; default resolves the narrowest RBF and 1/alpha.
 
     `trajectory`, `features`, `sample`, `cov`, `std`, `step_marginals`, `log_prob` and `condition` accept
     `times` as a tensor (..., T) or as the `TimeBasis` returned by `basis(times)`; the pair methods take the
@@ -111,8 +117,16 @@ class ProDMP(LinearMP):
             grid_step = min(1e-3, rbf_width / 30, 0.025 / self.alpha)
         cells = max(2, math.ceil(s_max / check_positive("grid_step", grid_step)))
         self.grid_step = s_max / cells
-        val, d1, d2 = self._integrate_basis(cells)
-        self.register_buffer("_coef", _hermite_coefficients(val, d1, d2, self.grid_step), persistent=False)
+        # the auto-scale peaks need the basis up to s = _SCALE_RANGE, also when the table ends earlier
+        span = max(cells, math.ceil(_SCALE_RANGE / self.grid_step)) if auto_scale_basis else cells
+        if span * k > _MAX_TABLE_ENTRIES:
+            raise ValueError(f"grid_step={self.grid_step:g} over s in [0, {span * self.grid_step:g}] (duration / tau, "
+                             f"or {_SCALE_RANGE:g} with auto_scale_basis) needs a table of {span} x {k} entries, more "
+                             f"than {_MAX_TABLE_ENTRIES}: use a larger grid_step or a shorter duration")
+        val, d1, d2 = self._integrate_basis(span)
+        table = slice(0, cells + 1)
+        self.register_buffer("_coef", _hermite_coefficients(val[table], d1[table], d2[table], self.grid_step),
+                             persistent=False)
         m = torch.arange(6, dtype=torch.float64)
         exponent = (m - torch.arange(3, dtype=torch.float64)[:, None]).clamp(min=0)
         falling = torch.stack([torch.ones(6), m, m * (m - 1)]).to(torch.float64)  # d^j/du^j u^m = m!/(m-j)! u^(m-j)
@@ -124,7 +138,7 @@ class ProDMP(LinearMP):
         scale = torch.full((k,), float(weights_scale), dtype=torch.float64)
         scale[-1] = float(goal_scale)
         if auto_scale_basis:
-            scale = scale / val.abs().amax(0)
+            scale = scale / self._peaks(val, d1, d2)
         self.register_buffer("param_scale", scale, persistent=False)
 
         offset = num_dof if init_pos_in_params else 0
@@ -134,6 +148,23 @@ class ProDMP(LinearMP):
         self.register_buffer("dof_index", index, persistent=False)
 
     # -- the basis ------------------------------------------------------------------------------------------
+    def _peaks(self, val: Tensor, d1: Tensor, d2: Tensor) -> Tensor:
+        """Peaks (B+1,) of the basis columns over s in [0, _SCALE_RANGE], from Phi, Phi', Phi'' on the grid.
+
+        Phi_w >= 0 (a non-negative forcing through a non-negative kernel): its peak is the largest grid value,
+        refined by the vertex of the local Taylor parabola, f - f'^2 / (2 f''), where f'' < 0. Phi_g rises
+        monotonically: its peak is Phi_g(6) in closed form.
+        """
+        last = math.floor(_SCALE_RANGE / self.grid_step + 1e-9)
+        f = val[: last + 1, :-1]
+        node = f.argmax(0, keepdim=True)
+        top, slope, curv = (x[: last + 1, :-1].gather(0, node)[0] for x in (val, d1, d2))
+        # (the clamp only keeps the unused branch of torch.where finite)
+        weights = torch.where(curv < 0, top - slope**2 / (2 * curv.clamp(max=-1e-300)), top)
+        end = 0.5 * self.alpha * _SCALE_RANGE
+        goal = torch.tensor([1 - (1 + end) * math.exp(-end)], dtype=val.dtype)
+        return torch.cat([weights, goal])
+
     def _forcing(self, s: Tensor) -> Tensor:
         """x(s) phi(x(s)) at scaled times s (...,) -> (..., B)."""
         x = self.phase(s * self.tau)
