@@ -28,7 +28,7 @@ def test_joint_execution_tracks_prodmp():
     params = _goal_params(q0 + np.array([0.05, 0.05, 0.0, 0.05, 0.0, -0.05, 0.05]))
     ro = execute_prodmp(env, mp, params, obs=obs, pd=TELEOP_PD)
     times = torch.arange(1, 101, dtype=torch.float64) * 0.02
-    ref = mp.trajectory(params, times, init_pos=torch.as_tensor(q0), init_vel=torch.zeros(7))
+    ref = mp.trajectory(params, times, init_pos=torch.as_tensor(q0), init_vel=torch.zeros(7, dtype=torch.float64))
     np.testing.assert_allclose(ro.desired_q, ref.pos.numpy(), atol=1e-12)
     assert ro.rewards.shape == (100,) and ro.q.shape == (101, 7) and ro.truncated
     assert np.abs(ro.q[1:] - ro.desired_q).max() < 0.02  # rad

@@ -5,7 +5,7 @@ from __future__ import annotations
 import torch
 from torch.autograd import gradcheck
 
-from mpil.mp import ProDMP, ProMP
+from mpil.mp import ProDMP, ProMP, validation
 
 
 def test_ridge_recovers_generated_parameters(generator):
@@ -63,7 +63,8 @@ def test_gradcheck_params_chol_and_initial_conditions():
         out = mp.trajectory(p, times, init_time=t, init_pos=y, init_vel=v)
         return out.pos, out.vel
 
-    assert gradcheck(traj, (params, y_b, v_b, t_b))
+    with validation(False):  # the finite differences move t_b = 0.2 past times[0] = 0.2 by eps
+        assert gradcheck(traj, (params, y_b, v_b, t_b))
     a = torch.randn(mp.num_params, mp.num_params, dtype=torch.float64, generator=gen)
     chol = torch.linalg.cholesky(a @ a.T + torch.eye(mp.num_params, dtype=torch.float64)).requires_grad_()
     target = torch.randn(6, 2, dtype=torch.float64, generator=gen)

@@ -94,6 +94,24 @@ def test_float32_no_overflow_for_stiff_long_settings():
     assert torch.allclose(traj.pos.double(), ref.pos, rtol=1e-4, atol=1e-4)
 
 
+@pytest.mark.parametrize("t_b", [2.37, 29.37])
+def test_float32_keeps_its_precision_at_late_times(t_b, generator):
+    """float32 against DOP853 at t ~ 2-4 s and t ~ 30 s: (t - t_b) / tau is formed in float64, so late absolute
+    times lose nothing (forming t / tau - t_b / tau in float32 gave ~1e-5 relative at 30 s, ~1e-6 at 3 s)."""
+    mp = ProDMP(2, 8, tau=0.7, alpha=25.0, alpha_phase=3.0, duration=32.0)
+    params = _random_params(mp, generator).float()
+    t_b = torch.tensor(t_b, dtype=torch.float32)
+    times = torch.linspace(float(t_b), float(t_b) + 2.0, 201, dtype=torch.float32)
+    y_b, v_b = torch.tensor([0.3, -0.5]), torch.tensor([1.0, -2.0])
+    ref_pos, ref_vel = dmp_ode_reference(mp, params, float(t_b), y_b.double(), v_b.double(), times.double())
+    fast = mp.trajectory(params, times, init_time=t_b, init_pos=y_b, init_vel=v_b)
+    slow = mp._linear_mean(params, mp.features(times, init_time=t_b, init_pos=y_b, init_vel=v_b))
+    for traj in (fast, slow):
+        for got, ref in ((traj.pos, ref_pos), (traj.vel, ref_vel)):
+            err = np.abs(got.double().numpy() - ref).max() / np.abs(ref).max()
+            assert err < 1e-6, f"float32 relative error {err:.2e} at t_b = {float(t_b)} s"
+
+
 def test_auto_scale_does_not_depend_on_duration(generator):
     """The same auto-scaled parameters give the same trajectory on [0, tau] whatever the covered duration."""
     kw = dict(tau=2.0, alpha=10.0, alpha_phase=3.0, basis_width=3.0, auto_scale_basis=True)  # TCE box pushing

@@ -1,4 +1,5 @@
-"""Bad input raises a ValueError naming the argument; the hot path works under vmap and torch.compile."""
+"""Bad input raises a ValueError naming the argument; float grids ending at tau pass the range checks; the hot
+path works under vmap and torch.compile and reads no tensor value on the host with the value checks off."""
 
 from __future__ import annotations
 
@@ -11,12 +12,15 @@ from mpil.mp import DMP, ProDMP, ProMP, validation
 
 MP = ProDMP(2, 5, tau=1.0, alpha=25.0, alpha_phase=2.0, duration=1.0)
 TIMES = torch.linspace(0, 1, 11)
+LATE = TIMES[5:]  # from 0.5 s: after every boundary time drawn below
 OK = dict(init_pos=torch.zeros(2))
 
 
 @pytest.mark.parametrize("kwargs, name", [
     (dict(tau=0.0), "tau"), (dict(tau=-1.0), "tau"), (dict(alpha=0.0), "alpha"),
     (dict(duration=float("inf")), "duration"), (dict(basis_width=0.0), "basis_width"),
+    (dict(weights_scale=float("nan")), "weights_scale"), (dict(goal_scale=float("inf")), "goal_scale"),
+    (dict(weights_scale=0.0), "weights_scale"),
 ])
 def test_bad_hyperparameters(kwargs, name):
     with pytest.raises(ValueError, match=name):
@@ -55,10 +59,76 @@ def test_bad_counts():
     (lambda: MP.fit(TIMES, torch.zeros(11, 3)), "trajs"),
     (lambda: ProMP(2, 4).trajectory(torch.zeros(8), TIMES, init_pos=torch.zeros(2)), "init_pos"),
     (lambda: DMP(2, 5).trajectory(torch.zeros(12), TIMES, init_pos=torch.zeros(2), method="midpoint"), "method"),
+    # non-finite, empty, out of range
+    (lambda: MP.trajectory(torch.zeros(12), TIMES, init_time=float("nan"), **OK), "init_time.*non-finite"),
+    (lambda: MP.trajectory(torch.zeros(12), torch.tensor([0.5, float("nan")]), **OK), "times.*non-finite"),
+    (lambda: MP.trajectory(torch.zeros(12), torch.zeros(0), **OK), "times.*at least one"),
+    (lambda: MP.basis(torch.zeros(3, 0)), "times.*at least one"),
+    (lambda: ProMP(2, 4).trajectory(torch.zeros(8), torch.zeros(0)), "times.*at least one"),
+    (lambda: DMP(2, 5).trajectory(torch.zeros(12), torch.zeros(0), init_pos=torch.zeros(2)), "times.*at least one"),
+    (lambda: MP.trajectory(torch.zeros(12), TIMES, init_time=0.5, **OK), "times must not lie before init_time"),
+    (lambda: MP.std(torch.eye(12), TIMES, init_time=torch.tensor([0.0, 0.3]), **OK), "before init_time"),
+    (lambda: MP.fit(TIMES, torch.zeros(11, 2), init_time=0.2), "before init_time"),
+    (lambda: MP.sample(torch.zeros(12), torch.eye(12), TIMES, 0, **OK), "num_samples"),
+    (lambda: MP.sample(torch.zeros(12), torch.eye(12), TIMES, -2, **OK), "num_samples"),
+    (lambda: MP.pair_marginals(torch.zeros(12), torch.eye(12), TIMES, torch.tensor([[0, 11]]), **OK),
+     r"pairs.*\[0, 11\)"),
+    (lambda: MP.pairwise_nll(torch.zeros(11, 2), torch.zeros(12), torch.eye(12), TIMES, torch.tensor([[-1, 3]]), **OK),
+     "pairs"),
+    (lambda: MP.fit(TIMES, torch.zeros(11, 2), ridge=-1.0), "ridge"),
+    (lambda: ProMP(2, 4).fit(TIMES, torch.zeros(11, 2), ridge=float("nan")), "ridge"),
+    (lambda: ProMP(2, 4).fit_gaussian(TIMES, torch.zeros(3, 11, 2), cov_reg=-1.0), "cov_reg"),
+    # mixed float32 / float64: the message lists each argument with its dtype
+    (lambda: MP.trajectory(torch.zeros(12, dtype=torch.float64), TIMES, **OK), "params torch.float64"),
+    (lambda: MP.trajectory(torch.zeros(12), TIMES, init_pos=torch.zeros(2, dtype=torch.float64)),
+     "init_pos torch.float64"),
+    (lambda: MP.trajectory(torch.zeros(12), TIMES, init_time=torch.tensor(0.0, dtype=torch.float64), **OK),
+     "init_time has dtype torch.float64"),
+    (lambda: MP.trajectory(torch.zeros(12), MP.basis(TIMES.double()), **OK), "times torch.float64"),
+    (lambda: MP.std(torch.eye(12, dtype=torch.float64), TIMES, **OK), "chol torch.float64"),
+    (lambda: MP.pairwise_nll(torch.zeros(11, 2, dtype=torch.float64), torch.zeros(12), torch.eye(12), TIMES,
+                             torch.tensor([[0, 3]]), **OK), "traj torch.float64"),
+    (lambda: MP.fit(TIMES, torch.zeros(11, 2, dtype=torch.float64)), "trajs torch.float64"),
+    (lambda: ProMP(2, 4).trajectory(torch.zeros(8, dtype=torch.float64), TIMES), "params torch.float64"),
+    (lambda: DMP(2, 5).trajectory(torch.zeros(12), TIMES, init_pos=torch.zeros(2, dtype=torch.float64)),
+     "init_pos torch.float64"),
 ])
 def test_bad_inputs_name_the_argument(call, name):
     with pytest.raises(ValueError, match=name):
         call()
+
+
+TAUS = [0.1, 0.3, 0.7, 1.1, 2.9, 13.7]
+
+
+@pytest.mark.parametrize("dtype", [torch.float32, torch.float64])
+@pytest.mark.parametrize("tau", TAUS)
+def test_grids_ending_at_tau_pass_the_range_checks(tau, dtype):
+    """linspace(0, tau, T) and init_time = tau in float32 end a few ulps past a tau float32 cannot hold."""
+    times = torch.linspace(0, tau, 31, dtype=dtype)
+    end = torch.tensor(tau, dtype=dtype)
+    gen = torch.Generator().manual_seed(0)
+    prodmp = ProDMP(2, 5, tau=tau, alpha=25.0, alpha_phase=2.0)
+    promp = ProMP(2, 5, tau=tau)
+    y = torch.zeros(2, dtype=dtype)
+    demos = torch.randn(3, 31, 2, generator=gen, dtype=torch.float64).cumsum(1).to(dtype)
+    prodmp.trajectory(torch.zeros(12, dtype=dtype), times, init_pos=y)
+    at_end = prodmp.trajectory(torch.ones(12, dtype=dtype), end[None], init_time=end, init_pos=y)
+    assert torch.equal(at_end.pos[0], y)  # the boundary state holds exactly at init_time = tau
+    assert prodmp.fit(times, demos).shape == (3, 12)
+    assert promp.fit(times, demos).shape == (3, 10)
+    assert torch.isfinite(promp.trajectory(torch.ones(10, dtype=dtype), times).pos).all()
+
+
+@pytest.mark.parametrize("dtype", [torch.float32, torch.float64])
+def test_times_past_the_range_are_still_refused(dtype):
+    tau = 0.3
+    prodmp = ProDMP(2, 5, tau=tau, alpha=25.0, alpha_phase=2.0)
+    late = torch.tensor([0.0, tau * (1 + 1e-4)], dtype=dtype)  # 3e-5 s: far beyond round-off in either dtype
+    with pytest.raises(ValueError, match=r"\[0, 0.3\] s, got values in \[0, 0.3000\d+\] s \(3e-05 s outside\)"):
+        prodmp.trajectory(torch.zeros(12, dtype=dtype), late, init_pos=torch.zeros(2, dtype=dtype))
+    with pytest.raises(ValueError, match="init_time"):
+        prodmp.trajectory(torch.zeros(12, dtype=dtype), late[:1], init_time=-1e-4, init_pos=torch.zeros(2, dtype=dtype))
 
 
 def test_value_checks_can_be_switched_off():
@@ -67,20 +137,40 @@ def test_value_checks_can_be_switched_off():
     assert out.pos.shape == (5, 2)
 
 
+def test_value_checks_off_read_no_tensor_value_on_the_host(monkeypatch):
+    """With the checks off, the hot paths never turn a tensor value into a Python value (no device sync)."""
+    basis = MP.basis(LATE)
+    params, chol = torch.zeros(3, 12), torch.eye(12).expand(3, 12, 12)
+    t_b, y_b = torch.full((3,), 0.25), torch.zeros(3, 2)
+    pairs = torch.tensor([[0, 3], [2, 5]])
+
+    def read(*_args):
+        raise AssertionError("a tensor value was read on the host")
+
+    for name in ("item", "tolist", "__bool__", "__float__", "__int__", "__index__"):
+        monkeypatch.setattr(torch.Tensor, name, read)
+    with validation(False):
+        MP.trajectory(params, basis, init_time=t_b, init_pos=y_b, acceleration=True)
+        MP.std(chol, basis, init_time=t_b, init_pos=y_b)
+        MP.sample(params, chol, basis, 2, init_time=t_b, init_pos=y_b)
+        MP.pairwise_nll(torch.zeros(3, 6, 2), params, chol, LATE, pairs, init_time=t_b, init_pos=y_b)
+        ProMP(2, 6).pairwise_nll(torch.zeros(6, 2), torch.zeros(12), torch.eye(12), LATE, pairs)
+
+
 def test_vmap_matches_batched_call():
     gen = torch.Generator().manual_seed(0)
     params = torch.randn(6, 12, generator=gen)
     y_b = torch.randn(6, 2, generator=gen)
     t_b = torch.rand(6, generator=gen) * 0.5
-    batched = MP.trajectory(params, TIMES, init_time=t_b, init_pos=y_b)
-    mapped = torch.func.vmap(lambda p, y, t: MP.trajectory(p, TIMES, init_time=t, init_pos=y).pos)(params, y_b, t_b)
+    batched = MP.trajectory(params, LATE, init_time=t_b, init_pos=y_b)
+    mapped = torch.func.vmap(lambda p, y, t: MP.trajectory(p, LATE, init_time=t, init_pos=y).pos)(params, y_b, t_b)
     assert torch.allclose(mapped, batched.pos, atol=1e-6)
     grads = torch.func.vmap(torch.func.grad(lambda p, y: MP.trajectory(p, TIMES, init_pos=y).pos.sum()))(params, y_b)
     assert torch.isfinite(grads).all()
 
 
 def test_torch_compile_matches_eager():
-    basis = MP.basis(TIMES)
+    basis = MP.basis(LATE)
     fn = lambda p, t, y: MP.trajectory(p, basis, init_time=t, init_pos=y).pos  # noqa: E731
     gen = torch.Generator().manual_seed(1)
     args = (torch.randn(4, 12, generator=gen), torch.rand(4, generator=gen) * 0.5, torch.randn(4, 2, generator=gen))

@@ -14,7 +14,7 @@ from typing import Literal
 import torch
 from torch import Tensor, nn
 
-from mpil.mp._checks import check_count, check_positive, check_trailing
+from mpil.mp._checks import check_count, check_positive, check_same_dtype, check_times, check_trailing
 from mpil.mp.basis import NormalizedRBF
 from mpil.mp.linear import Trajectory
 from mpil.mp.phase import ExponentialPhase
@@ -33,7 +33,8 @@ class DMP(nn.Module):
         self.tau = check_positive("tau", tau)
         self.alpha = check_positive("alpha", alpha)
         self.duration = check_positive("duration", tau if duration is None else duration)
-        self.weights_scale, self.goal_scale = float(weights_scale), float(goal_scale)
+        self.weights_scale = check_positive("weights_scale", weights_scale)
+        self.goal_scale = check_positive("goal_scale", goal_scale)
         self.relative_goal = bool(relative_goal)
         self.phase = ExponentialPhase(self.tau, check_positive("alpha_phase", alpha_phase))
         self.rbf = NormalizedRBF(num_basis, self.phase, basis_width, num_basis_outside)
@@ -64,9 +65,10 @@ class DMP(nn.Module):
         """
         d = self.num_dof
         check_trailing("params", params, (self.num_params,), f"(..., {self.num_params})")
-        check_trailing("times", times, (None,), "(..., T)")
+        check_times("times", times)
         y = check_trailing("init_pos", init_pos, (d,), f"(..., {d})")
         v = torch.zeros_like(y) if init_vel is None else check_trailing("init_vel", init_vel, (d,), f"(..., {d})")
+        check_same_dtype(params=params, times=times, init_pos=y, init_vel=v)
         if method not in ("euler", "rk4"):
             raise ValueError(f"method must be 'euler' or 'rk4', got {method!r}")
         substeps = check_count("substeps", substeps)

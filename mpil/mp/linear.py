@@ -21,7 +21,8 @@ import torch
 from torch import Tensor, nn
 
 from mpil.gaussian import add_jitter, gaussian_log_prob
-from mpil.mp._checks import check_trailing
+from mpil.mp._checks import (check_count, check_indices, check_nonnegative, check_same_dtype, check_times,
+                             check_trailing)
 
 
 class Trajectory(NamedTuple):
@@ -58,6 +59,11 @@ def random_time_pairs(num_times: int, num_points: int = 10, generator: torch.Gen
     return torch.stack([points[first], points[second]], -1).to(device)
 
 
+def _grid(times) -> Tensor:
+    """The time tensor of `times`, given as a tensor or as a basis evaluated on it (ProDMP's TimeBasis)."""
+    return getattr(times, "times", times)
+
+
 def take_times(values: Tensor, index: Tensor, event_dims: int = 0) -> Tensor:
     """Select entries along the time axis: values (..., T, *event) at index (..., M) -> (..., M, *event).
 
@@ -87,11 +93,13 @@ class LinearMP(nn.Module):
         raise NotImplementedError
 
     # -- layout -------------------------------------------------------------------------------------------
-    def _check_gaussian(self, mean: Tensor | None, chol: Tensor) -> None:
+    def _check_gaussian(self, mean: Tensor | None, chol: Tensor, times) -> None:
+        """Shapes of the parameter Gaussian; it shares the dtype of `times` (a tensor or a TimeBasis)."""
         p = self.num_params
         check_trailing("chol", chol, (p, p), f"(..., {p}, {p})")
         if mean is not None:
             check_trailing("mean", mean, (p,), f"(..., {p})")
+        check_same_dtype(mean=mean, chol=chol, times=_grid(times))
 
     def _per_dof(self, flat: Tensor) -> Tensor:
         """(..., P) -> (..., D, K')."""
@@ -119,7 +127,7 @@ class LinearMP(nn.Module):
         Reshape to (..., T*D, T*D) for a time-major matrix. Costs O(T^2 D^2 P); prefer `std` or
         `pair_marginals` when the full matrix is not needed.
         """
-        self._check_gaussian(None, chol)
+        self._check_gaussian(None, chol, times)
         feats = self.features(times, init_time, init_pos, init_vel)
         a = self._factor(chol, feats.vel_basis if velocity else feats.pos_basis)
         return torch.einsum("...tdp,...sep->...tdse", a, a)
@@ -127,7 +135,7 @@ class LinearMP(nn.Module):
     def std(self, chol: Tensor, times, *, velocity: bool = False, init_time=0.0, init_pos=None,
             init_vel=None) -> Tensor:
         """Per-step standard deviation (..., T, D), in O(T D P K') without any covariance matrix."""
-        self._check_gaussian(None, chol)
+        self._check_gaussian(None, chol, times)
         feats = self.features(times, init_time, init_pos, init_vel)
         a = self._factor(chol, feats.vel_basis if velocity else feats.pos_basis)
         return a.pow(2).sum(-1).sqrt()
@@ -135,7 +143,7 @@ class LinearMP(nn.Module):
     def step_marginals(self, mean: Tensor, chol: Tensor, times, *, init_time=0.0, init_pos=None,
                        init_vel=None) -> tuple[Tensor, Tensor]:
         """Per-step Gaussians over positions: means (..., T, D) and DoF covariances (..., T, D, D)."""
-        self._check_gaussian(mean, chol)
+        self._check_gaussian(mean, chol, times)
         feats = self.features(times, init_time, init_pos, init_vel)
         a = self._factor(chol, feats.pos_basis)
         return self._linear_mean(mean, feats).pos, a @ a.transpose(-1, -2)
@@ -153,11 +161,12 @@ class LinearMP(nn.Module):
             mean (..., K, 2D) and covariance (..., K, 2D, 2D), ordered [y(t_a) (D), y(t_b) (D)].
             Only the 2K selected times are evaluated.
         """
-        self._check_gaussian(mean, chol)
-        check_trailing("times", times, (None,), "(..., T)")
+        self._check_gaussian(mean, chol, times)
+        check_times("times", times)
         if pairs.dtype not in (torch.int32, torch.int64) or pairs.shape[-1] != 2:
             raise ValueError(f"pairs must be an integer tensor of shape (..., K, 2), got {tuple(pairs.shape)} "
                              f"{pairs.dtype}")
+        check_indices("pairs", pairs, times.shape[-1])
         k = pairs.shape[-2]
         sel = take_times(times, pairs.flatten(-2))
         feats = self.features(sel, init_time, init_pos, init_vel)
@@ -181,6 +190,7 @@ class LinearMP(nn.Module):
         """
         d = self.num_dof
         check_trailing("traj", traj, (None, d), f"(..., T, {d})")
+        check_same_dtype(traj=traj, mean=mean)
         m, c = self.pair_marginals(mean, chol, times, pairs, init_time=init_time, init_pos=init_pos,
                                    init_vel=init_vel, jitter=jitter, min_var=min_var)
         obs = take_times(traj, pairs.flatten(-2), event_dims=1)
@@ -193,9 +203,10 @@ class LinearMP(nn.Module):
 
         O((TD)^3): meant for evaluation and short trajectories; train with `pairwise_nll`.
         """
-        self._check_gaussian(mean, chol)
+        self._check_gaussian(mean, chol, times)
         d = self.num_dof
         check_trailing("traj", traj, (None, d), f"(..., T, {d})")
+        check_same_dtype(traj=traj, mean=mean)
         feats = self.features(times, init_time, init_pos, init_vel)
         m = self._linear_mean(mean, feats).pos
         a = self._factor(chol, feats.pos_basis)
@@ -211,7 +222,8 @@ class LinearMP(nn.Module):
         Returns positions and velocities (..., num_samples, T, D); differentiable in mean and chol. Initial
         conditions broadcast against the batch dims (...), not the sample dim.
         """
-        self._check_gaussian(mean, chol)
+        self._check_gaussian(mean, chol, times)
+        num_samples = check_count("num_samples", num_samples)
         eps = torch.randn(*chol.shape[:-1], num_samples, generator=generator, dtype=chol.dtype,
                           device=chol.device)
         theta = mean[..., None, :] + (chol @ eps).transpose(-1, -2)
@@ -223,6 +235,7 @@ class LinearMP(nn.Module):
     def trajectory(self, params: Tensor, times, *, init_time=0.0, init_pos=None, init_vel=None) -> Trajectory:
         """Mean trajectory of parameters `params` (..., P) at `times`."""
         check_trailing("params", params, (self.num_params,), f"(..., {self.num_params})")
+        check_same_dtype(params=params, times=_grid(times))
         return self._linear_mean(params, self.features(times, init_time, init_pos, init_vel))
 
     # -- conditioning (ProMP operator, Paraschos et al. 2013) -------------------------------------------------
@@ -238,9 +251,10 @@ class LinearMP(nn.Module):
         Returns:
             The posterior (mean (..., P), chol (..., P, P)): a Kalman update in parameter space.
         """
-        self._check_gaussian(mean, chol)
+        self._check_gaussian(mean, chol, times)
         if pos is None and vel is None:
             raise ValueError("condition needs pos or vel (or both)")
+        check_same_dtype(mean=mean, pos=pos, vel=vel)
         feats = self.features(times, init_time, init_pos, init_vel)
         rows, targets, noise = [], [], []
         for value, var, basis, offset, name in ((pos, pos_var, feats.pos_basis, feats.pos_offset, "pos"),
@@ -278,6 +292,7 @@ class LinearMP(nn.Module):
         Each demo is fitted with `fit` (its own time stamps and initial state); returns the mean (P,) and the
         lower Cholesky factor (P, P) of the sample covariance + cov_reg * I.
         """
+        cov_reg = check_nonnegative("cov_reg", cov_reg)
         params = self.fit(times, trajs, ridge=ridge, **fit_kwargs)
         if params.dim() != 2 or params.shape[0] < 2:
             raise ValueError(f"trajs must hold at least two demos as (N, T, D), got {tuple(trajs.shape)}")
@@ -316,8 +331,9 @@ def ridge_solve(basis: Tensor, targets: Tensor, ridge: float) -> Tensor:
     """Least squares with an L2 penalty, one shared design for all DoFs.
 
     Solves (G^T G + ridge I) theta_d = G^T y_d for basis G (..., T, K) and targets (..., T, D); returns
-    (..., D, K). `ridge` is absolute, in the units of G^T G.
+    (..., D, K). `ridge` (>= 0) is absolute, in the units of G^T G.
     """
+    ridge = check_nonnegative("ridge", ridge)
     gram = basis.transpose(-1, -2) @ basis
     eye = torch.eye(gram.shape[-1], dtype=gram.dtype, device=gram.device)
     rhs = basis.transpose(-1, -2) @ targets

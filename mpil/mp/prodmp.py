@@ -30,7 +30,8 @@ import torch
 from torch import Tensor
 
 from mpil.mp.differences import finite_difference_velocity
-from mpil.mp._checks import as_tensor, check_count, check_positive, check_trailing, check_within
+from mpil.mp._checks import (as_tensor, check_count, check_not_before, check_positive, check_same_dtype, check_times,
+                             check_trailing, check_within)
 from mpil.mp.basis import NormalizedRBF
 from mpil.mp.linear import Features, LinearMP, Trajectory, ridge_solve
 from mpil.mp.phase import ExponentialPhase
@@ -89,7 +90,7 @@ class ProDMP(LinearMP):
     `times` as a tensor (..., T) or as the `TimeBasis` returned by `basis(times)`; the pair methods take the
     time grid as a tensor. Times, parameters and initial conditions share one dtype.
     Initial conditions: init_time (s, a number or (...,)), init_pos (..., D), init_vel (..., D) in units/s,
-    default zero velocity.
+    default zero velocity. Times must not lie before init_time (a value check).
     """
 
     def __init__(self, num_dof: int, num_basis: int, *, tau: float = 1.0, alpha: float = 25.0,
@@ -135,8 +136,8 @@ class ProDMP(LinearMP):
         self.register_buffer("_pow_exponent", exponent, persistent=False)
         self.register_buffer("_pow_factor", falling * chain, persistent=False)
 
-        scale = torch.full((k,), float(weights_scale), dtype=torch.float64)
-        scale[-1] = float(goal_scale)
+        scale = torch.full((k,), check_positive("weights_scale", weights_scale), dtype=torch.float64)
+        scale[-1] = check_positive("goal_scale", goal_scale)
         if auto_scale_basis:
             scale = scale / self._peaks(val, d1, d2)
         self.register_buffer("param_scale", scale, persistent=False)
@@ -212,7 +213,7 @@ class ProDMP(LinearMP):
 
     def basis(self, times: Tensor) -> TimeBasis:
         """Evaluate the basis at `times` (..., T) in s, within [0, duration]; reuse the result across calls."""
-        check_trailing("times", times, (None,), "(..., T)")
+        check_times("times", times)
         check_within("times", times, 0.0, self.duration)
         values = self._evaluate(times.to(torch.float64) / self.tau).to(times.dtype)  # (..., T, 3, K)
         return TimeBasis(times, values.transpose(-3, -2).contiguous())
@@ -222,17 +223,26 @@ class ProDMP(LinearMP):
 
     # -- initial conditions ---------------------------------------------------------------------------------
     def _boundary(self, init_time: Tensor | float, like: Tensor) -> tuple[Tensor, Tensor, Tensor]:
-        """Scaled boundary time s_b (...,) and Phi(t_b), dPhi/dt(t_b) (..., B+1) in the dtype of `like`."""
+        """Boundary time t_b (...,) in s and Phi(t_b), dPhi/dt(t_b) (..., B+1), in the dtype of `like`."""
         t_b = as_tensor("init_time", init_time, like)
         check_within("init_time", t_b, 0.0, self.duration)
         values = self._evaluate(t_b.to(torch.float64) / self.tau).to(like.dtype)
-        return t_b / self.tau, values[..., 0, :], values[..., 1, :]
+        return t_b, values[..., 0, :], values[..., 1, :]
 
-    def _xi(self, s: Tensor, s_b: Tensor) -> tuple[Tensor, ...]:
+    def _delta(self, times: Tensor, t_b: Tensor) -> Tensor:
+        """Scaled time since the boundary, (t - t_b) / tau (..., T), in the dtype of `times`.
+
+        Formed in float64 and cast once: t / tau - t_b / tau in float32 carries the round-off of the absolute
+        times (~1e-5 relative at t ~ 30 s once multiplied by alpha / 2 in the exponent); the difference does not.
+        Times before t_b are refused (value check).
+        """
+        check_not_before("times", times, t_b, "init_time", self.duration)
+        return ((times.to(torch.float64) - t_b.to(torch.float64)[..., None]) / self.tau).to(times.dtype)
+
+    def _xi(self, delta: Tensor) -> tuple[Tensor, ...]:
         """Homogeneous solutions matched to the boundary, in closed form in Delta = s - s_b (Sec. 3.4 of
         the reference notes): xi_1, xi_2 and their derivatives d/ds, each (..., T)."""
         half = 0.5 * self.alpha
-        delta = s - s_b[..., None]
         e = torch.exp(-half * delta)
         de = delta * e
         xi1, xi2 = e + half * de, de
@@ -269,12 +279,13 @@ class ProDMP(LinearMP):
         """
         check_trailing("params", params, (self.num_params,), f"(..., {self.num_params})")
         tb = self._as_basis(times)
+        check_same_dtype(params=params, times=tb.times, init_pos=init_pos, init_vel=init_vel)
         y_b, v_b = self._initial_state(params, init_pos, init_vel, params)
         d, k = self.num_dof, self.num_basis + 1
         w = params[..., params.shape[-1] - d * k:].unflatten(-1, (d, k)) * self.param_scale.to(params.dtype)
         if self.relative_goal:
             w = torch.cat([w[..., :-1], w[..., -1:] + y_b[..., None]], -1)
-        s_b, phi_b, dphi_b = self._boundary(init_time, params)
+        t_b, phi_b, dphi_b = self._boundary(init_time, params)
         # mismatch of the particular solution with the boundary state, in position and d/ds
         c1 = y_b - (w * phi_b[..., None, :]).sum(-1)  # (..., D)
         c2 = self.tau * (v_b - (w * dphi_b[..., None, :]).sum(-1))
@@ -285,7 +296,7 @@ class ProDMP(LinearMP):
         coef_de = [h * c1 + c2, (-h * h * c1 - h * c2) / tau, (h**3 * c1 + h * h * c2) / tau**2]
         orders = 3 if acceleration else 2
         coef = torch.stack([torch.stack(coef_e[:orders], -1), torch.stack(coef_de[:orders], -1)], -1)
-        delta = tb.times / tau - s_b[..., None]
+        delta = self._delta(tb.times, t_b)
         e = torch.exp(-h * delta)
         homogeneous = torch.stack([e, delta * e], -2)  # (..., 2, T)
         out = self._combine(w, tb.values[..., :orders, :, :], coef, homogeneous)  # (..., D, orders, T)
@@ -315,14 +326,15 @@ class ProDMP(LinearMP):
                  init_vel: Tensor | None = None) -> Features:
         """Feature rows G(t) (..., T, K') with K' = B+1 (+1 for y_b) and offsets (..., T, D) (see LinearMP)."""
         tb = self._as_basis(times)
+        check_same_dtype(times=tb.times, init_pos=init_pos, init_vel=init_vel)
         y_b, v_b = self._initial_state(tb.values, init_pos, init_vel)
         return self._features(tb, init_time, y_b, v_b, with_init_column=self.init_pos_in_params)
 
     def _features(self, tb: TimeBasis, init_time, y_b: Tensor | None, v_b: Tensor,
                   with_init_column: bool) -> Features:
         phi, dphi = tb.values[..., 0, :, :], tb.values[..., 1, :, :]
-        s_b, phi_b, dphi_b = self._boundary(init_time, phi)
-        xi1, xi2, dxi1, dxi2 = self._xi(tb.times / self.tau, s_b)
+        t_b, phi_b, dphi_b = self._boundary(init_time, phi)
+        xi1, xi2, dxi1, dxi2 = self._xi(self._delta(tb.times, t_b))
         tau, scale = self.tau, self.param_scale.to(phi.dtype)
         # H = Phi - xi_1 Phi(t_b) - xi_2 tau dPhi/dt(t_b) and its time derivative (xi' are d/ds)
         row = lambda a, b: a[..., None] * phi_b[..., None, :] + b[..., None] * (tau * dphi_b)[..., None, :]  # noqa: E731
@@ -355,6 +367,7 @@ class ProDMP(LinearMP):
         d = self.num_dof
         check_trailing("trajs", trajs, (None, d), f"(..., T, {d})")
         check_trailing("times", times, (trajs.shape[-2],), f"(..., {trajs.shape[-2]}) matching trajs")
+        check_same_dtype(times=times, trajs=trajs, init_pos=init_pos, init_vel=init_vel)
         if trajs.shape[-2] < 3:
             raise ValueError(f"trajs needs at least 3 time steps to fit, got {trajs.shape[-2]}")
         t_b = times[..., 0] if init_time is None else init_time

@@ -10,7 +10,7 @@ from __future__ import annotations
 import torch
 from torch import Tensor
 
-from mpil.mp._checks import check_count, check_positive, check_trailing, check_within
+from mpil.mp._checks import check_count, check_positive, check_same_dtype, check_times, check_trailing, check_within
 from mpil.mp.basis import NormalizedRBF
 from mpil.mp.linear import Features, LinearMP, ridge_solve
 from mpil.mp.phase import LinearPhase
@@ -24,7 +24,7 @@ class ProMP(LinearMP):
         duration: end of the allowed time range (s), default tau.
         basis_width, num_basis_outside: see `NormalizedRBF`.
         num_zero_start, num_zero_goal: extra bases with weights fixed to zero (pull to rest at the ends).
-        weights_scale: fixed multiplier of the weights.
+        weights_scale: fixed multiplier (> 0) of the weights.
 
     ProMPs have no initial-condition terms: pin a start (or any via-point) with `condition`.
     """
@@ -37,7 +37,7 @@ class ProMP(LinearMP):
         self.num_basis = check_count("num_basis", num_basis)
         self.tau = check_positive("tau", tau)
         self.duration = check_positive("duration", tau if duration is None else duration)
-        self.weights_scale = float(weights_scale)
+        self.weights_scale = check_positive("weights_scale", weights_scale)
         self.phase = LinearPhase(self.tau)
         self.rbf = NormalizedRBF(num_basis, self.phase, basis_width, num_basis_outside, num_zero_start,
                                  num_zero_goal)
@@ -51,7 +51,7 @@ class ProMP(LinearMP):
         if init_pos is not None or init_vel is not None:
             raise ValueError("init_pos/init_vel: a ProMP has no initial-condition terms; use condition() to "
                              "pin the start")
-        check_trailing("times", times, (None,), "(..., T)")
+        check_times("times", times)
         check_within("times", times, 0.0, self.duration)
         psi, dpsi_dx = self.rbf.with_derivative(self.phase(times))
         dpsi = dpsi_dx * self.phase.rate(times)[..., None]
@@ -63,4 +63,5 @@ class ProMP(LinearMP):
         d = self.num_dof
         check_trailing("trajs", trajs, (None, d), f"(..., T, {d})")
         check_trailing("times", times, (trajs.shape[-2],), f"(..., {trajs.shape[-2]}) matching trajs")
+        check_same_dtype(times=times, trajs=trajs)
         return ridge_solve(self.features(times).pos_basis, trajs, ridge).flatten(-2)
