@@ -15,9 +15,10 @@ import torch
 from torch.utils.data import DataLoader
 
 from mpil.data import (
-    ArraySpec, DatasetError, DatasetInfo, EpisodeDataset, SampleDataset, open_dataset, to_hf_dataset,
-    write_episodes, write_samples,
+    SCHEMA_VERSION, ArraySpec, DatasetError, DatasetInfo, EpisodeDataset, SampleDataset, open_dataset,
+    to_hf_dataset, write_episodes, write_samples,
 )
+from mpil.data.store import dataset_output
 
 
 def sample_info(**changes) -> DatasetInfo:
@@ -163,9 +164,29 @@ def test_killed_write_leaves_no_dataset_under_the_final_name(tmp_path: Path) -> 
     assert result.returncode == -9, result.stderr
     assert not (tmp_path / "killed" / "dataset.h5").exists()
     leftovers = list((tmp_path / "killed").iterdir())
-    assert leftovers and all(p.name.startswith(".dataset.h5.") and p.suffix == ".tmp" for p in leftovers)
-    with pytest.raises(DatasetError, match="no such dataset file"):
+    assert len(leftovers) == 1 and leftovers[0].name.startswith(".dataset.h5.") and leftovers[0].suffix == ".tmp"
+    size = leftovers[0].stat().st_size / 2**20
+    with pytest.raises(DatasetError, match=rf"killed/dataset.h5: no such dataset file; the folder holds 1 leftover "
+                                           rf"of a killed build \({leftovers[0].name}; {size:.1f} MiB\), removed by "
+                                           rf"the next build into this folder$"):
         open_dataset(tmp_path / "killed")
+
+
+def test_leftovers_are_reported_and_removed_by_the_next_build(samples_dir: Path, caplog) -> None:
+    from mpil.data.inspect import format_summary, summarize
+
+    dead = subprocess.run([sys.executable, "-c", "import os; print(os.getpid())"], capture_output=True, text=True)
+    leftover = samples_dir / f".dataset.h5.{int(dead.stdout)}.0badc0de.tmp"
+    leftover.write_bytes(b"\0" * 3 * 2**19)
+    summary = summarize(samples_dir)
+    assert summary["leftovers"] == [str(leftover)]
+    assert (f"  leftovers 1 leftover of a killed build ({leftover.name}; 1.5 MiB), removed by the next build into "
+            "this folder") in format_summary(summary).splitlines()
+    with dataset_output(samples_dir):
+        write_samples(samples_dir, sample_info(), sample_arrays(), SPLITS)
+    assert sorted(p.name for p in samples_dir.iterdir()) == ["dataset.h5"]
+    assert f"removed {leftover}, left by a killed process" in caplog.text
+    assert summarize(samples_dir)["leftovers"] == []
 
 
 def test_missing_file(tmp_path: Path) -> None:
@@ -191,11 +212,16 @@ def test_foreign_files(tmp_path: Path) -> None:
         open_dataset(tmp_path / "other.h5")
 
 
-def test_unknown_schema_version(samples_dir: Path) -> None:
+@pytest.mark.parametrize(("version", "message"), [
+    (99, r"unknown schema version 99 \(this mpil reads 2\)$"),
+    (1, r"unknown schema version 1 \(this mpil reads 2\); written by an older mpil: rebuild it"),
+])
+def test_unknown_schema_version(samples_dir: Path, version: int, message: str) -> None:
     path = samples_dir / "dataset.h5"
     with h5py.File(path, "a") as f:
-        f.attrs["mpil"] = str(f.attrs["mpil"]).replace('"schema_version": 1', '"schema_version": 99')
-    with pytest.raises(DatasetError, match="unknown schema version 99"):
+        f.attrs["mpil"] = str(f.attrs["mpil"]).replace(f'"schema_version": {SCHEMA_VERSION}',
+                                                       f'"schema_version": {version}')
+    with pytest.raises(DatasetError, match=message):
         open_dataset(path)
 
 
@@ -209,13 +235,114 @@ def test_array_of_the_wrong_shape(samples_dir: Path) -> None:
         open_dataset(path)
 
 
-def test_checksum_detects_changed_contents(samples_dir: Path) -> None:
+def _set_label(f: h5py.File) -> None:
+    f["data/labels"][3] = 2
+
+
+def _set_nan(f: h5py.File) -> None:
+    f["data/paths"][5, 2, 1] = np.nan
+
+
+def _edit_metadata(f: h5py.File) -> None:
+    f.attrs["mpil"] = str(f.attrs["mpil"]).replace('"task": "class {labels}"', '"task": "kind {labels}"')
+
+
+def _edit_digest(f: h5py.File) -> None:  # contents and their digest changed together
+    f["data/labels"][3] = 2
+    f["data/labels"].attrs["sha256"] = "0" * 64
+
+
+CHANGED = "changed after the file was written"
+
+
+@pytest.mark.parametrize(("edit", "message", "at_open"), [
+    (_set_label, f"array 'data/labels' {CHANGED}", False),
+    (_set_nan, f"array 'data/paths' {CHANGED}", False),
+    (_edit_metadata, f"checksum mismatch: the metadata or attributes {CHANGED}", True),
+    (_edit_digest, f"checksum mismatch: the metadata or attributes {CHANGED}", True),
+])
+def test_edited_files_are_refused(samples_dir: Path, edit, message: str, at_open: bool) -> None:
+    """One label changed in place, a NaN written in, the metadata edited: no reader gets the values."""
     path = samples_dir / "dataset.h5"
+    with open_dataset(path) as ds:
+        checksum = ds.checksum
     with h5py.File(path, "a") as f:
-        f["data/labels"][3] = 2
-    open_dataset(path).close()  # shapes still fine
-    with pytest.raises(DatasetError, match="checksum mismatch"):
+        edit(f)
+    with pytest.raises(DatasetError, match=message):
         open_dataset(path, verify=True)
+    if at_open:
+        with pytest.raises(DatasetError, match=message):
+            open_dataset(path)
+    else:  # the file checksum covers the digests, not the bytes: an array is checked when it is read
+        with open_dataset(path) as ds:
+            assert ds.checksum == checksum
+            ds.read("images", 0)  # untouched arrays read fine
+            with pytest.raises(DatasetError, match=message):
+                ds.read(message.split("'")[1].split("/")[1], 7)  # whichever row is asked for
+        for reader in (lambda: SampleDataset(path), lambda: to_hf_dataset(path, cache_dir=str(path.parent / "hf"))):
+            with pytest.raises(DatasetError, match=message):
+                reader()
+    with open_dataset(path, verify=False) as ds:  # still inspectable
+        assert len(ds) == 12
+
+
+def test_edited_episode_attribute_and_frames_are_refused(tmp_path: Path) -> None:
+    write_episodes(tmp_path / "ep", episode_info(), episodes(), {"train": [0, 1, 3], "test": [2]})
+    path = tmp_path / "ep" / "dataset.h5"
+    with h5py.File(path, "a") as f:
+        f["data/demo_2/obs/camera"][1, 0, 0, 0] += 1
+    with open_dataset(path) as ds:
+        ds.episode(1)
+        with pytest.raises(DatasetError, match=f"array 'data/demo_2/obs/camera' {CHANGED}"):
+            ds.episode(2, ["obs/camera"])
+    with pytest.raises(DatasetError, match=f"array 'data/demo_2/obs/camera' {CHANGED}"):
+        EpisodeDataset(path, keys=["obs/camera"])
+    EpisodeDataset(path, keys=["obs/joint_pos"])  # a reader of other arrays does not pay for the frames
+    with h5py.File(path, "a") as f:
+        f["data/demo_0"].attrs["seed"] = 7
+    with pytest.raises(DatasetError, match="checksum mismatch: the metadata or attributes"):
+        open_dataset(path)
+
+
+def test_checksum_ignores_the_build_time_only(samples_dir: Path, tmp_path: Path) -> None:
+    write_samples(tmp_path / "later", sample_info(created="2027-05-05T00:00:00+00:00"), sample_arrays(), SPLITS)
+    write_samples(tmp_path / "other", sample_info(fps=20.0), sample_arrays(), SPLITS)
+    with open_dataset(samples_dir) as a, open_dataset(tmp_path / "later") as b, open_dataset(tmp_path / "other") as c:
+        assert a.checksum == b.checksum != c.checksum
+
+
+@pytest.mark.parametrize("value", [np.nan, np.inf])
+def test_writers_refuse_non_finite_values(tmp_path: Path, value: float) -> None:
+    arrays = sample_arrays()
+    arrays["paths"][3, 2, 1] = value
+    with pytest.raises(ValueError, match=r"array 'paths' holds 1 NaN or infinite values \(the first at index "
+                                         r"\(3, 2, 1\)\); not stored"):
+        write_samples(tmp_path / "bad", sample_info(), arrays, SPLITS)
+    eps = episodes(3)
+    eps[1][0]["rewards"][2] = value
+    with pytest.raises(ValueError, match=r"episode 1: array 'rewards' holds 1 NaN or infinite values"):
+        write_episodes(tmp_path / "bad", episode_info(), eps, {"train": [0, 1], "test": [2]})
+    assert not (tmp_path / "bad" / "dataset.h5").exists()
+
+
+@pytest.mark.parametrize(("layout", "edit", "message"), [
+    ("samples", lambda m: m["test"].__setitem__(0, 12), "split 'test' holds index 12, outside the 12 stored items"),
+    ("samples", lambda m: m["test"].__setitem__(0, -1), "split 'test' holds index -1, outside the 12 stored items"),
+    ("samples", lambda m: m["test"].__setitem__(0, 0), "splits 'train' and 'test' share item 0"),
+    ("samples", lambda m: m["test"].__setitem__(1, 1), "split 'test' holds an item twice"),
+    ("episodes", lambda m: m["test"].__setitem__(0, b"demo_9"), "split 'test' holds demo_9, outside the 4 stored"),
+    ("episodes", lambda m: m["train"].__setitem__(0, b"demo_x"), "split 'train' holds b'demo_x', not an episode"),
+])
+def test_split_masks_are_validated_at_open(tmp_path: Path, layout: str, edit, message: str) -> None:
+    if layout == "samples":
+        write_samples(tmp_path / "ds", sample_info(), sample_arrays(), SPLITS)
+    else:
+        write_episodes(tmp_path / "ds", episode_info(), episodes(), {"train": [0, 1, 3], "test": [2]})
+    with h5py.File(tmp_path / "ds" / "dataset.h5", "a") as f:
+        edit(f["mask"])
+    for verify in (None, False):  # a structural check, made even when checksums are not
+        with pytest.raises(DatasetError, match=message):
+            open_dataset(tmp_path / "ds", verify=verify)
 
 
 def test_sample_dataset_with_worker_processes(samples_dir: Path) -> None:

@@ -7,17 +7,14 @@ from typing import Any
 
 import numpy as np
 
-from mpil.data.store import StoredDataset, open_dataset
+from mpil.data.store import StoredDataset, describe_leftovers, leftovers, open_dataset
 from mpil.io import write_atomic
 
 
 def summarize(path: Path | str, *, verify: bool = True) -> dict[str, Any]:
-    """A JSON-ready summary: metadata, item and split counts, arrays, file size and checksum status."""
-    with open_dataset(path) as ds:
-        status = "not checked"
-        if verify:
-            ds.verify()  # raises DatasetError on a mismatch
-            status = "ok"
+    """A JSON-ready summary: metadata, item and split counts, arrays, file size, checksum status, and the
+    temporaries killed builds left beside the file (`leftovers`)."""
+    with open_dataset(path, verify=verify) as ds:  # raises DatasetError on a mismatch
         info = ds.info
         return {
             "path": str(ds.path),
@@ -26,7 +23,8 @@ def summarize(path: Path | str, *, verify: bool = True) -> dict[str, Any]:
             "splits": {name: int(len(ds.split(name))) for name in info.splits},
             "fps": info.fps, "task": info.task, "seed": info.seed, "created": info.created,
             "license": info.license, "attribution": info.attribution, "schema_version": info.schema_version,
-            "file_bytes": ds.path.stat().st_size, "sha256": ds.checksum, "checksum": status,
+            "file_bytes": ds.path.stat().st_size, "sha256": ds.checksum, "checksum": "ok" if verify else "not checked",
+            "leftovers": [str(p) for p in leftovers(ds.path)],
             "arrays": [{"name": s.name, "dtype": s.dtype, "shape": list(s.shape), "unit": s.unit,
                         "shared": s.shared, "description": s.description} for s in info.arrays],
             "params": info.params, "extra": info.extra,
@@ -52,8 +50,10 @@ def format_summary(summary: dict[str, Any]) -> str:
         f"  task      {summary['task']!r}",
         f"  file      {size:.1f} MiB, sha256 {summary['sha256'][:16]}... ({summary['checksum']})",
         f"  license   {summary['license']}",
-        "  arrays",
     ]
+    if summary["leftovers"]:
+        lines.append(f"  leftovers {describe_leftovers([Path(p) for p in summary['leftovers']])}")
+    lines.append("  arrays")
     width = max(len(a["name"]) for a in summary["arrays"])
     for a in summary["arrays"]:
         shape = ("" if a["shared"] else "N x ") + ("x".join(map(str, a["shape"])) or "scalar")

@@ -2,7 +2,9 @@
 
 `SampleDataset` and `EpisodeDataset` read lazily: each process opens the HDF5 file on its first item
 (h5py handles must not cross a fork), so they work with multi-worker DataLoaders. Items are dicts of
-tensors keyed by array name; uint8 images stay uint8 (convert on the device).
+tensors keyed by array name; uint8 images stay uint8 (convert on the device). Every reader checks the
+arrays it hands out against their stored digests once, at construction (`StoredDataset.verify`), and
+refuses a file whose contents or metadata changed after it was written.
 """
 
 from __future__ import annotations
@@ -21,7 +23,7 @@ from mpil.data.store import StoredDataset, open_dataset
 
 
 class _LazyFile:
-    """Opens the dataset once per process; remembers the split and the arrays to read."""
+    """Opens the dataset once per process; remembers the split and the arrays to read, checked once here."""
 
     def __init__(self, path: Path | str, split: str | None, keys: Sequence[str] | None) -> None:
         with open_dataset(path) as ds:
@@ -33,6 +35,7 @@ class _LazyFile:
             for key in self.keys:
                 if key not in per_item:
                     raise ValueError(f"{self.path}: no per-item array {key!r}; arrays: {', '.join(per_item)}")
+            ds.verify(self.keys)
             self.shared = {s.name: torch.from_numpy(ds.shared(s.name)) for s in ds.info.arrays if s.shared}
         self._file: StoredDataset | None = None
         self._pid = -1
@@ -40,7 +43,7 @@ class _LazyFile:
     @property
     def file(self) -> StoredDataset:
         if self._file is None or self._pid != os.getpid():
-            self._file = StoredDataset(self.path)
+            self._file = StoredDataset(self.path, verify=False)  # verified in __init__; items are read row by row
             self._pid = os.getpid()
         return self._file
 
@@ -124,6 +127,7 @@ def to_hf_dataset(path: Path | str, split: str | None = None, cache_dir: str | N
     with open_dataset(path) as ds:
         info, file, checksum = ds.info, ds.path, ds.checksum
         indices = (ds.split(split) if split is not None else np.arange(len(ds))).tolist()
+        ds.verify([s.name for s in info.arrays if not s.shared])  # also when the rows come from the Arrow cache
     episodic = info.layout == "episodes"
     features = {}
     for spec in (s for s in info.arrays if not s.shared):
@@ -150,7 +154,7 @@ def _hf_feature(shape: tuple[int | None, ...], dtype: str):
 
 def _hf_rows(path: str, indices: list[int], fingerprint: str) -> Iterator[dict[str, Any]]:
     # `fingerprint` only makes the Arrow cache key change when the file's contents change.
-    with open_dataset(path) as ds:
+    with open_dataset(path, verify=False) as ds:  # to_hf_dataset has just verified it
         names = [s.name for s in ds.info.arrays if not s.shared]
         for i in indices:
             if ds.info.layout == "episodes":

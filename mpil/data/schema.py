@@ -22,7 +22,7 @@ from typing import Any, Literal
 
 import numpy as np
 
-SCHEMA_VERSION = 1
+SCHEMA_VERSION = 2  # 2: a digest per array; the file checksum covers the metadata and attributes
 DATASET_FILE = "dataset.h5"
 Layout = Literal["samples", "episodes"]
 Role = Literal["state", "action", "image", "reward", "done", "time", "label"]
@@ -123,7 +123,9 @@ class DatasetInfo:
             raise DatasetError(f"{source}: the 'mpil' metadata is not valid JSON ({exc})") from None
         version = raw.get("schema_version") if isinstance(raw, dict) else None
         if version != SCHEMA_VERSION:
-            raise DatasetError(f"{source}: unknown schema version {version!r} (this mpil reads {SCHEMA_VERSION})")
+            older = isinstance(version, int) and version < SCHEMA_VERSION
+            raise DatasetError(f"{source}: unknown schema version {version!r} (this mpil reads {SCHEMA_VERSION})"
+                               + ("; written by an older mpil: rebuild it" if older else ""))
         try:
             arrays = tuple(ArraySpec(**{**a, "shape": tuple(a["shape"])}) for a in raw.pop("arrays"))
             return cls(**{**raw, "arrays": arrays, "splits": tuple(raw["splits"])})
