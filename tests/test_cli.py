@@ -90,16 +90,16 @@ def test_help_does_not_import_torch() -> None:
 def test_build_info_preview_export(tmp_path) -> None:
     """The dataset commands end to end on a tiny digit set, as a user runs them."""
     data = tmp_path / "digits"
-    result = run_cli("build-dataset", "mnist", "--out", str(data), "--per-digit", "2", "--workers", "1", "--quiet")
+    result = run_cli("build-dataset", "mnist", "--out", str(data), "--per-digit", "6", "--workers", "1", "--quiet")
     assert result.returncode == 0, result.stderr
     assert result.stdout.strip() == str(data / "dataset.h5")
 
     result = run_cli("dataset", "info", str(data), "--json")
     assert result.returncode == 0, result.stderr
     summary = json.loads(result.stdout)
-    assert summary["items"] == 20 and summary["checksum"] == "ok"
-    # per class: round(0.7 * 2), round(0.15 * 2), the rest
-    assert summary["splits"] == {"train": 10, "valid": 0, "test": 10}
+    assert summary["items"] == 60 and summary["checksum"] == "ok"
+    # per class: round(0.7 * 6), round(0.15 * 6), the rest
+    assert summary["splits"] == {"train": 40, "valid": 10, "test": 10}
     text = run_cli("dataset", "info", str(data)).stdout
     assert "trajectories" in text and "[px]" in text
 

@@ -29,7 +29,7 @@ def load(root: Path):
 
 
 def test_digits_round_trip_frame_for_frame(tmp_path: Path) -> None:
-    src = build_mnist(tmp_path / "mnist", MnistConfig(per_digit=1, seed=5), progress=False)
+    src = build_mnist(tmp_path / "mnist", MnistConfig(per_digit=6, seed=5), progress=False)
     out = export_lerobot(src, tmp_path / "lerobot", max_episodes=4, progress=False)
     lr = load(out)
     assert lr.num_episodes == 4 and len(lr) == 4 * 301
@@ -61,7 +61,7 @@ def test_digits_round_trip_frame_for_frame(tmp_path: Path) -> None:
 
 
 def test_selected_arrays_only(tmp_path: Path) -> None:
-    src = build_mnist(tmp_path / "mnist", MnistConfig(per_digit=1), progress=False)
+    src = build_mnist(tmp_path / "mnist", MnistConfig(per_digit=6), progress=False)
     lr = load(export_lerobot(src, tmp_path / "lr", max_episodes=2, arrays=["images"], progress=False))
     names = set(lr.meta.features)
     assert {"observation.state", "action", "observation.images.digit", "episode.labels"} <= names

@@ -140,7 +140,7 @@ def test_noisy_views_show_the_image_only_inside_ellipses(digits) -> None:
 
 
 def test_same_result_for_any_number_of_workers(tmp_path: Path) -> None:
-    cfg = MnistConfig(per_digit=3, seed=11)
+    cfg = MnistConfig(per_digit=6, seed=11)
     one = build_mnist(tmp_path / "w1", cfg, workers=1, progress=False, chunk_size=7)
     two = build_mnist(tmp_path / "w2", cfg, workers=2, progress=False, chunk_size=4)
     with open_dataset(one, verify=True) as a, open_dataset(two, verify=True) as b:
@@ -148,7 +148,7 @@ def test_same_result_for_any_number_of_workers(tmp_path: Path) -> None:
         for spec in a.info.arrays:
             if not spec.shared:
                 np.testing.assert_array_equal(a.read(spec.name), b.read(spec.name))
-    other_seed = build_mnist(tmp_path / "s12", MnistConfig(per_digit=3, seed=12), progress=False)
+    other_seed = build_mnist(tmp_path / "s12", MnistConfig(per_digit=6, seed=12), progress=False)
     with open_dataset(other_seed) as c, open_dataset(one) as a:
         assert not np.array_equal(c.read("trajectories"), a.read("trajectories"))
 
@@ -157,6 +157,12 @@ def test_same_result_for_any_number_of_workers(tmp_path: Path) -> None:
     ("per_digit", 0, "per_digit must be >= 1"),
     ("duration", -1.0, "duration must be > 0"),
     ("split_fractions", (0.5, 0.5, 0.5), "split_fractions must be 3 non-negative numbers summing to 1"),
+    ("variation", 1e6, r"variation must be in \[0, 2\] \(beyond it strokes leave the 40-px image\), got 1000000.0"),
+    ("variation", float("nan"), r"variation must be in \[0, 2\].*got nan"),
+    ("variation", -0.5, r"variation must be in \[0, 2\].*got -0.5"),
+    ("seed", -1, "seed must be >= 0, got -1"),
+    ("per_digit", 1, r"per_digit=1 leaves the valid and test splits empty .*; use per_digit >= 6"),
+    ("per_digit", 5, r"per_digit=5 leaves the test split empty"),
 ])
 def test_bad_builder_parameters(field: str, value, message: str) -> None:
     with pytest.raises(ValueError, match=message):

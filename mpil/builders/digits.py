@@ -17,6 +17,8 @@ from mpil.builders.strokes import digit_waypoints, minimum_jerk_path
 
 IMAGE_SIZE = 40
 PX_PER_UNIT = IMAGE_SIZE / 7.0
+MAX_VARIATION = 2.0  # beyond it strokes leave the image (at 2, about 1 in 5000 touches the border)
+SPLITS = ("train", "valid", "test")
 
 
 @dataclass(frozen=True)
@@ -26,11 +28,13 @@ class MnistConfig:
     Attributes:
         per_digit: samples per digit (N = 10 per_digit). seed: the dataset seed.
         duration: writing time (s). rate: sampling rate (Hz); T = duration * rate + 1 samples.
-        variation: scale of the shape variability of the strokes (`strokes.digit_waypoints`).
+        variation: scale of the shape variability of the strokes (`strokes.digit_waypoints`), in
+            [0, MAX_VARIATION].
         pen_width / pen_width_jitter: stroke width (px) and its uniform +- jitter per sample.
         rotation_deg, shift_px, scale, shear: half-ranges of the uniform affine augmentation.
         num_views, ellipses_per_view, ellipse_radius_px, noise_std: the noisy views (std in units of full scale).
-        split_fractions: train / valid / test, drawn per class with the dataset seed.
+        split_fractions: train / valid / test, drawn per class with the dataset seed; a split with a
+            positive fraction must get at least one sample per class.
         num_basis, alpha, alpha_phase, basis_width, ridge: the ProDMP fit (tau = duration).
     """
 
@@ -60,12 +64,26 @@ class MnistConfig:
         for name in ("per_digit", "num_views", "ellipses_per_view", "num_basis"):
             if int(getattr(self, name)) < 1:
                 raise ValueError(f"{name} must be >= 1, got {getattr(self, name)}")
+        if self.seed < 0:
+            raise ValueError(f"seed must be >= 0, got {self.seed}")
         for name in ("duration", "rate", "pen_width", "alpha", "alpha_phase", "basis_width"):
             if not getattr(self, name) > 0:
                 raise ValueError(f"{name} must be > 0, got {getattr(self, name)}")
+        if not 0 <= self.variation <= MAX_VARIATION:  # also refuses NaN
+            raise ValueError(f"variation must be in [0, {MAX_VARIATION:g}] (beyond it strokes leave the "
+                             f"{IMAGE_SIZE}-px image), got {self.variation}")
         if len(self.split_fractions) != 3 or min(self.split_fractions) < 0 or not math.isclose(
                 sum(self.split_fractions), 1.0):
             raise ValueError(f"split_fractions must be 3 non-negative numbers summing to 1, got {self.split_fractions}")
+        sizes = split_sizes(self.per_digit, self.split_fractions)
+        empty = [name for name, size, f in zip(SPLITS, sizes, self.split_fractions) if f > 0 and size == 0]
+        if empty:  # train-il needs train and valid samples, evaluation test samples
+            enough = next((n for n in range(self.per_digit, 10_000) if all(
+                size > 0 or f == 0 for size, f in zip(split_sizes(n, self.split_fractions), self.split_fractions))),
+                None)
+            raise ValueError(f"per_digit={self.per_digit} leaves the {' and '.join(empty)} split"
+                             f"{'s' if len(empty) > 1 else ''} empty (split_fractions {self.split_fractions})"
+                             + (f"; use per_digit >= {enough}" if enough else ""))
 
     @property
     def num_samples(self) -> int:
@@ -82,6 +100,12 @@ class MnistConfig:
 
         return ProDMP(2, self.num_basis, tau=self.duration, alpha=self.alpha, alpha_phase=self.alpha_phase,
                       basis_width=self.basis_width, init_pos_in_params=True)
+
+
+def split_sizes(count: int, fractions: tuple[float, float, float]) -> tuple[int, int, int]:
+    """Train, valid and test sizes of one class of `count` samples (rounded; test takes the rest)."""
+    n_train, n_valid = round(fractions[0] * count), round(fractions[1] * count)
+    return n_train, n_valid, count - n_train - n_valid
 
 
 def sample_rng(seed: int, index: int) -> np.random.Generator:

@@ -31,7 +31,7 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
-from mpil.builders.digits import IMAGE_SIZE, MnistConfig, make_chunk
+from mpil.builders.digits import IMAGE_SIZE, SPLITS, MnistConfig, make_chunk, split_sizes
 from mpil.data.schema import ArraySpec, DatasetInfo
 from mpil.data.store import write_samples
 
@@ -61,11 +61,10 @@ def fit_prodmp(cfg: MnistConfig, trajectories: np.ndarray, batch: int = 4096) ->
 def stratified_splits(labels: np.ndarray, fractions: tuple[float, float, float], seed: int) -> dict[str, np.ndarray]:
     """Train/valid/test indices, the same fractions in every class, drawn with the dataset seed."""
     rng = np.random.default_rng(np.random.SeedSequence(seed, spawn_key=(1,)))
-    out: dict[str, list[np.ndarray]] = {"train": [], "valid": [], "test": []}
+    out: dict[str, list[np.ndarray]] = {name: [] for name in SPLITS}
     for label in np.unique(labels):
         idx = rng.permutation(np.flatnonzero(labels == label))
-        n_train = round(fractions[0] * len(idx))
-        n_valid = round(fractions[1] * len(idx))
+        n_train, n_valid, _ = split_sizes(len(idx), fractions)
         for name, part in zip(out, np.split(idx, [n_train, n_train + n_valid])):
             out[name].append(part)
     return {name: np.sort(np.concatenate(parts)) for name, parts in out.items()}
@@ -121,7 +120,7 @@ def build_mnist(out_dir: Path | str, cfg: MnistConfig = MnistConfig(), *, worker
     arrays["times"] = cfg.times.astype(np.float32)
     info = DatasetInfo(
         builder="mnist", builder_version=BUILDER_VERSION, layout="samples", seed=cfg.seed,
-        params=asdict(cfg), arrays=array_specs(cfg), splits=("train", "valid", "test"), fps=cfg.rate,
+        params=asdict(cfg), arrays=array_specs(cfg), splits=SPLITS, fps=cfg.rate,
         task="write the digit {labels}", license=LICENSE, attribution=ATTRIBUTION,
         created=datetime.now(UTC).isoformat(timespec="seconds"),
         extra={"prodmp": dict(num_dof=2, num_basis=cfg.num_basis, tau=cfg.duration, alpha=cfg.alpha,
