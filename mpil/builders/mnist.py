@@ -21,19 +21,18 @@ from __future__ import annotations
 
 import contextlib
 import os
-from concurrent.futures import ProcessPoolExecutor
 from dataclasses import asdict
 from datetime import UTC, datetime
 from itertools import repeat
-from multiprocessing import get_context
 from pathlib import Path
 
 import numpy as np
 from tqdm import tqdm
 
 from mpil.builders.digits import IMAGE_SIZE, SPLITS, MnistConfig, make_chunk, split_sizes
+from mpil.builders.workers import worker_pool
 from mpil.data.schema import ArraySpec, DatasetInfo
-from mpil.data.store import write_samples
+from mpil.data.store import dataset_output, write_samples
 
 BUILDER_VERSION = 2  # 2: closed loops start and end at fixed angles (their start is not visible)
 LICENSE = "CC0-1.0 (generated data; the generator is part of mpil)"
@@ -96,16 +95,22 @@ def build_mnist(out_dir: Path | str, cfg: MnistConfig = MnistConfig(), *, worker
     """Build the digit dataset into `out_dir/dataset.h5` (atomically) and return the file path.
 
     `workers` processes generate the samples in chunks; the fit runs once over all of them. The result
-    is identical for any `workers` and `chunk_size`.
+    is identical for any `workers` and `chunk_size`. `out_dir` is locked for the build (a second build into
+    it fails at once) and what killed builds left in it is removed (`mpil.data.store.dataset_output`).
     """
     if workers < 1:
         raise ValueError(f"workers must be >= 1, got {workers}")
+    with dataset_output(out_dir):
+        return _build(out_dir, cfg, workers, progress, chunk_size)
+
+
+def _build(out_dir: Path | str, cfg: MnistConfig, workers: int, progress: bool, chunk_size: int) -> Path:
+    """The build of `build_mnist`, in its locked output folder."""
     n = cfg.num_samples
     chunks = [range(s, min(s + chunk_size, n)) for s in range(0, n, chunk_size)]
     done: list[dict[str, np.ndarray]] = []
     bar = tqdm(total=n, desc="mnist samples", unit="sample", disable=not progress)
-    # spawn: workers start clean (no torch, no inherited threads), whatever the parent imported.
-    pool = ProcessPoolExecutor(workers, mp_context=get_context("spawn")) if workers > 1 else None
+    pool = worker_pool(workers)
     with pool or contextlib.nullcontext():
         results = (pool.map if pool else map)(make_chunk, chunks, repeat(cfg))  # both keep the chunk order
         for indices, chunk in results:

@@ -11,10 +11,8 @@ from __future__ import annotations
 
 import json
 from collections.abc import Callable, Iterator
-from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
 from datetime import UTC, datetime
-from multiprocessing import get_context
 from pathlib import Path
 from typing import Any
 
@@ -22,8 +20,9 @@ import numpy as np
 from tqdm import tqdm
 
 from mpil.builders.mnist import _mpil_version
+from mpil.builders.workers import worker_pool
 from mpil.data.schema import ArraySpec, DatasetInfo
-from mpil.data.store import write_episodes
+from mpil.data.store import dataset_output, write_episodes
 
 # 3: push model with slide, repositioning timed by distance, 13-cm final stretch, looks every 0.08 s
 BUILDER_VERSION = 3
@@ -180,11 +179,14 @@ def build_robot_demos(builder: str, out_dir: Path | str, *, num_demos: int, seed
     """Build `num_demos` successful demos of `builder` ("box_push" or "pick") into `out_dir/dataset.h5`.
 
     Attempts run in `workers` spawned processes, in batches; at most `max_attempts` (default 4 num_demos)
-    are tried before a RuntimeError. The result is identical for any `workers`.
+    are tried before a RuntimeError. The result is identical for any `workers`. `out_dir` is locked for the
+    build and what killed builds left in it is removed (`mpil.data.store.dataset_output`).
     """
     task = _task(builder)
     if num_demos < 1:
         raise ValueError(f"num_demos must be >= 1, got {num_demos}")
+    if seed < 0:
+        raise ValueError(f"seed must be >= 0, got {seed}")
     if workers < 1:
         raise ValueError(f"workers must be >= 1, got {workers}")
     max_attempts = 4 * num_demos if max_attempts is None else int(max_attempts)
@@ -195,8 +197,7 @@ def build_robot_demos(builder: str, out_dir: Path | str, *, num_demos: int, seed
     def episodes() -> Iterator[tuple[dict[str, np.ndarray], dict[str, Any]]]:
         kept = 0
         bar = tqdm(total=num_demos, desc=f"{builder} demos", unit="demo", disable=not progress)
-        # spawn: workers start clean (no torch, no inherited threads, no EGL context of the parent)
-        pool = ProcessPoolExecutor(workers, mp_context=get_context("spawn")) if workers > 1 else None
+        pool = worker_pool(workers)
         try:
             while kept < num_demos:
                 start = len(facts)
@@ -227,7 +228,8 @@ def build_robot_demos(builder: str, out_dir: Path | str, *, num_demos: int, seed
                        arrays=array_specs(task, cameras), splits=("train", "valid", "test"), fps=50.0,
                        task=task.task, license=LICENSE, attribution=ATTRIBUTION,
                        created=datetime.now(UTC).isoformat(timespec="seconds"), extra=extra)
-    return write_episodes(out_dir, info, episodes(), splits(num_demos, seed))
+    with dataset_output(out_dir):
+        return write_episodes(out_dir, info, episodes(), splits(num_demos, seed))
 
 
 def _attempt_summary(facts: list[dict[str, Any]]) -> dict[str, Any]:
