@@ -13,8 +13,10 @@ Mapping (the roles of the `ArraySpec`s decide it, so it works for every builder)
   plus ``episode.source_index`` and ``episode.split`` so an episode can be traced back;
 * the task string is `info.task` filled with the item's scalars (e.g. "write the digit 7").
 
-The export is written to a hidden folder beside `out` and renamed onto it when complete, so a killed
-export leaves nothing under the final name.
+The export is written to a hidden folder beside `out`, unique to the process, and renamed onto `out` when
+complete, so a killed export leaves nothing under the final name; `out` is locked meanwhile
+(`mpil.io.lock_dir`), so a second export to it fails at once, and the next export to it removes the hidden
+folders of killed ones. The exported arrays are verified against their digests before anything is written.
 """
 
 from __future__ import annotations
@@ -32,6 +34,7 @@ from tqdm import tqdm
 
 from mpil.data.schema import ArraySpec, DatasetInfo
 from mpil.data.store import StoredDataset, open_dataset
+from mpil.io import lock_dir, remove_stale_temporaries, temporary_sibling
 
 IMAGE_PATH = "images/{key}/episode-{episode:06d}/frame-{frame:06d}.png"  # lerobot's DEFAULT_IMAGE_PATH
 
@@ -162,7 +165,9 @@ def export_lerobot(source: Path | str, out: Path | str, *, repo_id: str | None =
     bars_were_enabled = datasets.is_progress_bar_enabled()
     datasets.disable_progress_bars()  # lerobot maps every episode through `datasets`: one bar per episode
     try:
-        return _export(source, Path(out), repo_id, max_episodes, arrays, use_videos, progress, LeRobotDataset)
+        with lock_dir(out, "export lerobot"):
+            remove_stale_temporaries(out)  # the folders of killed exports
+            return _export(source, Path(out), repo_id, max_episodes, arrays, use_videos, progress, LeRobotDataset)
     finally:
         if bars_were_enabled:
             datasets.enable_progress_bars()
@@ -183,8 +188,8 @@ def _export(source: Path | str, out: Path, repo_id: str | None, max_episodes: in
             raise ValueError(f"{ds.path}: nothing to export (0 items)")
         first_attrs = ds.episode(0, names=())[1] if info.layout == "episodes" else {}
         plan = _Plan(info, first_attrs, use_videos, arrays)
-        tmp = out.with_name(f".{out.name}.partial")
-        shutil.rmtree(tmp, ignore_errors=True)  # left over by a killed export
+        ds.verify([s.name for s in (*plan.per_step, *plan.constant)])  # an edited file fails before any work
+        tmp = temporary_sibling(out)
         lr = None
         try:
             lr = LeRobotDataset.create(repo_id or f"local/{info.builder}", fps=int(info.fps),
