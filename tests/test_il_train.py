@@ -190,3 +190,12 @@ def test_bench_il_times_epochs_and_the_layer_alone(dataset, tmp_path, monkeypatc
     assert all(result[name]["median_epoch_s"] > 0 for name in ("prodmp_mse", "nn_dmp"))
     layer = result["layer_ms"]
     assert layer["batch"] == 512 and layer["time_steps"] == 301 and layer["prodmp_mse"] > 0 < layer["nn_dmp"]
+
+
+def test_a_second_run_into_a_locked_folder_is_refused(dataset, tmp_path):
+    from mpil.io import FolderLockedError, lock_dir
+
+    with lock_dir(tmp_path / "run", "train-il"):  # as a first train-il holds it
+        with pytest.raises(FolderLockedError, match=r"run is in use by train-il \(pid \d+"):
+            train(_cfg(dataset, "train.epochs=1"), tmp_path / "run")
+    assert not (tmp_path / "run").exists()
