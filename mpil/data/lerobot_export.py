@@ -3,9 +3,15 @@
 Mapping (the roles of the `ArraySpec`s decide it, so it works for every builder):
 
 * every item (a sample or an episode) becomes one episode; per-step arrays give its frames at `info.fps`;
+* episodes are numbered split by split (in `info.splits` order, by source index within a split; items in no
+  split last), so that each split is one contiguous range of episode indices: LeRobot's ``splits`` in
+  meta/info.json holds these ranges ("start:end"), and ``episode.source_index`` maps an episode back;
 * the ``state`` array -> ``observation.state``; the ``action`` array -> ``action``, or, for datasets that
   record only positions (the digits), the next position (the last frame repeats its own);
-* ``reward`` -> ``next.reward``, ``done`` -> ``next.done``; other per-step arrays -> ``observation.<name>``;
+* ``reward`` -> ``next.reward``, ``done`` -> ``next.done``; the other values taken after the step
+  (`ArraySpec.after_step`): ``next_obs/<key>`` -> ``next.observation.<key>``, ``success`` or ``info/<key>``
+  -> ``next.success``, ``next.<key>`` (LeRobot's ``next.*`` convention; policies read ``observation.*`` as
+  inputs and leave ``next.*`` alone); other per-step arrays -> ``observation.<name>``;
 * ``image`` arrays -> camera features ``observation.images.<name>`` (``<name>_<k>`` for stacked views):
   per-step frames (robot cameras) as video; a per-item image (the digit) as an image feature repeated
   on every frame (grey images become 3-channel uint8, which lerobot's image writer needs);
@@ -40,8 +46,13 @@ def _feature_name(spec: ArraySpec, index: int | None = None) -> str:
     base = spec.name.replace("/", ".")
     if spec.role == "image":
         return f"observation.images.{spec.camera or base}" + ("" if index is None else f"_{index}")
-    return {"state": "observation.state", "action": "action", "reward": "next.reward",
-            "done": "next.done"}.get(spec.role or "", f"observation.{base.removeprefix('obs.')}")
+    if spec.role in ("state", "action", "reward", "done"):
+        return {"state": "observation.state", "action": "action", "reward": "next.reward",
+                "done": "next.done"}[spec.role]
+    if spec.after_step:
+        group, _, leaf = spec.name.rpartition("/")
+        return f"next.observation.{leaf}" if group == "next_obs" else f"next.{leaf}"
+    return f"observation.{base.removeprefix('obs.')}"
 
 
 def _numeric(shape: tuple[int, ...], dtype: str, names: tuple[str, ...] | None = None) -> dict[str, Any]:
@@ -79,7 +90,11 @@ class _Plan:
             if spec.role == "image":
                 self._camera(spec, video=use_videos)
             else:
-                self.features[_feature_name(spec)] = _numeric(self.frame_shape(spec), spec.dtype, spec.names)
+                name = _feature_name(spec)
+                if name in self.features:
+                    other = next(s.name for s in self.per_step if s is not spec and _feature_name(s) == name)
+                    raise ValueError(f"arrays {other!r} and {spec.name!r} would both be exported as {name!r}")
+                self.features[name] = _numeric(self.frame_shape(spec), spec.dtype, spec.names)
         if self.derive_action:
             state = next(s for s in self.per_step if s.role == "state")
             self.features["action"] = _numeric(self.frame_shape(state), state.dtype, state.names)
@@ -132,9 +147,22 @@ def _rgb(image: np.ndarray) -> np.ndarray:
     return np.repeat(image[..., None], 3, -1) if image.ndim == 2 else image
 
 
-def _items(ds: StoredDataset, plan: _Plan, count: int) -> Iterator[tuple[int, dict[str, np.ndarray], dict[str, Any]]]:
+def _split_order(ds: StoredDataset, count: int) -> tuple[list[int], dict[str, str]]:
+    """Items 0..count-1 in export order, split by split, and each split's LeRobot episode range "start:end"."""
+    order: list[int] = []
+    ranges: dict[str, str] = {}
+    for name in ds.info.splits:
+        members = sorted(int(i) for i in ds.split(name) if i < count)
+        ranges[name] = f"{len(order)}:{len(order) + len(members)}"
+        order += members
+    placed = set(order)
+    return order + [i for i in range(count) if i not in placed], ranges
+
+
+def _items(ds: StoredDataset, plan: _Plan,
+           order: Sequence[int]) -> Iterator[tuple[int, dict[str, np.ndarray], dict[str, Any]]]:
     names = [s.name for s in (*plan.per_step, *plan.constant)]
-    for i in range(count):
+    for i in order:
         if ds.info.layout == "episodes":
             yield i, *ds.episode(i, names)
         else:
@@ -148,7 +176,7 @@ def export_lerobot(source: Path | str, out: Path | str, *, repo_id: str | None =
 
     Args:
         repo_id: the dataset's name in LeRobot (default ``local/<builder>``).
-        max_episodes: export only the first items (all by default).
+        max_episodes: export only the items with source index below this (all by default).
         arrays: the store arrays to export (default all; the state array and the arrays the task string
             names are always exported). lerobot's
             writer spends time per frame and feature, so leaving out what a user does not need pays.
@@ -170,6 +198,7 @@ def export_lerobot(source: Path | str, out: Path | str, *, repo_id: str | None =
 
 def _export(source: Path | str, out: Path, repo_id: str | None, max_episodes: int | None,
             arrays: Sequence[str] | None, use_videos: bool, progress: bool, LeRobotDataset) -> Path:
+    from lerobot.datasets.io_utils import write_info
 
     if out.exists():
         raise ValueError(f"--out {out} exists; LeRobot export needs a new folder")
@@ -181,6 +210,7 @@ def _export(source: Path | str, out: Path, repo_id: str | None, max_episodes: in
         count = len(ds) if max_episodes is None else min(len(ds), max_episodes)
         if count == 0:
             raise ValueError(f"{ds.path}: nothing to export (0 items)")
+        order, split_ranges = _split_order(ds, count)
         first_attrs = ds.episode(0, names=())[1] if info.layout == "episodes" else {}
         plan = _Plan(info, first_attrs, use_videos, arrays)
         tmp = out.with_name(f".{out.name}.partial")
@@ -190,12 +220,15 @@ def _export(source: Path | str, out: Path, repo_id: str | None, max_episodes: in
             lr = LeRobotDataset.create(repo_id or f"local/{info.builder}", fps=int(info.fps),
                                        features=plan.features, root=tmp, use_videos=use_videos)
             bar = tqdm(total=count, desc="lerobot episodes", unit="episode", disable=not progress)
-            for i, item, attrs in _items(ds, plan, count):
+            for i, item, attrs in _items(ds, plan, order):
                 lr.save_episode(episode_data=_episode_buffer(plan, lr, tmp, i, item, attrs, split_of.get(i, "")))
                 shutil.rmtree(tmp / "images", ignore_errors=True)
                 bar.update()
             bar.close()
             lr.finalize()
+            # lerobot's writer records {"train": "0:N"} after every episode; the real ranges replace it
+            lr.meta.info.splits = split_ranges
+            write_info(lr.meta.info, tmp)
             shutil.rmtree(tmp / "images", ignore_errors=True)
             tmp.rename(out)
         except BaseException:

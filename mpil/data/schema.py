@@ -51,6 +51,8 @@ class ArraySpec:
         shared: a dataset-level array stored once under ``/shared`` (e.g. the time grid).
         names: optional labels of the last axis (e.g. ``["x", "y"]``), used by exporters and plots.
         camera: for ``image`` arrays, the camera name exporters use (``observation.images.<camera>``).
+        after_step: the value is taken after the step's action (robomimic's ``next_obs/<key>``, the env's
+            success flag and info), not with the state the step starts from; exporters put it under ``next.*``.
     """
 
     name: str
@@ -63,6 +65,7 @@ class ArraySpec:
     shared: bool = False
     names: tuple[str, ...] | None = None
     camera: str | None = None
+    after_step: bool = False
 
     def __post_init__(self) -> None:
         if not _NAME.match(self.name):
