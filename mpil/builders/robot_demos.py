@@ -4,7 +4,9 @@ Each attempt i of a build runs one demo of `mpil.builders.teleop` with its own s
 (dataset seed, i), so the result does not depend on the number of workers. The demos are success-filtered:
 attempts go on until `num_demos` have succeeded, the first `num_demos` successes (in attempt order) are kept,
 and the rejection rate is recorded in the metadata (`extra`). Per-step arrays are stored at the control rate
-(50 Hz) in robomimic's layout; camera frames (role "image") come from the envs' offscreen renderer.
+(50 Hz) in robomimic's layout: `obs/<key>` is read before the step's action, `next_obs/<key>` after it (so
+`next_obs/<key>[t] == obs/<key>[t + 1]`, and the last row is the state the episode ends in); camera frames
+(role "image") come from the envs' offscreen renderer.
 """
 
 from __future__ import annotations
@@ -26,7 +28,9 @@ from mpil.data.schema import ArraySpec, DatasetInfo
 from mpil.data.store import write_episodes
 
 # 3: push model with slide, repositioning timed by distance, 13-cm final stretch, looks every 0.08 s
-BUILDER_VERSION = 3
+# 4: next_obs (post-step observations); pick: PICK_PD, 0.9-s lift, blended descent, approach timed by distance,
+#    lift time and goal as episode facts
+BUILDER_VERSION = 4
 LICENSE = "CC0-1.0 (generated data; the generator and the primitive Panda model are part of mpil, MIT)"
 ATTRIBUTION = ("Tasks after Li et al., ProDMP (dissertation Sec. 3.5.3-3.5.4) and the fancy_gym box-pushing "
                "environment; scripted operator, scenes and IK (mink) in mpil")
@@ -91,13 +95,28 @@ _PICK: tuple[Column, ...] = (
 )
 
 
+def _next_obs(columns: tuple[Column, ...]) -> tuple[Column, ...]:
+    """robomimic's next_obs: every `obs/<key>` column again as `next_obs/<key>`, read after the step (the teleop
+    demos record it as `next_<key>`). Camera frames are left out: next_obs frame t is frame t + 1, and the
+    frames are most of a camera set's size."""
+    return tuple((f"next_obs/{name.removeprefix('obs/')}", f"next_{key}", dtype, unit,
+                  f"{description}, after the step", None, names)
+                 for name, key, dtype, unit, description, _, names in columns if name.startswith("obs/"))
+
+
+def _after_step(name: str) -> bool:
+    """Whether column `name` holds a value taken after the step's action: next_obs, rewards, dones, the success
+    flag and the env's info."""
+    return name.startswith(("next_obs/", "info/")) or name in ("rewards", "dones", "success")
+
+
 @dataclass(frozen=True)
 class RobotTask:
     """What a robot demo builder stores: columns of the teleop demo, episode facts, task string."""
 
     builder: str
     columns: tuple[Column, ...]
-    facts: tuple[str, ...]  # per-episode scalars of the demo dict kept as episode attributes
+    facts: tuple[str, ...]  # per-episode facts (scalars, small vectors) of the demo dict kept as episode attributes
     task: str
     demo: Callable[..., dict]
 
@@ -106,9 +125,11 @@ def _tasks() -> dict[str, RobotTask]:
     from mpil.builders.teleop import pick_demo, push_demo
 
     return {
-        "box_push": RobotTask("box_push", _ARM + _PUSH, ("final_x_err", "final_y_err", "final_yaw_err"),
+        "box_push": RobotTask("box_push", _ARM + _PUSH + _next_obs(_ARM + _PUSH),
+                              ("final_x_err", "final_y_err", "final_yaw_err"),
                               "push the box to the target pose", push_demo),
-        "pick": RobotTask("pick", _ARM + _PICK, ("shift_size", "shift_time", "reaction_delay"),
+        "pick": RobotTask("pick", _ARM + _PICK + _next_obs(_ARM + _PICK),
+                          ("shift", "shift_size", "shift_time", "reaction_delay", "lift_time", "lift_goal"),
                           "pick up the cube, which jumps once", pick_demo),
     }
 
@@ -132,9 +153,7 @@ def attempt(builder: str, seed: int, index: int, cameras: bool) -> tuple[dict[st
     s = demo_seed(seed, index)
     demo = task.demo(s, render=cameras, env_kwargs=dict(width=width, height=height, camera=CAMERA))
     facts = {"index": index, "seed": s, "success": bool(demo["success"]),
-             **{k: float(demo[k]) for k in task.facts}}
-    if builder == "pick":
-        facts["shift"] = [float(v) for v in demo["shift"]]
+             **{k: np.asarray(demo[k], dtype=float).tolist() for k in task.facts}}
     if not demo["success"]:
         return facts, None
     demo["done"] = np.arange(len(demo["time"])) == len(demo["time"]) - 1
@@ -149,7 +168,7 @@ def attempt(builder: str, seed: int, index: int, cameras: bool) -> tuple[dict[st
 def array_specs(task: RobotTask, cameras: bool) -> tuple[ArraySpec, ...]:
     """The stored arrays of `task` (per step), with the camera when `cameras`."""
     shapes = _column_shapes(task)
-    specs = [ArraySpec(name, dtype, shapes[name], unit, desc, role=role, names=names)
+    specs = [ArraySpec(name, dtype, shapes[name], unit, desc, role=role, names=names, after_step=_after_step(name))
              for name, _, dtype, unit, desc, role, names in task.columns]
     if cameras:
         width, height = CAMERA_SIZE

@@ -16,7 +16,8 @@ IK turned the command into joint angles. The operator here:
 
 mink differential IK (`mpil.envs.ik.DiffIK`: frame task on the rod tip or gripper TCP, posture task,
 configuration and velocity limits, daqp) turns the command into a joint target each control step; the joint
-PD `TELEOP_PD` tracks it. `push_demo` and `pick_demo` return one demo as a dict of per-step numpy arrays.
+PD (`TELEOP_PD` for pushing, the stiffer `PICK_PD` for picking) tracks it. `push_demo` and `pick_demo` return one
+demo as a dict of per-step numpy arrays.
 """
 
 from __future__ import annotations
@@ -28,6 +29,7 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
+from mpil.envs.base import PandaTorqueEnv
 from mpil.envs.box_pushing import BoxPushingEnv
 from mpil.envs.execution import JointPD, frame_quat, frame_state
 from mpil.envs.geometry import ROD_DOWN_QUAT, quat_yaw, wrap_angle
@@ -39,6 +41,14 @@ from mpil.envs.registration import FIXED_TARGET_KWARGS
 # as the 50 Hz loop allows: twice these kd values make the light null-space motion of joints 1 and 3 chatter.
 TELEOP_PD = JointPD(kp=np.array([250.0, 250.0, 250.0, 250.0, 150.0, 100.0, 30.0]),
                     kd=np.array([10.0, 10.0, 10.0, 10.0, 3.0, 2.0, 1.0]))
+# The pick arm lifts the cube from up to 0.7 m out: there joints 2 and 4 carry 1.5-2.6 and 0.9 kg m^2, and
+# TELEOP_PD damps them at ~0.25 of critical. Lifting 12 cm in 0.5 s saturated joint 2's 10 Nm and the TCP
+# overshot by ~7 cm, then rang at ~1.6 Hz to the end of the episode; a slower lift alone needs 1.0-1.2 s for
+# 1 cm, more than late shifts leave. Twice the stiffness and three (two) times the damping on joints 2 (4)
+# (damping ratio ~0.5) halve the PD's lag, so a 0.9-s lift stays within 1 cm; the light joints keep
+# TELEOP_PD's gains. The price: the stiffer joints follow the tremor more closely (rougher torques).
+PICK_PD = JointPD(kp=np.array([250.0, 500.0, 250.0, 400.0, 150.0, 100.0, 30.0]),
+                  kd=np.array([10.0, 30.0, 10.0, 20.0, 3.0, 2.0, 1.0]))
 
 
 def min_jerk(u: np.ndarray | float) -> tuple[np.ndarray, np.ndarray]:
@@ -137,16 +147,22 @@ class OperatorConfig:
     # picking
     hover_height: float = 0.06
     lift_height: float = 0.12
-    approach_duration: float = 1.0  # s per transport move; faster ones saturate the 10 Nm PD torque
-    vertical_duration: float = 0.5  # s per descend or lift move
-    close_time: float = 0.3
+    approach_base: float = 0.6  # s of an approach move above the cube ...
+    approach_rate: float = 1.5  # ... plus this many s per m; faster ones saturate the 10 Nm PD torque
+    descend_radius: float = 0.03  # m (x-y) from above the cube at which the descent starts, blending into it
+    descend_duration: float = 0.4  # s of the descent to the grasp
+    # s of the lift: the PD's lag under a minimum-jerk lift (which turns into overshoot when the lift stops)
+    # falls as 1/duration^2; with PICK_PD, 0.8 s passed the commanded height by up to 1.3 cm, 0.9 s by 0.7 cm
+    # (100 demos each of seeds 0 and 1)
+    lift_duration: float = 0.9
+    close_time: float = 0.3  # s of closing the gripper; the lift starts at the first look after it
 
     def __post_init__(self) -> None:
-        for name in ("decision_period", "move_duration", "reposition_base", "approach_duration", "vertical_duration",
-                     "close_time"):
+        for name in ("decision_period", "move_duration", "reposition_base", "approach_base", "descend_duration",
+                     "lift_duration", "close_time"):
             if getattr(self, name) <= 0:
                 raise ValueError(f"{name} must be > 0 s, got {getattr(self, name)}")
-        for name in ("reposition_rate", "slide_across"):
+        for name in ("reposition_rate", "slide_across", "approach_rate"):
             if getattr(self, name) < 0:
                 raise ValueError(f"{name} must be >= 0, got {getattr(self, name)}")
         if self.contact_count < 3 or self.contact_count % 2 == 0:
@@ -283,6 +299,30 @@ def _episode_arrays(records: list[dict[str, Any]]) -> dict[str, np.ndarray]:
     return {k: np.asarray([r[k] for r in records]) for k in records[0]}
 
 
+def _tool_state(env: PandaTorqueEnv) -> dict[str, np.ndarray]:
+    """Joint state (rad, rad/s) and the IK frame's position (m), orientation (wxyz) and linear velocity (m/s)."""
+    ee_pos, ee_vel = frame_state(env)
+    return {"q": env.q, "qd": env.qdot, "ee_pos": ee_pos, "ee_quat": frame_quat(env), "ee_vel": ee_vel}
+
+
+def _push_observation(env: BoxPushingEnv, obs: np.ndarray) -> dict[str, np.ndarray]:
+    """What a push demo observes of the current state: the env observation, the arm, the box and the target."""
+    (box_pos, box_quat), (target_pos, target_quat) = env.box_pose, env.target_pose
+    return {"obs": obs, **_tool_state(env), "box_pos": box_pos, "box_quat": box_quat, "target_pos": target_pos,
+            "target_quat": target_quat}
+
+
+def _pick_observation(env: PickShiftEnv, obs: np.ndarray) -> dict[str, np.ndarray]:
+    """What a pick demo observes of the current state: the env observation, the arm and the cube."""
+    return {"obs": obs, **_tool_state(env), "object_pos": env.object_pos,
+            "object_quat": env.data.xquat[env._obj_body].copy()}
+
+
+def _after_step(observation: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+    """The observation read after env.step, under `next_<key>` (robomimic's next_obs)."""
+    return {f"next_{key}": value for key, value in observation.items()}
+
+
 def _control(env: gym.Env, ik_target: np.ndarray, dt: float, pd: JointPD) -> tuple[np.ndarray, np.ndarray,
                                                                                     np.ndarray]:
     base = env.unwrapped
@@ -299,7 +339,9 @@ def push_demo(seed: int, *, duration: float = 3.0, config: OperatorConfig = Oper
     ee_quat (T, 4) wxyz (rod tip); command, command_vel
     (T, 2) m, m/s (the operator's x-y rod-tip command for the step); desired_q, desired_qd (T, 7) (IK);
     action (T, 7) normalised torques; box_pos (T, 3), box_quat (T, 4); target_pos (T, 3), target_quat (T, 4);
-    reward (T,); final box errors and success flags; frames (T, H, W, 3) uint8 with `render`;
+    the same state entries read after the step as next_obs, next_q, ..., next_target_quat (next_x[t] is
+    x[t + 1], and next_x[-1] the state the episode ends in);
+    reward (T,); box distances and success flags after the step; frames (T, H, W, 3) uint8 with `render`;
     and per-episode facts: seed, env_kwargs, final_obs (28,), success, final_x_err/final_y_err (m),
     final_yaw_err (rad).
     """
@@ -330,17 +372,13 @@ def push_demo(seed: int, *, duration: float = 3.0, config: OperatorConfig = Oper
         cmd, cmd_vel = command(t + dt)
         cmd = cmd + shake[k]
         action, q_des, qd_des = _control(env, np.append(cmd, tip0[2]), dt, pd)
-        ee_pos, ee_vel = frame_state(env)
-        record = {"time": t, "obs": obs, "q": env.q, "qd": env.qdot, "ee_pos": ee_pos, "ee_quat": frame_quat(env),
-                  "ee_vel": ee_vel, "command": cmd,
-                  "command_vel": cmd_vel, "desired_q": q_des, "desired_qd": qd_des, "action": action,
-                  "box_pos": box_pos, "box_quat": box_quat, "target_pos": env.target_pose[0],
-                  "target_quat": env.target_pose[1]}
+        record = {"time": t, **_push_observation(env, obs), "command": cmd, "command_vel": cmd_vel,
+                  "desired_q": q_des, "desired_qd": qd_des, "action": action}
         if render:
             record["frames"] = env.render()
         obs, reward, terminated, truncated, info = env.step(action)
         record.update(reward=reward, is_success=info["is_success"], box_goal_pos_dist=info["box_goal_pos_dist"],
-                      box_goal_rot_dist=info["box_goal_rot_dist"])
+                      box_goal_rot_dist=info["box_goal_rot_dist"], **_after_step(_push_observation(env, obs)))
         records.append(record)
     env.close()
     demo = _episode_arrays(records)
@@ -350,14 +388,15 @@ def push_demo(seed: int, *, duration: float = 3.0, config: OperatorConfig = Oper
     return demo
 
 
-def pick_demo(seed: int, *, config: OperatorConfig = OperatorConfig(), pd: JointPD = TELEOP_PD,
+def pick_demo(seed: int, *, config: OperatorConfig = OperatorConfig(), pd: JointPD = PICK_PD,
               render: bool = False, episode_steps: int = 200, env_kwargs: dict[str, Any] | None = None) -> dict:
     """One pick demo on mpil/PickShift-v0, seeded: approach the cube, re-aim after its jump, grasp, lift.
 
     Per-step arrays as in `push_demo` with obs (T, 23) and ee_pos/ee_quat/ee_vel of the gripper TCP,
     command (T, 4) = x-y-z (m) and gripper in [-1, 1], action (T, 8), object_pos (T, 3), object_quat (T, 4),
-    held (T,), shifted (T,);
-    per-episode facts: seed, shift (2,) m, shift_size m, shift_time s, reaction_delay s, success, final_obs.
+    their post-step next_* entries, held (T,), shifted (T,);
+    per-episode facts: seed, shift (2,) m, shift_size m, shift_time s, reaction_delay s, success, final_obs,
+    lift_time (s, the look at which the lift starts; NaN without a lift) and lift_goal (3,) m, where it goes.
     """
     env = PickShiftEnv(episode_steps=episode_steps, render_mode="rgb_array" if render else None,
                        **(env_kwargs or {}))
@@ -365,14 +404,15 @@ def pick_demo(seed: int, *, config: OperatorConfig = OperatorConfig(), pd: Joint
     rng = _demo_rng(seed)
     dt, steps = env.dt, env.episode_steps
     tcp0 = env.tcp
-    move = Submovements(tcp0, config.approach_duration)
+    move = Submovements(tcp0, config.approach_base)
     grip = Submovements(np.array([1.0]), config.close_time)
     shake = tremor(rng, steps, 3, config.tremor_std, config.tremor_hz, dt)
     reaction = float(rng.uniform(*config.reaction_delay))
     every = max(1, int(round(config.decision_period / dt)))
     env.ik.reset(env.q)
     belief = env.object_pos  # the cube position the operator acts on
-    phase, phase_start, grasp_xy, noticed = "approach", 0.0, None, False
+    phase, phase_start, noticed = "approach", 0.0, False
+    lift_time, lift_goal = float("nan"), np.full(3, np.nan)  # when the lift starts (s) and where it goes (m)
     records = []
     for k in range(steps):
         t = k * dt
@@ -384,38 +424,39 @@ def pick_demo(seed: int, *, config: OperatorConfig = OperatorConfig(), pd: Joint
         if k % every == 0:
             tcp = env.tcp
             above = belief + np.array([0.0, 0.0, config.hover_height])
-            if phase == "approach" and np.linalg.norm(tcp[:2] - belief[:2]) < 0.01 and tcp[2] < above[2] + 0.02:
+            near = np.linalg.norm(tcp[:2] - belief[:2]) < config.descend_radius
+            if phase == "approach" and near and tcp[2] < above[2] + 0.02:
                 phase, phase_start = "descend", t
             elif phase == "descend" and np.linalg.norm(tcp - belief) < 0.008:
                 phase, phase_start = "close", t
                 grip.add(t, np.array([-1.0]))
-            elif phase == "close" and t - phase_start >= config.close_time + 0.1:
-                phase, phase_start, grasp_xy = "lift", t, belief[:2].copy()
-            goal = {"approach": above, "descend": belief, "close": belief,
-                    "lift": np.append(grasp_xy, belief[2] + config.lift_height) if grasp_xy is not None else above}
-            target = goal[phase]
+            elif phase == "close" and t - phase_start >= config.close_time:
+                phase, phase_start = "lift", t
+                lift_time, lift_goal = t, belief + np.array([0.0, 0.0, config.lift_height])
+            target = {"approach": above, "descend": belief, "close": belief, "lift": lift_goal}[phase]
             if rng.random() < config.slip_prob and phase == "approach":
                 target = target + rng.normal(0.0, config.slip_std, 3)
-            if np.linalg.norm(target - move.end_point) > 1e-4:
-                move.add(t, target, config.approach_duration if phase == "approach" else config.vertical_duration)
+            way = float(np.linalg.norm(target - move.end_point))
+            if way > 1e-4:
+                duration = {"approach": config.approach_base + config.approach_rate * way,
+                            "lift": config.lift_duration}.get(phase, config.descend_duration)
+                move.add(t, target, duration)
         cmd, cmd_vel = move(t + dt)
         cmd = cmd + shake[k]
         g, _ = grip(t + dt)
         action, q_des, qd_des = _control(env, cmd, dt, pd)
         action = np.append(action, np.clip(g[0], -1.0, 1.0))
-        ee_pos, ee_vel = frame_state(env)
-        record = {"time": t, "obs": obs, "q": env.q, "qd": env.qdot, "ee_pos": ee_pos, "ee_quat": frame_quat(env),
-                  "ee_vel": ee_vel, "command": np.append(cmd, g[0]), "command_vel": cmd_vel, "desired_q": q_des,
-                  "desired_qd": qd_des,
-                  "action": action, "object_pos": env.object_pos, "object_quat": env.data.xquat[env._obj_body].copy()}
+        record = {"time": t, **_pick_observation(env, obs), "command": np.append(cmd, g[0]), "command_vel": cmd_vel,
+                  "desired_q": q_des, "desired_qd": qd_des, "action": action}
         if render:
             record["frames"] = env.render()
         obs, reward, terminated, truncated, info = env.step(action)
-        record.update(reward=reward, held=info["held"], shifted=info["shifted"], is_success=info["is_success"])
+        record.update(reward=reward, held=info["held"], shifted=info["shifted"], is_success=info["is_success"],
+                      **_after_step(_pick_observation(env, obs)))
         records.append(record)
     env.close()
     demo = _episode_arrays(records)
     demo.update(seed=seed, shift=env.shift.copy(), shift_size=float(np.linalg.norm(env.shift)),
                 shift_time=env.shift_time, reaction_delay=reaction, success=bool(info["is_success"]), final_obs=obs,
-                object_half_size=OBJECT_HALF)
+                object_half_size=OBJECT_HALF, lift_time=lift_time, lift_goal=lift_goal)
     return demo
