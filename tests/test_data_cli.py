@@ -58,12 +58,14 @@ def edited_copy(source: Path, folder: Path, edit) -> Path:
 def push_like(folder: Path) -> Path:
     """A small box_push-shaped episode set: what `mpil dataset quality` reads."""
     info = DatasetInfo(
-        builder="box_push", builder_version=1, layout="episodes", seed=0, params={}, splits=("train", "test"),
+        builder="box_push", builder_version=4, layout="episodes", seed=0, params={}, splits=("train", "test"),
         arrays=(ArraySpec("operator/command", "float64", (2,), "m", "command"),
-                ArraySpec("obs/ee_pos", "float64", (3,), "m", "rod tip", role="state")),
+                ArraySpec("obs/ee_pos", "float64", (3,), "m", "rod tip", role="state"),
+                ArraySpec("next_obs/box_pos", "float64", (3,), "m", "box after the step")),
         fps=50.0, task="push", license="CC0-1.0", attribution="tests", created="2026-01-01T00:00:00+00:00")
     rng = np.random.default_rng(0)
-    eps = [({"operator/command": rng.normal(size=(20, 2)), "obs/ee_pos": rng.normal(size=(20, 3))},
+    eps = [({"operator/command": rng.normal(size=(20, 2)), "obs/ee_pos": rng.normal(size=(20, 3)),
+             "next_obs/box_pos": rng.normal(size=(20, 3))},
             {"final_x_err": 0.001, "final_y_err": 0.002, "final_yaw_err": 0.01}) for _ in range(3)]
     write_episodes(folder, info, eps, {"train": [0, 1], "test": [2]})
     return folder
