@@ -26,10 +26,7 @@ from mpil.data.schema import ArraySpec, DatasetInfo
 from mpil.data.store import dataset_output, write_episodes
 from mpil.io import package_version
 
-# 3: push model with slide, repositioning timed by distance, 13-cm final stretch, looks every 0.08 s
-# 4: next_obs (post-step observations); pick: PICK_PD, 0.9-s lift, blended descent, approach timed by distance,
-#    lift time and goal as episode facts
-BUILDER_VERSION = 4
+BUILDER_VERSION = 4  # what each version changed: the dataset cards (datasets/box_push, datasets/pick)
 LICENSE = "CC0-1.0 (generated data; the generator and the primitive Panda model are part of mpil, MIT)"
 ATTRIBUTION = ("Tasks after Li et al., ProDMP (dissertation Sec. 3.5.3-3.5.4) and the fancy_gym box-pushing "
                "environment; scripted operator, scenes and IK (mink) in mpil")

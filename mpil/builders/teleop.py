@@ -122,15 +122,11 @@ class OperatorConfig:
     own_weight: float = 1.0  # weight of the box's own diagonal against the final line in the corner choice
     final_stretch: float = 0.13  # m of straight push along the diagonal into the target, at most
     push_preload: float = 0.006  # m the rod aims beyond the final contact: the PD lag that overcomes friction
-    # correction nudges (`correction_goal`)
-    # rad of yaw per m pushed at a wall's end. 10-mm probe pushes turn the box by ~0.5 deg/mm (8.7 rad/m) and
-    # slide it ~4 mm along the wall; the operator assumes more turn (so it under-pushes), which gave smaller
-    # final errors over 80 demos than the measured model (yaw 2.7 vs 4.0 deg)
-    rotate_rate: float = 13.0
+    # correction nudges (`correction_goal`); the assumed push model against the measured one: the box card
+    rotate_rate: float = 13.0  # rad of yaw per m pushed at a wall's end (assumed above the measured ~8.7)
     contact_count: int = 5  # push points per wall, evenly from one end to the other (odd: one at the middle)
-    # m of slide along the wall per m pushed at a wall's end, for walls facing across the arm (y): the box
-    # slides along world x. Probe pushes measure ~0.25 (and ~0 for walls facing x); the operator assumes
-    # less, since with the measured value the final x error falls but the yaw error rises (docs in the card)
+    # m of slide along world x per m pushed at a wall's end, for walls facing across the arm (assumed below
+    # the measured ~0.25: the final yaw error gains more than the x error loses)
     slide_across: float = 0.05
     contact_tolerance: float = 0.006  # m: farther from the contact point, the rod first moves there ...
     reposition_base: float = 0.3  # ... in this many s ...
