@@ -14,7 +14,13 @@ solutions matched to the boundary state. Numerics (see shared/reference/movement
   overflows or cancels for any alpha, tau or duration.
 * Phi_g, xi_1, xi_2 in closed form, the latter in Delta = s - s_b (no division by the Wronskian e^{-alpha s_b}).
 * Second derivatives come from the ODE itself; between grid nodes the basis is a quintic Hermite interpolant of
-  (Phi, Phi', Phi''), accurate to ~1e-13 relative, with continuous derivatives for autograd.
+  (Phi, Phi', Phi''), accurate to ~1e-13 relative, with continuous derivatives for autograd. It is evaluated by
+  Horner's rule in the dtype of the times (cell and offset located in float64), from a table kept in float64 and
+  float32.
+* The initial-condition terms fold into the basis contraction (`_FOLD_LIMIT`): with h = alpha / 2 and a fixed
+  reference s_r, c_1 xi_1 + c_2 xi_2 = e^{-h (s - s_r)} (a_0 + a_1 (s - s_r)) with per-element coefficients
+  a_0, a_1, so [Phi | E | F], E = e^{-h (s - s_r)}, F = (s - s_r) E, is one shared basis and the whole trajectory
+  one matrix product with [w; g; a_0; a_1].
 
 Parameter layout (flat, DoF-major): [w_1..w_B, g] for DoF 1, then DoF 2, ...; with `init_pos_in_params` the
 D initial positions come first: [y_b (D), blocks...]. Units follow the space (rad, m, px); times in s.
@@ -42,20 +48,30 @@ _QUADRATURE_ORDER = 6
 _SCALE_RANGE = 6.0
 # largest basis table (grid cells x columns); building it peaks at ~250 bytes per entry, ~2 GB here
 _MAX_TABLE_ENTRIES = 1 << 23
+# the folded IC contraction (module docstring) is used while h * duration / tau <= _FOLD_LIMIT: its shared columns
+# and coefficients stay within e^{+-_FOLD_LIMIT / 2} (no float32 overflow), and its round-off, which grows with
+# h |s - s_r| as a_0 E and a_1 F partly cancel, stays within ~_FOLD_LIMIT ulps of |c_1|; beyond, the xi terms
+# are formed per batch element in Delta = s - s_b
+_FOLD_LIMIT = 32.0
+# up to this many points (boundary states) the basis is evaluated as one small matrix product per point
+_FEW_POINTS = 256
 
 
 class TimeBasis(NamedTuple):
     """ProDMP basis evaluated at T query times; pass it instead of `times` to reuse it across calls.
 
     times (..., T) in s; values (..., 3, T, B+1): Phi, dPhi/dt (1/s) and d2Phi/dt2 (1/s^2), goal column last.
+    rows (..., 3, T, B+3): the same with the two shared initial-condition columns E, F appended (see the module
+    docstring), `values` being a view of it; None where the ProDMP does not fold (`_FOLD_LIMIT`).
     """
 
     times: Tensor
     values: Tensor
+    rows: Tensor | None = None
 
 
 def _hermite_coefficients(val: Tensor, d1: Tensor, d2: Tensor, h: float) -> Tensor:
-    """Quintic Hermite coefficients a_0..a_5 of each grid cell in the local coordinate u in [0, 1]."""
+    """Quintic Hermite coefficients a_0..a_5 (6, N, K) of each grid cell in the local coordinate u in [0, 1]."""
     f0, f1 = val[:-1], val[1:]
     g0, g1 = h * d1[:-1], h * d1[1:]
     c0, c1 = h * h * d2[:-1], h * h * d2[1:]
@@ -63,7 +79,7 @@ def _hermite_coefficients(val: Tensor, d1: Tensor, d2: Tensor, h: float) -> Tens
     a3 = 10 * df - 6 * g0 - 4 * g1 - 1.5 * c0 + 0.5 * c1
     a4 = -15 * df + 8 * g0 + 7 * g1 + 1.5 * c0 - c1
     a5 = 6 * df - 3 * g0 - 3 * g1 - 0.5 * c0 + 0.5 * c1
-    return torch.stack([f0, g0, 0.5 * c0, a3, a4, a5], 1)  # (N, 6, K)
+    return torch.stack([f0, g0, 0.5 * c0, a3, a4, a5])  # (6, N, K): one coefficient per contiguous slab
 
 
 class ProDMP(LinearMP):
@@ -126,15 +142,29 @@ class ProDMP(LinearMP):
                              f"than {_MAX_TABLE_ENTRIES}: use a larger grid_step or a shorter duration")
         val, d1, d2 = self._integrate_basis(span)
         table = slice(0, cells + 1)
-        self.register_buffer("_coef", _hermite_coefficients(val[table], d1[table], d2[table], self.grid_step),
-                             persistent=False)
+        self._fold = 0.5 * self.alpha * s_max <= _FOLD_LIMIT
+        self._fold_ref = 0.5 * s_max  # s_r: the middle of the range halves the largest h |s - s_r|
+        columns = (val[table], d1[table], d2[table])
+        if self._fold:
+            columns = tuple(torch.cat([c, x], 1) for c, x in zip(columns, self._ic_columns(val[table, 0])))
+        coef = _hermite_coefficients(*columns, self.grid_step)
+        # float64 for accuracy (the boundary state, float64 times); a float32 copy so that float32 times are
+        # evaluated at float32 speed (module casts such as `.float()` cast both)
+        self.register_buffer("_coef", coef, persistent=False)
+        self.register_buffer("_coef_single", coef.float(), persistent=False)
+        # d^j/du^j u^m = m! / (m - j)! u^(m - j) for j = 0, 1, 2, times (du/dt)^j = (1 / (h tau))^j: (3, 6)
         m = torch.arange(6, dtype=torch.float64)
         exponent = (m - torch.arange(3, dtype=torch.float64)[:, None]).clamp(min=0)
-        falling = torch.stack([torch.ones(6), m, m * (m - 1)]).to(torch.float64)  # d^j/du^j u^m = m!/(m-j)! u^(m-j)
-        # du/dt = 1/(h tau)
+        falling = torch.stack([torch.ones(6, dtype=torch.float64), m, m * (m - 1)])
         chain = (1.0 / (self.grid_step * self.tau)) ** torch.arange(3, dtype=torch.float64)[:, None]
         self.register_buffer("_pow_exponent", exponent, persistent=False)
         self.register_buffer("_pow_factor", falling * chain, persistent=False)
+        # the fold matrix M(sigma) = e^{h sigma} (M0 + sigma M1) of `_folded`
+        h = 0.5 * self.alpha
+        self.register_buffer("_fold_m0", torch.tensor([[1.0, 0.0], [h, self.tau]], dtype=torch.float64),
+                             persistent=False)
+        self.register_buffer("_fold_m1", torch.tensor([[-h, -self.tau], [0.0, 0.0]], dtype=torch.float64),
+                             persistent=False)
 
         scale = torch.full((k,), check_positive("weights_scale", weights_scale), dtype=torch.float64)
         scale[-1] = check_positive("goal_scale", goal_scale)
@@ -197,47 +227,103 @@ class ProDMP(LinearMP):
         cat = lambda w, g: torch.cat([w, g[:, None]], 1)  # noqa: E731
         return cat(phi_w, phi_g), cat(dphi_w, dphi_g), cat(ddphi_w, ddphi_g)
 
-    def _evaluate(self, s: Tensor) -> Tensor:
-        """Phi and its first two derivatives d/dt at scaled times s (...,) -> (..., 3, B+1) in the table dtype.
+    def _ic_columns(self, like: Tensor) -> tuple[Tensor, Tensor, Tensor]:
+        """The shared IC columns E, F (module docstring) and their first two d/ds on the grid, each (cells+1, 2).
 
-        The table is float64 unless the module was cast (e.g. `.float()`), which then only costs accuracy.
+        Interpolated with the rest of the table: e^{-h s} varies on the scale 1/h >= 80 grid steps, where the
+        quintic Hermite error is ~(h grid_step)^6 / 46080 < 1e-16 relative.
+        """
+        h = 0.5 * self.alpha
+        d = self.grid_step * torch.arange(like.shape[0], dtype=torch.float64) - self._fold_ref
+        e = torch.exp(-h * d)
+        f = d * e
+        pairs = ((e, f), (-h * e, e - h * f), (h * h * e, h * h * f - 2 * h * e))
+        return tuple(torch.stack(pair, 1) for pair in pairs)
+
+    def _evaluate(self, s: Tensor, orders: int, dtype: torch.dtype, stack_dim: int = -2,
+                  columns: int | None = None) -> Tensor:
+        """The first `columns` table columns (all: Phi, then E, F where the ProDMP folds) and their first
+        `orders` - 1 derivatives d/dt at float64 scaled times s (...,) in `dtype`, stacked at `stack_dim`:
+        (..., orders, C) by default, (..., orders, T, C) with -3 for s (..., T).
+
+        The cell and the offset u in it are located in float64 (a float32 s / h at s ~ 40 loses ~1e-3 of u);
+        the polynomial runs in `dtype` from the table of that dtype. The table is float64 and float32 unless
+        the module was cast (e.g. `.float()`), which then only costs accuracy.
         """
         h = self.grid_step
-        s = s.to(self._coef.dtype)
-        pos = s.clamp(0.0, self.duration / self.tau) / h
-        cell = pos.detach().floor().clamp(max=self._coef.shape[0] - 1)
-        u = (pos - cell)[..., None, None]  # (..., 1, 1)
-        # rows: d^j/du^j of [1, u, ..., u^5] for j = 0, 1, 2, as (..., 3, 6), times (1, 1/(h tau), 1/(h tau)^2)
-        powers = u ** self._pow_exponent * self._pow_factor
-        return powers @ self._coef[cell.long()]
+        pos = s.clamp(0.0, self.duration / self.tau) / h  # s is float64
+        coef = (self._coef if self._coef.dtype == dtype else self._coef_single)[..., :columns]
+        cell = pos.detach().floor().clamp(max=coef.shape[1] - 1)
+        k = coef.shape[-1]
+        u = pos - cell
+        a = coef.to(dtype).index_select(1, cell.long().reshape(-1))  # (6, n, K)
+        if s.numel() <= _FEW_POINTS:
+            # a few points (boundary states): [d^j/du^j u^m] (n, orders, 6) times the cell's coefficients, one
+            # small matrix product per point, the fewest operations
+            powers = (u.reshape(-1, 1, 1) ** self._pow_exponent[:orders] * self._pow_factor[:orders]).to(dtype)
+            out = (powers @ a.transpose(0, 1)).reshape(*s.shape, orders, k)
+            return out if stack_dim == -2 else out.movedim(-2, stack_dim)
+        # many points: u broadcast to (..., K) once, so that the Horner steps run over contiguous memory
+        u = u.to(dtype)[..., None].expand(*s.shape, k).contiguous()
+        a = a.reshape(6, *s.shape, k)
+        # Horner's rule for p = sum_m a_m u^m with p' and p''/2 alongside
+        p, dp, ddp = a[5], None, None
+        for m in range(4, -1, -1):
+            if orders > 2 and dp is not None:
+                ddp = dp if ddp is None else torch.addcmul(dp, ddp, u)
+            if orders > 1:
+                dp = p if dp is None else torch.addcmul(p, dp, u)
+            p = torch.addcmul(a[m], p, u)
+        rate = 1.0 / (h * self.tau)  # du/dt
+        out = [p] + ([dp * rate] if orders > 1 else []) + ([ddp * (2 * rate * rate)] if orders > 2 else [])
+        return torch.stack(out, stack_dim)
 
     def basis(self, times: Tensor) -> TimeBasis:
-        """Evaluate the basis at `times` (..., T) in s, within [0, duration]; reuse the result across calls."""
+        """Evaluate the basis at `times` (..., T) in s, within [0, duration]; reuse the result across calls.
+
+        Where the ProDMP folds (`_FOLD_LIMIT`), the result also holds the two shared initial-condition columns,
+        and `trajectory` then computes the whole trajectory as one matrix product; it agrees with the
+        per-element form (that plain `times` use) to round-off, the boundary state included.
+        """
+        return self._basis(times, 3, self._fold)
+
+    def _basis(self, times: Tensor, orders: int, fold: bool) -> TimeBasis:
         check_times("times", times)
         check_within("times", times, 0.0, self.duration)
-        values = self._evaluate(times.to(torch.float64) / self.tau).to(times.dtype)  # (..., T, 3, K)
-        return TimeBasis(times, values.transpose(-3, -2).contiguous())
+        k = self.num_basis + 1
+        rows = self._evaluate(times.to(torch.float64) / self.tau, orders, times.dtype, -3, None if fold else k)
+        return TimeBasis(times, rows[..., :k], rows) if fold else TimeBasis(times, rows)  # (..., orders, T, K[+2])
 
-    def _as_basis(self, times: Tensor | TimeBasis) -> TimeBasis:
-        return times if isinstance(times, TimeBasis) else self.basis(times)
+    def _as_basis(self, times: Tensor | TimeBasis, orders: int = 3) -> TimeBasis:
+        # plain times are used once: the per-element xi form costs no more there and keeps the boundary exact
+        return times if isinstance(times, TimeBasis) else self._basis(times, orders, fold=False)
 
     # -- initial conditions ---------------------------------------------------------------------------------
-    def _boundary(self, init_time: Tensor | float, like: Tensor) -> tuple[Tensor, Tensor, Tensor]:
-        """Boundary time t_b (...,) in s and Phi(t_b), dPhi/dt(t_b) (..., B+1), in the dtype of `like`."""
+    def _boundary(self, init_time: Tensor | float, like: Tensor) -> tuple[Tensor | float, Tensor | None]:
+        """Boundary time t_b (...,) in s and [Phi(t_b); dPhi/dt(t_b)] (..., 2, B+1), in the dtype of `like`.
+
+        A boundary at the number 0 (the default) stays a number with Phi = dPhi/dt = 0 (returned as None): the
+        particular solution starts from rest there.
+        """
+        if not isinstance(init_time, Tensor) and float(init_time) == 0.0:
+            return 0.0, None
         t_b = as_tensor("init_time", init_time, like)
         check_within("init_time", t_b, 0.0, self.duration)
-        values = self._evaluate(t_b.to(torch.float64) / self.tau).to(like.dtype)
-        return t_b, values[..., 0, :], values[..., 1, :]
+        # the same evaluation as the basis at `times`, in the same dtype
+        return t_b, self._evaluate(t_b.to(torch.float64) / self.tau, 2, like.dtype, columns=self.num_basis + 1)
 
-    def _delta(self, times: Tensor, t_b: Tensor) -> Tensor:
+    def _delta(self, times: Tensor, t_b: Tensor | float) -> Tensor:
         """Scaled time since the boundary, (t - t_b) / tau (..., T), in the dtype of `times`.
 
-        Formed in float64 and cast once: t / tau - t_b / tau in float32 carries the round-off of the absolute
-        times (~1e-5 relative at t ~ 30 s once multiplied by alpha / 2 in the exponent); the difference does not.
-        Times before t_b are refused (value check).
+        The difference comes first: t - t_b is exact in float32 where t_b >= t / 2 (Sterbenz) and otherwise
+        off by one rounding of itself, whereas t / tau - t_b / tau would carry the round-off of the absolute
+        times (~1e-5 relative at t ~ 30 s once multiplied by alpha / 2 in the exponent).
+        Times before t_b are refused (value check; a boundary at the number 0 lies before every basis time).
         """
+        if not isinstance(t_b, Tensor):
+            return times / self.tau
         check_not_before("times", times, t_b, "init_time", self.duration)
-        return ((times.to(torch.float64) - t_b.to(torch.float64)[..., None]) / self.tau).to(times.dtype)
+        return (times - t_b[..., None]) / self.tau
 
     def _xi(self, delta: Tensor) -> tuple[Tensor, ...]:
         """Homogeneous solutions matched to the boundary, in closed form in Delta = s - s_b (Sec. 3.4 of
@@ -278,31 +364,62 @@ class ProDMP(LinearMP):
         conditions broadcast. `acceleration=True` also returns d2y/dt2.
         """
         check_trailing("params", params, (self.num_params,), f"(..., {self.num_params})")
-        tb = self._as_basis(times)
+        orders = 3 if acceleration else 2
+        tb = self._as_basis(times, orders)
         check_same_dtype(params=params, times=tb.times, init_pos=init_pos, init_vel=init_vel)
         y_b, v_b = self._initial_state(params, init_pos, init_vel, params)
         d, k = self.num_dof, self.num_basis + 1
         w = params[..., params.shape[-1] - d * k:].unflatten(-1, (d, k)) * self.param_scale.to(params.dtype)
         if self.relative_goal:
             w = torch.cat([w[..., :-1], w[..., -1:] + y_b[..., None]], -1)
-        t_b, phi_b, dphi_b = self._boundary(init_time, params)
-        # mismatch of the particular solution with the boundary state, in position and d/ds
-        c1 = y_b - (w * phi_b[..., None, :]).sum(-1)  # (..., D)
-        c2 = self.tau * (v_b - (w * dphi_b[..., None, :]).sum(-1))
-        # xi_1 = e + h d e and xi_2 = d e with e = exp(-h d), d = s - s_b, h = alpha / 2: every derivative of
-        # the homogeneous part is a combination of e and d e, with coefficients (..., D) per derivative order
-        h, tau = 0.5 * self.alpha, self.tau
-        coef_e = [c1, c2 / tau, (-h * h * c1 - 2 * h * c2) / tau**2]
-        coef_de = [h * c1 + c2, (-h * h * c1 - h * c2) / tau, (h**3 * c1 + h * h * c2) / tau**2]
-        orders = 3 if acceleration else 2
-        coef = torch.stack([torch.stack(coef_e[:orders], -1), torch.stack(coef_de[:orders], -1)], -1)
-        delta = self._delta(tb.times, t_b)
-        e = torch.exp(-h * delta)
-        homogeneous = torch.stack([e, delta * e], -2)  # (..., 2, T)
-        out = self._combine(w, tb.values[..., :orders, :, :], coef, homogeneous)  # (..., D, orders, T)
+        t_b, at_b = self._boundary(init_time, params)
+        # mismatch of the particular solution with the boundary state: [y_b - w.Phi(t_b), v_b - w.dPhi/dt(t_b)]
+        mismatch = torch.stack(torch.broadcast_tensors(y_b, v_b), -1)  # (..., D, 2)
+        if at_b is not None:
+            mismatch = mismatch - w @ at_b.transpose(-1, -2)
+        if tb.rows is not None:
+            out = self._folded(w, mismatch, t_b, tb.times, tb.rows[..., :orders, :, :])
+        else:
+            # c1 xi_1 + c2 xi_2 with xi_1 = e + h d e and xi_2 = d e, e = exp(-h d), d = s - s_b, h = alpha / 2:
+            # every derivative of it is a combination of e and d e, with coefficients (..., D) per order
+            h, tau = 0.5 * self.alpha, self.tau
+            c1, c2 = mismatch[..., 0], tau * mismatch[..., 1]
+            coef_e = [c1, c2 / tau, (-h * h * c1 - 2 * h * c2) / tau**2]
+            coef_de = [h * c1 + c2, (-h * h * c1 - h * c2) / tau, (h**3 * c1 + h * h * c2) / tau**2]
+            coef = torch.stack([torch.stack(coef_e[:orders], -1), torch.stack(coef_de[:orders], -1)], -1)
+            delta = self._delta(tb.times, t_b)
+            e = torch.exp(-h * delta)
+            homogeneous = torch.stack([e, delta * e], -2)  # (..., 2, T)
+            out = self._combine(w, tb.values[..., :orders, :, :], coef, homogeneous)  # (..., D, orders, T)
         pos, vel, *acc = (y.transpose(-1, -2) for y in out.unbind(-2))
         acc = acc[0] if acceleration else None
         return Trajectory(pos, vel, acc)
+
+    def _folded(self, w: Tensor, mismatch: Tensor, t_b: Tensor | float, times: Tensor, rows: Tensor) -> Tensor:
+        """The trajectory as one product: [w | a_0 | a_1] (..., D, K+2) . rows (..., O, T, K+2) -> (..., D, O, T).
+
+        With h = alpha / 2, Delta = s - s_b, sigma = s_b - s_r and the boundary mismatch c1 (position) and
+        c2 = tau v (v: velocity, `mismatch` (..., D, 2) holds [c1, v]), the homogeneous part c1 xi_1 + c2 xi_2
+        is e^{-h Delta} (c1 + b Delta) with b = h c1 + c2 (Sec. 3.4 of the reference notes); since
+        e^{-h Delta} = e^{h sigma} E(s) and Delta = (s - s_r) - sigma it equals a_0 E + a_1 F with
+        a_0 = e^{h sigma} (c1 - b sigma) and a_1 = e^{h sigma} b: the same function, regrouped, i.e.
+        [a_0, a_1] = [c1, v] M^T with M = e^{h sigma} [[1 - h sigma, -tau sigma], [h, tau]] (per element (..., 2, 2)).
+        """
+        h, tau = 0.5 * self.alpha, self.tau
+        if isinstance(t_b, Tensor):
+            check_not_before("times", times, t_b, "init_time", self.duration)
+            # formed in float64: e^{h sigma} with h sigma up to _FOLD_LIMIT / 2 would lose digits in float32
+            sigma = (t_b.to(torch.float64) / tau - self._fold_ref)[..., None, None]
+            m = (torch.exp(h * sigma) * torch.addcmul(self._fold_m0, sigma, self._fold_m1)).to(w.dtype)
+        else:
+            sigma = float(t_b) / tau - self._fold_ref
+            m = (math.exp(h * sigma) * (self._fold_m0 + sigma * self._fold_m1)).to(w.dtype)
+        a = mismatch @ m.transpose(-1, -2)  # (..., D, 2)
+        lead = torch.broadcast_shapes(w.shape[:-1], a.shape[:-1])
+        coef = torch.cat([w.expand(*lead, w.shape[-1]), a.expand(*lead, 2)], -1)
+        o, t, k = rows.shape[-3:]
+        out = coef @ rows.reshape(*rows.shape[:-3], o * t, k).transpose(-1, -2)  # (..., D, O*T)
+        return out.unflatten(-1, (o, t))
 
     @staticmethod
     def _combine(w: Tensor, basis: Tensor, coef: Tensor, homogeneous: Tensor) -> Tensor:
@@ -333,13 +450,16 @@ class ProDMP(LinearMP):
     def _features(self, tb: TimeBasis, init_time, y_b: Tensor | None, v_b: Tensor,
                   with_init_column: bool) -> Features:
         phi, dphi = tb.values[..., 0, :, :], tb.values[..., 1, :, :]
-        t_b, phi_b, dphi_b = self._boundary(init_time, phi)
+        t_b, at_b = self._boundary(init_time, phi)
         xi1, xi2, dxi1, dxi2 = self._xi(self._delta(tb.times, t_b))
         tau, scale = self.tau, self.param_scale.to(phi.dtype)
         # H = Phi - xi_1 Phi(t_b) - xi_2 tau dPhi/dt(t_b) and its time derivative (xi' are d/ds)
-        row = lambda a, b: a[..., None] * phi_b[..., None, :] + b[..., None] * (tau * dphi_b)[..., None, :]  # noqa: E731
-        h = phi - row(xi1, xi2)
-        dh = dphi - row(dxi1, dxi2) / tau
+        h, dh = phi, dphi
+        if at_b is not None:
+            phi_b, dphi_b = at_b.unbind(-2)
+            row = lambda a, b: a[..., None] * phi_b[..., None, :] + b[..., None] * (tau * dphi_b)[..., None, :]  # noqa: E731
+            h = phi - row(xi1, xi2)
+            dh = dphi - row(dxi1, dxi2) / tau
         # coefficient of y_b: xi_1, plus the goal column when the goal is relative to y_b
         init_coef, dinit_coef = xi1, dxi1 / tau
         if self.relative_goal:
