@@ -161,7 +161,8 @@ def _eval_il(args: argparse.Namespace) -> int:
 def _bench_mp(args: argparse.Namespace) -> int:
     from mpil.bench.mp import run_mp_benchmark
 
-    run_mp_benchmark(out=Path(args.out), repeats=args.repeats)
+    run_mp_benchmark(out=Path(args.out), repeats=args.repeats, rounds=args.rounds, threads=args.threads,
+                     mp_pytorch=False if args.no_mp_pytorch else None)
     print(args.out)
     return 0
 
@@ -283,7 +284,14 @@ COMMANDS: list[tuple] = [
      functools.partial(_not_built, "finetune", "RL fine-tuning with TCE/TOP-ERL/BBRL"), None),
     (("bench", "mp"), "Benchmark the movement-primitive math.", _bench_mp,
      [_out("runs/bench/mp.json", "JSON result file", metavar="FILE"),
-      _opt("--repeats", type=_positive_int, default=20, metavar="N", help="timed repeats (default: %(default)s)")]),
+      _opt("--repeats", type=_positive_int, default=10, metavar="N",
+           help="timed repeats per case and round (default: %(default)s)"),
+      _opt("--rounds", type=_positive_int, default=3, metavar="N",
+           help="interleaved rounds over all cases (default: %(default)s)"),
+      _opt("--threads", type=_positive_int, default=1, metavar="N",
+           help="torch threads, recorded with the load average (default: %(default)s)"),
+      _opt("--no-mp-pytorch", action="store_true",
+           help="skip mp_pytorch 0.1.4 even where the bench extra is installed")]),
     (("bench", "data"), "Benchmark the digit dataset build and the LeRobot export.", _bench_data,
      [_out("runs/bench/data.json", "JSON result file", metavar="FILE"),
       _opt("--per-digit", type=_positive_int, default=2000, metavar="N",

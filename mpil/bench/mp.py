@@ -1,142 +1,252 @@
-"""`mpil bench mp`: the trajectory-generation workload of Table 3.1, ProDMP vs Euler DMP vs the einsum floor.
+"""`mpil bench mp`: the trajectory-generation workload of Table 3.1, ProDMP against its floor and its baselines.
 
 Workload: 2 DoF, 6 s at 1000 Hz (6001 time steps), 22 ProDMP parameters (10 basis functions + goal per DoF)
 predicted by a 10-128-22 MLP from a random input. Passes, each timed with autograd recording as in training:
 
-* fp     forward, initial conditions fixed;
-* fp_ic  forward with new initial conditions (position, velocity, time) per batch element every call;
+* fp     forward, initial conditions fixed (t_b = 0, one position and velocity per batch element);
+* fp_ic  forward with new initial conditions every call: a random t_b in [0, 6) s, position and velocity per
+         batch element (the grid stays [0, 6] s: before t_b the closed form continues backwards, which costs
+         the same);
 * bp     forward + backward of an MSE loss to the MLP weights;
 * bp_ic  the same with new initial conditions.
 
-Methods: `prodmp` (mpil.mp.ProDMP with its basis precomputed for the fixed time grid), `dmp_euler`
-(mpil.mp.DMP, explicit Euler on the same grid) and `floor`, a bare einsum of the precomputed position and
-velocity basis with the same parameters plus a precomputed offset: the least work that yields the same output
-(checked against ProDMP before timing).
+Methods, all on the same grid and parameters, in one process:
+
+* `prodmp_basis`   mpil.mp.ProDMP with `basis(times)` precomputed once (the initial-condition terms folded in);
+* `prodmp_times`   the same with the plain `times` tensor, the basis evaluated every call;
+* `floor`          a bare einsum of the precomputed position and velocity feature rows for the fixed initial
+                   state with the MLP's parameters, plus a precomputed offset: the least work that yields the
+                   same outputs (checked against ProDMP before timing); `floor_no_mlp` the einsum alone on fixed
+                   parameters;
+* `dmp_euler`      mpil.mp.DMP, explicit Euler on the grid (from the grid start: its IC passes draw new
+                   positions and velocities);
+* `mp_pytorch_prodmp`, `mp_pytorch_dmp`  mp_pytorch 0.1.4's ProDMP and Euler DMP (when the `bench` extra is
+                   installed), its ProDMP table at its default step dt = 0.01 (the cost of its lookup does not
+                   depend on the step; dt = 0.001 takes a minute to build), times and initial conditions set
+                   once in the fixed passes.
+
+All timings run on `threads` torch threads, interleaved round-robin (`mpil.bench.timing`), with the load
+average recorded; compare methods by the ratios of their medians within one run.
 """
 
 from __future__ import annotations
 
-import platform
-import statistics
-import time
+import importlib.util
 from collections.abc import Callable
 from pathlib import Path
 
 import torch
 from torch import nn
 
+from mpil.bench.timing import finish_machine_info, interleave, machine_info, pinned_threads
+from mpil.bench.timing import median_ms  # noqa: F401  (re-exported: other benchmarks import it from here)
 from mpil.io import write_json_atomic
 from mpil.mp import DMP, ProDMP, validation
 
 HYPERPARAMS = dict(num_dof=2, num_basis=10, tau=6.0, alpha=25.0, alpha_phase=2.0, duration=6.0, basis_width=2.0)
+TIME_STEPS = 6001
 PASSES = ("fp", "fp_ic", "bp", "bp_ic")
-
-
-def median_ms(fn: Callable[[], None], repeats: int) -> float:
-    """Median wall time of `repeats` calls of `fn` in ms, after one warm-up call."""
-    fn()  # warm-up
-    times = []
-    for _ in range(repeats):
-        start = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - start)
-    return 1e3 * statistics.median(times)
-
+MP_PYTORCH_DT = 0.01
+# the Euler loops' backward takes 10 s (mpil) and 70 s (mp_pytorch) per call at batch 64: timed at batch 1 only
+SLOW_BACKWARD = ("dmp_euler", "mp_pytorch_dmp")
 
 Outputs = tuple[torch.Tensor, torch.Tensor]
+Pipeline = Callable[[bool], Outputs]
 
 
-def _pipelines(batch: int, generator: torch.Generator) -> dict[str, Callable[[bool], Outputs]]:
-    prodmp, dmp = ProDMP(**HYPERPARAMS), DMP(**HYPERPARAMS)
-    times = torch.linspace(0.0, HYPERPARAMS["duration"], 6001)
-    basis = prodmp.basis(times)
-    net = nn.Sequential(nn.Linear(10, 128), nn.ReLU(), nn.Linear(128, prodmp.num_params))
-    x = torch.randn(batch, 10, generator=generator)
-    fixed = (0.0, torch.randn(batch, 2, generator=generator), torch.randn(batch, 2, generator=generator))
+def has_mp_pytorch() -> bool:
+    """Whether the optional `bench` extra (mp_pytorch 0.1.4) is importable."""
+    return importlib.util.find_spec("mp_pytorch") is not None
 
-    def initial(new: bool) -> tuple[torch.Tensor, ...]:
+
+class _Inputs:
+    """The network, its input and the initial conditions of one batch size; new ones drawn per IC call."""
+
+    def __init__(self, batch: int, num_params: int, generator: torch.Generator) -> None:
+        self.batch, self.generator = batch, generator
+        self.net = nn.Sequential(nn.Linear(10, 128), nn.ReLU(), nn.Linear(128, num_params))
+        self.x = torch.randn(batch, 10, generator=generator)
+        self.fixed = (torch.zeros(batch), torch.randn(batch, 2, generator=generator),
+                      torch.randn(batch, 2, generator=generator))
+
+    def initial(self, new: bool) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
         if not new:
-            return fixed
-        return (torch.zeros(batch), torch.randn(batch, 2), torch.randn(batch, 2))
+            return self.fixed
+        g, b, duration = self.generator, self.batch, HYPERPARAMS["duration"]
+        return (torch.rand(b, generator=g) * duration, torch.randn(b, 2, generator=g),
+                torch.randn(b, 2, generator=g))
 
-    # floor: precomputed [pos; vel] basis and offset for the fixed initial state
-    feats = prodmp.features(basis, init_time=fixed[0], init_pos=fixed[1], init_vel=fixed[2])
-    floor_basis = torch.stack([feats.pos_basis, feats.vel_basis], 0)  # (2, T, K)
-    # offsets stored in the (batch, 2, D, T) memory layout the einsum writes, so the add runs contiguously
-    floor_offset = torch.stack([feats.pos_offset, feats.vel_offset], 1).transpose(-1, -2).contiguous()
 
-    def run_prodmp(new_ic: bool) -> Outputs:
-        t_b, y_b, v_b = initial(new_ic)
-        traj = prodmp.trajectory(net(x), basis, init_time=t_b, init_pos=y_b, init_vel=v_b)
-        return traj.pos, traj.vel
+def _mpil_pipelines(inputs: _Inputs, times: torch.Tensor) -> dict[str, Pipeline]:
+    prodmp, dmp = ProDMP(**HYPERPARAMS), DMP(**HYPERPARAMS)
+    basis = prodmp.basis(times)
+    net, x = inputs.net, inputs.x
+
+    def run_prodmp(grid) -> Pipeline:
+        def run(new_ic: bool) -> Outputs:
+            t_b, y_b, v_b = inputs.initial(new_ic)
+            if not new_ic:
+                t_b = 0.0  # the fixed boundary is at the start
+            traj = prodmp.trajectory(net(x), grid, init_time=t_b, init_pos=y_b, init_vel=v_b)
+            return traj.pos, traj.vel
+        return run
 
     def run_dmp(new_ic: bool) -> Outputs:
-        _, y_b, v_b = initial(new_ic)
+        _, y_b, v_b = inputs.initial(new_ic)
         traj = dmp.trajectory(net(x), times, init_pos=y_b, init_vel=v_b, method="euler")
         return traj.pos, traj.vel
 
-    def run_floor(new_ic: bool) -> Outputs:
-        theta = net(x).unflatten(-1, (2, prodmp.num_basis + 1))
-        pos, vel = (torch.einsum("ptk,bdk->bpdt", floor_basis, theta) + floor_offset).transpose(-1, -2).unbind(1)
+    # floor: precomputed [pos; vel] feature rows and offset for the fixed initial state
+    _, y_b, v_b = inputs.fixed
+    feats = prodmp.features(basis, init_time=0.0, init_pos=y_b, init_vel=v_b)
+    rows = torch.stack([feats.pos_basis, feats.vel_basis], 0)  # (2, T, K)
+    # offsets stored in the (batch, 2, D, T) memory layout the einsum writes, so the add runs contiguously
+    offset = torch.stack([feats.pos_offset, feats.vel_offset], 1).transpose(-1, -2).contiguous()
+    k = prodmp.num_basis + 1
+    fixed_params = net(x).detach().requires_grad_()
+
+    def floor(params: torch.Tensor) -> Outputs:
+        theta = params.unflatten(-1, (2, k))
+        pos, vel = (torch.einsum("ptk,bdk->bpdt", rows, theta) + offset).transpose(-1, -2).unbind(1)
         return pos, vel
 
+    pipelines = {"prodmp_basis": run_prodmp(basis), "prodmp_times": run_prodmp(times),
+                 "floor": lambda new_ic: floor(net(x)), "floor_no_mlp": lambda new_ic: floor(fixed_params),
+                 "dmp_euler": run_dmp}
     with torch.no_grad():
-        ref, got = torch.cat(run_prodmp(False)), torch.cat(run_floor(False))
-        if not torch.allclose(ref, got, rtol=1e-4, atol=1e-5):
-            raise RuntimeError("benchmark floor does not reproduce the ProDMP output")
-    return {"prodmp": run_prodmp, "dmp_euler": run_dmp, "floor": run_floor}
+        ref = torch.cat(pipelines["prodmp_basis"](False))
+        for name in ("prodmp_times", "floor"):
+            if not torch.allclose(ref, torch.cat(pipelines[name](False)), rtol=1e-4, atol=1e-5):
+                raise RuntimeError(f"benchmark method {name} does not reproduce the ProDMP output")
+    return pipelines
 
 
-def run_mp_benchmark(out: Path, repeats: int = 20, batches: tuple[int, ...] = (1, 64), seed: int = 0) -> dict:
+def _mp_pytorch_pipelines(inputs: _Inputs, times: torch.Tensor, reference: Pipeline) -> dict[str, Pipeline]:
+    from mp_pytorch.mp import MPFactory
+
+    hp = HYPERPARAMS
+    args = dict(num_basis=hp["num_basis"], basis_bandwidth_factor=hp["basis_width"], num_basis_outside=0,
+                alpha=hp["alpha"], alpha_phase=hp["alpha_phase"], dt=MP_PYTORCH_DT)
+    prodmp = MPFactory.init_mp("prodmp", args, num_dof=hp["num_dof"], tau=hp["tau"])
+    dmp = MPFactory.init_mp("dmp", args, num_dof=hp["num_dof"], tau=hp["tau"])
+    net, x = inputs.net, inputs.x
+
+    def runner(mp, with_time: bool) -> Pipeline:
+        mp.update_inputs(times=times, params=net(x).detach(), init_time=inputs.fixed[0], init_pos=inputs.fixed[1],
+                         init_vel=inputs.fixed[2])
+
+        def run(new_ic: bool) -> Outputs:
+            if new_ic:
+                t_b, y_b, v_b = inputs.initial(True)
+                t_b = t_b if with_time else torch.zeros_like(t_b)  # its DMP starts at the grid start
+                mp.update_inputs(times=times, params=net(x), init_time=t_b, init_pos=y_b, init_vel=v_b)
+            else:  # times and initial conditions stay set: only the parameters change
+                mp.update_inputs(params=net(x))
+            return mp.get_traj_pos(), mp.get_traj_vel()
+        return run
+
+    pipelines = {"mp_pytorch_prodmp": runner(prodmp, True), "mp_pytorch_dmp": runner(dmp, False)}
+    with torch.no_grad():  # the same workload: its linear table interpolation agrees to ~1e-3
+        ref, got = torch.cat(reference(False)), torch.cat(pipelines["mp_pytorch_prodmp"](False))
+        if not torch.allclose(ref, got, rtol=1e-2, atol=1e-2 * float(ref.abs().max())):
+            raise RuntimeError("mp_pytorch's ProDMP does not reproduce the mpil ProDMP output on the workload")
+    return pipelines
+
+
+def _case(run: Pipeline, pass_name: str) -> Callable[[], None]:
+    new_ic, backward = pass_name.endswith("_ic"), pass_name.startswith("bp")
+
+    def step() -> None:
+        pos, vel = run(new_ic)
+        if backward:
+            (pos.square().mean() + vel.square().mean()).backward()
+    return step
+
+
+def run_mp_benchmark(out: Path, *, repeats: int = 10, rounds: int = 3, batches: tuple[int, ...] = (1, 64),
+                     threads: int = 1, seed: int = 0, mp_pytorch: bool | None = None) -> dict:
     """Time every method and pass at each batch size; print a table and write JSON to `out`.
 
-    The Euler DMP is timed with max(3, repeats // 4) repeats (one call takes a few hundred ms).
-    Returns the JSON payload: {"results": [{"method", "pass", "batch", "ms"}, ...], "speedup": ..., ...}.
+    Every case runs `repeats` times per round for `rounds` interleaved rounds (cases slower than 0.3 s / repeats
+    fewer times per round). `mp_pytorch`: time mp_pytorch 0.1.4 too (default: when it is installed).
+    Returns the JSON payload: {"results": [{"method", "pass", "batch", "median_ms", "q1_ms", ...}, ...],
+    "ratios": {...}, "machine": {..., "threads", "load_average_before", "load_average_after"}, ...}.
     """
-    if repeats < 1:
-        raise ValueError(f"repeats must be >= 1, got {repeats}")
-    torch.manual_seed(seed)
-    generator = torch.Generator().manual_seed(seed)
-    results = []
-    with validation(False):  # time the math, not the argument checks
+    if repeats < 1 or rounds < 1:
+        raise ValueError(f"repeats and rounds must be >= 1, got {repeats} and {rounds}")
+    use_mp_pytorch = has_mp_pytorch() if mp_pytorch is None else mp_pytorch
+    if use_mp_pytorch and not has_mp_pytorch():
+        raise ValueError("mp_pytorch is not installed: pip install 'mpil[bench]' (mp_pytorch==0.1.4)")
+    with pinned_threads(threads), validation(False):  # time the math, not the argument checks
+        info = machine_info()
+        torch.manual_seed(seed)
+        generator = torch.Generator().manual_seed(seed)
+        times = torch.linspace(0.0, HYPERPARAMS["duration"], TIME_STEPS)
+        cases, keys = {}, {}
         for batch in batches:
-            pipelines = _pipelines(batch, generator)
-            for name, run in pipelines.items():
-                n = max(3, repeats // 4) if name == "dmp_euler" else repeats
+            inputs = _Inputs(batch, ProDMP(**HYPERPARAMS).num_params, generator)
+            pipelines = _mpil_pipelines(inputs, times)
+            if use_mp_pytorch:
+                pipelines |= _mp_pytorch_pipelines(inputs, times, pipelines["prodmp_basis"])
+            for method, run in pipelines.items():
                 for pass_name in PASSES:
-                    new_ic, backward = pass_name.endswith("_ic"), pass_name.startswith("bp")
-
-                    def step() -> None:
-                        pos, vel = run(new_ic)
-                        if backward:
-                            (pos.square().mean() + vel.square().mean()).backward()
-
-                    results.append({"method": name, "pass": pass_name, "batch": batch, "ms": median_ms(step, n)})
-    ms = {(r["method"], r["pass"], r["batch"]): r["ms"] for r in results}
-    speedup = {
-        f"{p}@{b}": {"vs_dmp_euler": ms["dmp_euler", p, b] / ms["prodmp", p, b],
-                     "vs_floor": ms["prodmp", p, b] / ms["floor", p, b]}
-        for b in batches for p in PASSES
-    }
+                    if method in SLOW_BACKWARD and batch > 1 and pass_name.startswith("bp"):
+                        continue
+                    name = f"{method}/{pass_name}/{batch}"
+                    cases[name], keys[name] = _case(run, pass_name), (method, pass_name, batch)
+        timings = interleave(cases, rounds=rounds, repeats=repeats, budget_s=0.3)
+        info = finish_machine_info(info)
+    results = [{"method": m, "pass": p, "batch": b, **timings[name]} for name, (m, p, b) in keys.items()]
+    ratios = {}
+    for key in ("median_ms", "cpu_median_ms"):
+        ms = {(r["method"], r["pass"], r["batch"]): r[key] for r in results}
+        ratios[key] = {f"{p}@{b}": _ratios(ms, p, b) for b in batches for p in PASSES}
     payload = {
         "benchmark": "mp (Table 3.1 workload)",
-        "config": {**HYPERPARAMS, "time_steps": 6001, "mlp": [10, 128, 22], "repeats": repeats},
-        "machine": {"cpu": platform.processor() or platform.machine(), "threads": torch.get_num_threads(),
-                    "torch": torch.__version__},
+        "command": f"mpil bench mp --threads {threads} --repeats {repeats} --rounds {rounds}",
+        "config": {**HYPERPARAMS, "time_steps": TIME_STEPS, "mlp": [10, 128, 22], "repeats": repeats,
+                   "rounds": rounds, "batches": list(batches), "seed": seed,
+                   "mp_pytorch": {"version": "0.1.4", "table_dt": MP_PYTORCH_DT} if use_mp_pytorch else None},
+        "machine": info,
         "results": results,
-        "speedup": speedup,
+        "ratios": ratios["median_ms"],  # of the wall-clock medians
+        "cpu_ratios": ratios["cpu_median_ms"],  # of the thread CPU-time medians
     }
     write_json_atomic(out, payload)
-    print(_table(ms, batches, speedup))
+    print(format_table(payload))
     return payload
 
 
-def _table(ms: dict, batches: tuple[int, ...], speedup: dict) -> str:
-    lines = [f"{'batch':>5} {'pass':>6} {'prodmp ms':>10} {'dmp_euler ms':>13} {'floor ms':>9} "
-             f"{'DMP/ProDMP':>11} {'ProDMP/floor':>13}"]
-    for b in batches:
+def _ratios(ms: dict, p: str, b: int) -> dict[str, float]:
+    """Time ratios of one pass and batch: the ProDMP paths over the floor, the baselines over them."""
+    get = lambda m: ms.get((m, p, b))  # noqa: E731
+    pairs = {"prodmp_basis_over_floor": ("prodmp_basis", "floor"),
+             "prodmp_basis_over_floor_no_mlp": ("prodmp_basis", "floor_no_mlp"),
+             "prodmp_times_over_floor": ("prodmp_times", "floor"),
+             "dmp_euler_over_prodmp_basis": ("dmp_euler", "prodmp_basis"),
+             "mp_pytorch_prodmp_over_prodmp_basis": ("mp_pytorch_prodmp", "prodmp_basis"),
+             "mp_pytorch_prodmp_over_prodmp_times": ("mp_pytorch_prodmp", "prodmp_times"),
+             "mp_pytorch_dmp_over_prodmp_basis": ("mp_pytorch_dmp", "prodmp_basis")}
+    return {name: get(a) / get(c) for name, (a, c) in pairs.items() if get(a) is not None and get(c) is not None}
+
+
+def format_table(payload: dict) -> str:
+    """The printed table: wall median ms [q1, q3] and CPU median ms per method, pass and batch, then ratios."""
+    info = payload["machine"]
+    methods = list(dict.fromkeys(r["method"] for r in payload["results"]))
+    loads = ["/".join(f"{x:.1f}" for x in info.get(k, [])) or "n/a" for k in ("load_average_before",
+                                                                               "load_average_after")]
+    lines = [f"{info['cpu']}, {info['cores']} cores, {info['threads']} torch thread(s), load {loads[0]} before, "
+             f"{loads[1]} after; wall median ms [q1, q3] | CPU median ms",
+             f"{'batch':>5} {'pass':>6} " + " ".join(f"{m:>28}" for m in methods)]
+    cell = {(r["method"], r["pass"], r["batch"]): r for r in payload["results"]}
+    for b in payload["config"]["batches"]:
         for p in PASSES:
-            s = speedup[f"{p}@{b}"]
-            lines.append(f"{b:>5} {p:>6} {ms['prodmp', p, b]:>10.3f} {ms['dmp_euler', p, b]:>13.1f} "
-                         f"{ms['floor', p, b]:>9.3f} {s['vs_dmp_euler']:>10.0f}x {s['vs_floor']:>12.2f}x")
+            row = [f"{c['median_ms']:.3f} [{c['q1_ms']:.2f}, {c['q3_ms']:.2f}] | {c['cpu_median_ms']:.3f}"
+                   if (c := cell.get((m, p, b))) else "-" for m in methods]
+            lines.append(f"{b:>5} {p:>6} " + " ".join(f"{c:>28}" for c in row))
+    lines.append("ratios of the wall (CPU) medians")
+    for key, ratios in payload["ratios"].items():
+        cpu = payload["cpu_ratios"][key]
+        lines.append(f"  {key:>9} " + ", ".join(f"{name} {v:.2f} ({cpu[name]:.2f})" for name, v in ratios.items()))
     return "\n".join(lines)

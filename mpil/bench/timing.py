@@ -7,7 +7,9 @@ trustworthy are the same everywhere, so they live here:
 * `machine_info()` records the CPU, the core count, the thread count and the load average, and
   `finish_machine_info` adds the load after the run;
 * `interleave(cases, rounds, repeats)` times all cases round-robin, `rounds` times, so that a load change
-  hits every case alike; `spread` summarises the samples (median, quartiles, extremes, per-round medians).
+  hits every case alike; `spread` summarises the samples (wall median, quartiles, extremes, per-round
+  medians, and the median thread CPU time, the steadier figure on a loaded machine).
+  Pin the process to cores as well where the machine is shared (`taskset -c 0 mpil bench ...`).
 
 Compare cases only within one run, as ratios of their medians (`ratio`).
 """
@@ -16,6 +18,7 @@ from __future__ import annotations
 
 import os
 import platform
+import random
 import statistics
 import time
 from collections.abc import Callable, Iterator, Mapping
@@ -80,43 +83,56 @@ def median_ms(fn: Callable[[], object], repeats: int) -> float:
     return interleave({"fn": fn}, rounds=1, repeats=repeats)["fn"]["median_ms"]
 
 
-def spread(samples: list[float], rounds: list[list[float]] | None = None) -> dict:
-    """Median, quartiles, extremes (ms) and count of timing samples in s; with the per-round medians."""
-    ms = sorted(1e3 * s for s in samples)
+def spread(wall: list[list[float]], cpu: list[list[float]]) -> dict:
+    """Summary of per-round timing samples in s: wall-clock median, quartiles and extremes (ms), the median of
+    each round, and the median thread CPU time (ms; what the case cost the core it ran on, without the time
+    it waited for it on a loaded machine)."""
+    ms = sorted(1e3 * s for r in wall for s in r)
     q1, _, q3 = statistics.quantiles(ms, n=4, method="inclusive") if len(ms) > 1 else (ms[0], 0, ms[0])
-    out = {"median_ms": statistics.median(ms), "q1_ms": q1, "q3_ms": q3, "min_ms": ms[0], "max_ms": ms[-1],
-           "samples": len(ms)}
-    if rounds is not None:
-        out["round_medians_ms"] = [1e3 * statistics.median(r) for r in rounds]
-    return out
+    return {"median_ms": statistics.median(ms), "q1_ms": q1, "q3_ms": q3, "min_ms": ms[0], "max_ms": ms[-1],
+            "round_medians_ms": [1e3 * statistics.median(r) for r in wall],
+            "cpu_median_ms": 1e3 * statistics.median(s for r in cpu for s in r), "samples": len(ms)}
 
 
 def interleave(cases: Mapping[str, Callable[[], object]], *, rounds: int = 3, repeats: int = 10,
-               warmup: int = 1) -> dict[str, dict]:
-    """Time every case `repeats` times per round, the cases round-robin, for `rounds` rounds.
+               budget_s: float | None = None, warmup: int = 1, seed: int = 0) -> dict[str, dict]:
+    """Time every case `repeats` times per round, the cases round-robin in a new random order each round
+    (so that no case always follows the same one), for `rounds` rounds.
 
-    Each case is called `warmup` times first (lazy initialisation, caches). A case may map to a number of
-    repeats of its own by being given as (fn, repeats), for cases that take seconds per call.
-    Returns {name: spread(...)} over all rounds.
+    Each case is called `warmup` times first (lazy initialisation, caches), and once more untimed at the start
+    of each round when it has several repeats. With `budget_s`, a case whose warm-up call took longer than
+    budget_s / repeats gets fewer repeats per round (at least one), so that cases taking seconds per call do
+    not dominate the run. Returns {name: spread(...)} with the repeats per round each case got.
     """
     if rounds < 1 or repeats < 1:
         raise ValueError(f"rounds and repeats must be >= 1, got {rounds} and {repeats}")
-    plan = {name: case if isinstance(case, tuple) else (case, repeats) for name, case in cases.items()}
-    for fn, _ in plan.values():
+    plan = {}
+    for name, fn in cases.items():
+        start = time.perf_counter()
         for _ in range(warmup):
             fn()
-    per_round: dict[str, list[list[float]]] = {name: [] for name in plan}
+        took = (time.perf_counter() - start) / max(warmup, 1)
+        plan[name] = (fn, repeats if budget_s is None else max(1, min(repeats, int(budget_s / max(took, 1e-9)))))
+    wall: dict[str, list[list[float]]] = {name: [] for name in plan}
+    cpu: dict[str, list[list[float]]] = {name: [] for name in plan}
+    order, rng = list(plan), random.Random(seed)
     for _ in range(rounds):
-        for name, (fn, n) in plan.items():
-            samples = []
-            for _ in range(n):
-                start = time.perf_counter()
+        rng.shuffle(order)
+        for name in order:
+            fn, n = plan[name]
+            if n > 1:
                 fn()
-                samples.append(time.perf_counter() - start)
-            per_round[name].append(samples)
-    return {name: spread([s for r in rs for s in r], rs) for name, rs in per_round.items()}
+            w, c = [], []
+            for _ in range(n):
+                start, start_cpu = time.perf_counter(), time.thread_time()
+                fn()
+                c.append(time.thread_time() - start_cpu)
+                w.append(time.perf_counter() - start)
+            wall[name].append(w)
+            cpu[name].append(c)
+    return {name: {**spread(wall[name], cpu[name]), "repeats_per_round": plan[name][1]} for name in plan}
 
 
-def ratio(timings: Mapping[str, dict], numerator: str, denominator: str) -> float:
-    """Ratio of the median times of two cases of one `interleave` run."""
-    return timings[numerator]["median_ms"] / timings[denominator]["median_ms"]
+def ratio(timings: Mapping[str, dict], numerator: str, denominator: str, key: str = "median_ms") -> float:
+    """Ratio of the median times (`key`: wall "median_ms" or "cpu_median_ms") of two cases of one run."""
+    return timings[numerator][key] / timings[denominator][key]

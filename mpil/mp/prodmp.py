@@ -17,10 +17,10 @@ solutions matched to the boundary state. Numerics (see shared/reference/movement
   (Phi, Phi', Phi''), accurate to ~1e-13 relative, with continuous derivatives for autograd. It is evaluated by
   Horner's rule in the dtype of the times (cell and offset located in float64), from a table kept in float64 and
   float32.
-* The initial-condition terms fold into the basis contraction (`_FOLD_LIMIT`): with h = alpha / 2 and a fixed
-  reference s_r, c_1 xi_1 + c_2 xi_2 = e^{-h (s - s_r)} (a_0 + a_1 (s - s_r)) with per-element coefficients
-  a_0, a_1, so [Phi | E | F], E = e^{-h (s - s_r)}, F = (s - s_r) E, is one shared basis and the whole trajectory
-  one matrix product with [w; g; a_0; a_1].
+* With a precomputed basis the initial-condition terms fold into the basis contraction (`_FOLD_LIMIT`): with
+  h = alpha / 2 and a fixed reference s_r, c_1 xi_1 + c_2 xi_2 = e^{-h (s - s_r)} (a_0 + a_1 (s - s_r)) with
+  per-element coefficients a_0, a_1, so [Phi | E | F], E = e^{-h (s - s_r)}, F = (s - s_r) E (closed form), is
+  one shared basis and the whole trajectory one matrix product with [w; g; a_0; a_1] for any boundary states.
 
 Parameter layout (flat, DoF-major): [w_1..w_B, g] for DoF 1, then DoF 2, ...; with `init_pos_in_params` the
 D initial positions come first: [y_b (D), blocks...]. Units follow the space (rad, m, px); times in s.
@@ -48,11 +48,12 @@ _QUADRATURE_ORDER = 6
 _SCALE_RANGE = 6.0
 # largest basis table (grid cells x columns); building it peaks at ~250 bytes per entry, ~2 GB here
 _MAX_TABLE_ENTRIES = 1 << 23
-# the folded IC contraction (module docstring) is used while h * duration / tau <= _FOLD_LIMIT: its shared columns
-# and coefficients stay within e^{+-_FOLD_LIMIT / 2} (no float32 overflow), and its round-off, which grows with
-# h |s - s_r| as a_0 E and a_1 F partly cancel, stays within ~_FOLD_LIMIT ulps of |c_1|; beyond, the xi terms
-# are formed per batch element in Delta = s - s_b
-_FOLD_LIMIT = 32.0
+# a precomputed basis folds the IC terms (module docstring) while h * duration / tau <= _FOLD_LIMIT: the shared
+# columns and the coefficients stay within e^{+-_FOLD_LIMIT / 2}, and since a_0 E and a_1 F partly cancel their
+# sum carries ~(1 + h |s_b - s_r| + h |s - s_r|) <= 1 + _FOLD_LIMIT rounding errors of the boundary mismatch
+# (float32: ~5e-7 relative at alpha = 25 over [0, tau], against ~1e-7 per element); beyond, or with
+# basis(times, fold=False) and for plain times, the xi terms are formed per batch element in Delta = s - s_b
+_FOLD_LIMIT = 16.0
 # up to this many points (boundary states) the basis is evaluated as one small matrix product per point
 _FEW_POINTS = 256
 
@@ -144,10 +145,7 @@ class ProDMP(LinearMP):
         table = slice(0, cells + 1)
         self._fold = 0.5 * self.alpha * s_max <= _FOLD_LIMIT
         self._fold_ref = 0.5 * s_max  # s_r: the middle of the range halves the largest h |s - s_r|
-        columns = (val[table], d1[table], d2[table])
-        if self._fold:
-            columns = tuple(torch.cat([c, x], 1) for c, x in zip(columns, self._ic_columns(val[table, 0])))
-        coef = _hermite_coefficients(*columns, self.grid_step)
+        coef = _hermite_coefficients(val[table], d1[table], d2[table], self.grid_step)
         # float64 for accuracy (the boundary state, float64 times); a float32 copy so that float32 times are
         # evaluated at float32 speed (module casts such as `.float()` cast both)
         self.register_buffer("_coef", coef, persistent=False)
@@ -227,24 +225,19 @@ class ProDMP(LinearMP):
         cat = lambda w, g: torch.cat([w, g[:, None]], 1)  # noqa: E731
         return cat(phi_w, phi_g), cat(dphi_w, dphi_g), cat(ddphi_w, ddphi_g)
 
-    def _ic_columns(self, like: Tensor) -> tuple[Tensor, Tensor, Tensor]:
-        """The shared IC columns E, F (module docstring) and their first two d/ds on the grid, each (cells+1, 2).
-
-        Interpolated with the rest of the table: e^{-h s} varies on the scale 1/h >= 80 grid steps, where the
-        quintic Hermite error is ~(h grid_step)^6 / 46080 < 1e-16 relative.
-        """
-        h = 0.5 * self.alpha
-        d = self.grid_step * torch.arange(like.shape[0], dtype=torch.float64) - self._fold_ref
+    def _ic_rows(self, times: Tensor, orders: int) -> Tensor:
+        """The shared IC columns E, F (module docstring) and their d/dt at `times` (..., T), in closed form:
+        (..., orders, T, 2)."""
+        h, tau = 0.5 * self.alpha, self.tau
+        d = times.to(torch.float64) / tau - self._fold_ref
         e = torch.exp(-h * d)
         f = d * e
-        pairs = ((e, f), (-h * e, e - h * f), (h * h * e, h * h * f - 2 * h * e))
-        return tuple(torch.stack(pair, 1) for pair in pairs)
+        rows = [(e, f), (-h / tau * e, (e - h * f) / tau), (h * h / tau**2 * e, (h * h * f - 2 * h * e) / tau**2)]
+        return torch.stack([torch.stack(r, -1) for r in rows[:orders]], -3).to(times.dtype)
 
-    def _evaluate(self, s: Tensor, orders: int, dtype: torch.dtype, stack_dim: int = -2,
-                  columns: int | None = None) -> Tensor:
-        """The first `columns` table columns (all: Phi, then E, F where the ProDMP folds) and their first
-        `orders` - 1 derivatives d/dt at float64 scaled times s (...,) in `dtype`, stacked at `stack_dim`:
-        (..., orders, C) by default, (..., orders, T, C) with -3 for s (..., T).
+    def _evaluate(self, s: Tensor, orders: int, dtype: torch.dtype, stack_dim: int = -2) -> Tensor:
+        """Phi and its first `orders` - 1 derivatives d/dt at float64 scaled times s (...,) in `dtype`, stacked
+        at `stack_dim`: (..., orders, K) by default, (..., orders, T, K) with -3 for s (..., T).
 
         The cell and the offset u in it are located in float64 (a float32 s / h at s ~ 40 loses ~1e-3 of u);
         the polynomial runs in `dtype` from the table of that dtype. The table is float64 and float32 unless
@@ -252,7 +245,7 @@ class ProDMP(LinearMP):
         """
         h = self.grid_step
         pos = s.clamp(0.0, self.duration / self.tau) / h  # s is float64
-        coef = (self._coef if self._coef.dtype == dtype else self._coef_single)[..., :columns]
+        coef = self._coef if self._coef.dtype == dtype else self._coef_single
         cell = pos.detach().floor().clamp(max=coef.shape[1] - 1)
         k = coef.shape[-1]
         u = pos - cell
@@ -278,21 +271,25 @@ class ProDMP(LinearMP):
         out = [p] + ([dp * rate] if orders > 1 else []) + ([ddp * (2 * rate * rate)] if orders > 2 else [])
         return torch.stack(out, stack_dim)
 
-    def basis(self, times: Tensor) -> TimeBasis:
+    def basis(self, times: Tensor, *, fold: bool = True) -> TimeBasis:
         """Evaluate the basis at `times` (..., T) in s, within [0, duration]; reuse the result across calls.
 
-        Where the ProDMP folds (`_FOLD_LIMIT`), the result also holds the two shared initial-condition columns,
-        and `trajectory` then computes the whole trajectory as one matrix product; it agrees with the
-        per-element form (that plain `times` use) to round-off, the boundary state included.
+        With `fold` (where alpha duration / (2 tau) <= 16), the result also holds the two shared
+        initial-condition columns, and `trajectory` then computes the whole trajectory as one matrix product
+        whatever the initial conditions; it agrees with the per-element form (that plain `times` and
+        fold=False use) to round-off: float64 ~1e-15, float32 ~(1 + alpha duration / (2 tau)) rounding errors
+        of the boundary mismatch instead of ~1, the boundary state included.
         """
-        return self._basis(times, 3, self._fold)
+        return self._basis(times, 3, fold and self._fold)
 
     def _basis(self, times: Tensor, orders: int, fold: bool) -> TimeBasis:
         check_times("times", times)
         check_within("times", times, 0.0, self.duration)
-        k = self.num_basis + 1
-        rows = self._evaluate(times.to(torch.float64) / self.tau, orders, times.dtype, -3, None if fold else k)
-        return TimeBasis(times, rows[..., :k], rows) if fold else TimeBasis(times, rows)  # (..., orders, T, K[+2])
+        values = self._evaluate(times.to(torch.float64) / self.tau, orders, times.dtype, stack_dim=-3)
+        if not fold:
+            return TimeBasis(times, values)  # (..., orders, T, K)
+        rows = torch.cat([values, self._ic_rows(times, orders)], -1)
+        return TimeBasis(times, rows[..., :-2], rows)
 
     def _as_basis(self, times: Tensor | TimeBasis, orders: int = 3) -> TimeBasis:
         # plain times are used once: the per-element xi form costs no more there and keeps the boundary exact
@@ -310,7 +307,7 @@ class ProDMP(LinearMP):
         t_b = as_tensor("init_time", init_time, like)
         check_within("init_time", t_b, 0.0, self.duration)
         # the same evaluation as the basis at `times`, in the same dtype
-        return t_b, self._evaluate(t_b.to(torch.float64) / self.tau, 2, like.dtype, columns=self.num_basis + 1)
+        return t_b, self._evaluate(t_b.to(torch.float64) / self.tau, 2, like.dtype)
 
     def _delta(self, times: Tensor, t_b: Tensor | float) -> Tensor:
         """Scaled time since the boundary, (t - t_b) / tau (..., T), in the dtype of `times`.
