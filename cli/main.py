@@ -171,7 +171,7 @@ def _bench_data(args: argparse.Namespace) -> int:
     from mpil.bench.data import run_data_benchmark
 
     run_data_benchmark(Path(args.out), per_digit=args.per_digit, workers=args.workers,
-                       export_episodes=args.export_episodes)
+                       export_episodes=args.export_episodes, rounds=args.rounds, threads=args.threads)
     print(args.out)
     return 0
 
@@ -187,7 +187,8 @@ def _bench_il(args: argparse.Namespace) -> int:
 def _bench_envs(args: argparse.Namespace) -> int:
     from mpil.bench.envs import run_envs_benchmark
 
-    run_envs_benchmark(Path(args.out), steps=args.steps, seed=args.seed, build_demos=args.build_demos)
+    run_envs_benchmark(Path(args.out), steps=args.steps, seed=args.seed, build_demos=args.build_demos,
+                       rounds=args.rounds, threads=args.threads)
     print(args.out)
     return 0
 
@@ -299,7 +300,11 @@ COMMANDS: list[tuple] = [
       _opt("--workers", type=_int_list, default=(1, 2), metavar="W,W",
            help="worker counts to time; the first is the baseline (default: 1,2)"),
       _opt("--export-episodes", type=_positive_int, default=20, metavar="N",
-           help="digits exported to LeRobot for the export timing (default: %(default)s)")]),
+           help="digits exported to LeRobot for the export timing (default: %(default)s)"),
+      _opt("--rounds", type=_positive_int, default=1, metavar="N",
+           help="rounds over the worker counts, medians reported (default: %(default)s)"),
+      _opt("--threads", type=_positive_int, default=1, metavar="N",
+           help="torch threads, recorded with the load average (default: %(default)s)")]),
     (("bench", "il"), "Benchmark IL training: ProDMP vs NN-DMP, both MSE.", _bench_il,
      [_opt("--data", default="datasets/mnist/data", metavar="DIR", help="digit dataset (default: %(default)s)"),
       _out("runs/bench/il"),
@@ -310,7 +315,11 @@ COMMANDS: list[tuple] = [
       _opt("--steps", type=_positive_int, default=20_000, metavar="N",
            help="control steps per timing (default: %(default)s)"), "seed",
       _opt("--build-demos", type=int, default=10, metavar="N",
-           help="demos of each set to build for the build timing, 0 to skip (default: %(default)s)")]),
+           help="demos of each set to build for the build timing, 0 to skip (default: %(default)s)"),
+      _opt("--rounds", type=_positive_int, default=3, metavar="N",
+           help="interleaved rounds of the three timings, medians reported (default: %(default)s)"),
+      _opt("--threads", type=_positive_int, default=1, metavar="N",
+           help="torch threads, recorded with the load average (default: %(default)s)")]),
     (("demo",), "Run the whole pipeline on small defaults: digits -> IL, demos -> LeRobot (a few minutes).", _demo,
      [_out("runs/demo"), "seed", "quiet"]),
 ]

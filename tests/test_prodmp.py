@@ -7,7 +7,7 @@ import pytest
 import torch
 
 from conftest import dmp_ode_reference
-from mpil.mp import ProDMP
+from mpil.mp import ProDMP, validation
 
 SETTINGS = [  # alpha, alpha_phase, tau, duration, num_basis, basis_width
     (25.0, 2.0, 3.0, 3.0, 25, 2.0),  # the digit setting of the paper
@@ -191,3 +191,95 @@ def test_matches_scipy_dop853_on_many_random_settings(generator):
         tau = r(0.3, 4.0)
         setting = (r(5.0, 80.0), r(1.0, 5.0), tau, tau * r(1.0, 8.0), int(r(2, 30)), r(1.0, 4.0))
         test_matches_scipy_dop853(setting, generator)
+
+
+FOLDED = [(25.0, 6.0, 6.0), (25.0, 3.0, 3.0), (10.0, 2.0, 2.0), (30.0, 1.0, 1.0)]  # alpha, tau, duration
+
+
+@pytest.mark.parametrize("dtype", [torch.float32, torch.float64])
+@pytest.mark.parametrize("alpha, tau, duration", FOLDED)
+def test_folded_basis_agrees_with_the_per_element_form(alpha, tau, duration, dtype, generator):
+    """A precomputed basis folds the IC terms into two shared columns; per-element t_b, y_b, v_b give the same
+    positions, velocities and accelerations as the per-element xi form to round-off: float64 ~1e-15, float32
+    amplified by at most 1 + alpha duration / (2 tau) (the two folded terms partly cancel)."""
+    mp = ProDMP(2, 10, tau=tau, alpha=alpha, alpha_phase=2.0, duration=duration)
+    n = 12
+    params = torch.stack([_random_params(mp, generator) for _ in range(n)]).to(dtype)
+    t_b = (torch.rand(n, generator=generator, dtype=torch.float64) * 0.8 * duration).to(dtype)
+    y_b = torch.randn(n, 2, generator=generator, dtype=torch.float64).to(dtype)
+    v_b = 3 * torch.randn(n, 2, generator=generator, dtype=torch.float64).to(dtype)
+    times = torch.maximum(torch.linspace(0, duration, 301, dtype=dtype), t_b[:, None])  # from each t_b on
+    folded, plain = mp.basis(times), mp.basis(times, fold=False)
+    assert folded.rows is not None and plain.rows is None
+    assert torch.equal(folded.values, plain.values)
+    kw = dict(init_time=t_b, init_pos=y_b, init_vel=v_b, acceleration=True)
+    got, ref = mp.trajectory(params, folded, **kw), mp.trajectory(params, plain, **kw)
+    tol = 4 * torch.finfo(dtype).eps * (1 + 0.5 * alpha * duration / tau)
+    for a, b in zip(got, ref):
+        assert (a - b).abs().max() <= tol * b.abs().max()
+    assert (got.pos[:, 0] - y_b).abs().max() <= tol * y_b.abs().max()  # the boundary state, to round-off
+
+
+def test_folded_basis_matches_scipy_dop853(generator):
+    """The folded path against the independent ODE solution, per-element boundary times, float64."""
+    mp = ProDMP(2, 25, tau=3.0, alpha=25.0, alpha_phase=2.0, duration=3.0, basis_width=2.0)  # the digit setting
+    for _ in range(3):
+        params = _random_params(mp, generator)
+        t_b = float(torch.rand((), generator=generator, dtype=torch.float64)) * 2.0
+        y_b, v_b = torch.randn(2, generator=generator, dtype=torch.float64), torch.randn(2, dtype=torch.float64)
+        times = torch.linspace(t_b, 3.0, 157, dtype=torch.float64)
+        basis = mp.basis(times)
+        assert basis.rows is not None
+        traj = mp.trajectory(params, basis, init_time=torch.tensor(t_b, dtype=torch.float64), init_pos=y_b,
+                             init_vel=v_b)
+        ref_pos, ref_vel = dmp_ode_reference(mp, params, t_b, y_b, v_b, times)
+        for got, ref in ((traj.pos, ref_pos), (traj.vel, ref_vel)):
+            assert np.abs(got.numpy() - ref).max() / np.abs(ref).max() < 1e-6
+
+
+def test_fold_is_off_where_the_shared_columns_would_overflow():
+    """alpha duration / (2 tau) = 400: e^{-alpha s / 2} spans e^{+-200}, no fold; the per-element form is used."""
+    mp = ProDMP(2, 8, tau=1.0, alpha=80.0, alpha_phase=3.0, duration=10.0)
+    assert mp.basis(torch.linspace(0, 10, 11)).rows is None
+
+
+def test_folded_trajectory_gradients():
+    mp = ProDMP(2, 4, tau=1.0, alpha=25.0, alpha_phase=2.0, auto_scale_basis=True)
+    basis = mp.basis(torch.linspace(0.2, 1.0, 6, dtype=torch.float64))
+    assert basis.rows is not None
+    gen = torch.Generator().manual_seed(0)
+    args = [torch.randn(3, mp.num_params, dtype=torch.float64, generator=gen, requires_grad=True),
+            torch.randn(3, 2, dtype=torch.float64, generator=gen, requires_grad=True),
+            torch.randn(3, 2, dtype=torch.float64, generator=gen, requires_grad=True),
+            torch.tensor([0.1, 0.15, 0.2], dtype=torch.float64, requires_grad=True)]
+
+    def traj(p, y, v, t):
+        out = mp.trajectory(p, basis, init_time=t, init_pos=y, init_vel=v, acceleration=True)
+        return out.pos, out.vel, out.acc
+
+    with validation(False):  # the finite differences move t_b = 0.2 past times[0] = 0.2 by eps
+        assert torch.autograd.gradcheck(traj, args)
+
+
+@pytest.mark.parametrize("dtype", [torch.float32, torch.float64])
+def test_many_and_few_point_evaluations_agree(dtype):
+    """The basis at many times (Horner's rule over the whole grid) equals the basis at a few of them (one small
+    product per point) and the boundary rows, to round-off."""
+    mp = ProDMP(2, 10, tau=2.0, alpha=25.0, alpha_phase=2.0, duration=2.0)
+    times = torch.linspace(0, 2, 1001, dtype=dtype)
+    many, few = mp.basis(times).values, mp.basis(times[::50]).values
+    assert many.shape == (3, 1001, 11) and few.shape == (3, 21, 11)
+    scale = many.abs().amax((-2, -1), keepdim=True)
+    assert ((many[:, ::50] - few).abs() <= 8 * torch.finfo(dtype).eps * scale).all()
+
+
+def test_a_boundary_at_the_number_zero_equals_a_zero_tensor(generator):
+    mp = ProDMP(2, 6, tau=1.0, alpha=25.0, alpha_phase=2.0)
+    params = torch.randn(4, mp.num_params, generator=generator, dtype=torch.float64)
+    y_b, v_b = torch.randn(4, 2, dtype=torch.float64), torch.randn(4, 2, dtype=torch.float64)
+    grid = torch.linspace(0, 1, 50, dtype=torch.float64)
+    for times in (grid, mp.basis(grid)):
+        number = mp.trajectory(params, times, init_pos=y_b, init_vel=v_b)
+        tensor = mp.trajectory(params, times, init_time=torch.zeros(4, dtype=torch.float64), init_pos=y_b, init_vel=v_b)
+        assert torch.allclose(number.pos, tensor.pos, rtol=0, atol=1e-13)
+        assert torch.allclose(number.vel, tensor.vel, rtol=0, atol=1e-12)

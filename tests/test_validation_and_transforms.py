@@ -182,8 +182,12 @@ def test_bench_writes_json_with_every_method_and_pass(tmp_path):
     from mpil.bench.mp import run_mp_benchmark
 
     out = tmp_path / "mp.json"
-    run_mp_benchmark(out, repeats=1, batches=(1,))
-    rows = json.loads(out.read_text())["results"]
-    keys = {(r["method"], r["pass"], r["batch"]) for r in rows}
-    assert keys == {(m, p, 1) for m in ("prodmp", "dmp_euler", "floor") for p in ("fp", "fp_ic", "bp", "bp_ic")}
-    assert all(r["ms"] > 0 for r in rows)
+    payload = run_mp_benchmark(out, repeats=1, rounds=1, batches=(1,), mp_pytorch=False)
+    saved = json.loads(out.read_text())
+    keys = {(r["method"], r["pass"], r["batch"]) for r in saved["results"]}
+    methods = ("prodmp_basis", "prodmp_times", "floor", "floor_no_mlp", "dmp_euler")
+    assert keys == {(m, p, 1) for m in methods for p in ("fp", "fp_ic", "bp", "bp_ic")}
+    assert all(r["median_ms"] > 0 and r["cpu_median_ms"] > 0 and r["samples"] == 1 for r in saved["results"])
+    assert saved["machine"]["threads"] == 1 and len(saved["machine"]["load_average_before"]) == 3
+    assert set(saved["ratios"]["fp_ic@1"]) >= {"prodmp_basis_over_floor", "prodmp_times_over_floor"}
+    assert payload["config"]["mp_pytorch"] is None

@@ -1,6 +1,7 @@
 """Environment throughput: box-pushing control steps per second without rendering, on one core.
 
-Three timings over the same number of control steps, in the same run:
+Three timings over the same number of control steps, interleaved over `rounds` rounds of the same run (the
+shared rules of `mpil.bench.timing`: pinned threads, the load average recorded, medians and spread):
 
 * `env_step`: `BoxPushingEnv.step` with random actions (torque path, rewards, observation, info), resets
   (with their IK) excluded; the applied torques (gravity compensation included) and the state at every reset
@@ -16,7 +17,7 @@ rejected attempts included), reported as seconds per kept demo.
 
 from __future__ import annotations
 
-import platform
+import statistics
 import tempfile
 import time
 from pathlib import Path
@@ -24,6 +25,7 @@ from pathlib import Path
 import mujoco
 import numpy as np
 
+from mpil.bench.timing import finish_machine_info, machine_info, pinned_threads
 from mpil.envs.box_pushing import BoxPushingEnv
 from mpil.io import write_json_atomic
 
@@ -32,6 +34,7 @@ _STATE = mujoco.mjtState.mjSTATE_INTEGRATION
 
 
 def _steps_per_s(n: int, seconds: float) -> float:
+    """Control steps per second (inf for a zero duration)."""
     return n / seconds if seconds > 0 else float("inf")
 
 
@@ -90,10 +93,24 @@ def _raw_steps(model: mujoco.MjModel, data: mujoco.MjData, controls: np.ndarray,
     return time.perf_counter() - start
 
 
-def run_envs_benchmark(out: Path, steps: int = 20_000, seed: int = 0, build_demos: int = 0) -> dict:
-    """Time box-pushing control steps on one thread; print a table and write JSON to `out`.
+def _episode_steps(env: BoxPushingEnv, actions: np.ndarray, seed: int) -> tuple[int, float]:
+    """Whole episodes (reset with its IK included) over `actions`: (control steps, seconds)."""
+    episodes = len(actions) // env.episode_steps
+    start = time.perf_counter()
+    for e in range(episodes):
+        env.reset(seed=seed + e)
+        for k in range(env.episode_steps):
+            env.step(actions[k])
+    return episodes * env.episode_steps, time.perf_counter() - start
 
-    Returns the JSON payload: {"results": {"raw_mj_step" | "env_step" | "env_episode": steps per s}, ...,
+
+def run_envs_benchmark(out: Path, steps: int = 20_000, seed: int = 0, build_demos: int = 0, rounds: int = 3,
+                       threads: int = 1) -> dict:
+    """Time box-pushing control steps; print a table and write JSON to `out`.
+
+    Each of `rounds` rounds times the env, its raw baseline and whole episodes in turn. Returns the JSON
+    payload: {"results": {"raw_mj_step" | "env_step" | "env_episode": median steps per s}, "rounds": {...:
+    per-round steps per s}, "env_vs_raw": median of the per-round ratios, "machine": {..., "load_average_*"},
     "demo_builds": {"box_push_s_per_demo", "pick_s_per_demo"} when build_demos > 0}.
     Run it under `taskset -c 0` (or with one free core) for a one-core figure.
     """
@@ -101,35 +118,40 @@ def run_envs_benchmark(out: Path, steps: int = 20_000, seed: int = 0, build_demo
         raise ValueError(f"steps must be >= 100, got {steps}")
     if build_demos < 0:
         raise ValueError(f"build_demos must be >= 0, got {build_demos}")
-    env = BoxPushingEnv()
-    actions = np.random.default_rng(seed).uniform(-1.0, 1.0, (steps, 7))
-    stepped_s, controls, starts = _env_steps(env, actions, seed)
-    stepped = _steps_per_s(steps, stepped_s)
-    raw = _steps_per_s(steps, _raw_steps(env.model, env.data, controls, starts))
-
-    episodes = steps // env.episode_steps
-    start = time.perf_counter()
-    for e in range(episodes):
-        env.reset(seed=seed + e)
-        for k in range(env.episode_steps):
-            env.step(actions[k])
-    episode = _steps_per_s(episodes * env.episode_steps, time.perf_counter() - start)
-
-    results = {"raw_mj_step": raw, "env_step": stepped, "env_episode": episode}
+    if rounds < 1:
+        raise ValueError(f"rounds must be >= 1, got {rounds}")
+    with pinned_threads(threads):
+        info = machine_info()
+        env = BoxPushingEnv()
+        actions = np.random.default_rng(seed).uniform(-1.0, 1.0, (steps, 7))
+        per_round: dict[str, list[float]] = {"raw_mj_step": [], "env_step": [], "env_episode": []}
+        for _ in range(rounds):
+            stepped_s, controls, starts = _env_steps(env, actions, seed)
+            per_round["env_step"].append(_steps_per_s(steps, stepped_s))
+            per_round["raw_mj_step"].append(_steps_per_s(steps, _raw_steps(env.model, env.data, controls, starts)))
+            per_round["env_episode"].append(_steps_per_s(*_episode_steps(env, actions, seed)))
+        demo_builds = _demo_build_times(build_demos, seed) if build_demos else None
+        info = finish_machine_info(info)
+    results = {name: statistics.median(values) for name, values in per_round.items()}
     payload = {
         "benchmark": "envs (box pushing, no rendering)",
         "config": {"control_steps": steps, "substeps": 10, "episode_steps": env.episode_steps, "seed": seed,
-                   "raw_baseline": "mj_step replaying the env's torques from its states"},
-        "machine": {"cpu": platform.processor() or platform.machine(), "mujoco": mujoco.__version__},
+                   "rounds": rounds, "raw_baseline": "mj_step replaying the env's torques from its states"},
+        "machine": {**info, "mujoco": mujoco.__version__},
         "results": results,
-        "env_vs_raw": stepped / raw,
+        "rounds": per_round,
+        "env_vs_raw": statistics.median(e / r for e, r in zip(per_round["env_step"], per_round["raw_mj_step"])),
         "target_steps_per_s": 2000,
     }
-    if build_demos:
-        payload["demo_builds"] = _demo_build_times(build_demos, seed)
+    if demo_builds:
+        payload["demo_builds"] = demo_builds
     write_json_atomic(out, payload)
-    lines = [f"{'timing':>12} {'control steps/s':>16} {'vs raw':>7}"]
-    lines += [f"{name:>12} {value:>16.0f} {value / raw:>7.2f}" for name, value in results.items()]
+    raw = results["raw_mj_step"]
+    load = "/".join(f"{x:.1f}" for x in info["load_average_before"]) or "n/a"
+    lines = [f"{threads} thread(s), load {load}; medians of {rounds} interleaved rounds (min-max)",
+             f"{'timing':>12} {'control steps/s':>16} {'vs raw':>7} {'spread':>17}"]
+    lines += [f"{name:>12} {value:>16.0f} {value / raw:>7.2f} {min(per_round[name]):>8.0f}-{max(per_round[name]):.0f}"
+              for name, value in results.items()]
     lines += [f"{name:>22} {value:>8.3f} s" for name, value in payload.get("demo_builds", {}).items()]
     print("\n".join(lines))
     return payload
