@@ -14,10 +14,10 @@ Methods, all on the same grid and parameters, in one process:
 
 * `prodmp_basis`   mpil.mp.ProDMP with `basis(times)` precomputed once (the initial-condition terms folded in);
 * `prodmp_times`   the same with the plain `times` tensor, the basis evaluated every call;
-* `floor`          a bare einsum of the precomputed position and velocity feature rows for the fixed initial
-                   state with the MLP's parameters, plus a precomputed offset: the least work that yields the
-                   same outputs (checked against ProDMP before timing); `floor_no_mlp` the einsum alone on fixed
-                   parameters;
+* `floor`          the MLP and one bare einsum of the same precomputed position and velocity basis with its
+                   parameters, into the same output shapes and memory layout (checked against ProDMP from rest,
+                   where the initial-condition terms vanish): the least work any method must do;
+                   `floor_no_mlp` the einsum alone on fixed parameters;
 * `dmp_euler`      mpil.mp.DMP, explicit Euler on the grid (from the grid start: its IC passes draw new
                    positions and velocities);
 * `mp_pytorch_prodmp`, `mp_pytorch_dmp`  mp_pytorch 0.1.4's ProDMP and Euler DMP (when the `bench` extra is
@@ -96,28 +96,26 @@ def _mpil_pipelines(inputs: _Inputs, times: torch.Tensor) -> dict[str, Pipeline]
         traj = dmp.trajectory(net(x), times, init_pos=y_b, init_vel=v_b, method="euler")
         return traj.pos, traj.vel
 
-    # floor: precomputed [pos; vel] feature rows and offset for the fixed initial state
-    _, y_b, v_b = inputs.fixed
-    feats = prodmp.features(basis, init_time=0.0, init_pos=y_b, init_vel=v_b)
-    rows = torch.stack([feats.pos_basis, feats.vel_basis], 0)  # (2, T, K)
-    # offsets stored in the (batch, 2, D, T) memory layout the einsum writes, so the add runs contiguously
-    offset = torch.stack([feats.pos_offset, feats.vel_offset], 1).transpose(-1, -2).contiguous()
+    # floor: the [pos; vel] basis rows (2, T, K), contracted with the parameters in one einsum that writes the
+    # (batch, D, 2, T) layout ProDMP returns; no initial-condition terms, so it matches ProDMP from rest
+    rows = (basis.values[:2] * prodmp.param_scale.to(times.dtype)).contiguous()
     k = prodmp.num_basis + 1
     fixed_params = net(x).detach().requires_grad_()
 
     def floor(params: torch.Tensor) -> Outputs:
-        theta = params.unflatten(-1, (2, k))
-        pos, vel = (torch.einsum("ptk,bdk->bpdt", rows, theta) + offset).transpose(-1, -2).unbind(1)
-        return pos, vel
+        out = torch.einsum("ptk,bdk->bdpt", rows, params.unflatten(-1, (2, k)))
+        return out[:, :, 0].transpose(-1, -2), out[:, :, 1].transpose(-1, -2)
 
     pipelines = {"prodmp_basis": run_prodmp(basis), "prodmp_times": run_prodmp(times),
                  "floor": lambda new_ic: floor(net(x)), "floor_no_mlp": lambda new_ic: floor(fixed_params),
                  "dmp_euler": run_dmp}
     with torch.no_grad():
         ref = torch.cat(pipelines["prodmp_basis"](False))
-        for name in ("prodmp_times", "floor"):
-            if not torch.allclose(ref, torch.cat(pipelines[name](False)), rtol=1e-4, atol=1e-5):
-                raise RuntimeError(f"benchmark method {name} does not reproduce the ProDMP output")
+        if not torch.allclose(ref, torch.cat(pipelines["prodmp_times"](False)), rtol=1e-4, atol=1e-5):
+            raise RuntimeError("the plain-times ProDMP does not reproduce the precomputed-basis output")
+        rest = prodmp.trajectory(net(x), basis, init_pos=torch.zeros(inputs.batch, 2))
+        if not torch.allclose(torch.cat([rest.pos, rest.vel]), torch.cat(floor(net(x))), rtol=1e-4, atol=1e-5):
+            raise RuntimeError("the benchmark floor does not reproduce ProDMP from rest")
     return pipelines
 
 

@@ -259,14 +259,16 @@ class ProDMP(LinearMP):
         # many points: u broadcast to (..., K) once, so that the Horner steps run over contiguous memory
         u = u.to(dtype)[..., None].expand(*s.shape, k).contiguous()
         a = a.reshape(6, *s.shape, k)
-        # Horner's rule for p = sum_m a_m u^m with p' and p''/2 alongside
+        # Horner's rule for p = sum_m a_m u^m with p' and p''/2 alongside; without a graph through the times the
+        # steps run in place (no new (T, K) buffer per step: on CPU each large allocation costs page faults)
+        into = (lambda x: None) if torch.is_grad_enabled() and s.requires_grad else (lambda x: x)  # noqa: E731
         p, dp, ddp = a[5], None, None
         for m in range(4, -1, -1):
             if orders > 2 and dp is not None:
-                ddp = dp if ddp is None else torch.addcmul(dp, ddp, u)
+                ddp = dp.clone() if ddp is None else torch.addcmul(dp, ddp, u, out=into(ddp))
             if orders > 1:
-                dp = p if dp is None else torch.addcmul(p, dp, u)
-            p = torch.addcmul(a[m], p, u)
+                dp = p.clone() if dp is None else torch.addcmul(p, dp, u, out=into(dp))
+            p = torch.addcmul(a[m], p, u, out=into(p) if m < 4 else None)
         rate = 1.0 / (h * self.tau)  # du/dt
         out = [p] + ([dp * rate] if orders > 1 else []) + ([ddp * (2 * rate * rate)] if orders > 2 else [])
         return torch.stack(out, stack_dim)
