@@ -308,7 +308,7 @@ class ProDMP(LinearMP):
             return 0.0, None
         t_b = as_tensor("init_time", init_time, like)
         check_within("init_time", t_b, 0.0, self.duration)
-        # the same evaluation as the basis at `times`, in the same dtype
+        # in the dtype of the times, as the basis there
         return t_b, self._evaluate(t_b.to(torch.float64) / self.tau, 2, like.dtype)
 
     def _delta(self, times: Tensor, t_b: Tensor | float) -> Tensor:
