@@ -192,10 +192,31 @@ def _bench_envs(args: argparse.Namespace) -> int:
     return 0
 
 
-def _not_built(name: str, plan: str, args: argparse.Namespace) -> int:
-    """Handler of a planned command: one line on stderr, exit status 2."""
-    print(f"mpil {name}: not built yet (planned: {plan})", file=sys.stderr)
-    return 2
+def _finetune(args: argparse.Namespace) -> int:
+    from mpil.rl import trainer
+    from mpil.rl.config import load_rl_config
+
+    cfg = load_rl_config(Path(args.config), args.set)
+    out = Path(args.out) if args.out else Path("runs/rl") / f"{cfg.name}_{args.algo}"
+    print(trainer(args.algo)(cfg, out, init=Path(args.init) if args.init else None))
+    return 0
+
+
+def _eval_rl(args: argparse.Namespace) -> int:
+    from mpil.rl.evaluate import evaluate_runs, format_summary
+
+    summary = evaluate_runs([Path(r) for r in args.runs], Path(args.out) if args.out else None,
+                            episodes=args.episodes)
+    print(format_summary(summary))
+    return 0
+
+
+def _bench_rl(args: argparse.Namespace) -> int:
+    from mpil.bench.rl import run_rl_benchmark
+
+    run_rl_benchmark(Path(args.out), episodes=args.episodes, repeats=args.repeats)
+    print(args.out)
+    return 0
 
 
 # -- the command table ------------------------------------------------------------------------------------------
@@ -280,8 +301,19 @@ COMMANDS: list[tuple] = [
       _opt("--checkpoint", choices=("best", "last"), default="best", help="which checkpoint (default: best)"),
       _opt("--replan", type=_fraction_list, default=None, metavar="F,F",
            help="also execute with replanning at these fractions of the motion, e.g. 0,0.25,0.5")]),
-    (("finetune",), "Fine-tune a policy with RL (TCE, TOP-ERL, BBRL).",
-     functools.partial(_not_built, "finetune", "RL fine-tuning with TCE/TOP-ERL/BBRL"), None),
+    (("finetune",), "Train or fine-tune an episodic ProDMP policy with RL (TCE, BBRL).", _finetune,
+     [_opt("--algo", required=True, choices=("tce", "bbrl"), help="the algorithm"),
+      _opt("--config", required=True, metavar="YAML", help="e.g. configs/rl/box_push_fixed_target_tce_cpu.yaml"),
+      _opt("--set", action="append", default=[], metavar="KEY=VALUE",
+           help="override a config field, e.g. train.iterations=50 (repeatable)"),
+      _out(None, "run folder; resumes from its checkpoint (default: runs/rl/<config name>_<algo>)",
+           metavar="RUN_DIR"),
+      _opt("--init", default=None, metavar="RUN", help="start the policy mean from this train-il run's model")]),
+    (("eval", "rl"), "Learning curves, final IQM with CIs over seeds, smoothness of RL runs.", _eval_rl,
+     [_opt("runs", nargs="+", metavar="RUN_DIR", help="finetune run folders (one per seed) of one configuration"),
+      _out(None, "output folder (default: RUN_DIR/eval of the first run)"),
+      _opt("--episodes", type=_positive_int, default=20, metavar="N",
+           help="mean-policy episodes per run for smoothness and the final rates (default: %(default)s)")]),
     (("bench", "mp"), "Benchmark the movement-primitive math.", _bench_mp,
      [_out("runs/bench/mp.json", "JSON result file", metavar="FILE"),
       _opt("--repeats", type=_positive_int, default=20, metavar="N", help="timed repeats (default: %(default)s)")]),
@@ -298,6 +330,13 @@ COMMANDS: list[tuple] = [
       _out("runs/bench/il"),
       _opt("--epochs", type=_positive_int, default=2, metavar="N",
            help="epochs timed per pipeline (default: %(default)s)")]),
+    (("bench", "rl"), "Benchmark episodic rollouts (1 and 2 workers vs raw env.step) and one TCE update.",
+     _bench_rl,
+     [_out("runs/bench/rl.json", "JSON result file", metavar="FILE"),
+      _opt("--episodes", type=_positive_int, default=8, metavar="N",
+           help="box-pushing episodes per rollout timing (default: %(default)s)"),
+      _opt("--repeats", type=_positive_int, default=3, metavar="N",
+           help="interleaved repeats, medians reported (default: %(default)s)")]),
     (("bench", "envs"), "Benchmark the box-pushing env and the demo builds.", _bench_envs,
      [_out("runs/bench/envs.json", "JSON result file", metavar="FILE"),
       _opt("--steps", type=_positive_int, default=20_000, metavar="N",

@@ -30,19 +30,24 @@ def test_version() -> None:
     assert result.stdout.strip() == "mpil 0.1.0"
 
 
-@pytest.mark.parametrize(
-    ("args", "prefix"),
-    [
-        (["finetune"], "mpil finetune: not built yet (planned: "),
-        (["finetune", "--algo", "tce"], "mpil finetune: not built yet (planned: "),
-    ],
-)
-def test_not_built_group_prints_one_line(args: list[str], prefix: str) -> None:
-    result = run_cli(*args)
-    assert result.returncode == 2
-    assert result.stdout == ""
+def test_finetune_runs_the_bandit_and_eval_rl_summarises_it(tmp_path) -> None:
+    run = tmp_path / "bandit"
+    result = run_cli("finetune", "--algo", "bbrl", "--config", "configs/rl/bandit.yaml", "--out", str(run),
+                     "--set", "train.iterations=2", "--set", "train.progress=false")
+    assert result.returncode == 0, result.stderr
+    assert result.stdout.strip() == str(run)
+    result = run_cli("eval", "rl", str(run), "--episodes", "8")
+    assert result.returncode == 0, result.stderr
+    assert "success  IQM" in result.stdout and (run / "eval" / "summary.json").exists()
+    assert (run / "eval" / "curves.png").exists() and (run / "eval" / "correlation.png").exists()
+
+
+def test_finetune_with_a_bad_config_value_prints_one_line(tmp_path) -> None:
+    result = run_cli("finetune", "--algo", "tce", "--config", "configs/rl/bandit.yaml", "--out", str(tmp_path),
+                     "--set", "train.iterationz=2")
+    assert result.returncode == 1
     assert len(result.stderr.splitlines()) == 1
-    assert result.stderr.startswith(prefix)
+    assert result.stderr.startswith("mpil: error: train: unknown key(s) iterationz")
 
 
 @pytest.mark.parametrize(
@@ -61,6 +66,9 @@ def test_not_built_group_prints_one_line(args: list[str], prefix: str) -> None:
         (["dataset", "preview", "x"], "(see 'mpil dataset preview --help')"),
         (["train-il"], "(see 'mpil train-il --help')"),
         (["eval", "il"], "(see 'mpil eval il --help')"),
+        (["finetune"], "(see 'mpil finetune --help')"),
+        (["finetune", "--algo", "ppo", "--config", "x"], "(see 'mpil finetune --help')"),
+        (["eval", "rl"], "(see 'mpil eval rl --help')"),
         ([], "(see 'mpil --help')"),
     ],
 )

@@ -1,4 +1,5 @@
-"""Episodic reinforcement learning with movement-primitive policies: trust-region projection layers (TRPL)."""
+"""Episodic reinforcement learning with movement-primitive policies: trust-region projection layers (TRPL), the
+ProDMP policy, critics, rollouts, and the algorithms (`mpil.rl.tce`, `mpil.rl.bbrl`; `ALGORITHMS` by name)."""
 
 from mpil.rl.projections import (
     KINDS,
@@ -19,5 +20,16 @@ from mpil.rl.projections import (
 __all__ = [
     "KINDS", "cov_distance", "distance", "entropy_projection", "entropy_target", "frobenius_cov_projection",
     "kl_cov_projection", "mean_distance", "project", "project_cov", "project_mean", "trust_region_loss",
-    "w2_cov_projection",
+    "w2_cov_projection", "trainer",
 ]
+
+
+def trainer(algo: str):
+    """The `train(cfg, out, *, init=None, collector=None) -> run folder` of algorithm `algo` (one of ALGOS)."""
+    import importlib
+
+    from mpil.rl.config import ALGOS
+
+    if algo not in ALGOS:
+        raise ValueError(f"algo must be one of {ALGOS}, got {algo!r}")
+    return importlib.import_module(f"mpil.rl.{algo}").train

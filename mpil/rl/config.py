@@ -1,0 +1,191 @@
+"""Typed episodic-RL experiment configs (loaded by `mpil.config.load_config` with `key.sub=value` overrides).
+
+One schema serves TCE and BBRL (and later TOP-ERL): sections the algorithm does not read are kept at their
+defaults. Defaults are TCE's box-pushing settings (episodic-rl.md Sec. 5.6 and the zipped reference configs of
+Sec. 11): ProDMP with 8 bases per joint, tau 2 s, alpha 10, alpha_x 3, bandwidth 3, scales 0.3 / 0.3,
+auto-scaled basis, absolute goal; policy 128x2 leaky_relu, min_std 1e-4, state-independent full covariance;
+critic 256x2; KL bounds 0.05 / 0.0005; 50 / 50 epochs; lr 3e-4 / 1e-3 with the linear decay to 1 % over
+10,000 iterations; float64.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Literal
+
+from mpil.config import load_config
+
+ALGOS = ("tce", "bbrl")
+
+
+def _at_least(section: str, obj: object, minimum: float, *names: str) -> None:
+    for name in names:
+        if getattr(obj, name) < minimum:
+            raise ValueError(f"{section}.{name} must be >= {minimum}, got {getattr(obj, name)}")
+
+
+def _positive(section: str, obj: object, *names: str) -> None:
+    for name in names:
+        if not getattr(obj, name) > 0:
+            raise ValueError(f"{section}.{name} must be > 0, got {getattr(obj, name)}")
+
+
+@dataclass
+class EnvConfig:
+    """The task and how episodes are collected.
+
+    id: a gymnasium id of `mpil.envs` (e.g. mpil/BoxPushingDense-v0), or "bandit" (the known-answer task of
+    `mpil.rl.rollout.BanditCollector`). pd: the joint PD gains of `mpil.rl.rollout.PD_GAINS`. context: indices
+    of the reset observation the policy sees (empty: all of it). episodes: episodes per iteration. workers:
+    rollout processes (0: the largest divisor of `episodes` not above the usable cores; the result does not
+    depend on it). eval_episodes: deterministic (mean-policy) episodes of an evaluation, on fixed seeds.
+    eval_every: iterations between evaluations (the last iteration is always evaluated).
+    """
+
+    id: str = "mpil/BoxPushingDense-v0"
+    pd: str = "box_pushing"
+    context: list[int] = field(default_factory=list)
+    episodes: int = 152
+    workers: int = 0
+    eval_episodes: int = 152
+    eval_every: int = 25
+
+    def __post_init__(self) -> None:
+        _at_least("env", self, 1, "episodes", "eval_episodes", "eval_every")
+        _at_least("env", self, 0, "workers")
+        if any(i < 0 for i in self.context):
+            raise ValueError(f"env.context must hold observation indices >= 0, got {self.context}")
+
+
+@dataclass
+class MPConfig:
+    """The ProDMP the policy's parameters drive, in joint space (`mpil.mp.ProDMP` arguments). The duration
+    is the episode's (steps x dt); tau must not exceed it."""
+
+    num_basis: int = 8
+    tau: float = 2.0
+    alpha: float = 10.0
+    alpha_phase: float = 3.0
+    basis_width: float = 3.0
+    weights_scale: float = 0.3
+    goal_scale: float = 0.3
+    auto_scale_basis: bool = True
+    relative_goal: bool = False
+
+    def __post_init__(self) -> None:
+        _at_least("mp", self, 1, "num_basis")
+        _positive("mp", self, "tau", "alpha", "alpha_phase", "basis_width", "weights_scale", "goal_scale")
+
+
+@dataclass
+class PolicyConfig:
+    """Context -> N(mean, L L^T) over the ProDMP parameters (`mpil.rl.policy.EpisodicPolicy`).
+
+    hidden/activation: the mean MLP. min_std: floor on the Cholesky diagonal (parameter units). init_std: the
+    initial diagonal of L. contextual_cov: L from a second MLP of the context (default: one learned factor)."""
+
+    hidden: list[int] = field(default_factory=lambda: [128, 128])
+    activation: str = "leaky_relu"
+    min_std: float = 1e-4
+    init_std: float = 1.0
+    contextual_cov: bool = False
+
+    def __post_init__(self) -> None:
+        _positive("policy", self, "min_std")
+        if not self.init_std > self.min_std:
+            raise ValueError(f"policy.init_std must be > policy.min_std ({self.min_std}), got {self.init_std}")
+
+
+@dataclass
+class CriticConfig:
+    """V-function MLP (`mpil.rl.critic.ValueNet`) on running-normalised states. lr: Adam; epochs: full-batch
+    passes per iteration; minibatches: splits of each pass."""
+
+    hidden: list[int] = field(default_factory=lambda: [256, 256])
+    activation: str = "leaky_relu"
+    lr: float = 1e-3
+    weight_decay: float = 0.0
+    epochs: int = 50
+    minibatches: int = 1
+
+    def __post_init__(self) -> None:
+        _positive("critic", self, "lr")
+        _at_least("critic", self, 0, "weight_decay")
+        _at_least("critic", self, 1, "epochs", "minibatches")
+
+
+@dataclass
+class ProjectionConfig:
+    """Trust-region projection (`mpil.rl.projections`). kind: kl, w2 or frobenius; mean_bound / cov_bound in
+    the kind's units (nats for kl); trust_region_coeff: weight of the trust-region loss; entropy: the entropy
+    lower-bound schedule after the projection (none, linear or exp) towards entropy_target nats per dimension
+    over train.iterations; set_variance: BBRL's overwrite of the learned factor with its projection after the
+    policy epochs (the trust-region loss then has no covariance term)."""
+
+    kind: Literal["kl", "w2", "frobenius"] = "kl"
+    mean_bound: float = 0.05
+    cov_bound: float = 5e-4
+    trust_region_coeff: float = 1.0
+    entropy: Literal["none", "linear", "exp"] = "linear"
+    entropy_target: float = 0.0
+    entropy_temperature: float = 0.5
+    set_variance: bool = False
+
+    def __post_init__(self) -> None:
+        _positive("projection", self, "mean_bound", "cov_bound", "entropy_temperature")
+        _at_least("projection", self, 0, "trust_region_coeff")
+
+
+@dataclass
+class TrainConfig:
+    """The loop. iterations: collect-update rounds (may grow on resume). lr / weight_decay / epochs: the policy's
+    Adam and full-batch passes per iteration. lr_decay_iterations: the LinearLR horizon (1 -> lr_final_factor;
+    the reference leaves it at 10,000). num_points: TCE's time points per episode (num_points - 1 segments).
+    gae_lambda: TCE's critic targets (gamma = 1). normalize_advantages: over the batch. device: auto (CUDA when
+    present), cpu or cuda. dtype: float64 (the reference's box and hopper) or float32. threads: torch CPU
+    threads (0: torch's default)."""
+
+    iterations: int = 7500
+    lr: float = 3e-4
+    weight_decay: float = 0.0
+    epochs: int = 50
+    lr_decay_iterations: int = 10000
+    lr_final_factor: float = 0.01
+    num_points: int = 25
+    gae_lambda: float = 0.95
+    normalize_advantages: bool = True
+    seed: int = 0
+    device: Literal["auto", "cpu", "cuda"] = "auto"
+    dtype: Literal["float64", "float32"] = "float64"
+    threads: int = 0
+    progress: bool = True
+
+    def __post_init__(self) -> None:
+        _at_least("train", self, 1, "iterations", "epochs", "lr_decay_iterations")
+        _at_least("train", self, 2, "num_points")
+        _at_least("train", self, 0, "weight_decay", "threads")
+        if not 0.0 < self.lr <= 1.0:
+            raise ValueError(f"train.lr must be in (0, 1], got {self.lr}")
+        if not 0.0 < self.lr_final_factor <= 1.0:
+            raise ValueError(f"train.lr_final_factor must be in (0, 1], got {self.lr_final_factor}")
+        if not 0.0 <= self.gae_lambda <= 1.0:
+            raise ValueError(f"train.gae_lambda must be in [0, 1], got {self.gae_lambda}")
+
+
+@dataclass
+class RLConfig:
+    """One episodic-RL experiment."""
+
+    name: str = "rl"
+    env: EnvConfig = field(default_factory=EnvConfig)
+    mp: MPConfig = field(default_factory=MPConfig)
+    policy: PolicyConfig = field(default_factory=PolicyConfig)
+    critic: CriticConfig = field(default_factory=CriticConfig)
+    projection: ProjectionConfig = field(default_factory=ProjectionConfig)
+    train: TrainConfig = field(default_factory=TrainConfig)
+
+
+def load_rl_config(path: Path | str | None = None, overrides: list[str] | tuple[str, ...] = ()) -> RLConfig:
+    """An `RLConfig` from a YAML file (or the defaults) with "key.sub=value" overrides."""
+    return load_config(RLConfig, path, overrides)

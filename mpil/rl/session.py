@@ -1,0 +1,272 @@
+"""What every episodic-RL trainer shares around its update: setup, seeds, sampling, projection, evaluation, books.
+
+The algorithm files (`mpil.rl.tce`, `mpil.rl.bbrl`) read top to bottom; they call a `Session` for the parts
+that are the same in each: build the collector, policy, critic and optimisers from the config (or an IL run
+with `init`), resume a run folder, draw an iteration's episodes from the behaviour policy, project a policy
+output against it, evaluate the mean policy, and log / checkpoint an iteration.
+
+Exact resume: iteration i draws its reset seeds, parameter noise, time pairs and minibatch orders from
+generators seeded by (train.seed, i), so a run killed after iteration i and started again with the same `--out`
+continues as if it had not stopped. The evaluation episodes use fixed seeds, the same for every run.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import time
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+from torch import Tensor
+from tqdm import tqdm
+
+from mpil.config import config_to_dict
+from mpil.gaussian import entropy
+from mpil.models import ParamGaussian
+from mpil.rl.config import RLConfig
+from mpil.rl.critic import ValueNet
+from mpil.rl.policy import EpisodicPolicy, build_policy, il_mean
+from mpil.rl.projections import distance, entropy_projection, entropy_target, project_cov, project_mean
+from mpil.rl.rollout import BanditCollector, Collector, EpisodeBatch, VectorCollector
+from mpil.runs import DivergenceGuard, RunFolder, load_model
+
+log = logging.getLogger(__name__)
+
+EVAL_SEED = 1_000_000_000  # evaluation episode k resets with seed EVAL_SEED + k, in every run
+# config fields that do not change what a run computes (the worker count does not: see mpil.rl.rollout)
+BOOKKEEPING = ("train.progress", "train.threads", "env.workers", "train.device")
+COMMON_STATS = ("iteration", "env_steps", "time_s", "sample_time_s", "update_time_s", "train_return",
+                "train_success", "entropy")
+
+
+def resolve_device(name: str) -> torch.device:
+    """"auto" -> CUDA when present, else CPU."""
+    if name == "auto":
+        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
+    if name == "cuda" and not torch.cuda.is_available():
+        raise ValueError("train.device is 'cuda' but no CUDA device is present (use 'auto' or 'cpu')")
+    return torch.device(name)
+
+
+def episode_seeds(seed: int, iteration: int, count: int) -> list[int]:
+    """Reset seeds of the `count` training episodes of `iteration` (distinct across iterations)."""
+    base = int(np.random.SeedSequence([seed, iteration]).generate_state(1, np.uint32)[0]) % (2**31)
+    return [base + k for k in range(count)]
+
+
+def iteration_generator(seed: int, iteration: int) -> torch.Generator:
+    """The torch generator of everything random in `iteration` (parameter noise, time pairs, minibatches)."""
+    return torch.Generator().manual_seed(int(np.random.SeedSequence([seed, iteration, 1]).generate_state(1)[0]))
+
+
+def make_collector(cfg: RLConfig) -> Collector:
+    """A `VectorCollector` for cfg.env.id, or the `BanditCollector` for id "bandit"."""
+    if cfg.env.id == "bandit":
+        return BanditCollector(cfg.mp)
+    return VectorCollector(cfg.env.id, cfg.mp, cfg.env.pd, cfg.env.context,
+                           capacity=max(cfg.env.episodes, cfg.env.eval_episodes), workers=cfg.env.workers)
+
+
+def policy_for(cfg: RLConfig, collector: Collector, init: Path | str | None = None) -> EpisodicPolicy:
+    """The policy of `cfg` for the collector's task (float32, CPU): the reference MLP, or around the mean of
+    the IL run `init` (ValueError naming what does not fit)."""
+    mean_net = None
+    if init is not None:
+        model, _ = load_model(init)
+        settings = {k: getattr(cfg.mp, k) for k in ("num_basis", "tau", "alpha", "alpha_phase", "basis_width",
+                                                    "relative_goal")}
+        scale = collector.mp.param_scale.repeat(collector.num_dof)
+        mean_net = il_mean(model.train(), obs_dim=collector.context_dim, num_dof=collector.num_dof,
+                           mp_settings=settings, param_scale=scale, source=str(init))
+    pc = cfg.policy
+    return build_policy(collector.context_dim, collector.mp.num_params, pc.hidden, pc.activation,
+                        min_std=pc.min_std, init_std=pc.init_std, contextual_cov=pc.contextual_cov,
+                        mean_net=mean_net)
+
+
+class Session:
+    """One run of an episodic-RL algorithm: see the module doc. Built by `Session.open`."""
+
+    def __init__(self, cfg: RLConfig, algo: str, run: RunFolder, collector: Collector, policy: EpisodicPolicy,
+                 critic: ValueNet, stats: Sequence[str], device: torch.device, dtype: torch.dtype) -> None:
+        self.cfg, self.algo, self.run, self.collector = cfg, algo, run, collector
+        self.policy, self.critic, self.device, self.dtype = policy, critic, device, dtype
+        self.stats = tuple(stats)
+        tc = cfg.train
+        self.opt = torch.optim.Adam(policy.parameters(), lr=tc.lr, weight_decay=tc.weight_decay)
+        self.critic_opt = torch.optim.Adam(critic.parameters(), lr=cfg.critic.lr, weight_decay=cfg.critic.weight_decay)
+        decay = lambda: torch.optim.lr_scheduler.LinearLR  # noqa: E731
+        self.schedulers = [decay()(o, 1.0, tc.lr_final_factor, tc.lr_decay_iterations)
+                           for o in (self.opt, self.critic_opt)]
+        self.guard = DivergenceGuard(factor=math.inf)  # RL losses wander by orders of magnitude: non-finite only
+        self.iteration = 0
+        self.env_steps = 0
+        self.initial_entropy: float | None = None
+        self.elapsed = 0.0
+        self.bar: tqdm | None = None
+
+    # -- setup ------------------------------------------------------------------------------------------------
+    @classmethod
+    def open(cls, cfg: RLConfig, algo: str, out: Path | str, *, init: Path | str | None = None,
+             critic_inputs: str = "states", stats: Sequence[str] = (), collector: Collector | None = None
+             ) -> Session:
+        """Build everything for `cfg` and resume `out` if it holds a compatible run.
+
+        critic_inputs: "states" (V of every step state, TCE) or "contexts" (V of the context, BBRL).
+        collector: use this one instead of the config's (the tests' tasks).
+        """
+        run_config = {"algo": algo, "init": None if init is None else str(init), **config_to_dict(cfg)}
+        run = RunFolder(out, run_config, ignore=BOOKKEEPING)
+        state = run.resume_state()
+        if cfg.train.threads:
+            torch.set_num_threads(cfg.train.threads)
+        device, dtype = resolve_device(cfg.train.device), getattr(torch, cfg.train.dtype)
+        collector = collector or make_collector(cfg)
+        try:
+            torch.manual_seed(cfg.train.seed)  # the networks' initial weights
+            policy = policy_for(cfg, collector, init)
+            features = collector.state_dim if critic_inputs == "states" else collector.context_dim
+            critic = ValueNet(features, cfg.critic.hidden, cfg.critic.activation)
+            session = cls(cfg, algo, run, collector, policy.to(device, dtype), critic.to(device, dtype),
+                          stats, device, dtype)
+            if state is not None:
+                session._restore(state)
+            run.start()
+        except BaseException:
+            collector.close()
+            raise
+        return session
+
+    def _restore(self, state: dict[str, Any]) -> None:
+        self.policy.load_state_dict(state["model"])
+        self.critic.load_state_dict(state["critic"])
+        self.opt.load_state_dict(state["optimizer"])
+        self.critic_opt.load_state_dict(state["critic_optimizer"])
+        for scheduler, sd in zip(self.schedulers, state["schedulers"]):
+            scheduler.load_state_dict(sd)
+        self.iteration, self.env_steps = state["iteration"], state["env_steps"]
+        self.initial_entropy, self.elapsed = state["initial_entropy"], state["elapsed"]
+        for row in self.run.history:
+            for name in self.stats:
+                if row.get(name) is not None:
+                    self.guard.check(name.replace("_", " "), row[name], f"iteration {row['iteration']}")
+        log.info("resuming %s after iteration %d", self.run.path, self.iteration)
+
+    def tensor(self, array: np.ndarray) -> Tensor:
+        return torch.as_tensor(array, dtype=self.dtype, device=self.device)
+
+    # -- the loop's shared steps ------------------------------------------------------------------------------
+    def iterations(self) -> range:
+        """The iterations still to run (1-based); evaluates the initial policy first in a fresh run."""
+        if self.iteration == 0:
+            self._log_row({"iteration": 0}, evaluate=True)
+            self._save()
+        if self.cfg.train.progress:
+            self.bar = tqdm(total=self.cfg.train.iterations, initial=self.iteration, unit="it",
+                            desc=f"{self.algo} {self.cfg.name}")
+        return range(self.iteration + 1, self.cfg.train.iterations + 1)
+
+    def sample(self, iteration: int, generator: torch.Generator) -> tuple[EpisodeBatch, ParamGaussian]:
+        """Run the iteration's training episodes with parameters drawn from the current (behaviour) policy.
+
+        Returns the batch and the behaviour policy's Gaussian (mean (N, P), chol) on the batch's contexts."""
+        n = self.cfg.env.episodes
+        behaviour: list[ParamGaussian] = []
+        eps = torch.randn(n, self.policy.num_params, generator=generator, dtype=torch.float64)
+
+        @torch.no_grad()
+        def act(contexts: np.ndarray) -> np.ndarray:
+            pred = self.policy(self.tensor(contexts))
+            behaviour.append(ParamGaussian(pred.mean.detach(), pred.chol.detach()))
+            noise = (pred.chol @ eps.to(pred.chol)[..., None]).squeeze(-1)
+            return (pred.mean + noise).double().cpu().numpy()
+
+        start = time.perf_counter()
+        batch = self.collector.collect(episode_seeds(self.cfg.train.seed, iteration, n), act)
+        self.sample_time = time.perf_counter() - start
+        self.env_steps += n * self.collector.steps
+        if self.initial_entropy is None:  # H_0 of the entropy schedule: the policy at the first update
+            self.initial_entropy = float(entropy(behaviour[0].chol).mean())
+        return batch, behaviour[0]
+
+    def project(self, pred: ParamGaussian, old: ParamGaussian, iteration: int) -> ParamGaussian:
+        """The trust-region projection of `pred` around `old`, then the entropy bound of the schedule."""
+        pc = self.cfg.projection
+        old_chol_b = old.chol.expand(*old.mean.shape, old.mean.shape[-1])
+        mean = project_mean(pc.kind, pred.mean, old.mean, old_chol_b, pc.mean_bound)
+        chol = project_cov(pc.kind, pred.chol, old.chol, pc.cov_bound)  # once for a shared factor
+        if pc.entropy != "none":
+            final = self.policy.num_params * pc.entropy_target
+            beta = entropy_target(iteration, self.cfg.train.iterations, self.initial_entropy, final,
+                                  schedule="linear" if pc.entropy == "linear" else "exp",
+                                  temperature=pc.entropy_temperature if pc.entropy == "exp" else None)
+            chol = entropy_projection(chol, beta)
+        return ParamGaussian(mean, chol)
+
+    def trust_region_distances(self, pred: ParamGaussian, old: ParamGaussian) -> dict[str, float]:
+        """Batch means of the mean and covariance distance (kind's units) between `pred` and `old`."""
+        d_mean, d_cov = distance(self.cfg.projection.kind, pred.mean, pred.chol, old.mean, old.chol)
+        return {"mean_distance": float(d_mean.mean()), "cov_distance": float(d_cov.mean())}
+
+    def check(self, name: str, value: float, iteration: int) -> float:
+        """The divergence guard on a loss: a non-finite value stops the run naming the iteration."""
+        self.guard.check(name, value, f"iteration {iteration}")
+        return value
+
+    @torch.no_grad()
+    def evaluate(self) -> dict[str, float]:
+        """Mean-policy episodes on the fixed evaluation seeds: mean return, success rate, final-info means."""
+        n = self.cfg.env.eval_episodes
+        act = lambda c: self.policy(self.tensor(c)).mean.double().cpu().numpy()  # noqa: E731
+        batch = self.collector.collect([EVAL_SEED + k for k in range(n)], act)
+        out = {"eval_return": float(batch.returns.mean()), "eval_success": float(batch.success.mean())}
+        out.update({f"eval_{k}": float(np.nanmean(v)) for k, v in sorted(batch.final.items())
+                    if np.isfinite(v).any()})
+        return out
+
+    def end_iteration(self, iteration: int, batch: EpisodeBatch, stats: dict[str, float], update_time: float) -> None:
+        """Log the iteration (evaluating when due), step the lr schedules and checkpoint."""
+        for scheduler in self.schedulers:
+            scheduler.step()
+        self.iteration = iteration
+        due = iteration % self.cfg.env.eval_every == 0 or iteration == self.cfg.train.iterations
+        self.elapsed += self.sample_time + update_time
+        row = {"iteration": iteration, "sample_time_s": self.sample_time, "update_time_s": update_time,
+               "train_return": float(batch.returns.mean()), "train_success": float(batch.success.mean()),
+               "entropy": float(entropy(self.policy(self.tensor(batch.contexts)).chol.detach()).mean()), **stats}
+        self._log_row(row, evaluate=due)
+        self._save()
+        if self.bar is not None:
+            last = next((r["eval_success"] for r in reversed(self.run.history) if r.get("eval_success") is not None),
+                        float("nan"))
+            self.bar.set_postfix(success=f"{last:.2f}", ret=f"{row['train_return']:.1f}")
+            self.bar.update(1)
+
+    def _log_row(self, row: dict[str, Any], evaluate: bool) -> None:
+        full = {k: None for k in (*COMMON_STATS, *self.stats)}
+        if self.run.history:
+            full.update({k: None for k in self.run.history[0]})
+        full.update(row)
+        full.update(env_steps=self.env_steps, time_s=self.elapsed)
+        if evaluate:
+            full.update(self.evaluate())
+        self.run.log(full, self.iteration)
+
+    def _save(self) -> None:
+        self.run.save({"model": self.policy.state_dict(), "critic": self.critic.state_dict(),
+                       "optimizer": self.opt.state_dict(), "critic_optimizer": self.critic_opt.state_dict(),
+                       "schedulers": [s.state_dict() for s in self.schedulers], "iteration": self.iteration,
+                       "env_steps": self.env_steps, "initial_entropy": self.initial_entropy,
+                       "elapsed": self.elapsed, "algo": self.algo,
+                       "context_dim": self.collector.context_dim, "num_params": self.policy.num_params},
+                      best=False)
+
+    def close(self) -> None:
+        if self.bar is not None:
+            self.bar.close()
+        self.run.close()
+        self.collector.close()

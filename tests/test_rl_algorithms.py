@@ -1,0 +1,229 @@
+"""TCE and BBRL: the pair likelihood, advantages, a known-answer bandit, exact resume, bad input."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+from scipy.stats import multivariate_normal
+
+from mpil.config import config_to_dict
+from mpil.models.config import ModelConfig, build_model
+from mpil.models.heads import MPSpec
+from mpil.mp import ProDMP
+from mpil.rl import trainer
+from mpil.rl.config import load_rl_config
+from mpil.rl.rollout import BanditCollector
+from mpil.rl.session import Session
+from mpil.rl.tce import PAIR_JITTER, gae_returns, pair_log_prob, segment_advantages, time_points
+from mpil.runs import DivergedError, load_checkpoint, save_checkpoint
+
+ROOT = Path(__file__).resolve().parents[1]
+BANDIT = ROOT / "configs" / "rl" / "bandit.yaml"
+
+
+def bandit_config(*overrides: str):
+    return load_rl_config(BANDIT, ["train.progress=false", *overrides])
+
+
+def history(run: Path) -> list[dict]:
+    return [json.loads(line) for line in (run / "metrics.jsonl").read_text().splitlines()]
+
+
+# -- TCE's pieces against direct computations ---------------------------------------------------------------------
+def test_pair_log_prob_matches_the_gaussian_marginal_of_two_time_points() -> None:
+    torch.manual_seed(0)
+    mp = ProDMP(2, 3, tau=1.0, alpha=10.0, alpha_phase=3.0, duration=1.0, weights_scale=0.3, goal_scale=0.3,
+                auto_scale_basis=True)
+    n, t, p = 3, 20, mp.num_params
+    times = torch.arange(1, t + 1, dtype=torch.float64) / t
+    mean = torch.randn(n, p, dtype=torch.float64)
+    chol = torch.tril(torch.randn(p, p, dtype=torch.float64), -1) * 0.3 + torch.eye(p, dtype=torch.float64)
+    init_pos, init_vel = torch.randn(n, 2, dtype=torch.float64), torch.randn(n, 2, dtype=torch.float64)
+    positions = torch.randn(n, t, 2, dtype=torch.float64)
+    pairs = torch.tensor([[0, 5], [5, 10], [10, 19]])
+    got = pair_log_prob(mp, positions, mean, chol, times, pairs, init_pos=init_pos, init_vel=init_vel)
+
+    # direct: the full trajectory Gaussian (T*D), its marginal at the two times, scipy's density
+    zero = torch.zeros(2, dtype=torch.float64)  # the covariance does not depend on the start state
+    full_cov = mp.cov(chol, times, init_pos=zero).reshape(t * 2, t * 2).numpy()
+    for i in range(n):
+        traj_mean = mp.trajectory(mean[i], times, init_pos=init_pos[i], init_vel=init_vel[i]).pos.numpy()
+        for k, (a, b) in enumerate(pairs.tolist()):
+            idx = [2 * a, 2 * a + 1, 2 * b, 2 * b + 1]
+            cov = full_cov[np.ix_(idx, idx)]
+            cov = 0.5 * (cov + cov.T) + (1e-12 + PAIR_JITTER * np.diag(cov).mean()) * np.eye(4)
+            value = positions[i, [a, b]].numpy().ravel()
+            expected = multivariate_normal(traj_mean[[a, b]].ravel(), cov).logpdf(value)
+            assert got[i, k].item() == pytest.approx(expected, rel=1e-9, abs=1e-9)
+
+
+def test_time_points_have_a_fixed_interval_and_cover_the_episode() -> None:
+    seen = set()
+    for seed in range(40):
+        points = time_points(100, 25, torch.Generator().manual_seed(seed))
+        assert len(points) == 25 and (points.diff() == 4).all() and 0 <= points[0] < 4 and points[-1] < 100
+        seen.add(int(points[0]))
+    assert seen == {0, 1, 2, 3}
+    with pytest.raises(ValueError, match="num_points"):
+        time_points(10, 25, torch.Generator())
+
+
+def test_segment_advantages_and_gae_against_loops() -> None:
+    g = torch.Generator().manual_seed(1)
+    rewards = torch.randn(2, 12, generator=g, dtype=torch.float64)
+    values = torch.randn(2, 13, generator=g, dtype=torch.float64)
+    points = torch.tensor([1, 4, 7, 10])
+    adv = segment_advantages(rewards, values, points)
+    for i in range(2):
+        for k in range(3):
+            a, b = int(points[k]), int(points[k + 1])
+            assert adv[i, k].item() == pytest.approx(float(rewards[i, a:b].sum() + values[i, b] - values[i, a]))
+    lam = 0.9
+    returns = gae_returns(rewards, values, lam)
+    for i in range(2):
+        v = values[i].tolist()[:12] + [0.0]  # nothing bootstrapped after the last step
+        for t in range(12):
+            expected = sum(lam ** (j - t) * (rewards[i, j] + v[j + 1] - v[j]) for j in range(t, 12)) + v[t]
+            assert returns[i, t].item() == pytest.approx(float(expected), abs=1e-9)
+
+
+# -- the known-answer bandit ----------------------------------------------------------------------------------
+@pytest.mark.parametrize("algo", ["tce", "bbrl"])
+def test_bandit_is_solved_in_thirty_iterations(algo: str, tmp_path: Path) -> None:
+    """c ~ U(-1, 1), reward -(y_t - c f_t)^2: the mean policy must track c f to 4 % of its scale (from 29 %)."""
+    run = trainer(algo)(bandit_config(), tmp_path / algo)
+    rows = history(run)
+    first, last = rows[0], rows[-1]
+    assert last["iteration"] == 30
+    assert first["eval_rms_error"] > 0.2 and first["eval_success"] < 0.3  # the initial policy is far off
+    assert last["eval_rms_error"] < 0.04 and last["eval_success"] >= 0.8
+    assert last["env_steps"] == 30 * 64 * 25
+
+
+def test_bandit_optimum_is_known() -> None:
+    collector = BanditCollector(bandit_config().mp)
+    batch = collector.collect([1, 2, 3], lambda c: c * collector.optimum_direction.numpy())
+    assert np.abs(batch.rewards).max() < 1e-20 and batch.success.all()
+
+
+# -- exact resume -----------------------------------------------------------------------------------------------
+class Interrupted(BanditCollector):
+    """The bandit, killed (KeyboardInterrupt) during its `stop`-th collect."""
+
+    def __init__(self, mp, stop: int) -> None:
+        super().__init__(mp)
+        self.calls, self.stop = 0, stop
+
+    def collect(self, seeds, act):
+        self.calls += 1
+        if self.calls == self.stop:
+            raise KeyboardInterrupt
+        return super().collect(seeds, act)
+
+
+@pytest.mark.parametrize("algo", ["tce", "bbrl"])
+def test_a_killed_run_resumes_exactly(algo: str, tmp_path: Path) -> None:
+    cfg = bandit_config("train.iterations=6", "env.eval_every=2", "env.episodes=16", "env.eval_episodes=8")
+    straight = trainer(algo)(cfg, tmp_path / "straight")
+    with pytest.raises(KeyboardInterrupt):  # collects: eval 0, it 1, it 2, eval 2, it 3 <- killed there
+        trainer(algo)(cfg, tmp_path / "resumed", collector=Interrupted(cfg.mp, stop=5))
+    assert load_checkpoint(tmp_path / "resumed" / "checkpoints" / "last.pt")["iteration"] == 2
+    resumed = trainer(algo)(cfg, tmp_path / "resumed")
+    drop = ("time_s", "sample_time_s", "update_time_s")
+    strip = lambda rows: [{k: v for k, v in r.items() if k not in drop} for r in rows]  # noqa: E731
+    assert strip(history(resumed)) == strip(history(straight))
+    a = load_checkpoint(straight / "checkpoints" / "last.pt")["model"]
+    b = load_checkpoint(resumed / "checkpoints" / "last.pt")["model"]
+    assert all(torch.equal(a[k], b[k]) for k in a)
+
+
+def test_resume_with_another_config_names_the_field(tmp_path: Path) -> None:
+    trainer("tce")(bandit_config("train.iterations=1"), tmp_path / "run")
+    with pytest.raises(ValueError, match=r"train\.lr"):
+        trainer("tce")(bandit_config("train.iterations=1", "train.lr=0.01"), tmp_path / "run")
+    with pytest.raises(ValueError, match="algo"):
+        trainer("bbrl")(bandit_config("train.iterations=1"), tmp_path / "run")
+
+
+# -- bad input ----------------------------------------------------------------------------------------------------
+@pytest.mark.parametrize(("override", "match"), [
+    ("train.iterationz=3", "unknown key.*iterationz"),
+    ("train.iterations=three", "train.iterations must be of type int"),
+    ("projection.kind=l2", "projection.kind must be one of"),
+    ("env.episodes=0", "env.episodes must be >= 1"),
+    ("policy.init_std=1e-5", "policy.init_std must be >"),
+])
+def test_bad_config_values_name_the_key(override: str, match: str) -> None:
+    with pytest.raises(ValueError, match=match):
+        bandit_config(override)
+
+
+class NaNRewards(BanditCollector):
+    """The bandit whose rewards turn NaN from its `start`-th collect on (a simulator gone wrong)."""
+
+    def __init__(self, mp, start: int) -> None:
+        super().__init__(mp)
+        self.calls, self.start = 0, start
+
+    def collect(self, seeds, act):
+        self.calls += 1
+        batch = super().collect(seeds, act)
+        if self.calls >= self.start:
+            batch.rewards[:] = np.nan
+        return batch
+
+
+@pytest.mark.parametrize("algo", ["tce", "bbrl"])
+def test_nan_loss_stops_naming_the_iteration_and_keeps_the_last_good_checkpoint(algo: str, tmp_path: Path) -> None:
+    cfg = bandit_config("train.iterations=5", "env.eval_every=10")
+    with pytest.raises(DivergedError, match=r"^iteration 3: the critic loss is nan; stopped, the last good") as e:
+        trainer(algo)(cfg, tmp_path / "run", collector=NaNRewards(cfg.mp, start=4))  # eval 0, it 1, 2, 3
+    assert len(str(e.value).splitlines()) == 1
+    assert load_checkpoint(tmp_path / "run" / "checkpoints" / "last.pt")["iteration"] == 2
+
+
+def il_checkpoint(run: Path, obs_dim: int, spec: MPSpec) -> None:
+    cfg = ModelConfig(encoder="vector", mp=spec, latent_dim=8, encoder_hidden=[8], mean_hidden=[8],
+                      chol_hidden=[8], dropout=0.0)
+    model = build_model(cfg, (obs_dim,))
+    save_checkpoint(run / "checkpoints" / "best.pt",
+                    {"model": model.state_dict(), "model_config": config_to_dict(cfg), "obs_shape": [obs_dim]})
+
+
+def bandit_spec(**changes) -> MPSpec:
+    mp = bandit_config().mp
+    fields = dict(kind="prodmp", num_dof=1, num_basis=mp.num_basis, tau=mp.tau, alpha=mp.alpha,
+                  alpha_phase=mp.alpha_phase, basis_width=mp.basis_width, init="given")
+    return MPSpec(**{**fields, **changes})
+
+
+@pytest.mark.parametrize(("obs_dim", "changes", "match"), [
+    (3, {}, r"observation size is 3, the task needs 1"),
+    (1, {"num_basis": 7}, r"mp.num_basis is 7, the task needs 4"),
+    (1, {"num_dof": 2}, r"mp.num_dof is 2, the task needs 1"),
+    (1, {"tau": 2.0}, r"mp.tau is 2.0, the task needs 1.0"),
+])
+def test_init_from_an_il_model_of_another_shape_names_the_mismatch(obs_dim, changes, match, tmp_path) -> None:
+    il_checkpoint(tmp_path / "il", obs_dim, bandit_spec(**changes))
+    with pytest.raises(ValueError, match=r"--init .*il: the IL model's " + match):
+        Session.open(bandit_config(), "tce", tmp_path / "rl", init=tmp_path / "il")
+    assert not (tmp_path / "rl" / "config.yaml").exists()
+
+
+def test_init_from_a_fitting_il_model_starts_from_its_mean(tmp_path: Path) -> None:
+    il_checkpoint(tmp_path / "il", 1, bandit_spec())
+    from mpil.runs import load_model
+
+    model, _ = load_model(tmp_path / "il")
+    s = Session.open(bandit_config(), "tce", tmp_path / "rl", init=tmp_path / "il")
+    try:
+        obs = torch.tensor([[0.3], [-0.7]], dtype=torch.float64)
+        got = s.policy(obs).mean
+        expected = model(obs.float()[:, None]).mean.double() / s.collector.mp.param_scale.repeat(1)
+        assert torch.allclose(got, expected, rtol=1e-5, atol=1e-6)
+    finally:
+        s.close()
