@@ -27,6 +27,8 @@ def test_rollouts_do_not_depend_on_the_number_of_workers() -> None:
             rng = np.random.default_rng(0)
             noise = rng.normal(size=(3, collector.mp.num_params))
             results.append(collector.collect([7, 8, 9], lambda c: noise + c[:, 14:15]))
+            if workers == 2:  # fewer episodes than workers: the second one idles
+                single = collector.collect([7], lambda c: noise[:1] + c[:, 14:15])
         finally:
             collector.close()
     one, two = results
@@ -35,6 +37,7 @@ def test_rollouts_do_not_depend_on_the_number_of_workers() -> None:
                  "q", "success"):
         np.testing.assert_array_equal(getattr(one, name), getattr(two, name), err_msg=name)
     assert one.final.keys() == two.final.keys() and "box_goal_pos_dist" in one.final
+    np.testing.assert_array_equal(single.states[0], one.states[0])
     # different seeds give different episodes, and the start state is the measured one at rest
     assert not np.array_equal(one.contexts[0], one.contexts[1])
     np.testing.assert_array_equal(one.init_pos, one.q[:, 0])

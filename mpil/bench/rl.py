@@ -129,8 +129,8 @@ def run_rl_benchmark(out: Path, episodes: int = 8, repeats: int = 3, seed: int =
     collectors = {w: VectorCollector(BOX, MPConfig(), capacity=episodes, workers=w) for w in (1, 2)}
     runs: dict[str, list[float]] = {"raw_env_step": [], "episodic_1_worker": [], "episodic_2_workers": []}
     try:
-        for c in collectors.values():  # warm-up: worker imports, first resets
-            _episodic_steps_per_s(c, min(2, episodes), seed)
+        for c in collectors.values():  # warm-up: the first reset of every env is slow (its first IK solve)
+            _episodic_steps_per_s(c, episodes, seed)
         for r in range(repeats):
             runs["raw_env_step"].append(_raw_steps_per_s(episodes, seed + 1000 * r))
             runs["episodic_1_worker"].append(_episodic_steps_per_s(collectors[1], episodes, seed + 1000 * r))

@@ -65,11 +65,7 @@ def train(cfg: RLConfig, out: Path | str, *, init: Path | str | None = None,
                 surrogate = -(torch.exp(gaussian_log_prob(params, proj.mean, proj.chol) - old_logp) * adv).mean()
                 tr_loss = trust_region_loss(pc.kind, pred.mean, pred.chol, proj.mean, proj.chol,
                                             coeff=pc.trust_region_coeff, mean_only=pc.set_variance)
-                loss = surrogate + tr_loss
-                s.check("policy loss", loss.item(), it)
-                s.opt.zero_grad(set_to_none=True)
-                loss.backward()
-                s.opt.step()
+                s.policy_step(surrogate + tr_loss, it)
             with torch.no_grad():
                 if pc.set_variance:
                     s.policy.set_chol(s.project(s.policy(contexts), old, it).chol)

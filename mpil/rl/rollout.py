@@ -136,7 +136,7 @@ class EpisodicBatchEnv(gym.Env):
         self.index, self.per_env = int(index), int(per_env)
         self.observation_space = gym.spaces.Box(-np.inf, np.inf, (per_env, len(self.context)), np.float64)
         self.action_space = gym.spaces.Box(-np.inf, np.inf, (per_env, self.mp.num_params), np.float64)
-        self._share: list[np.ndarray] = []
+        self._share: list[np.ndarray] | None = None  # the reset observations of this worker's episodes
 
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None) -> tuple[np.ndarray, dict]:
         seeds = list((options or {}).get("seeds", []))
@@ -152,10 +152,10 @@ class EpisodicBatchEnv(gym.Env):
     def step(self, params: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict]:
         from mpil.rollout.sim import execute_prodmp
 
-        if not self._share:
+        if self._share is None:
             raise ValueError("step needs a reset with seeds first (one batch of episodes per reset)")
         t, d = self.steps, self.num_dof
-        obs_dim = self._share[0].shape[0]
+        obs_dim = self.env.unwrapped.observation_space.shape[0]
         k = self.per_env
         rec = {"states": np.zeros((k, t + 1, obs_dim + 1)), "desired_pos": np.zeros((k, t, d)),
                "desired_vel": np.zeros((k, t, d)), "rewards": np.zeros((k, t)), "q": np.zeros((k, t + 1, d)),
@@ -177,7 +177,7 @@ class EpisodicBatchEnv(gym.Env):
         keys = sorted(set().union(*finals))
         rec["final"] = {key: np.array([f.get(key, np.nan) for f in finals]
                                       + [np.nan] * (k - len(finals))) for key in keys}
-        self._share = []
+        self._share = None
         return np.zeros(self.observation_space.shape), 0.0, False, False, rec
 
     def close(self) -> None:

@@ -217,6 +217,13 @@ class Session:
         self.guard.check(name, value, f"iteration {iteration}")
         return value
 
+    def policy_step(self, loss: Tensor, iteration: int) -> None:
+        """One Adam step of the policy on `loss`, after the divergence guard."""
+        self.check("policy loss", loss.item(), iteration)
+        self.opt.zero_grad(set_to_none=True)
+        loss.backward()
+        self.opt.step()
+
     @torch.no_grad()
     def evaluate(self) -> dict[str, float]:
         """Mean-policy episodes on the fixed evaluation seeds: mean return, success rate, final-info means."""

@@ -130,11 +130,7 @@ def train(cfg: RLConfig, out: Path | str, *, init: Path | str | None = None,
                 surrogate = -(torch.exp(logp - old_logp) * adv).mean()
                 tr_loss = trust_region_loss(pc.kind, pred.mean, pred.chol, proj.mean, proj.chol,
                                             coeff=pc.trust_region_coeff)
-                loss = surrogate + tr_loss
-                s.check("policy loss", loss.item(), it)
-                s.opt.zero_grad(set_to_none=True)
-                loss.backward()
-                s.opt.step()
+                s.policy_step(surrogate + tr_loss, it)
 
             # 5. evaluate, log, checkpoint
             with torch.no_grad():
