@@ -10,6 +10,8 @@ from __future__ import annotations
 import argparse
 import functools
 import json
+import os
+import signal
 import sys
 from collections.abc import Callable
 from pathlib import Path
@@ -83,10 +85,9 @@ def _workers(args: argparse.Namespace) -> int:
 
 
 def _demo(args: argparse.Namespace) -> int:
-    from mpil.demo import prodmp_demo
+    from mpil.demo import run_demo
 
-    for path in prodmp_demo(Path(args.out)):
-        print(path)
+    run_demo(Path(args.out), seed=args.seed, progress=not args.quiet)
     return 0
 
 
@@ -343,7 +344,8 @@ COMMANDS: list[tuple] = [
            help="control steps per timing (default: %(default)s)"), "seed",
       _opt("--build-demos", type=int, default=10, metavar="N",
            help="demos of each set to build for the build timing, 0 to skip (default: %(default)s)")]),
-    (("demo",), "Plot a ProDMP demo to PNG files.", _demo, [_out("runs/demo")]),
+    (("demo",), "Run the whole pipeline on small defaults: digits -> IL, demos -> LeRobot (a few minutes).", _demo,
+     [_out("runs/demo"), "seed", "quiet"]),
 ]
 
 
@@ -381,7 +383,12 @@ def main(argv: list[str] | None = None) -> int:
         return exc.code if isinstance(exc.code, int) else 2
     try:
         handler: Handler = args.handler
-        return handler(args)
+        status = handler(args)
+        sys.stdout.flush()  # so that a closed pipe shows here, not at exit
+        return status
+    except BrokenPipeError:  # the reader left (`mpil dataset info DS | head -3`): stop quietly, as `cat` does
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())  # or Python's exit flush fails again
+        return 128 + signal.SIGPIPE  # what a shell reports for a program a closed pipe stopped
     except KeyboardInterrupt:
         print("mpil: interrupted", file=sys.stderr)
         return 130

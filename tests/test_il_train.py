@@ -178,11 +178,24 @@ def test_temporal_correlation_of_an_ar1_process_is_rho_to_the_lag():
     assert measured == pytest.approx([rho**lag for lag in lags], abs=0.01)
 
 
-def test_bench_il_times_epochs_and_the_layer_alone(dataset, tmp_path):
+def test_bench_il_times_epochs_and_the_layer_alone(dataset, tmp_path, monkeypatch):
     from mpil.bench.il import speed
 
-    result = speed(dataset, tmp_path, epochs=1, threads=1)
+    monkeypatch.chdir(tmp_path)  # the configs are found from any working directory
+    first = speed(dataset, tmp_path, epochs=1, threads=1)
+    result = speed(dataset, tmp_path, epochs=1, threads=1)  # the same --out measures again
+    assert result["prodmp_mse"]["epoch_time_s"] != first["prodmp_mse"]["epoch_time_s"]
+    assert len(result["nn_dmp"]["epoch_time_s"]) == 1
     assert json.loads((tmp_path / "speed.json").read_text()) == result
     assert all(result[name]["median_epoch_s"] > 0 for name in ("prodmp_mse", "nn_dmp"))
     layer = result["layer_ms"]
     assert layer["batch"] == 512 and layer["time_steps"] == 301 and layer["prodmp_mse"] > 0 < layer["nn_dmp"]
+
+
+def test_a_second_run_into_a_locked_folder_is_refused(dataset, tmp_path):
+    from mpil.io import FolderLockedError, lock_dir
+
+    with lock_dir(tmp_path / "run", "train-il"):  # as a first train-il holds it
+        with pytest.raises(FolderLockedError, match=r"run is in use by train-il \(pid \d+"):
+            train(_cfg(dataset, "train.epochs=1"), tmp_path / "run")
+    assert not (tmp_path / "run").exists()

@@ -1,4 +1,4 @@
-"""ProDMP against an independent ODE solution, exact boundary conditions, replanning, numerics."""
+"""ProDMP against an independent ODE solution, exact boundary conditions, replanning, numerics, auto-scaling."""
 
 from __future__ import annotations
 
@@ -14,6 +14,7 @@ SETTINGS = [  # alpha, alpha_phase, tau, duration, num_basis, basis_width
     (10.0, 3.0, 2.0, 2.0, 8, 3.0),  # TCE box pushing
     (25.0, 3.0, 1.0, 6.0, 5, 3.0),  # far beyond the reference library's 6-tau table (here 6 tau exactly)
     (60.0, 2.0, 0.5, 5.0, 6, 3.0),  # stiff and long: 10 tau, alpha*s up to 600
+    (10.0, 3.0, 2.0, 2.0, 1, 3.0),  # a single basis: the forcing is x w
 ]
 
 
@@ -91,6 +92,52 @@ def test_float32_no_overflow_for_stiff_long_settings():
                                  init_pos=torch.zeros(3, 2, dtype=torch.float64),
                                  init_vel=torch.ones(3, 2, dtype=torch.float64))
     assert torch.allclose(traj.pos.double(), ref.pos, rtol=1e-4, atol=1e-4)
+
+
+@pytest.mark.parametrize("t_b", [2.37, 29.37])
+def test_float32_keeps_its_precision_at_late_times(t_b, generator):
+    """float32 against DOP853 at t ~ 2-4 s and t ~ 30 s: (t - t_b) / tau is formed in float64, so late absolute
+    times lose nothing (forming t / tau - t_b / tau in float32 gave ~1e-5 relative at 30 s, ~1e-6 at 3 s)."""
+    mp = ProDMP(2, 8, tau=0.7, alpha=25.0, alpha_phase=3.0, duration=32.0)
+    params = _random_params(mp, generator).float()
+    t_b = torch.tensor(t_b, dtype=torch.float32)
+    times = torch.linspace(float(t_b), float(t_b) + 2.0, 201, dtype=torch.float32)
+    y_b, v_b = torch.tensor([0.3, -0.5]), torch.tensor([1.0, -2.0])
+    ref_pos, ref_vel = dmp_ode_reference(mp, params, float(t_b), y_b.double(), v_b.double(), times.double())
+    fast = mp.trajectory(params, times, init_time=t_b, init_pos=y_b, init_vel=v_b)
+    slow = mp._linear_mean(params, mp.features(times, init_time=t_b, init_pos=y_b, init_vel=v_b))
+    for traj in (fast, slow):
+        for got, ref in ((traj.pos, ref_pos), (traj.vel, ref_vel)):
+            err = np.abs(got.double().numpy() - ref).max() / np.abs(ref).max()
+            assert err < 1e-6, f"float32 relative error {err:.2e} at t_b = {float(t_b)} s"
+
+
+def test_auto_scale_does_not_depend_on_duration(generator):
+    """The same auto-scaled parameters give the same trajectory on [0, tau] whatever the covered duration."""
+    kw = dict(tau=2.0, alpha=10.0, alpha_phase=3.0, basis_width=3.0, auto_scale_basis=True)  # TCE box pushing
+    mps = [ProDMP(2, 8, duration=duration, **kw) for duration in (2.0, 4.0, 5.3, 16.0)]
+    params = torch.randn(4, mps[0].num_params, generator=generator, dtype=torch.float64)
+    y_b = torch.randn(4, 2, generator=generator, dtype=torch.float64)
+    times = torch.linspace(0.0, 2.0, 201, dtype=torch.float64)
+    ref = mps[0].trajectory(params, times, init_pos=y_b).pos
+    for mp in mps[1:]:
+        assert (mp.trajectory(params, times, init_pos=y_b).pos - ref).abs().max() < 1e-10 * ref.abs().max()
+
+
+def test_auto_scale_divides_by_the_peaks_over_six_tau():
+    """Scale = weights_scale / max over [0, 6 tau] of each column's unit response (mp_pytorch 0.1.4's range):
+    weight peaks from DOP853 unit-weight solves, the goal peak by hand: Phi_g(6) = 1 - (1 + 3 alpha) e^{-3 alpha}."""
+    tau, alpha = 2.0, 10.0
+    mp = ProDMP(1, 6, tau=tau, alpha=alpha, alpha_phase=3.0, basis_width=3.0, duration=tau, auto_scale_basis=True,
+                weights_scale=0.3, goal_scale=0.5)
+    times = np.linspace(0.0, 6 * tau, 24001)
+    for i in range(mp.num_basis):
+        unit = torch.zeros(mp.num_params, dtype=torch.float64)
+        unit[i] = 1.0
+        pos, _ = dmp_ode_reference(mp, unit, 0.0, [0.0], [0.0], times)
+        assert abs(float(mp.param_scale[i]) * pos.max() / 0.3 - 1) < 1e-6, f"weight column {i}"
+    goal_peak = 1 - (1 + 3 * alpha) * np.exp(-3 * alpha)
+    assert abs(float(mp.param_scale[-1]) * goal_peak / 0.5 - 1) < 1e-14
 
 
 def test_goal_is_reached_and_goal_basis_closed_form():

@@ -25,6 +25,7 @@ from mpil.data import open_dataset
 from mpil.config import config_to_dict
 from mpil.il.config import DataConfig, ILConfig, load_il_config
 from mpil.il.data import TrainingSet, load_split
+from mpil.io import lock_dir
 from mpil.models import BoundaryState, TrajectoryModel, losses
 from mpil.models.config import build_model
 from mpil.mp import finite_difference_velocity
@@ -120,7 +121,14 @@ def load_run(run: Path | str, which: str = "best") -> tuple[ILConfig, Trajectory
 
 # -- training -------------------------------------------------------------------------------------------------
 def train(cfg: ILConfig, out: Path | str) -> Path:
-    """Train `cfg` into the run folder `out` (resuming it if it holds a checkpoint of a compatible run)."""
+    """Train `cfg` into the run folder `out` (resuming it if it holds a checkpoint of a compatible run).
+
+    The folder is locked for the run (`mpil.io.lock_dir`): a second run into it is refused with one line."""
+    with lock_dir(out, "train-il"):
+        return _train(cfg, Path(out))
+
+
+def _train(cfg: ILConfig, out: Path) -> Path:
     with open_dataset(cfg.data.path, verify=True) as ds:  # refuse a changed or corrupted dataset up front
         fingerprint = ds.checksum
     run = RunFolder(out, config_to_dict(cfg), ignore=BOOKKEEPING, may_grow=("train.epochs",),

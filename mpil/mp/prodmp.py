@@ -30,12 +30,18 @@ import torch
 from torch import Tensor
 
 from mpil.mp.differences import finite_difference_velocity
-from mpil.mp._checks import as_tensor, check_count, check_positive, check_trailing, check_within
+from mpil.mp._checks import (as_tensor, check_count, check_not_before, check_positive, check_same_dtype, check_times,
+                             check_trailing, check_within)
 from mpil.mp.basis import NormalizedRBF
 from mpil.mp.linear import Features, LinearMP, Trajectory, ridge_solve
 from mpil.mp.phase import ExponentialPhase
 
 _QUADRATURE_ORDER = 6
+# auto_scale_basis takes the column peaks over s = t / tau in [0, 6] whatever the duration: the range of
+# mp_pytorch 0.1.4's pre-computed table (pre_compute_length_factor), so its auto-scaled parameters carry over
+_SCALE_RANGE = 6.0
+# largest basis table (grid cells x columns); building it peaks at ~250 bytes per entry, ~2 GB here
+_MAX_TABLE_ENTRIES = 1 << 23
 
 
 class TimeBasis(NamedTuple):
@@ -71,19 +77,20 @@ class ProDMP(LinearMP):
         alpha_phase: decay rate of the phase x = exp(-alpha_phase t / tau).
         duration: end of the covered time range (s), default tau. Any length works; the table grows with it.
         basis_width: RBF bandwidth factor. num_basis_outside: extra centres beyond [0, tau].
-        weights_scale, goal_scale: fixed multipliers of the weights and the goal (a parameter scaling that
-            keeps network outputs O(1)).
-        auto_scale_basis: also divide each weight column by its peak |Phi_w| and the goal column by max Phi_g
-            over the covered range, so every parameter moves the trajectory by O(scale).
+        weights_scale, goal_scale: fixed multipliers (> 0) of the weights and the goal (a parameter scaling
+            that keeps network outputs O(1)).
+        auto_scale_basis: also divide each weight column by its peak Phi_w and the goal column by its peak
+            Phi_g over t in [0, 6 tau] (mp_pytorch 0.1.4's convention), whatever `duration`, so every
+            parameter moves the trajectory by at most its scale and means the same for every duration.
         relative_goal: the goal is relative to the initial position: g_eff = goal_scale g + y_b.
         init_pos_in_params: the initial position y_b is part of the (random) parameter vector, in front.
-        grid_step: step of the internal s-grid; default resolves the narrowest RBF and 1/alpha.
+        grid_step: step of the internal grid in s = t / tau; default resolves the narrowest RBF and 1/alpha.
 
     `trajectory`, `features`, `sample`, `cov`, `std`, `step_marginals`, `log_prob` and `condition` accept
     `times` as a tensor (..., T) or as the `TimeBasis` returned by `basis(times)`; the pair methods take the
     time grid as a tensor. Times, parameters and initial conditions share one dtype.
     Initial conditions: init_time (s, a number or (...,)), init_pos (..., D), init_vel (..., D) in units/s,
-    default zero velocity.
+    default zero velocity. Times must not lie before init_time (a value check).
     """
 
     def __init__(self, num_dof: int, num_basis: int, *, tau: float = 1.0, alpha: float = 25.0,
@@ -111,8 +118,16 @@ class ProDMP(LinearMP):
             grid_step = min(1e-3, rbf_width / 30, 0.025 / self.alpha)
         cells = max(2, math.ceil(s_max / check_positive("grid_step", grid_step)))
         self.grid_step = s_max / cells
-        val, d1, d2 = self._integrate_basis(cells)
-        self.register_buffer("_coef", _hermite_coefficients(val, d1, d2, self.grid_step), persistent=False)
+        # the auto-scale peaks need the basis up to s = _SCALE_RANGE, also when the table ends earlier
+        span = max(cells, math.ceil(_SCALE_RANGE / self.grid_step)) if auto_scale_basis else cells
+        if span * k > _MAX_TABLE_ENTRIES:
+            raise ValueError(f"grid_step={self.grid_step:g} over s in [0, {span * self.grid_step:g}] (duration / tau, "
+                             f"or {_SCALE_RANGE:g} with auto_scale_basis) needs a table of {span} x {k} entries, more "
+                             f"than {_MAX_TABLE_ENTRIES}: use a larger grid_step or a shorter duration")
+        val, d1, d2 = self._integrate_basis(span)
+        table = slice(0, cells + 1)
+        self.register_buffer("_coef", _hermite_coefficients(val[table], d1[table], d2[table], self.grid_step),
+                             persistent=False)
         m = torch.arange(6, dtype=torch.float64)
         exponent = (m - torch.arange(3, dtype=torch.float64)[:, None]).clamp(min=0)
         falling = torch.stack([torch.ones(6), m, m * (m - 1)]).to(torch.float64)  # d^j/du^j u^m = m!/(m-j)! u^(m-j)
@@ -121,10 +136,10 @@ class ProDMP(LinearMP):
         self.register_buffer("_pow_exponent", exponent, persistent=False)
         self.register_buffer("_pow_factor", falling * chain, persistent=False)
 
-        scale = torch.full((k,), float(weights_scale), dtype=torch.float64)
-        scale[-1] = float(goal_scale)
+        scale = torch.full((k,), check_positive("weights_scale", weights_scale), dtype=torch.float64)
+        scale[-1] = check_positive("goal_scale", goal_scale)
         if auto_scale_basis:
-            scale = scale / val.abs().amax(0)
+            scale = scale / self._peaks(val, d1, d2)
         self.register_buffer("param_scale", scale, persistent=False)
 
         offset = num_dof if init_pos_in_params else 0
@@ -134,6 +149,23 @@ class ProDMP(LinearMP):
         self.register_buffer("dof_index", index, persistent=False)
 
     # -- the basis ------------------------------------------------------------------------------------------
+    def _peaks(self, val: Tensor, d1: Tensor, d2: Tensor) -> Tensor:
+        """Peaks (B+1,) of the basis columns over s in [0, _SCALE_RANGE], from Phi, Phi', Phi'' on the grid.
+
+        Phi_w >= 0 (a non-negative forcing through a non-negative kernel): its peak is the largest grid value,
+        refined by the vertex of the local Taylor parabola, f - f'^2 / (2 f''), where f'' < 0. Phi_g rises
+        monotonically: its peak is Phi_g(6) in closed form.
+        """
+        last = math.floor(_SCALE_RANGE / self.grid_step + 1e-9)
+        f = val[: last + 1, :-1]
+        node = f.argmax(0, keepdim=True)
+        top, slope, curv = (x[: last + 1, :-1].gather(0, node)[0] for x in (val, d1, d2))
+        # (the clamp only keeps the unused branch of torch.where finite)
+        weights = torch.where(curv < 0, top - slope**2 / (2 * curv.clamp(max=-1e-300)), top)
+        end = 0.5 * self.alpha * _SCALE_RANGE
+        goal = torch.tensor([1 - (1 + end) * math.exp(-end)], dtype=val.dtype)
+        return torch.cat([weights, goal])
+
     def _forcing(self, s: Tensor) -> Tensor:
         """x(s) phi(x(s)) at scaled times s (...,) -> (..., B)."""
         x = self.phase(s * self.tau)
@@ -181,7 +213,7 @@ class ProDMP(LinearMP):
 
     def basis(self, times: Tensor) -> TimeBasis:
         """Evaluate the basis at `times` (..., T) in s, within [0, duration]; reuse the result across calls."""
-        check_trailing("times", times, (None,), "(..., T)")
+        check_times("times", times)
         check_within("times", times, 0.0, self.duration)
         values = self._evaluate(times.to(torch.float64) / self.tau).to(times.dtype)  # (..., T, 3, K)
         return TimeBasis(times, values.transpose(-3, -2).contiguous())
@@ -191,17 +223,26 @@ class ProDMP(LinearMP):
 
     # -- initial conditions ---------------------------------------------------------------------------------
     def _boundary(self, init_time: Tensor | float, like: Tensor) -> tuple[Tensor, Tensor, Tensor]:
-        """Scaled boundary time s_b (...,) and Phi(t_b), dPhi/dt(t_b) (..., B+1) in the dtype of `like`."""
+        """Boundary time t_b (...,) in s and Phi(t_b), dPhi/dt(t_b) (..., B+1), in the dtype of `like`."""
         t_b = as_tensor("init_time", init_time, like)
         check_within("init_time", t_b, 0.0, self.duration)
         values = self._evaluate(t_b.to(torch.float64) / self.tau).to(like.dtype)
-        return t_b / self.tau, values[..., 0, :], values[..., 1, :]
+        return t_b, values[..., 0, :], values[..., 1, :]
 
-    def _xi(self, s: Tensor, s_b: Tensor) -> tuple[Tensor, ...]:
+    def _delta(self, times: Tensor, t_b: Tensor) -> Tensor:
+        """Scaled time since the boundary, (t - t_b) / tau (..., T), in the dtype of `times`.
+
+        Formed in float64 and cast once: t / tau - t_b / tau in float32 carries the round-off of the absolute
+        times (~1e-5 relative at t ~ 30 s once multiplied by alpha / 2 in the exponent); the difference does not.
+        Times before t_b are refused (value check).
+        """
+        check_not_before("times", times, t_b, "init_time", self.duration)
+        return ((times.to(torch.float64) - t_b.to(torch.float64)[..., None]) / self.tau).to(times.dtype)
+
+    def _xi(self, delta: Tensor) -> tuple[Tensor, ...]:
         """Homogeneous solutions matched to the boundary, in closed form in Delta = s - s_b (Sec. 3.4 of
         the reference notes): xi_1, xi_2 and their derivatives d/ds, each (..., T)."""
         half = 0.5 * self.alpha
-        delta = s - s_b[..., None]
         e = torch.exp(-half * delta)
         de = delta * e
         xi1, xi2 = e + half * de, de
@@ -238,12 +279,13 @@ class ProDMP(LinearMP):
         """
         check_trailing("params", params, (self.num_params,), f"(..., {self.num_params})")
         tb = self._as_basis(times)
+        check_same_dtype(params=params, times=tb.times, init_pos=init_pos, init_vel=init_vel)
         y_b, v_b = self._initial_state(params, init_pos, init_vel, params)
         d, k = self.num_dof, self.num_basis + 1
         w = params[..., params.shape[-1] - d * k:].unflatten(-1, (d, k)) * self.param_scale.to(params.dtype)
         if self.relative_goal:
             w = torch.cat([w[..., :-1], w[..., -1:] + y_b[..., None]], -1)
-        s_b, phi_b, dphi_b = self._boundary(init_time, params)
+        t_b, phi_b, dphi_b = self._boundary(init_time, params)
         # mismatch of the particular solution with the boundary state, in position and d/ds
         c1 = y_b - (w * phi_b[..., None, :]).sum(-1)  # (..., D)
         c2 = self.tau * (v_b - (w * dphi_b[..., None, :]).sum(-1))
@@ -254,7 +296,7 @@ class ProDMP(LinearMP):
         coef_de = [h * c1 + c2, (-h * h * c1 - h * c2) / tau, (h**3 * c1 + h * h * c2) / tau**2]
         orders = 3 if acceleration else 2
         coef = torch.stack([torch.stack(coef_e[:orders], -1), torch.stack(coef_de[:orders], -1)], -1)
-        delta = tb.times / tau - s_b[..., None]
+        delta = self._delta(tb.times, t_b)
         e = torch.exp(-h * delta)
         homogeneous = torch.stack([e, delta * e], -2)  # (..., 2, T)
         out = self._combine(w, tb.values[..., :orders, :, :], coef, homogeneous)  # (..., D, orders, T)
@@ -284,14 +326,15 @@ class ProDMP(LinearMP):
                  init_vel: Tensor | None = None) -> Features:
         """Feature rows G(t) (..., T, K') with K' = B+1 (+1 for y_b) and offsets (..., T, D) (see LinearMP)."""
         tb = self._as_basis(times)
+        check_same_dtype(times=tb.times, init_pos=init_pos, init_vel=init_vel)
         y_b, v_b = self._initial_state(tb.values, init_pos, init_vel)
         return self._features(tb, init_time, y_b, v_b, with_init_column=self.init_pos_in_params)
 
     def _features(self, tb: TimeBasis, init_time, y_b: Tensor | None, v_b: Tensor,
                   with_init_column: bool) -> Features:
         phi, dphi = tb.values[..., 0, :, :], tb.values[..., 1, :, :]
-        s_b, phi_b, dphi_b = self._boundary(init_time, phi)
-        xi1, xi2, dxi1, dxi2 = self._xi(tb.times / self.tau, s_b)
+        t_b, phi_b, dphi_b = self._boundary(init_time, phi)
+        xi1, xi2, dxi1, dxi2 = self._xi(self._delta(tb.times, t_b))
         tau, scale = self.tau, self.param_scale.to(phi.dtype)
         # H = Phi - xi_1 Phi(t_b) - xi_2 tau dPhi/dt(t_b) and its time derivative (xi' are d/ds)
         row = lambda a, b: a[..., None] * phi_b[..., None, :] + b[..., None] * (tau * dphi_b)[..., None, :]  # noqa: E731
@@ -324,6 +367,7 @@ class ProDMP(LinearMP):
         d = self.num_dof
         check_trailing("trajs", trajs, (None, d), f"(..., T, {d})")
         check_trailing("times", times, (trajs.shape[-2],), f"(..., {trajs.shape[-2]}) matching trajs")
+        check_same_dtype(times=times, trajs=trajs, init_pos=init_pos, init_vel=init_vel)
         if trajs.shape[-2] < 3:
             raise ValueError(f"trajs needs at least 3 time steps to fit, got {trajs.shape[-2]}")
         t_b = times[..., 0] if init_time is None else init_time
