@@ -27,11 +27,11 @@ import gymnasium as gym
 import numpy as np
 import torch
 
-from mpil.envs.control import BOX_PUSHING_PD, JointPD
+from mpil.envs.control import BOX_PUSHING_PD, HOPPER_JUMP_PD, JointPD
 from mpil.mp import ProDMP
 from mpil.rl.config import MPConfig
 
-PD_GAINS: dict[str, JointPD] = {"box_pushing": BOX_PUSHING_PD}
+PD_GAINS: dict[str, JointPD] = {"box_pushing": BOX_PUSHING_PD, "hopper_jump": HOPPER_JUMP_PD}
 """Joint PD gains by name (`env.pd` in the configs)."""
 
 Act = Callable[[np.ndarray], np.ndarray]

@@ -1,0 +1,29 @@
+# CPU preset (2 cores, minutes): TCE on hopper jump, sparse reward. Differences from hopper_jump_sparse_tce.yaml
+# and why: 32 episodes per iteration instead of 64 and 100 iterations (CPU time); a 64x2 critic with 20 epochs
+# (episodic-rl.md Sec. 11's CPU estimate); lr 3e-4 for both networks instead of 1e-4, since the run is 30x
+# shorter than the reference's (the KL bounds 0.1 / 0.02 still limit every step).
+name: hopper_jump_sparse_tce_cpu
+env:
+  id: mpil/HopperJumpSparse-v0
+  pd: hopper_jump
+  episodes: 32
+  eval_episodes: 16
+  eval_every: 10
+mp:
+  num_basis: 3
+  tau: 0.8
+  weights_scale: 1.0
+  goal_scale: 1.0
+critic:
+  hidden: [64, 64]
+  lr: 3.0e-4
+  epochs: 20
+projection:
+  mean_bound: 0.1
+  cov_bound: 0.02
+  entropy: none
+train:
+  iterations: 100
+  lr: 3.0e-4
+  epochs: 50
+  device: cpu
