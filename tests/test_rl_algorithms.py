@@ -227,3 +227,13 @@ def test_init_from_a_fitting_il_model_starts_from_its_mean(tmp_path: Path) -> No
         assert torch.allclose(got, expected, rtol=1e-5, atol=1e-6)
     finally:
         s.close()
+
+
+def test_a_second_run_into_a_busy_folder_is_refused(tmp_path: Path) -> None:
+    s = Session.open(bandit_config(), "tce", tmp_path / "run")
+    try:
+        with pytest.raises(OSError, match="run"):
+            Session.open(bandit_config(), "tce", tmp_path / "run")
+    finally:
+        s.close()
+    Session.open(bandit_config(), "tce", tmp_path / "run").close()  # released by close

@@ -28,6 +28,7 @@ from mpil.rl.session import EVAL_SEED, make_collector, policy_for
 from mpil.runs import load_checkpoint
 
 CURVES = ("eval_success", "eval_return", "eval_max_height")
+SKIP = ("episode_end", "is_success", "num_steps", "simulation_failed")  # bookkeeping entries of the env's info
 
 
 def _run_config(run: Path) -> tuple[RLConfig, dict[str, Any]]:
@@ -75,7 +76,7 @@ def final_episodes(run: Path, episodes: int) -> tuple[dict[str, float], np.ndarr
     cov = (cov if cov.dim() == 2 else cov.mean(0)).double().numpy()
     std = np.sqrt(np.diag(cov))
     out = {"success": float(batch.success.mean()), "return": float(batch.returns.mean())}
-    out.update({k: float(np.nanmean(v)) for k, v in batch.final.items() if np.isfinite(v).any()})
+    out.update({k: float(np.nanmean(v)) for k, v in batch.final.items() if np.isfinite(v).any() and k not in SKIP})
     jerks = [jerk_metrics(q, dt) for q in batch.q]
     out.update({k: float(np.mean([j[k] for j in jerks])) for k in jerks[0]})
     return out, cov / np.outer(std, std)

@@ -16,6 +16,7 @@ import logging
 import math
 import time
 from collections.abc import Sequence
+from contextlib import ExitStack
 from pathlib import Path
 from typing import Any
 
@@ -26,6 +27,7 @@ from tqdm import tqdm
 
 from mpil.config import config_to_dict
 from mpil.gaussian import entropy
+from mpil.io import lock_dir
 from mpil.models import ParamGaussian
 from mpil.rl.config import RLConfig
 from mpil.rl.critic import ValueNet
@@ -108,25 +110,30 @@ class Session:
         self.initial_entropy: float | None = None
         self.elapsed = 0.0
         self.bar: tqdm | None = None
+        self.held = ExitStack()  # the folder lock and the collector, released by close
 
     # -- setup ------------------------------------------------------------------------------------------------
     @classmethod
     def open(cls, cfg: RLConfig, algo: str, out: Path | str, *, init: Path | str | None = None,
              critic_inputs: str = "states", stats: Sequence[str] = (), collector: Collector | None = None
              ) -> Session:
-        """Build everything for `cfg` and resume `out` if it holds a compatible run.
+        """Build everything for `cfg` and resume `out` if it holds a compatible run. The folder is locked
+        (`mpil.io.lock_dir`) until `close`: a second run into it is refused with one line.
 
         critic_inputs: "states" (V of every step state, TCE) or "contexts" (V of the context, BBRL).
         collector: use this one instead of the config's (the tests' tasks).
         """
-        run_config = {"algo": algo, "init": None if init is None else str(init), **config_to_dict(cfg)}
-        run = RunFolder(out, run_config, ignore=BOOKKEEPING)
-        state = run.resume_state()
-        if cfg.train.threads:
-            torch.set_num_threads(cfg.train.threads)
-        device, dtype = resolve_device(cfg.train.device), getattr(torch, cfg.train.dtype)
-        collector = collector or make_collector(cfg)
+        held = ExitStack()
+        held.enter_context(lock_dir(out, f"finetune --algo {algo}"))
         try:
+            run_config = {"algo": algo, "init": None if init is None else str(init), **config_to_dict(cfg)}
+            run = RunFolder(out, run_config, ignore=BOOKKEEPING)
+            state = run.resume_state()
+            if cfg.train.threads:
+                torch.set_num_threads(cfg.train.threads)
+            device, dtype = resolve_device(cfg.train.device), getattr(torch, cfg.train.dtype)
+            collector = collector or make_collector(cfg)
+            held.callback(collector.close)
             torch.manual_seed(cfg.train.seed)  # the networks' initial weights
             policy = policy_for(cfg, collector, init)
             features = collector.state_dim if critic_inputs == "states" else collector.context_dim
@@ -137,8 +144,9 @@ class Session:
                 session._restore(state)
             run.start()
         except BaseException:
-            collector.close()
+            held.close()
             raise
+        session.held = held
         return session
 
     def _restore(self, state: dict[str, Any]) -> None:
@@ -273,7 +281,8 @@ class Session:
                       best=False)
 
     def close(self) -> None:
+        """Close the progress bar, the run's books and the collector, and release the folder's lock."""
         if self.bar is not None:
             self.bar.close()
         self.run.close()
-        self.collector.close()
+        self.held.close()
