@@ -212,6 +212,16 @@ def _eval_rl(args: argparse.Namespace) -> int:
     return 0
 
 
+def _eval_rl_compare(args: argparse.Namespace) -> int:
+    from mpil.rl.evaluate import compare_curves
+
+    pairs = [item.partition("=") for item in args.summaries]
+    if any(not sep or not label for label, sep, _ in pairs):
+        raise ValueError("rl-compare expects LABEL=SUMMARY_JSON arguments")
+    print(compare_curves({label: Path(path) for label, _, path in pairs}, Path(args.out)))
+    return 0
+
+
 def _bench_rl(args: argparse.Namespace) -> int:
     from mpil.bench.rl import run_rl_benchmark
 
@@ -310,6 +320,10 @@ COMMANDS: list[tuple] = [
       _out(None, "run folder; resumes from its checkpoint (default: runs/rl/<config name>_<algo>)",
            metavar="RUN_DIR"),
       _opt("--init", default=None, metavar="RUN", help="start the policy mean from this train-il run's model")]),
+    (("eval", "rl-compare"), "Plot the IQM learning curves of several 'eval rl' summaries together.",
+     _eval_rl_compare,
+     [_opt("summaries", nargs="+", metavar="LABEL=JSON", help="e.g. TCE=runs/rl/bp_tce/eval/summary.json"),
+      _out(None, "output image", metavar="PNG", required=True)]),
     (("eval", "rl"), "Learning curves, final IQM with CIs over seeds, smoothness of RL runs.", _eval_rl,
      [_opt("runs", nargs="+", metavar="RUN_DIR", help="finetune run folders (one per seed) of one configuration"),
       _out(None, "output folder (default: RUN_DIR/eval of the first run)"),

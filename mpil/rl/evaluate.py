@@ -27,7 +27,7 @@ from mpil.rl.config import RLConfig
 from mpil.rl.session import EVAL_SEED, make_collector, policy_for
 from mpil.runs import load_checkpoint
 
-CURVES = ("eval_success", "eval_return", "eval_max_height")
+CURVES = ("eval_success", "eval_return", "eval_max_height", "eval_box_goal_pos_dist")
 SKIP = ("episode_end", "is_success", "num_steps", "simulation_failed")  # bookkeeping entries of the env's info
 
 
@@ -143,3 +143,32 @@ def format_summary(summary: dict[str, Any]) -> str:
               for key, v in summary["final"].items()]
     lines.append(summary["out"])
     return "\n".join(lines)
+
+
+def compare_curves(summaries: dict[str, Path], out: Path) -> Path:
+    """One figure of the IQM curves (with 95 % CIs) of several `evaluate_runs` summaries, one line per label,
+    one panel per curve they share; written to `out` (PNG)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    if not summaries:
+        raise ValueError("rl-compare needs at least one LABEL=SUMMARY_JSON")
+    loaded = {}
+    for label, path in summaries.items():
+        if not Path(path).exists():
+            raise ValueError(f"{path}: no such summary (written by mpil eval rl)")
+        loaded[label] = json.loads(Path(path).read_text())
+    keys = [k for k in CURVES if all(k in s["curves"] for s in loaded.values())]
+    if not keys:
+        raise ValueError("the summaries share no curve")
+    fig, axes = plt.subplots(1, len(keys), figsize=(4.2 * len(keys), 3.2), squeeze=False)
+    for ax, key in zip(axes[0], keys):
+        for i, (label, summary) in enumerate(loaded.items()):
+            c = summary["curves"][key]
+            ax.plot(c["env_steps"], c["iqm"], color=f"C{i}", label=f"{label} ({len(c['per_run'])} runs)")
+            ax.fill_between(c["env_steps"], c["low"], c["high"], color=f"C{i}", alpha=0.2)
+        ax.set(xlabel="env steps", ylabel=key.removeprefix("eval_"))
+    axes[0][0].legend(fontsize=8)
+    return save_figure(fig, out)
