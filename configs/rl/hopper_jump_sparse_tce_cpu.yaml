@@ -1,7 +1,9 @@
 # CPU preset (2 cores, minutes): TCE on hopper jump, sparse reward. Differences from hopper_jump_sparse_tce.yaml
-# and why: 32 episodes per iteration instead of 64 and 100 iterations (CPU time); a 64x2 critic with 20 epochs
-# (episodic-rl.md Sec. 11's CPU estimate); lr 3e-4 for both networks instead of 1e-4, since the run is 30x
-# shorter than the reference's (the KL bounds 0.1 / 0.02 still limit every step).
+# and why: 32 episodes per iteration instead of 64 and 60 iterations (CPU time); a 64x2 critic with 20 epochs
+# (episodic-rl.md Sec. 11's CPU estimate); lr 3e-4 for both networks instead of 1e-4, since the run is 50x
+# shorter than the reference's (the KL bounds 0.1 / 0.02 still limit every step); an initial parameter std of
+# 3 instead of 1: with std 1 none of 32 sampled episodes rises above the 1.5 m drop height, so the sparse
+# reward's max-height term (10 x max_height) is flat for the whole batch (docs/rl.md).
 name: hopper_jump_sparse_tce_cpu
 env:
   id: mpil/HopperJumpSparse-v0
@@ -9,6 +11,8 @@ env:
   episodes: 32
   eval_episodes: 16
   eval_every: 10
+policy:
+  init_std: 3.0
 mp:
   num_basis: 3
   tau: 0.8
@@ -23,7 +27,7 @@ projection:
   cov_bound: 0.02
   entropy: none
 train:
-  iterations: 100
+  iterations: 60
   lr: 3.0e-4
   epochs: 50
   device: cpu
