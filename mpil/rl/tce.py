@@ -18,6 +18,7 @@ An iteration, in the reference's order (Sec. 5.5):
 
 from __future__ import annotations
 
+import copy
 import time
 from pathlib import Path
 
@@ -92,8 +93,8 @@ def train(cfg: RLConfig, out: Path | str, *, init: Path | str | None = None,
     """Train TCE on `cfg` into the run folder `out` (resuming it), optionally from an IL run `init`."""
     s = Session.open(cfg, "tce", out, init=init, critic_inputs="states", stats=STATS, collector=collector)
     tc, pc = cfg.train, cfg.projection
-    mp = s.collector.mp
-    times = s.tensor(s.collector.dt * torch.arange(1, s.collector.steps + 1).numpy())
+    mp = copy.deepcopy(s.collector.mp).to(s.device)  # its basis tables next to the batch (CUDA when present)
+    times = s.collector.dt * torch.arange(1, s.collector.steps + 1, dtype=s.dtype, device=s.device)  # action times
     try:
         for it in s.iterations():
             gen = iteration_generator(tc.seed, it)
