@@ -160,7 +160,8 @@ def compare_curves(summaries: dict[str, Path], out: Path) -> Path:
         if not Path(path).exists():
             raise ValueError(f"{path}: no such summary (written by mpil eval rl)")
         loaded[label] = json.loads(Path(path).read_text())
-    keys = [k for k in CURVES if all(k in s["curves"] for s in loaded.values())]
+    keys = [k for k in CURVES if all(k in s["curves"] for s in loaded.values())
+            and any(np.any(s["curves"][k]["per_run"]) for s in loaded.values())]  # e.g. no success for the hopper
     if not keys:
         raise ValueError("the summaries share no curve")
     fig, axes = plt.subplots(1, len(keys), figsize=(4.2 * len(keys), 3.2), squeeze=False)
@@ -170,5 +171,7 @@ def compare_curves(summaries: dict[str, Path], out: Path) -> Path:
             ax.plot(c["env_steps"], c["iqm"], color=f"C{i}", label=f"{label} ({len(c['per_run'])} runs)")
             ax.fill_between(c["env_steps"], c["low"], c["high"], color=f"C{i}", alpha=0.2)
         ax.set(xlabel="env steps", ylabel=key.removeprefix("eval_"))
+        ax.ticklabel_format(axis="x", style="sci", scilimits=(0, 0))
     axes[0][0].legend(fontsize=8)
+    fig.tight_layout()
     return save_figure(fig, out)
