@@ -11,6 +11,13 @@ One TCE update of the box-push paper config (configs/rl/box_push_dense_tce.yaml:
 63 parameters, policy 128x2 / critic 256x2, 50 + 50 epochs, float64), on a synthetic batch of that shape, split
 into the critic fit, the projection (forward, per policy epoch) and the rest of the policy epochs (pair
 likelihood, losses, backward through everything including the projection).
+
+One TOP-ERL iteration of its box-push paper config (configs/rl/box_push_dense_top_erl.yaml: 4 episodes, a
+replay batch of 512 trajectories x 100 steps, the 2-layer / 8-head / 128 transformer critic, 30 critic and
+15 policy gradient steps, float32) on the config's device (`auto`: CUDA when present), split into the rollout
+(the 4 episodes on the 2-worker collector), the critic updates and the policy updates. The updates run on a
+synthetic full buffer; `top_erl_steps` gradient steps of each are timed and scaled to the config's counts
+(every step costs the same up to the drawn segment length, so the median step is the estimate).
 """
 
 from __future__ import annotations
@@ -29,6 +36,7 @@ from mpil.io import write_json_atomic
 
 BOX = "mpil/BoxPushingDense-v0"
 PAPER_CONFIG = Path(__file__).resolve().parents[2] / "configs" / "rl" / "box_push_dense_tce.yaml"
+TOP_ERL_CONFIG = PAPER_CONFIG.with_name("box_push_dense_top_erl.yaml")
 
 
 def _raw_steps_per_s(episodes: int, seed: int) -> float:
@@ -119,8 +127,60 @@ def time_tce_update(config: Path = PAPER_CONFIG, repeats: int = 1, seed: int = 0
     return {k: statistics.median(v) for k, v in totals.items()}
 
 
+def time_top_erl_update(config: Path = TOP_ERL_CONFIG, steps: int = 3, seed: int = 0) -> dict[str, float | str]:
+    """Seconds of the critic and policy updates of one TOP-ERL iteration of `config` on a synthetic full buffer:
+    the median of `steps` gradient steps of each, times the config's step counts."""
+    from mpil.rl.config import load_rl_config
+    from mpil.rl.policy import build_policy
+    from mpil.rl.replay import ReplayBuffer
+    from mpil.rl.rollout import make_prodmp
+    from mpil.rl.session import Session, resolve_device
+    from mpil.rl.top_erl import critic_step, policy_step
+    from mpil.rl.transformer_critic import TransformerCritic, target_copy
+    from mpil.runs import DivergenceGuard
+
+    cfg = load_rl_config(config)
+    tc, t, d, dt, obs = cfg.top_erl, 100, 7, 0.02, 28
+    device, dtype = resolve_device(cfg.train.device), getattr(torch, cfg.train.dtype)
+    mp = make_prodmp(cfg.mp, d, t * dt).to(device)
+    g = torch.Generator().manual_seed(seed)
+    buffer = ReplayBuffer(tc.batch_size, t, context_dim=obs, state_dim=obs + 1, num_dof=d, dtype=dtype, device=device)
+    for value in buffer.data.values():
+        value.copy_(torch.randn(value.shape, generator=g))
+    buffer.size = tc.batch_size
+    pc = cfg.policy
+    s = Session.__new__(Session)  # only what the two updates use: no run folder or collector
+    s.cfg, s.device, s.dtype, s.initial_entropy = cfg, device, dtype, 80.0
+    s.policy = build_policy(obs, mp.num_params, pc.hidden, pc.activation, min_std=pc.min_std, init_std=pc.init_std,
+                            contextual_cov=False).to(device, dtype)
+    s.critic = TransformerCritic(obs + 1, 2 * d, n_layer=tc.n_layer, n_head=tc.n_head, n_embd=tc.n_embd,
+                                 dropout=tc.dropout, layer_norm=tc.layer_norm).to(device, dtype)
+    s.opt = torch.optim.Adam(s.policy.parameters(), lr=cfg.train.lr)
+    s.critic_opt = torch.optim.Adam(s.critic.parameters(), lr=cfg.critic.lr)
+    s.guard = DivergenceGuard(factor=float("inf"))
+    target, old_policy = target_copy(s.critic), target_copy(s.policy)
+    sync = torch.cuda.synchronize if device.type == "cuda" else (lambda: None)
+
+    def median_step(fn) -> float:
+        times = []
+        for _ in range(steps + 1):  # the first is a warm-up
+            sync()
+            start = time.perf_counter()
+            fn()
+            sync()
+            times.append(time.perf_counter() - start)
+        return statistics.median(times[1:])
+
+    critic = median_step(lambda: critic_step(s, target, old_policy, buffer, mp, dt, 1, g))
+    s.critic.requires_grad_(False)
+    policy = median_step(lambda: policy_step(s, old_policy, buffer, mp, dt, 1, g))
+    return {"device": str(device), "critic_step_s": critic, "policy_step_s": policy,
+            "critic_s": critic * tc.critic_steps, "policy_s": policy * tc.policy_steps}
+
+
 def run_rl_benchmark(out: Path, episodes: int = 8, repeats: int = 3, seed: int = 0) -> dict:
-    """Time rollouts and one TCE update; print a table and write JSON to `out`. Threads pinned to 1 per process."""
+    """Time rollouts, one TCE update and one TOP-ERL iteration; print a table and write JSON to `out`. Threads
+    pinned to 1 per process."""
     from mpil.rl.config import MPConfig
     from mpil.rl.rollout import VectorCollector
 
@@ -135,25 +195,33 @@ def run_rl_benchmark(out: Path, episodes: int = 8, repeats: int = 3, seed: int =
             runs["raw_env_step"].append(_raw_steps_per_s(episodes, seed + 1000 * r))
             runs["episodic_1_worker"].append(_episodic_steps_per_s(collectors[1], episodes, seed + 1000 * r))
             runs["episodic_2_workers"].append(_episodic_steps_per_s(collectors[2], episodes, seed + 1000 * r))
+        # TOP-ERL's rollout: the paper config's 4 episodes of 100 steps per iteration, on 2 workers
+        top_erl_rollout = statistics.median(4 * 100 / _episodic_steps_per_s(collectors[2], 4, seed + 1000 * r)
+                                            for r in range(repeats))
     finally:
         for c in collectors.values():
             c.close()
     rollouts = {k: statistics.median(v) for k, v in runs.items()}
     update = time_tce_update()
+    top_erl = {"rollout_s": top_erl_rollout, **time_top_erl_update()}
+    top_erl["total_s"] = top_erl["rollout_s"] + top_erl["critic_s"] + top_erl["policy_s"]
     payload = {
-        "benchmark": "rl (episodic rollouts on box pushing; one TCE update of the box-push paper config)",
+        "benchmark": "rl (episodic rollouts on box pushing; one TCE update and one TOP-ERL iteration of the "
+                     "box-push paper configs)",
         "config": {"env": BOX, "episodes": episodes, "repeats": repeats, "seed": seed, "threads_per_process": 1},
         "machine": {"cpu": platform.processor() or platform.machine(), "cores": os.cpu_count(),
                     "load_average_1min": os.getloadavg()[0]},
         "rollout_env_steps_per_s": rollouts, "rollout_runs": runs,
         "two_vs_one_worker": rollouts["episodic_2_workers"] / rollouts["episodic_1_worker"],
         "episodic_vs_raw": rollouts["episodic_1_worker"] / rollouts["raw_env_step"],
-        "tce_update_s": update,
+        "tce_update_s": update, "top_erl_iteration_s": top_erl,
     }
     write_json_atomic(out, payload)
     lines = [f"{'rollout':>20} {'env steps/s':>12}"]
     lines += [f"{k:>20} {v:>12.0f}" for k, v in rollouts.items()]
     lines += [f"2 workers / 1: {payload['two_vs_one_worker']:.2f}   episodic / raw: {payload['episodic_vs_raw']:.2f}",
-              f"{'TCE update (paper)':>20} " + "  ".join(f"{k} {v:.2f}" for k, v in update.items())]
+              f"{'TCE update (paper)':>20} " + "  ".join(f"{k} {v:.2f}" for k, v in update.items()),
+              f"{'TOP-ERL it. (paper)':>20} " + "  ".join(f"{k} {v:.3g}" if isinstance(v, float) else f"{k} {v}"
+                                                        for k, v in top_erl.items())]
     print("\n".join(lines))
     return payload

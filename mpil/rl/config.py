@@ -1,11 +1,11 @@
 """Typed episodic-RL experiment configs (loaded by `mpil.config.load_config` with `key.sub=value` overrides).
 
-One schema serves TCE and BBRL (and later TOP-ERL): sections the algorithm does not read are kept at their
-defaults. Defaults are TCE's box-pushing settings (episodic-rl.md Sec. 5.6 and the zipped reference configs of
-Sec. 11): ProDMP with 8 bases per joint, tau 2 s, alpha 10, alpha_x 3, bandwidth 3, scales 0.3 / 0.3,
-auto-scaled basis, absolute goal; policy 128x2 leaky_relu, min_std 1e-4, state-independent full covariance;
-critic 256x2; KL bounds 0.05 / 0.0005; 50 / 50 epochs; lr 3e-4 / 1e-3 with the linear decay to 1 % over
-10,000 iterations; float64.
+One schema serves TCE, BBRL and TOP-ERL (its own section `top_erl`): sections the algorithm does not read are
+kept at their defaults. Defaults are TCE's box-pushing settings (episodic-rl.md Sec. 5.6 and the zipped
+reference configs of Sec. 11): ProDMP with 8 bases per joint, tau 2 s, alpha 10, alpha_x 3, bandwidth 3, scales
+0.3 / 0.3, auto-scaled basis, absolute goal; policy 128x2 leaky_relu, min_std 1e-4, state-independent full
+covariance; critic 256x2; KL bounds 0.05 / 0.0005; 50 / 50 epochs; lr 3e-4 / 1e-3 with the linear decay to 1 %
+over 10,000 iterations; float64.
 """
 
 from __future__ import annotations
@@ -16,7 +16,7 @@ from typing import Literal
 
 from mpil.config import load_config
 
-ALGOS = ("tce", "bbrl")
+ALGOS = ("tce", "bbrl", "top_erl")
 
 
 def _at_least(section: str, obj: object, minimum: float, *names: str) -> None:
@@ -174,6 +174,50 @@ class TrainConfig:
 
 
 @dataclass
+class TopERLConfig:
+    """TOP-ERL's replay, transformer critic and update schedule (`mpil.rl.top_erl`; episodic-rl.md Sec. 6).
+    Defaults: the reference's box-dense `shared_*.yaml` (Sec. 6.6-6.7, 11).
+
+    buffer_size / batch_size: trajectories held (FIFO) / sampled with replacement per gradient step.
+    critic_steps / policy_steps: gradient steps per iteration. critic_start / policy_start: the first
+    iteration (1-based) with critic / policy updates (warm-up: collect only); an update also waits until the
+    buffer holds batch_size trajectories. max_segments: segment counts n = 1..max_segments give the candidate
+    lengths T // n (Sec. 6.3). n_layer, n_head, n_embd, dropout, layer_norm: the critic transformer.
+    target_rate: Polyak rate of the target critic; target_update: "step" after every critic gradient step
+    (the code) or "iteration" once per iteration (Algorithm 4). old_policy_rate: Polyak rate of the old policy
+    the projection bounds against, once per iteration. policy_loss: "sum" of the L prefix Q values per segment,
+    averaged over trajectories and segments (the code), or "mean" over segments and steps (Eq. 5.9).
+    gamma: discount of the N-step targets."""
+
+    buffer_size: int = 5000
+    batch_size: int = 512
+    critic_steps: int = 30
+    policy_steps: int = 15
+    critic_start: int = 300
+    policy_start: int = 2000
+    max_segments: int = 25
+    n_layer: int = 2
+    n_head: int = 8
+    n_embd: int = 128
+    dropout: float = 0.0
+    layer_norm: bool = True
+    target_rate: float = 0.005
+    target_update: Literal["step", "iteration"] = "step"
+    old_policy_rate: float = 0.005
+    policy_loss: Literal["sum", "mean"] = "sum"
+    gamma: float = 1.0
+
+    def __post_init__(self) -> None:
+        _at_least("top_erl", self, 1, "buffer_size", "batch_size", "critic_steps", "policy_steps", "critic_start",
+                  "policy_start", "max_segments", "n_layer", "n_head", "n_embd")
+        if self.n_embd % self.n_head:
+            raise ValueError(f"top_erl.n_embd ({self.n_embd}) must be a multiple of top_erl.n_head ({self.n_head})")
+        for name in ("dropout", "target_rate", "old_policy_rate", "gamma"):
+            if not 0.0 <= getattr(self, name) <= 1.0:
+                raise ValueError(f"top_erl.{name} must be in [0, 1], got {getattr(self, name)}")
+
+
+@dataclass
 class RLConfig:
     """One episodic-RL experiment."""
 
@@ -184,6 +228,7 @@ class RLConfig:
     critic: CriticConfig = field(default_factory=CriticConfig)
     projection: ProjectionConfig = field(default_factory=ProjectionConfig)
     train: TrainConfig = field(default_factory=TrainConfig)
+    top_erl: TopERLConfig = field(default_factory=TopERLConfig)
 
 
 def load_rl_config(path: Path | str | None = None, overrides: list[str] | tuple[str, ...] = ()) -> RLConfig:

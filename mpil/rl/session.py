@@ -1,8 +1,8 @@
 """What every episodic-RL trainer shares around its update: setup, seeds, sampling, projection, evaluation, books.
 
-The algorithm files (`mpil.rl.tce`, `mpil.rl.bbrl`) read top to bottom; they call a `Session` for the parts
-that are the same in each: build the collector, policy, critic and optimisers from the config (or an IL run
-with `init`), resume a run folder, draw an iteration's episodes from the behaviour policy, project a policy
+The algorithm files (`mpil.rl.tce`, `mpil.rl.bbrl`, `mpil.rl.top_erl`) read top to bottom; they call a `Session`
+for the parts that are the same in each: build the collector, policy, critic and optimisers from the config (or
+an IL run with `init`), resume a run folder, draw an iteration's episodes from the behaviour policy, project a policy
 output against it, evaluate the mean policy, and log / checkpoint an iteration.
 
 Exact resume: iteration i draws its reset seeds, parameter noise, time pairs and minibatch orders from
@@ -15,14 +15,15 @@ from __future__ import annotations
 import logging
 import math
 import time
-from collections.abc import Sequence
+import warnings
+from collections.abc import Callable, Sequence
 from contextlib import ExitStack
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import torch
-from torch import Tensor
+from torch import Tensor, nn
 from tqdm import tqdm
 
 from mpil.config import config_to_dict
@@ -94,7 +95,7 @@ class Session:
     """One run of an episodic-RL algorithm: see the module doc. Built by `Session.open`."""
 
     def __init__(self, cfg: RLConfig, algo: str, run: RunFolder, collector: Collector, policy: EpisodicPolicy,
-                 critic: ValueNet, stats: Sequence[str], device: torch.device, dtype: torch.dtype) -> None:
+                 critic: nn.Module, stats: Sequence[str], device: torch.device, dtype: torch.dtype) -> None:
         self.cfg, self.algo, self.run, self.collector = cfg, algo, run, collector
         self.policy, self.critic, self.device, self.dtype = policy, critic, device, dtype
         self.stats = tuple(stats)
@@ -111,17 +112,22 @@ class Session:
         self.elapsed = 0.0
         self.bar: tqdm | None = None
         self.held = ExitStack()  # the folder lock and the collector, released by close
+        self.extras: dict[str, Any] = {}
 
     # -- setup ------------------------------------------------------------------------------------------------
     @classmethod
     def open(cls, cfg: RLConfig, algo: str, out: Path | str, *, init: Path | str | None = None,
-             critic_inputs: str = "states", stats: Sequence[str] = (), collector: Collector | None = None
-             ) -> Session:
+             critic_inputs: str = "states", stats: Sequence[str] = (), collector: Collector | None = None,
+             critic: Callable[[Collector], nn.Module] | None = None,
+             extras: Callable[[Session], dict[str, Any]] | None = None) -> Session:
         """Build everything for `cfg` and resume `out` if it holds a compatible run. The folder is locked
         (`mpil.io.lock_dir`) until `close`: a second run into it is refused with one line.
 
         critic_inputs: "states" (V of every step state, TCE) or "contexts" (V of the context, BBRL).
         collector: use this one instead of the config's (the tests' tasks).
+        critic: builds the critic for the collector's task instead of the `ValueNet` of critic_inputs.
+        extras: builds the algorithm's further state (objects with state_dict / load_state_dict: a replay
+            buffer, target networks), saved in every checkpoint and restored on resume; in `Session.extras`.
         """
         held = ExitStack()
         held.enter_context(lock_dir(out, f"finetune --algo {algo}"))
@@ -136,10 +142,15 @@ class Session:
             held.callback(collector.close)
             torch.manual_seed(cfg.train.seed)  # the networks' initial weights
             policy = policy_for(cfg, collector, init)
-            features = collector.state_dim if critic_inputs == "states" else collector.context_dim
-            critic = ValueNet(features, cfg.critic.hidden, cfg.critic.activation)
-            session = cls(cfg, algo, run, collector, policy.to(device, dtype), critic.to(device, dtype),
+            if critic is None:
+                features = collector.state_dim if critic_inputs == "states" else collector.context_dim
+                value_net = ValueNet(features, cfg.critic.hidden, cfg.critic.activation)
+            else:
+                value_net = critic(collector)
+            session = cls(cfg, algo, run, collector, policy.to(device, dtype), value_net.to(device, dtype),
                           stats, device, dtype)
+            if extras is not None:
+                session.extras = extras(session)
             if state is not None:
                 session._restore(state)
             run.start()
@@ -158,6 +169,8 @@ class Session:
             scheduler.load_state_dict(sd)
         self.iteration, self.env_steps = state["iteration"], state["env_steps"]
         self.initial_entropy, self.elapsed = state["initial_entropy"], state["elapsed"]
+        for name, obj in self.extras.items():
+            obj.load_state_dict(state["extras"][name])
         for row in self.run.history:
             for name in self.stats:
                 if row.get(name) is not None:
@@ -245,8 +258,10 @@ class Session:
 
     def end_iteration(self, iteration: int, batch: EpisodeBatch, stats: dict[str, float], update_time: float) -> None:
         """Log the iteration (evaluating when due), step the lr schedules and checkpoint."""
-        for scheduler in self.schedulers:
-            scheduler.step()
+        with warnings.catch_warnings():  # TOP-ERL's warm-up iterations step no optimizer, by design
+            warnings.filterwarnings("ignore", message="Detected call of `lr_scheduler.step", category=UserWarning)
+            for scheduler in self.schedulers:
+                scheduler.step()
         self.iteration = iteration
         due = iteration % self.cfg.env.eval_every == 0 or iteration == self.cfg.train.iterations
         self.elapsed += self.sample_time + update_time
@@ -277,7 +292,8 @@ class Session:
                        "schedulers": [s.state_dict() for s in self.schedulers], "iteration": self.iteration,
                        "env_steps": self.env_steps, "initial_entropy": self.initial_entropy,
                        "elapsed": self.elapsed, "algo": self.algo,
-                       "context_dim": self.collector.context_dim, "num_params": self.policy.num_params},
+                       "context_dim": self.collector.context_dim, "num_params": self.policy.num_params,
+                       "extras": {name: obj.state_dict() for name, obj in self.extras.items()}},
                       best=False)
 
     def close(self) -> None:

@@ -1,0 +1,93 @@
+"""TOP-ERL's critic: a small causal transformer over a segment's actions (episodic-rl.md Sec. 6.2; dissertation
+Sec. 5.3, Fig. 5.2).
+
+Tokens: token 0 is a linear embedding (no bias) of the state s_t at the segment start (observation plus time);
+tokens 1..L embed the actions a_t..a_{t+L-1}, each the desired (position, velocity) pair (2D,) the ProDMP
+commands at (t + j + 1) dt. A learned absolute position table is indexed by [t, t, t+1, ..., t+L-1] (the state
+and the first action share step t). Pre-LayerNorm blocks (causal self-attention, MLP n_embd -> 4 n_embd ->
+n_embd with GELU), a final LayerNorm and a linear head (no bias) give L+1 outputs:
+
+    out[0] = V(s_t),      out[k] = Q(s_t, a_t, ..., a_{t+k-1}),  k = 1..L       (Eq. 5.5)
+
+The causal mask makes out[k] depend on the first k actions only. Initialisation as nanoGPT: weights N(0, 0.02),
+biases 0, the residual output projections N(0, 0.02 / sqrt(2 n_layer)).
+"""
+
+from __future__ import annotations
+
+import copy
+import math
+
+import torch
+from torch import Tensor, nn
+
+
+class TransformerCritic(nn.Module):
+    """(states (..., S), starts (...,) step indices, actions (..., L, A)) -> (..., L+1) [V, Q_1..Q_L].
+
+    Args:
+        state_dim: S; action_dim: A (2 D); max_steps: size of the position table (steps; larger indices clamp).
+        n_layer, n_head, n_embd, dropout: the transformer; layer_norm: False drops all LayerNorms.
+    """
+
+    def __init__(self, state_dim: int, action_dim: int, *, max_steps: int = 1024, n_layer: int = 2, n_head: int = 8,
+                 n_embd: int = 128, dropout: float = 0.0, layer_norm: bool = True) -> None:
+        super().__init__()
+        self.max_steps = int(max_steps)
+        self.state_embed = nn.Linear(state_dim, n_embd, bias=False)
+        self.action_embed = nn.Linear(action_dim, n_embd, bias=False)
+        self.position = nn.Embedding(self.max_steps, n_embd)
+        self.drop = nn.Dropout(dropout)
+        self.blocks = nn.ModuleList()
+        for _ in range(n_layer):
+            block = nn.TransformerEncoderLayer(n_embd, n_head, 4 * n_embd, dropout, activation="gelu",
+                                               batch_first=True, norm_first=True)
+            if not layer_norm:
+                block.norm1, block.norm2 = nn.Identity(), nn.Identity()
+            self.blocks.append(block)
+        self.final_norm = nn.LayerNorm(n_embd) if layer_norm else nn.Identity()
+        self.head = nn.Linear(n_embd, 1, bias=False)
+        self._init(n_layer)
+
+    def _init(self, n_layer: int) -> None:
+        for m in self.modules():
+            if isinstance(m, (nn.Linear, nn.Embedding)):
+                nn.init.normal_(m.weight, std=0.02)
+                if getattr(m, "bias", None) is not None:
+                    nn.init.zeros_(m.bias)
+            elif isinstance(m, nn.MultiheadAttention):
+                nn.init.normal_(m.in_proj_weight, std=0.02)
+                nn.init.zeros_(m.in_proj_bias)
+        for block in self.blocks:  # residual projections (nanoGPT's c_proj)
+            for m in (block.self_attn.out_proj, block.linear2):
+                nn.init.normal_(m.weight, std=0.02 / math.sqrt(2 * n_layer))
+
+    def forward(self, states: Tensor, starts: Tensor, actions: Tensor) -> Tensor:
+        lead, length = states.shape[:-1], actions.shape[-2]
+        tokens = torch.cat([self.state_embed(states)[..., None, :], self.action_embed(actions)], -2)
+        offsets = torch.cat([torch.zeros(1, dtype=torch.long), torch.arange(length)]).to(starts.device)
+        positions = (starts[..., None].long() + offsets).clamp_max(self.max_steps - 1)
+        x = self.drop(tokens + self.position(positions)).reshape(-1, length + 1, tokens.shape[-1])
+        mask = nn.Transformer.generate_square_subsequent_mask(length + 1, device=x.device, dtype=x.dtype)
+        for block in self.blocks:
+            x = block(x, src_mask=mask, is_causal=True)
+        return self.head(self.final_norm(x)).squeeze(-1).reshape(*lead, length + 1)
+
+    def value(self, states: Tensor, starts: Tensor) -> Tensor:
+        """V(s) (...,) from the state token alone."""
+        return self(states, starts, states.new_zeros(*states.shape[:-1], 0, self.action_embed.in_features))[..., 0]
+
+
+def target_copy(net: nn.Module) -> nn.Module:
+    """A frozen copy of `net` (the Polyak target network or old policy)."""
+    target = copy.deepcopy(net)
+    target.requires_grad_(False)
+    return target
+
+
+@torch.no_grad()
+def polyak(target: nn.Module, source: nn.Module, rate: float) -> None:
+    """target <- (1 - rate) target + rate source, parameters and buffers alike (float buffers only)."""
+    for t, s in zip(target.state_dict().values(), source.state_dict().values()):
+        if t.is_floating_point():
+            t.lerp_(s, rate)

@@ -1,0 +1,235 @@
+"""TOP-ERL: N-step targets, segmentation, re-conditioned action sequences, the causal critic, the replay buffer,
+a known-answer bandit and exact resume."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from mpil.mp import ProDMP
+from mpil.rl import trainer
+from mpil.rl.config import load_rl_config
+from mpil.rl.replay import ReplayBuffer
+from mpil.rl.rollout import BanditCollector
+from mpil.rl.top_erl import (
+    draw_segments,
+    gather_segments,
+    nstep_targets,
+    segment_actions,
+    segment_lengths,
+    valid_tokens,
+)
+from mpil.rl.transformer_critic import TransformerCritic, polyak, target_copy
+from mpil.runs import load_checkpoint
+
+ROOT = Path(__file__).resolve().parents[1]
+BANDIT = ROOT / "configs" / "rl" / "bandit_top_erl.yaml"
+
+
+def bandit_config(*overrides: str):
+    return load_rl_config(BANDIT, ["train.progress=false", *overrides])
+
+
+def history(run: Path) -> list[dict]:
+    return [json.loads(line) for line in (run / "metrics.jsonl").read_text().splitlines()]
+
+
+# -- segmentation and N-step targets --------------------------------------------------------------------------------
+def test_segment_lengths_are_the_distinct_quotients() -> None:
+    assert segment_lengths(100, 25) == [100, 50, 33, 25, 20, 16, 14, 12, 11, 10, 9, 8, 7, 6, 5, 4]
+
+
+def test_segmentations_tile_the_episode_from_a_random_phase() -> None:
+    seen_lengths, seen_phase_zero = set(), False
+    for seed in range(200):
+        g = torch.Generator().manual_seed(seed)
+        starts, length = draw_segments(100, 25, g, pad=True)
+        seen_lengths.add(length)
+        assert length in segment_lengths(100, 25) and 0 <= int(starts[0]) < length
+        assert (starts.diff() == length).all() and int(starts[-1]) < 100 <= int(starts[-1]) + length
+        unpadded, length2 = draw_segments(100, 25, torch.Generator().manual_seed(seed), pad=False)
+        assert length2 == length and int(unpadded[-1]) + length <= 100 and len(starts) - len(unpadded) in (0, 1)
+        seen_phase_zero |= int(starts[0]) == 0 and length < 100
+    assert seen_lengths == set(segment_lengths(100, 25)) and seen_phase_zero
+
+
+def test_nstep_targets_match_a_direct_loop_over_one_trajectory() -> None:
+    g = torch.Generator().manual_seed(3)
+    b, t, length, gamma = 2, 11, 4, 0.9
+    rewards = torch.randn(b, t, generator=g, dtype=torch.float64)
+    values = torch.randn(b, t, generator=g, dtype=torch.float64)
+    dones = torch.zeros(b, t, dtype=torch.float64)
+    dones[:, -1] = 1.0
+    dones[1, 5] = 1.0  # an early end in the second episode: nothing after step 5 counts
+    starts = torch.tensor([1, 5, 9])  # the last segment runs past T (padded)
+    v_target = torch.randn(b, 3, generator=g, dtype=torch.float64)
+    got = nstep_targets(rewards, dones, values, v_target, starts, length, gamma)
+    assert got.shape == (b, 3, length + 1)
+    for i in range(b):
+        for s, start in enumerate(starts.tolist()):
+            assert got[i, s, 0].item() == v_target[i, s].item()
+            for k in range(1, length + 1):
+                expected, ended = 0.0, False
+                for j in range(k):
+                    if start + j >= t or ended:
+                        ended = True
+                        break
+                    expected += gamma**j * rewards[i, start + j].item()
+                    ended = dones[i, start + j].item() == 1.0
+                if not ended and start + k < t:
+                    expected += gamma**k * values[i, start + k].item()
+                assert got[i, s, k].item() == pytest.approx(expected, abs=1e-12), (i, start, k)
+    valid = valid_tokens(starts, length, t)
+    assert valid[2].tolist() == [True, True, True, False, False]  # steps 9, 10 exist, 11 and 12 do not
+
+
+def test_gather_segments_zero_past_the_end() -> None:
+    x = torch.arange(1.0, 11.0).reshape(1, 10)
+    out = gather_segments(x, torch.tensor([2, 8]), 3)
+    assert out.tolist() == [[[3.0, 4.0, 5.0], [9.0, 10.0, 0.0]]]
+
+
+# -- re-conditioned action sequences ---------------------------------------------------------------------------------
+def prodmp(relative_goal: bool) -> ProDMP:
+    return ProDMP(2, 4, tau=1.0, alpha=10.0, alpha_phase=3.0, duration=1.0, weights_scale=0.3, goal_scale=0.3,
+                  auto_scale_basis=True, relative_goal=relative_goal)
+
+
+@pytest.mark.parametrize("relative_goal", [False, True])
+def test_reconditioned_sequences_start_at_the_stored_state_and_keep_the_primitive(relative_goal: bool) -> None:
+    """Conditioned on a state of the episode's own trajectory, a ProDMP continues that trajectory (its
+    initial-condition property, Fig. C.1); conditioned on any stored state, it starts exactly there."""
+    torch.manual_seed(0)
+    mp, dt, t = prodmp(relative_goal), 0.05, 20
+    n = 3
+    params = torch.randn(n, mp.num_params, dtype=torch.float64)
+    init_pos, init_vel = torch.randn(n, 2, dtype=torch.float64), torch.randn(n, 2, dtype=torch.float64)
+    times = dt * torch.arange(1, t + 1, dtype=torch.float64)
+    traj = mp.trajectory(params, times, init_pos=init_pos, init_vel=init_vel)
+    # the buffer's segment initial conditions: row 0 the start state, row k the desired state at k dt
+    cond_pos = torch.cat([init_pos[:, None], traj.pos[:, :-1]], 1)
+    cond_vel = torch.cat([init_vel[:, None], traj.vel[:, :-1]], 1)
+    starts, length = torch.tensor([0, 6, 12, 18]), 6
+    same = params[:, None].expand(n, 4, -1)
+    seq = segment_actions(mp, same, starts, length, dt, cond_pos=cond_pos[:, starts], cond_vel=cond_vel[:, starts],
+                          episode_pos=init_pos)
+    assert seq.shape == (n, 4, length + 1, 4)
+    for s, start in enumerate(starts.tolist()):
+        assert torch.allclose(seq[:, s, 0, :2], cond_pos[:, start], atol=1e-10, rtol=0)
+        assert torch.allclose(seq[:, s, 0, 2:], cond_vel[:, start], atol=1e-9, rtol=0)
+        stop = min(start + length, t)
+        assert torch.allclose(seq[:, s, 1:stop - start + 1, :2], traj.pos[:, start:stop], atol=1e-8)
+        assert torch.allclose(seq[:, s, 1:stop - start + 1, 2:], traj.vel[:, start:stop], atol=1e-7)
+    # new parameters from perturbed stored states start at those states, not at the old trajectory
+    other = torch.randn(n, 4, mp.num_params, dtype=torch.float64)
+    pos, vel = cond_pos[:, starts] + 0.1, cond_vel[:, starts] - 0.2
+    seq = segment_actions(mp, other, starts, length, dt, cond_pos=pos, cond_vel=vel, episode_pos=init_pos)
+    assert torch.allclose(seq[..., 0, :2], pos, atol=1e-10, rtol=0)
+    assert torch.allclose(seq[..., 0, 2:], vel, atol=1e-9, rtol=0)
+
+
+def test_the_buffer_stores_the_segment_initial_conditions_and_actions() -> None:
+    collector = BanditCollector(bandit_config().mp)
+    batch = collector.collect([1, 2, 3], lambda c: np.tile([[0.3, -0.2, 0.5, 0.1, 0.4]], (len(c), 1)))
+    buffer = ReplayBuffer(2, collector.steps, context_dim=1, state_dim=2, num_dof=1, dtype=torch.float64)
+    buffer.add(batch)  # 3 episodes into 2 slots: the last two are kept
+    assert len(buffer) == 2
+    d = buffer.data
+    assert torch.equal(d["cond_pos"][:, 0], torch.as_tensor(batch.init_pos[1:]))
+    assert torch.equal(d["cond_pos"][:, 1:], torch.as_tensor(batch.desired_pos[1:, :-1]))
+    assert torch.equal(d["actions"][:, :, 1], torch.as_tensor(batch.desired_vel[1:, :, 0]))
+    assert torch.equal(d["states"], torch.as_tensor(batch.states[1:, :-1]))
+    assert d["dones"][:, -1].eq(1).all() and d["dones"][:, :-1].eq(0).all()
+    restored = ReplayBuffer(2, collector.steps, context_dim=1, state_dim=2, num_dof=1, dtype=torch.float64)
+    restored.load_state_dict(buffer.state_dict())
+    assert all(torch.equal(restored.data[k], d[k]) for k in d) and restored.next == buffer.next
+
+
+# -- the critic ---------------------------------------------------------------------------------------------------
+@pytest.mark.parametrize("layer_norm", [True, False])
+def test_changing_a_later_action_leaves_earlier_outputs_unchanged(layer_norm: bool) -> None:
+    torch.manual_seed(0)
+    critic = TransformerCritic(5, 4, max_steps=64, n_layer=2, n_head=8, n_embd=32, layer_norm=layer_norm).double()
+    states, starts = torch.randn(3, 5, dtype=torch.float64), torch.tensor([0, 7, 30])
+    actions = torch.randn(3, 6, 4, dtype=torch.float64)
+    out = critic(states, starts, actions)
+    assert out.shape == (3, 7)
+    for j in range(6):  # action j enters Q_{j+1}..Q_6 only
+        changed = actions.clone()
+        changed[:, j] += 1.0
+        new = critic(states, starts, changed)
+        assert torch.equal(new[:, :j + 1], out[:, :j + 1])
+        assert (new[:, j + 1:] - out[:, j + 1:]).abs().min() > 0
+    assert torch.allclose(critic.value(states, starts), out[:, 0], atol=1e-12, rtol=0)  # one token alone
+
+
+def test_polyak_moves_the_target_by_the_rate() -> None:
+    net = torch.nn.Linear(3, 2)
+    target = target_copy(net)
+    before = target.weight.clone()
+    with torch.no_grad():
+        net.weight.add_(1.0)
+    polyak(target, net, 0.25)
+    assert torch.allclose(target.weight, before + 0.25) and not target.weight.requires_grad
+
+
+# -- the loop --------------------------------------------------------------------------------------------------------
+def test_bandit_is_solved_in_a_fixed_budget(tmp_path: Path) -> None:
+    """c ~ U(-1, 1), reward -(y_t - c f_t)^2: the mean policy must track c f (from an RMS error of 29 %)."""
+    run = trainer("top_erl")(bandit_config(), tmp_path / "run")
+    rows = history(run)
+    first, last = rows[0], rows[-1]
+    assert first["eval_rms_error"] > 0.2 and first["eval_success"] < 0.3
+    assert last["eval_rms_error"] < 0.05 and last["eval_success"] >= 0.5
+    cfg = bandit_config()
+    assert last["env_steps"] == cfg.train.iterations * cfg.env.episodes * 25
+
+
+class Interrupted(BanditCollector):
+    """The bandit, killed (KeyboardInterrupt) during its `stop`-th collect."""
+
+    def __init__(self, mp, stop: int) -> None:
+        super().__init__(mp)
+        self.calls, self.stop = 0, stop
+
+    def collect(self, seeds, act):
+        self.calls += 1
+        if self.calls == self.stop:
+            raise KeyboardInterrupt
+        return super().collect(seeds, act)
+
+
+def test_a_killed_run_resumes_exactly_with_its_replay_buffer(tmp_path: Path) -> None:
+    cfg = bandit_config("train.iterations=5", "env.eval_every=2", "env.eval_episodes=8", "top_erl.critic_steps=2",
+                        "top_erl.policy_steps=2", "top_erl.batch_size=16")
+    straight = trainer("top_erl")(cfg, tmp_path / "straight")
+    with pytest.raises(KeyboardInterrupt):  # collects: eval 0, it 1, it 2, eval 2, it 3 <- killed there
+        trainer("top_erl")(cfg, tmp_path / "resumed", collector=Interrupted(cfg.mp, stop=5))
+    state = load_checkpoint(tmp_path / "resumed" / "checkpoints" / "last.pt")
+    assert state["iteration"] == 2 and state["extras"]["buffer"]["size"] == 2 * cfg.env.episodes
+    resumed = trainer("top_erl")(cfg, tmp_path / "resumed")
+    drop = ("time_s", "sample_time_s", "update_time_s", "critic_time_s", "policy_time_s")
+    strip = lambda rows: [{k: v for k, v in r.items() if k not in drop} for r in rows]  # noqa: E731
+    assert strip(history(resumed)) == strip(history(straight))
+    a = load_checkpoint(straight / "checkpoints" / "last.pt")
+    b = load_checkpoint(resumed / "checkpoints" / "last.pt")
+    for key in ("model", "critic"):
+        assert all(torch.equal(a[key][k], b[key][k]) for k in a[key])
+    for name in ("buffer", "target_critic", "old_policy"):
+        assert all(torch.equal(a["extras"][name][k], b["extras"][name][k]) if torch.is_tensor(a["extras"][name][k])
+                   else a["extras"][name][k] == b["extras"][name][k] for k in a["extras"][name])
+
+
+@pytest.mark.parametrize(("override", "match"), [
+    ("top_erl.n_embd=31", r"top_erl.n_embd \(31\) must be a multiple of top_erl.n_head"),
+    ("top_erl.batch_size=0", "top_erl.batch_size must be >= 1"),
+    ("top_erl.target_update=never", "top_erl.target_update must be one of"),
+    ("top_erl.gamma=1.5", r"top_erl.gamma must be in \[0, 1\]"),
+])
+def test_bad_top_erl_values_name_the_key(override: str, match: str) -> None:
+    with pytest.raises(ValueError, match=match):
+        bandit_config(override)
