@@ -5,7 +5,9 @@
 # critic; batches of 32 trajectories, 8 critic and 4 policy steps per iteration; critic from iteration 1 and
 # policy from 10 (once 80 episodes are stored) instead of 300 / 2,000; the old policy follows at rate 0.1
 # instead of 0.005 (with 0.005 and a few hundred iterations the trust region would hold the policy at its
-# start); critic lr 3e-4. The policy sees only the box pose; a relative goal, tau = the 3 s episode (as the
+# start); critic lr 3e-4; rewards scaled by 0.01 for the critic (returns ~ -180 -> -1.8: a critic starting at
+# 0 needs thousands of steps to reach the unscaled scale); 400 iterations (480k env steps, about the wall time
+# of the TCE preset's 200 iterations on this machine). The policy sees only the box pose; a relative goal, tau = the 3 s episode (as the
 # TCE preset).
 name: box_push_fixed_target_top_erl_cpu
 env:
@@ -39,8 +41,9 @@ top_erl:
   n_head: 4
   n_embd: 64
   old_policy_rate: 0.1
+  reward_scale: 0.01
 train:
-  iterations: 600
+  iterations: 400
   lr: 3.0e-4
   weight_decay: 1.0e-5
   lr_final_factor: 1.0

@@ -187,7 +187,9 @@ class TopERLConfig:
     (the code) or "iteration" once per iteration (Algorithm 4). old_policy_rate: Polyak rate of the old policy
     the projection bounds against, once per iteration. policy_loss: "sum" of the L prefix Q values per segment,
     averaged over trajectories and segments (the code), or "mean" over segments and steps (Eq. 5.9).
-    gamma: discount of the N-step targets."""
+    gamma: discount of the N-step targets. reward_scale: the critic learns the returns of reward_scale x r (1 in
+    the reference, which normalises nothing; short CPU runs shrink returns of O(100) so the critic, which starts
+    near 0, reaches their scale in few steps)."""
 
     buffer_size: int = 5000
     batch_size: int = 512
@@ -206,8 +208,10 @@ class TopERLConfig:
     old_policy_rate: float = 0.005
     policy_loss: Literal["sum", "mean"] = "sum"
     gamma: float = 1.0
+    reward_scale: float = 1.0
 
     def __post_init__(self) -> None:
+        _positive("top_erl", self, "reward_scale")
         _at_least("top_erl", self, 1, "buffer_size", "batch_size", "critic_steps", "policy_steps", "critic_start",
                   "policy_start", "max_segments", "n_layer", "n_head", "n_embd")
         if self.n_embd % self.n_head:

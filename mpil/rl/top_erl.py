@@ -151,7 +151,8 @@ def critic_step(s: Session, target: TransformerCritic, old_policy: torch.nn.Modu
         last = (steps - starts).clamp_max(length)
         v_target = q_new[:, torch.arange(len(starts), device=s.device), last]
         values = target.value(b["states"], torch.arange(steps, device=s.device).expand(n, -1))
-        targets = nstep_targets(b["rewards"], b["dones"], values, v_target, starts, length, tc.gamma)
+        targets = nstep_targets(tc.reward_scale * b["rewards"], b["dones"], values, v_target, starts, length,
+                                tc.gamma)
     pred = s.critic(seg_states, seg_starts, gather_segments(b["actions"], starts, length))
     loss = ((pred - targets) * valid).pow(2).mean()  # padded tokens are zero in both and still counted
     s.check("critic loss", loss.item(), iteration)
