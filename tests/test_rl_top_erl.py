@@ -233,3 +233,12 @@ def test_a_killed_run_resumes_exactly_with_its_replay_buffer(tmp_path: Path) -> 
 def test_bad_top_erl_values_name_the_key(override: str, match: str) -> None:
     with pytest.raises(ValueError, match=match):
         bandit_config(override)
+
+
+def test_the_benchmark_times_both_updates_of_an_iteration() -> None:
+    from mpil.bench.rl import time_top_erl_update
+
+    small = ("top_erl.batch_size=2", "top_erl.n_layer=1", "top_erl.n_embd=16", "train.device=cpu")
+    got = time_top_erl_update(steps=1, overrides=small)
+    assert got["device"] == "cpu" and got["critic_s"] == pytest.approx(30 * got["critic_step_s"])
+    assert got["policy_s"] == pytest.approx(15 * got["policy_step_s"]) and got["policy_step_s"] > 0

@@ -127,9 +127,11 @@ def time_tce_update(config: Path = PAPER_CONFIG, repeats: int = 1, seed: int = 0
     return {k: statistics.median(v) for k, v in totals.items()}
 
 
-def time_top_erl_update(config: Path = TOP_ERL_CONFIG, steps: int = 3, seed: int = 0) -> dict[str, float | str]:
-    """Seconds of the critic and policy updates of one TOP-ERL iteration of `config` on a synthetic full buffer:
-    the median of `steps` gradient steps of each, times the config's step counts."""
+def time_top_erl_update(config: Path = TOP_ERL_CONFIG, steps: int = 3, seed: int = 0,
+                        overrides: tuple[str, ...] = ()) -> dict[str, float | str]:
+    """Seconds of the critic and policy updates of one TOP-ERL iteration of `config` (with "key=value"
+    `overrides`) on a synthetic full buffer: the median of `steps` gradient steps of each, times the config's
+    step counts."""
     from mpil.rl.config import load_rl_config
     from mpil.rl.policy import build_policy
     from mpil.rl.replay import ReplayBuffer
@@ -139,7 +141,7 @@ def time_top_erl_update(config: Path = TOP_ERL_CONFIG, steps: int = 3, seed: int
     from mpil.rl.transformer_critic import TransformerCritic, target_copy
     from mpil.runs import DivergenceGuard
 
-    cfg = load_rl_config(config)
+    cfg = load_rl_config(config, overrides)
     tc, t, d, dt, obs = cfg.top_erl, 100, 7, 0.02, 28
     device, dtype = resolve_device(cfg.train.device), getattr(torch, cfg.train.dtype)
     mp = make_prodmp(cfg.mp, d, t * dt).to(device)
