@@ -47,6 +47,27 @@ def test_image_encoder_shapes_dtypes_and_dropout():
         vec(torch.zeros(4, 3))
 
 
+def test_channels_last_encoder_matches_the_default_layout_and_loads_its_checkpoints():
+    torch.manual_seed(0)
+    fast, plain = ImageEncoder(), ImageEncoder(channels_last=False)
+    plain.load_state_dict(fast.state_dict())  # the layout is not part of the weights
+    assert fast.mean_tower.conv[0].weight.is_contiguous(memory_format=torch.channels_last)
+    assert plain.mean_tower.conv[0].weight.is_contiguous()
+    imgs = torch.randint(0, 256, (16, 2, 40, 40), dtype=torch.uint8)
+    for mode in ("eval", "train"):
+        getattr(fast, mode)(), getattr(plain, mode)()
+        torch.manual_seed(1)  # the same dropout masks
+        a = fast(imgs)
+        torch.manual_seed(1)
+        b = plain(imgs)
+        torch.testing.assert_close(a.mean, b.mean, rtol=1e-5, atol=1e-6)
+        torch.testing.assert_close(a.var, b.var, rtol=1e-5, atol=1e-6)
+    (a.mean.square().sum() + a.var.sum()).backward()
+    (b.mean.square().sum() + b.var.sum()).backward()
+    for (name, pa), pb in zip(fast.named_parameters(), plain.parameters()):
+        torch.testing.assert_close(pa.grad, pb.grad, rtol=1e-4, atol=1e-5, msg=name)
+
+
 def test_tril_from_vector_is_a_valid_cholesky_factor():
     raw = 10 * torch.randn(16, 1485, generator=torch.Generator().manual_seed(0))
     chol = tril_from_vector(raw, 54, 1e-3)

@@ -3,12 +3,15 @@
 from __future__ import annotations
 
 import json
+import math
 import shutil
 
 import pytest
 import torch
 
 from mpil.il.config import load_il_config
+from mpil.il.data import load_split
+from mpil.il.schedule import learning_rate
 from mpil.il.train import load_run, train
 from mpil.runs import DivergedError
 
@@ -47,24 +50,32 @@ def test_validation_loss_falls_and_run_folder_is_complete(dataset, tmp_path):
 
 
 def test_resume_after_kill_continues_exactly(dataset, tmp_path):
-    full = train(_cfg(dataset, "train.epochs=4", "model.mp.kind=promp"), tmp_path / "full")
-    part = train(_cfg(dataset, "train.epochs=2", "model.mp.kind=promp"), tmp_path / "part")
+    # warmup over epoch 1, cosine decay to the end of epoch 3: the kill after epoch 2 falls mid-decay
+    promp = ["model.mp.kind=promp", "train.warmup_epochs=1", "train.decay_epochs=3", "train.final_lr_fraction=0.1"]
+    full = train(_cfg(dataset, "train.epochs=4", *promp), tmp_path / "full")
+    part = train(_cfg(dataset, "train.epochs=2", *promp), tmp_path / "part")
     (part / "config.yaml").write_text((full / "config.yaml").read_text())  # same run, stopped after epoch 2
-    resumed = train(_cfg(dataset, "train.epochs=4", "model.mp.kind=promp"), part)
+    resumed = train(_cfg(dataset, "train.epochs=4", *promp), part)
     a, b = _rows(full), _rows(resumed)
     assert [r["epoch"] for r in b] == [1, 2, 3, 4]
     for ra, rb in zip(a, b):
         assert rb["valid_loss"] == pytest.approx(ra["valid_loss"], rel=1e-5)
+        assert rb["lr"] == ra["lr"]
     wa = torch.load(full / "checkpoints/last.pt", weights_only=False)["model"]
     wb = torch.load(resumed / "checkpoints/last.pt", weights_only=False)["model"]
     for key in wa:
         torch.testing.assert_close(wa[key], wb[key], rtol=1e-5, atol=1e-6)
+    # the logged rate is that of each epoch's last iteration; the floor after the decay
+    steps = math.ceil(len(load_split(_cfg(dataset).data, "train")) / 32)
+    assert [r["lr"] for r in a] == pytest.approx(
+        [learning_rate((e + 1) * steps - 1, lr=1e-3, warmup_steps=steps, decay_steps=3 * steps,
+                       final_fraction=0.1) for e in range(4)])
+    assert a[-1]["lr"] == pytest.approx(1e-4) and a[-1]["cpu_time_s"] > a[0]["cpu_time_s"] > 0
     # a finished run can be extended; bookkeeping and an equivalent path spelling do not count as changes
-    extended = train(_cfg(dataset, "train.epochs=5", "model.mp.kind=promp", "train.threads=1",
-                          f"data.path={dataset}/"), part)
+    extended = train(_cfg(dataset, "train.epochs=5", *promp, "train.threads=1", f"data.path={dataset}/"), part)
     assert [r["epoch"] for r in _rows(extended)] == [1, 2, 3, 4, 5]
     with pytest.raises(ValueError, match=r"different config: train\.lr \(0\.001 -> 0\.002\)"):
-        train(_cfg(dataset, "train.epochs=5", "model.mp.kind=promp", "train.lr=2e-3"), part)
+        train(_cfg(dataset, "train.epochs=5", *promp, "train.lr=2e-3"), part)
 
 
 def test_resume_on_another_dataset_is_refused(dataset, tmp_path):

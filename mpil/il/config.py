@@ -70,12 +70,21 @@ class DataConfig:
 
 @dataclass
 class TrainConfig:
-    """Optimisation and bookkeeping. threads: torch CPU threads (0 = torch's default). select_by: the
-    validation metric that picks the best checkpoint."""
+    """Optimisation and bookkeeping.
+
+    lr: the peak learning rate. Schedule (`mpil.il.schedule.learning_rate`, per iteration): a linear warmup
+    over the first warmup_epochs, then a cosine decay to lr * final_lr_fraction at the end of epoch
+    decay_epochs (0: no decay, lr stays constant), the floor after it (so a run extended past decay_epochs
+    goes on at the floor rate). threads: torch CPU threads (0 = torch's default, which on a loaded machine
+    is slower than 1). select_by: the validation metric that picks the best checkpoint.
+    """
 
     epochs: int = 40
     batch_size: int = 512
     lr: float = 1e-3
+    warmup_epochs: float = 0.0
+    decay_epochs: int = 0
+    final_lr_fraction: float = 0.0
     weight_decay: float = 5e-5
     grad_clip: float = 20.0
     seed: int = 1234
@@ -89,6 +98,14 @@ class TrainConfig:
                              f"{self.batch_size}")
         if not 0.0 < self.lr <= 1.0:  # Adam's step is about lr per parameter: above 1 nothing trains
             raise ValueError(f"train.lr must be in (0, 1], got {self.lr}")
+        if not self.warmup_epochs >= 0.0 or self.decay_epochs < 0:
+            raise ValueError(f"train.warmup_epochs and train.decay_epochs must be >= 0, got {self.warmup_epochs}, "
+                             f"{self.decay_epochs}")
+        if self.decay_epochs and self.decay_epochs <= self.warmup_epochs:
+            raise ValueError(f"train.decay_epochs ({self.decay_epochs}) must exceed train.warmup_epochs "
+                             f"({self.warmup_epochs}), or be 0 (no decay)")
+        if not 0.0 <= self.final_lr_fraction <= 1.0:
+            raise ValueError(f"train.final_lr_fraction must be in [0, 1], got {self.final_lr_fraction}")
         if not self.grad_clip > 0.0:  # a clip <= 0 zeroes or flips every gradient
             raise ValueError(f"train.grad_clip must be > 0 (the largest gradient norm), got {self.grad_clip}")
         if not self.weight_decay >= 0.0:

@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import logging
 import math
+import os
 import time
 from pathlib import Path
 from typing import Any
@@ -25,6 +26,7 @@ from mpil.data import open_dataset
 from mpil.config import config_to_dict
 from mpil.il.config import DataConfig, ILConfig, load_il_config
 from mpil.il.data import TrainingSet, load_split
+from mpil.il.schedule import learning_rate
 from mpil.models import BoundaryState, TrajectoryModel, losses
 from mpil.models.config import build_model
 from mpil.mp import finite_difference_velocity
@@ -154,6 +156,10 @@ def train(cfg: ILConfig, out: Path | str) -> Path:
     for row in run.history:
         for name in ("train_loss", "valid_rmse"):
             guard.check(name.replace("_", " "), row[name], f"epoch {row['epoch']}")
+    steps_per_epoch = math.ceil(n_train / cfg.train.batch_size)
+    schedule = {"lr": cfg.train.lr, "warmup_steps": round(cfg.train.warmup_epochs * steps_per_epoch),
+                "decay_steps": cfg.train.decay_epochs * steps_per_epoch,
+                "final_fraction": cfg.train.final_lr_fraction}
     clock = time.perf_counter()
     try:
         for epoch in range(start_epoch, cfg.train.epochs):
@@ -163,8 +169,10 @@ def train(cfg: ILConfig, out: Path | str) -> Path:
             order = torch.randperm(n_train, generator=generator)
             bar = tqdm(range(0, n_train, cfg.train.batch_size), desc=f"epoch {epoch + 1}/{cfg.train.epochs}",
                        unit="batch", disable=not cfg.train.progress, leave=False)
-            t0, loss_sum = time.perf_counter(), 0.0
-            for start in bar:
+            t0, cpu0, loss_sum = time.perf_counter(), time.process_time(), 0.0
+            for i, start in enumerate(bar):
+                for group in opt.param_groups:
+                    group["lr"] = learning_rate(epoch * steps_per_epoch + i, **schedule)
                 batch = train_set.take(order[start:start + cfg.train.batch_size])
                 if not train_set.is_segments:
                     batch["obs"] = shuffle_views(batch["obs"], generator)
@@ -181,14 +189,17 @@ def train(cfg: ILConfig, out: Path | str) -> Path:
                 opt.step()
                 loss_sum += loss.item() * batch["obs"].shape[0]
                 bar.set_postfix(loss=f"{loss.item():.3f}", grad=f"{float(grad_norm):.1f}")
-            epoch_time = time.perf_counter() - t0
+            epoch_time, epoch_cpu = time.perf_counter() - t0, time.process_time() - cpu0
             valid = validate(model, valid_set, cfg.data, cfg.train.batch_size, seed)
+            total_cpu = time.process_time() - cpu0  # training and validation
             guard.check("valid loss", valid["loss"], f"epoch {epoch + 1}")
             guard.check("valid rmse", valid["rmse"], f"epoch {epoch + 1}")
 
             row = {"epoch": epoch + 1, "train_loss": loss_sum / n_train, "valid_loss": valid["loss"],
-                   "valid_rmse": valid["rmse"], "epoch_time_s": epoch_time,
-                   "train_time_s": (run.history[-1]["train_time_s"] if run.history else 0.0) + epoch_time}
+                   "valid_rmse": valid["rmse"], "lr": opt.param_groups[0]["lr"], "epoch_time_s": epoch_time,
+                   "epoch_cpu_s": epoch_cpu, "load_avg": os.getloadavg()[0],
+                   "train_time_s": (run.history[-1]["train_time_s"] if run.history else 0.0) + epoch_time,
+                   "cpu_time_s": (run.history[-1].get("cpu_time_s", 0.0) if run.history else 0.0) + total_cpu}
             run.log(row, epoch + 1)
             value = valid[cfg.train.select_by]
             if value < best["value"]:

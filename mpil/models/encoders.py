@@ -43,11 +43,15 @@ class ImageEncoder(nn.Module):
     Defaults are Table A.1: 40x40 input, channels 10 and 20, kernel 5, dropout 0.5 on the second conv,
     MLP 980-128-128-128-128, leaky ReLU. Returns LatentGaussian(r (..., L), sigma^2 (..., L)).
     `variance=False` builds no uncertainty tower and returns sigma^2 = 1 (for models that only use r).
+    `channels_last=True` keeps the conv weights and activations in the NHWC memory format, which the CPU conv
+    and pooling kernels run about twice as fast (the same numbers to round-off; the layout is not saved in
+    the state dict, so checkpoints load into either).
     """
 
     def __init__(self, image_size: int = 40, latent_dim: int = 128, channels: Sequence[int] = (10, 20),
                  kernel: int = 5, dropout: float = 0.5, hidden: Sequence[int] = (128, 128, 128),
-                 act: str = "leaky_relu", min_var: float = 1e-4, variance: bool = True) -> None:
+                 act: str = "leaky_relu", min_var: float = 1e-4, variance: bool = True,
+                 channels_last: bool = True) -> None:
         super().__init__()
         if len(channels) != 2:
             raise ValueError(f"channels must name the two conv layers' outputs, got {tuple(channels)}")
@@ -57,6 +61,8 @@ class ImageEncoder(nn.Module):
         self.mean_tower = _ConvTower(image_size, channels, kernel, dropout, hidden, latent_dim, act)
         self.var_tower = (_ConvTower(image_size, channels, kernel, dropout, hidden, latent_dim, act)
                           if variance else None)
+        self.memory_format = torch.channels_last if channels_last else torch.contiguous_format
+        self.to(memory_format=self.memory_format)  # the 4-D conv weights; load_state_dict copies keep it
 
     def forward(self, images: Tensor) -> LatentGaussian:
         s = self.image_size
@@ -64,7 +70,7 @@ class ImageEncoder(nn.Module):
             raise ValueError(f"images must have shape (..., {s}, {s}), got {tuple(images.shape)}")
         lead = images.shape[:-2]
         x = images.float() / 255.0 if images.dtype == torch.uint8 else images
-        x = x.reshape(-1, 1, s, s)
+        x = x.reshape(-1, 1, s, s).contiguous(memory_format=self.memory_format)
         mean = self.mean_tower(x).reshape(*lead, self.latent_dim)
         if self.var_tower is None:
             return LatentGaussian(mean, torch.ones_like(mean))
