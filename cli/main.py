@@ -178,7 +178,8 @@ def _bench_data(args: argparse.Namespace) -> int:
 def _bench_il(args: argparse.Namespace) -> int:
     from mpil.bench.il import speed
 
-    speed(Path(args.data), Path(args.out), epochs=args.epochs)
+    speed(Path(args.data), Path(args.out), epochs=args.epochs, rounds=args.rounds, threads=args.threads,
+          target_px=args.target_px, target_overrides=args.set)
     print(Path(args.out) / "speed.json")
     return 0
 
@@ -292,11 +293,19 @@ COMMANDS: list[tuple] = [
            help="worker counts to time; the first is the baseline (default: 1,2)"),
       _opt("--export-episodes", type=_positive_int, default=20, metavar="N",
            help="digits exported to LeRobot for the export timing (default: %(default)s)")]),
-    (("bench", "il"), "Benchmark IL training: ProDMP vs NN-DMP, both MSE.", _bench_il,
+    (("bench", "il"), "Benchmark IL training: time to 1 px; ProDMP vs NN-DMP, both MSE.", _bench_il,
      [_opt("--data", default="datasets/mnist/data", metavar="DIR", help="digit dataset (default: %(default)s)"),
       _out("runs/bench/il"),
       _opt("--epochs", type=_positive_int, default=2, metavar="N",
-           help="epochs timed per pipeline (default: %(default)s)")]),
+           help="epochs timed per pipeline and round (default: %(default)s)"),
+      _opt("--rounds", type=_positive_int, default=3, metavar="N",
+           help="interleaved rounds of the epoch timing (default: %(default)s)"),
+      _opt("--threads", type=_positive_int, default=1, metavar="N", help="torch threads (default: %(default)s)"),
+      _opt("--target-px", type=float, default=1.0, metavar="PX",
+           help="train configs/il/one_digit.yaml and report when its validation RMSE first reaches PX "
+                "(0: skip; minutes of CPU) (default: %(default)s)"),
+      _opt("--set", action="append", default=[], metavar="KEY=VALUE",
+           help="override of the time-to-target config (repeatable)")]),
     (("bench", "envs"), "Benchmark the box-pushing env and the demo builds.", _bench_envs,
      [_out("runs/bench/envs.json", "JSON result file", metavar="FILE"),
       _opt("--steps", type=_positive_int, default=20_000, metavar="N",

@@ -189,15 +189,27 @@ def test_temporal_correlation_of_an_ar1_process_is_rho_to_the_lag():
     assert measured == pytest.approx([rho**lag for lag in lags], abs=0.01)
 
 
-def test_bench_il_times_epochs_and_the_layer_alone(dataset, tmp_path, monkeypatch):
+def test_bench_il_times_epochs_interleaved_the_layer_alone_and_the_time_to_target(dataset, tmp_path, monkeypatch):
     from mpil.bench.il import speed
 
+    steps = math.ceil(len(load_split(_cfg(dataset).data, "train")) / 64)
     monkeypatch.chdir(tmp_path)  # the configs are found from any working directory
-    first = speed(dataset, tmp_path, epochs=1, threads=1)
-    result = speed(dataset, tmp_path, epochs=1, threads=1)  # the same --out measures again
-    assert result["prodmp_mse"]["epoch_time_s"] != first["prodmp_mse"]["epoch_time_s"]
-    assert len(result["nn_dmp"]["epoch_time_s"]) == 1
-    assert json.loads((tmp_path / "speed.json").read_text()) == result
-    assert all(result[name]["median_epoch_s"] > 0 for name in ("prodmp_mse", "nn_dmp"))
+    fast = ["train.epochs=2", "train.batch_size=64", "model.mp.kind=promp"]
+    first = speed(dataset, tmp_path, epochs=1, rounds=1, target_px=0)
+    result = speed(dataset, tmp_path, epochs=1, rounds=2, target_px=1e3, target_overrides=fast)
+    times = result["epoch_times"]
+    assert times["prodmp_mse"]["epoch_time_s"][0] != first["epoch_times"]["prodmp_mse"]["epoch_time_s"][0]
+    assert "time_to_target" not in first and result["threads"] == 1 and len(result["load_avg_start"]) == 3
+    for name in ("prodmp_mse", "nn_dmp"):  # one epoch per round, both rounds
+        assert len(times[name]["epoch_time_s"]) == len(times[name]["epoch_cpu_s"]) == 2
+        assert times[name]["cpu_s"]["min"] <= times[name]["cpu_s"]["median"] <= times[name]["cpu_s"]["max"]
+    ratio = times["ratio"]
+    assert ratio["of"] == "nn_dmp / prodmp_mse" and len(ratio["per_round_cpu"]) == 2 and ratio["cpu"]["median"] > 0
+    assert json.loads((tmp_path / "speed.json").read_text()) == json.loads(json.dumps(result))
     layer = result["layer_ms"]
     assert layer["batch"] == 512 and layer["time_steps"] == 301 and layer["prodmp_mse"] > 0 < layer["nn_dmp"]
+    hit = result["time_to_target"]  # any model is within 1000 px after its first epoch
+    assert hit["reached"] and hit["epoch"] == 1 and hit["iteration"] == steps and hit["epochs"] == 2
+    assert 0 < hit["cpu_s"] < hit["cpu_time_s"] and 0 < hit["best_test_rmse"] < 1e3
+    with pytest.raises(ValueError, match="rounds"):
+        speed(dataset, tmp_path, rounds=0)

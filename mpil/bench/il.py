@@ -1,17 +1,27 @@
-"""`mpil bench il`: training speed of the closed-form ProDMP layer vs numerical DMP integration (Sec. 3.5.2).
+"""`mpil bench il`: IL training speed: time to 1 px, and ProDMP vs numerical DMP integration (Sec. 3.5.2).
 
-Trains configs/il/one_digit_prodmp_mse.yaml and configs/il/one_digit_nn_dmp.yaml (same network, same MSE
-loss; only the trajectory layer differs) for a few epochs on the same data and reports their epoch times.
-The dissertation reports about 10x (105 vs 10 minutes on a GPU). To show where the time goes, it also times
-the trajectory layer alone (`layer_times`): the two configs' heads map one batch of parameters to the
-trajectory on the data's time grid, forward and backward of the MSE, without the CNN.
+* Time to target (`time_to_target`): trains configs/il/one_digit.yaml (the deep ProDMP, pairwise NLL) as it
+  is and reports the first epoch (and iteration) whose validation RMSE is at most the target (1 px), with the
+  wall and CPU time of training up to it, and the test RMSE of the run's best checkpoint.
+* Epoch times (`epoch_times`): trains configs/il/one_digit_prodmp_mse.yaml and one_digit_nn_dmp.yaml (same
+  network, same MSE loss; only the trajectory layer differs) for a few epochs, in `rounds` interleaved
+  rounds (the order alternates), and reports medians and spread of wall and CPU epoch times and the per-round
+  ratios. The dissertation reports about 10x (105 vs 10 minutes on a GPU).
+* The trajectory layer alone (`layer_times`): the two configs' heads map one batch of parameters to the
+  trajectory on the data's time grid, forward and backward of the MSE, without the CNN.
+
+Torch threads are pinned (default 1: on a shared 2-core machine two threads spin and run several times
+slower) and the load average is recorded, since wall times on a loaded machine are inflated.
 """
 
 from __future__ import annotations
 
 import json
+import math
+import os
 import statistics
 import tempfile
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
@@ -19,8 +29,9 @@ import torch
 
 from mpil.bench.mp import median_ms
 from mpil.data.store import open_dataset
-from mpil.il.config import load_il_config
-from mpil.il.train import train
+from mpil.il.config import ILConfig, load_il_config
+from mpil.il.data import load_split
+from mpil.il.train import load_run, train, validate
 from mpil.io import write_json_atomic
 from mpil.models.decoders import ParamGaussian
 from mpil.models.heads import MPHead
@@ -28,6 +39,7 @@ from mpil.models.heads import MPHead
 # the repository's configs/ (beside the package), so the benchmark runs from any working directory
 CONFIG_DIR = Path(__file__).resolve().parents[2] / "configs" / "il"
 CONFIGS = {"prodmp_mse": "one_digit_prodmp_mse.yaml", "nn_dmp": "one_digit_nn_dmp.yaml"}
+TARGET_CONFIG = "one_digit.yaml"
 
 
 def layer_times(cfgs: dict[str, Any], times: torch.Tensor, *, batch: int, repeats: int = 10,
@@ -50,34 +62,116 @@ def layer_times(cfgs: dict[str, Any], times: torch.Tensor, *, batch: int, repeat
     return result
 
 
-def speed(data_path: Path | str, out: Path | str, *, epochs: int = 2, threads: int = 0,
+def _spread(values: Sequence[float]) -> dict[str, float]:
+    return {"median": statistics.median(values), "min": min(values), "max": max(values)}
+
+
+def _rows(run: Path) -> list[dict[str, Any]]:
+    return [json.loads(line) for line in (run / "metrics.jsonl").read_text().splitlines()]
+
+
+def epoch_times(cfgs: dict[str, ILConfig], out: Path, *, rounds: int) -> dict[str, Any]:
+    """Wall and CPU epoch times of each config, trained from scratch once per round in temporary run folders
+    under `out`; the order alternates between rounds, so a change in load hits both pipelines alike."""
+    samples: dict[str, dict[str, list[float]]] = {name: {"wall": [], "cpu": []} for name in cfgs}
+    ratios: dict[str, list[float]] = {"wall": [], "cpu": []}
+    first, second = list(cfgs)
+    for r in range(rounds):
+        medians = {}
+        for name in (first, second) if r % 2 == 0 else (second, first):
+            with tempfile.TemporaryDirectory(dir=out, prefix=f".{name}-") as tmp:
+                rows = _rows(train(cfgs[name], Path(tmp) / name))
+            samples[name]["wall"] += [row["epoch_time_s"] for row in rows]
+            samples[name]["cpu"] += [row["epoch_cpu_s"] for row in rows]
+            medians[name] = {k: statistics.median(row[f"epoch_{c}_s"] for row in rows)
+                             for k, c in (("wall", "time"), ("cpu", "cpu"))}
+        for k in ratios:
+            ratios[k].append(medians[second][k] / medians[first][k])
+    result: dict[str, Any] = {name: {"epoch_time_s": v["wall"], "epoch_cpu_s": v["cpu"],
+                                     "wall_s": _spread(v["wall"]), "cpu_s": _spread(v["cpu"])}
+                              for name, v in samples.items()}
+    result["ratio"] = {"of": f"{second} / {first}", "per_round_wall": ratios["wall"],
+                       "per_round_cpu": ratios["cpu"], "wall": _spread(ratios["wall"]), "cpu": _spread(ratios["cpu"])}
+    return result
+
+
+def time_to_target(cfg: ILConfig, out: Path, *, target_px: float) -> dict[str, Any]:
+    """Train `cfg` into out/<cfg.name> (resuming it if there) and report when the validation RMSE first
+    reached `target_px`: epoch, iteration, training wall and CPU time up to then (CPU including validation),
+    the load average; and the test RMSE of the best checkpoint."""
+    run = train(cfg, out / cfg.name)
+    rows = _rows(run)
+    hit = next((row for row in rows if row["valid_rmse"] <= target_px), None)
+    steps = math.ceil(len(load_split(cfg.data, "train")) / cfg.train.batch_size)
+    run_cfg, model, ckpt = load_run(run)
+    test = validate(model, load_split(run_cfg.data, "test"), run_cfg.data, run_cfg.train.batch_size, run_cfg.train.seed)
+    result: dict[str, Any] = {"run": str(run), "target_px": target_px, "epochs": len(rows),
+                              "iterations_per_epoch": steps, "final_valid_rmse": rows[-1]["valid_rmse"],
+                              "train_time_s": rows[-1]["train_time_s"], "cpu_time_s": rows[-1]["cpu_time_s"],
+                              "best_epoch": ckpt["epoch"], "best_test_rmse": test["rmse"],
+                              "load_avg": _spread([row["load_avg"] for row in rows]), "reached": hit is not None}
+    if hit is not None:
+        result.update(epoch=hit["epoch"], iteration=hit["epoch"] * steps, valid_rmse=hit["valid_rmse"],
+                      wall_s=hit["train_time_s"], cpu_s=hit["cpu_time_s"])
+    return result
+
+
+def speed(data_path: Path | str, out: Path | str, *, epochs: int = 2, rounds: int = 3, threads: int = 1,
+          target_px: float = 1.0, target_overrides: Sequence[str] = (),
           config_dir: Path | str = CONFIG_DIR) -> dict[str, Any]:
-    """Epoch times (s) of both pipelines, each trained for `epochs` from scratch (in a temporary run folder,
-    so a second benchmark into the same `out` measures again); writes out/speed.json."""
+    """The three benchmarks of the module doc; writes out/speed.json.
+
+    epochs: epochs per pipeline and round of the epoch-time comparison; target_px: 0 skips the time-to-target
+    training (the full one_digit.yaml run, minutes of CPU), which `target_overrides` ("key=value") may change.
+    """
     out, config_dir = Path(out), Path(config_dir)
     if not config_dir.is_dir():
         raise ValueError(f"bench il needs the IL configs of the repository, not found at {config_dir}")
-    result: dict[str, Any] = {"epochs": epochs, "data": str(data_path)}
-    cfgs = {name: load_il_config(config_dir / path, [f"data.path={data_path}", f"train.epochs={epochs}",
-                                                     f"train.threads={threads}", "train.progress=false"])
+    if rounds < 1 or epochs < 1 or threads < 1 or target_px < 0:
+        raise ValueError(f"bench il: rounds, epochs and threads must be >= 1 and target_px >= 0, got {rounds}, "
+                         f"{epochs}, {threads}, {target_px}")
+    torch.set_num_threads(threads)
+    common = [f"data.path={data_path}", f"train.threads={threads}", "train.progress=false"]
+    result: dict[str, Any] = {"data": str(data_path), "threads": threads, "load_avg_start": os.getloadavg(),
+                              "epochs": epochs, "rounds": rounds}
+    cfgs = {name: load_il_config(config_dir / path, [*common, f"train.epochs={epochs}"])
             for name, path in CONFIGS.items()}
     out.mkdir(parents=True, exist_ok=True)
-    for name, cfg in cfgs.items():
-        with tempfile.TemporaryDirectory(dir=out, prefix=f".{name}-") as tmp:
-            run = train(cfg, Path(tmp) / name)
-            rows = [json.loads(line) for line in (run / "metrics.jsonl").read_text().splitlines()]
-        times = [r["epoch_time_s"] for r in rows]
-        result[name] = {"epoch_time_s": times, "median_epoch_s": statistics.median(times)}
-    result["speedup"] = result["nn_dmp"]["median_epoch_s"] / result["prodmp_mse"]["median_epoch_s"]
+    result["epoch_times"] = epoch_times(cfgs, out, rounds=rounds)
     batch = cfgs["prodmp_mse"].train.batch_size
     with open_dataset(data_path, verify=False) as data:
         grid = torch.as_tensor(data.shared("times"), dtype=torch.float32)
     layer = layer_times(cfgs, grid, batch=batch)
     result["layer_ms"] = {"batch": batch, "time_steps": int(grid.shape[0]), **layer,
                           "speedup": layer["nn_dmp"] / layer["prodmp_mse"]}
+    if target_px:
+        target_cfg = load_il_config(config_dir / TARGET_CONFIG, [*common, *target_overrides])
+        result["time_to_target"] = time_to_target(target_cfg, out, target_px=target_px)
+    result["load_avg_end"] = os.getloadavg()
     write_json_atomic(out / "speed.json", result)
-    print(f"{'pipeline':<12} {'median epoch s':>15} {'layer ms':>9}\n"
-          + "\n".join(f"{name:<12} {result[name]['median_epoch_s']:>15.2f} {layer[name]:>9.1f}" for name in CONFIGS)
-          + f"\nNN-DMP / ProDMP epoch time: {result['speedup']:.2f}x ({epochs} epochs each); trajectory layer "
-          f"alone (batch {batch}, {grid.shape[0]} steps, forward + backward): {result['layer_ms']['speedup']:.1f}x")
+    print(format_speed(result))
     return result
+
+
+def format_speed(result: dict[str, Any]) -> str:
+    """The benchmark as a few lines of text."""
+    times, ratio, layer = result["epoch_times"], result["epoch_times"]["ratio"], result["layer_ms"]
+    lines = [f"threads {result['threads']}, load average {result['load_avg_start'][0]:.1f} at the start",
+             f"{'pipeline':<12} {'epoch wall s (min-max)':>24} {'epoch CPU s (min-max)':>23} {'layer ms':>9}"]
+    for name in CONFIGS:
+        w, c = times[name]["wall_s"], times[name]["cpu_s"]
+        lines.append(f"{name:<12} {w['median']:>8.2f} ({w['min']:.2f}-{w['max']:.2f}) {c['median']:>10.2f} "
+                     f"({c['min']:.2f}-{c['max']:.2f}) {layer[name]:>9.1f}")
+    lines.append(f"{ratio['of']}: wall {ratio['wall']['median']:.2f}x ({ratio['wall']['min']:.2f}-"
+                 f"{ratio['wall']['max']:.2f}), CPU {ratio['cpu']['median']:.2f}x ({ratio['cpu']['min']:.2f}-"
+                 f"{ratio['cpu']['max']:.2f}) over {result['rounds']} rounds of {result['epochs']} epochs; layer "
+                 f"alone (batch {layer['batch']}, {layer['time_steps']} steps, fwd + bwd): {layer['speedup']:.1f}x")
+    hit = result.get("time_to_target")
+    if hit is not None and hit["reached"]:
+        lines.append(f"{TARGET_CONFIG}: valid RMSE <= {hit['target_px']} px at epoch {hit['epoch']} (iteration "
+                     f"{hit['iteration']}) after {hit['wall_s']:.0f} s wall, {hit['cpu_s']:.0f} s CPU; best "
+                     f"checkpoint (epoch {hit['best_epoch']}) test RMSE {hit['best_test_rmse']:.3f} px")
+    elif hit is not None:
+        lines.append(f"{TARGET_CONFIG}: valid RMSE {hit['final_valid_rmse']:.3f} px after {hit['epochs']} epochs, "
+                     f"target {hit['target_px']} px not reached")
+    return "\n".join(lines)
