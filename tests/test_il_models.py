@@ -51,8 +51,8 @@ def test_channels_last_encoder_matches_the_default_layout_and_loads_its_checkpoi
     torch.manual_seed(0)
     fast, plain = ImageEncoder(), ImageEncoder(channels_last=False)
     plain.load_state_dict(fast.state_dict())  # the layout is not part of the weights
-    assert fast.mean_tower.conv[0].weight.is_contiguous(memory_format=torch.channels_last)
-    assert plain.mean_tower.conv[0].weight.is_contiguous()
+    assert fast.mean_tower.conv[3].weight.is_contiguous(memory_format=torch.channels_last)
+    assert not plain.mean_tower.conv[3].weight.is_contiguous(memory_format=torch.channels_last)
     imgs = torch.randint(0, 256, (16, 2, 40, 40), dtype=torch.uint8)
     for mode in ("eval", "train"):
         getattr(fast, mode)(), getattr(plain, mode)()
@@ -66,6 +66,8 @@ def test_channels_last_encoder_matches_the_default_layout_and_loads_its_checkpoi
     (b.mean.square().sum() + b.var.sum()).backward()
     for (name, pa), pb in zip(fast.named_parameters(), plain.parameters()):
         torch.testing.assert_close(pa.grad, pb.grad, rtol=1e-4, atol=1e-5, msg=name)
+    plain.set_channels_last(True)
+    assert plain.mean_tower.conv[3].weight.is_contiguous(memory_format=torch.channels_last)
 
 
 def test_tril_from_vector_is_a_valid_cholesky_factor():

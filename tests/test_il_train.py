@@ -208,6 +208,12 @@ def test_bench_il_times_epochs_interleaved_the_layer_alone_and_the_time_to_targe
     assert json.loads((tmp_path / "speed.json").read_text()) == json.loads(json.dumps(result))
     layer = result["layer_ms"]
     assert layer["batch"] == 512 and layer["time_steps"] == 301 and layer["prodmp_mse"] > 0 < layer["nn_dmp"]
+    step = result["step_cpu_ms"]
+    assert step["batch"] == 64
+    for layout in ("contiguous", "channels_last"):
+        parts = step[layout]
+        assert all(parts[k] >= 0 for k in parts) and parts["encoder_forward"] > 0 < parts["encoder_backward"]
+        assert parts["total"] >= max(v for k, v in parts.items() if k != "total")
     hit = result["time_to_target"]  # any model is within 1000 px after its first epoch
     assert hit["reached"] and hit["epoch"] == 1 and hit["iteration"] == steps and hit["epochs"] == 2
     assert 0 < hit["cpu_s"] < hit["cpu_time_s"] and 0 < hit["best_test_rmse"] < 1e3

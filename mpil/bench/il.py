@@ -7,6 +7,10 @@
   network, same MSE loss; only the trajectory layer differs) for a few epochs, in `rounds` interleaved
   rounds (the order alternates), and reports medians and spread of wall and CPU epoch times and the per-round
   ratios. The dissertation reports about 10x (105 vs 10 minutes on a GPU).
+* One training step of one_digit.yaml by part (`step_profile`): median CPU ms of the data handling, the
+  encoder (the two conv towers) forward and backward, the aggregator and decoders (with the 1,485-output
+  Cholesky decoder) and the pairwise NLL forward, their backward, and the optimiser, with the encoder in
+  the default memory layout and in channels_last, interleaved.
 * The trajectory layer alone (`layer_times`): the two configs' heads map one batch of parameters to the
   trajectory on the data's time grid, forward and backward of the MSE, without the CNN.
 
@@ -21,6 +25,7 @@ import math
 import os
 import statistics
 import tempfile
+import time
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
@@ -31,10 +36,12 @@ from mpil.bench.mp import median_ms
 from mpil.data.store import open_dataset
 from mpil.il.config import ILConfig, load_il_config
 from mpil.il.data import load_split
-from mpil.il.train import load_run, train, validate
+from mpil.il.train import load_run, shuffle_views, train, validate
 from mpil.io import write_json_atomic
+from mpil.models.config import build_model
 from mpil.models.decoders import ParamGaussian
 from mpil.models.heads import MPHead
+from mpil.models.nets import LatentGaussian
 
 # the repository's configs/ (beside the package), so the benchmark runs from any working directory
 CONFIG_DIR = Path(__file__).resolve().parents[2] / "configs" / "il"
@@ -60,6 +67,59 @@ def layer_times(cfgs: dict[str, Any], times: torch.Tensor, *, batch: int, repeat
 
         result[name] = median_ms(step, repeats)
     return result
+
+
+STEP_PARTS = ("data", "encoder_forward", "decoder_forward", "loss_forward", "decoder_loss_backward",
+              "encoder_backward", "optimizer")
+
+
+def step_profile(cfg: ILConfig, *, repeats: int = 5, seed: int = 0) -> dict[str, dict[str, float]]:
+    """Median CPU ms of each part of one training step of `cfg` (a digit config of an `MPModel` with a
+    distribution), for the encoder in the default layout and in channels_last; the two models share their
+    weights and alternate step by step. The backward pass is split at the latents: first the decoders and
+    loss, then the encoder (from the latents' gradients)."""
+    train_set = load_split(cfg.data, "train")
+    generator = torch.Generator().manual_seed(seed)
+    model = build_model(cfg.model, tuple(train_set.arrays["obs"].shape[2:]))
+    pick = torch.randperm(len(train_set), generator=generator)[:cfg.data.normalization_samples]
+    model.fit_normalization(train_set.times.double(), train_set.arrays["trajectories"][pick].double())
+    opt = torch.optim.Adam(model.parameters(), lr=cfg.train.lr)
+    samples: dict[str, dict[str, list[float]]] = {layout: {part: [] for part in (*STEP_PARTS, "total")}
+                                                  for layout in ("contiguous", "channels_last")}
+    order = torch.randperm(len(train_set), generator=generator)
+    for step in range(2 * repeats + 2):  # the first step of each layout is a warm-up
+        layout = ("contiguous", "channels_last")[step % 2]
+        model.encoder.set_channels_last(layout == "channels_last")
+        clock, times = time.process_time(), []
+
+        def lap() -> None:
+            nonlocal clock
+            now = time.process_time()
+            times.append(now - clock)
+            clock = now
+
+        batch = train_set.take(order[:cfg.train.batch_size])
+        obs = shuffle_views(batch["obs"], generator)
+        lap()
+        latents = model.encode(obs)
+        lap()
+        cut = LatentGaussian(*(t.detach().requires_grad_() for t in latents))
+        pred = model.predict(cut, None)
+        lap()
+        loss = model.loss(pred, batch["trajectories"], train_set.times, generator=generator).mean()
+        lap()
+        opt.zero_grad(set_to_none=True)
+        loss.backward()
+        lap()
+        torch.autograd.backward(list(latents), [cut.mean.grad, cut.var.grad])
+        lap()
+        torch.nn.utils.clip_grad_norm_(model.parameters(), cfg.train.grad_clip)
+        opt.step()
+        lap()
+        if step >= 2:
+            for part, t in zip((*STEP_PARTS, "total"), (*times, sum(times))):
+                samples[layout][part].append(1e3 * t)
+    return {layout: {part: statistics.median(v) for part, v in parts.items()} for layout, parts in samples.items()}
 
 
 def _spread(values: Sequence[float]) -> dict[str, float]:
@@ -144,8 +204,9 @@ def speed(data_path: Path | str, out: Path | str, *, epochs: int = 2, rounds: in
     layer = layer_times(cfgs, grid, batch=batch)
     result["layer_ms"] = {"batch": batch, "time_steps": int(grid.shape[0]), **layer,
                           "speedup": layer["nn_dmp"] / layer["prodmp_mse"]}
+    target_cfg = load_il_config(config_dir / TARGET_CONFIG, [*common, *target_overrides])
+    result["step_cpu_ms"] = {"batch": target_cfg.train.batch_size, **step_profile(target_cfg)}
     if target_px:
-        target_cfg = load_il_config(config_dir / TARGET_CONFIG, [*common, *target_overrides])
         result["time_to_target"] = time_to_target(target_cfg, out, target_px=target_px)
     result["load_avg_end"] = os.getloadavg()
     write_json_atomic(out / "speed.json", result)
@@ -166,6 +227,10 @@ def format_speed(result: dict[str, Any]) -> str:
                  f"{ratio['wall']['max']:.2f}), CPU {ratio['cpu']['median']:.2f}x ({ratio['cpu']['min']:.2f}-"
                  f"{ratio['cpu']['max']:.2f}) over {result['rounds']} rounds of {result['epochs']} epochs; layer "
                  f"alone (batch {layer['batch']}, {layer['time_steps']} steps, fwd + bwd): {layer['speedup']:.1f}x")
+    step = result["step_cpu_ms"]
+    lines.append(f"one training step of {TARGET_CONFIG} (batch {step['batch']}), median CPU ms: "
+                 + "; ".join(f"{part} {step['contiguous'][part]:.0f} -> {step['channels_last'][part]:.0f}"
+                             for part in (*STEP_PARTS, "total")) + " (default layout -> channels_last)")
     hit = result.get("time_to_target")
     if hit is not None and hit["reached"]:
         lines.append(f"{TARGET_CONFIG}: valid RMSE <= {hit['target_px']} px at epoch {hit['epoch']} (iteration "

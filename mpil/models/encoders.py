@@ -61,8 +61,12 @@ class ImageEncoder(nn.Module):
         self.mean_tower = _ConvTower(image_size, channels, kernel, dropout, hidden, latent_dim, act)
         self.var_tower = (_ConvTower(image_size, channels, kernel, dropout, hidden, latent_dim, act)
                           if variance else None)
+        self.set_channels_last(channels_last)
+
+    def set_channels_last(self, channels_last: bool) -> None:
+        """Switch the memory format of the conv weights (load_state_dict copies keep it) and activations."""
         self.memory_format = torch.channels_last if channels_last else torch.contiguous_format
-        self.to(memory_format=self.memory_format)  # the 4-D conv weights; load_state_dict copies keep it
+        self.to(memory_format=self.memory_format)
 
     def forward(self, images: Tensor) -> LatentGaussian:
         s = self.image_size
