@@ -27,8 +27,10 @@ def dataset(tmp_path_factory):
 
 
 def _cfg(dataset, *extra):
+    """one_digit.yaml at batch 32 and a constant lr 1e-3 (a test may set a schedule in `extra`)."""
     return load_il_config("configs/il/one_digit.yaml", [f"data.path={dataset}", "train.batch_size=32",
-                                                    "train.lr=1e-3", "train.progress=false", *extra])
+                                                    "train.lr=1e-3", "train.warmup_epochs=0", "train.decay_epochs=0",
+                                                    "train.progress=false", *extra])
 
 
 def _rows(run):

@@ -13,10 +13,14 @@ model:
   loss: pairwise_nll
   full_cov: true
   num_points: 10
-train:
-  epochs: 150
-  batch_size: 512
-  lr: 1.0e-3  # Table A.1 has 2e-4 (one_digit_table_a1.yaml): 3.9 px after 40 epochs, 0.72 px here
+train:  # the 10-minute recipe (docs/il.md): 24 epochs of 110 iterations, warmup then cosine decay
+  epochs: 24
+  batch_size: 128  # 4x the updates of batch 512 for ~10 % more CPU per epoch
+  lr: 1.5e-3  # the peak; Table A.1 has 2e-4 (one_digit_table_a1.yaml): 3.9 px after 40 epochs
+  warmup_epochs: 1
+  decay_epochs: 24  # cosine from lr to lr * final_lr_fraction at the end of epoch 24
+  final_lr_fraction: 0.01
+  threads: 1  # two threads on a loaded 2-core machine run several times slower
   weight_decay: 5.0e-5
   grad_clip: 20.0
   seed: 1234
