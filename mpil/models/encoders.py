@@ -43,9 +43,9 @@ class ImageEncoder(nn.Module):
     Defaults are Table A.1: 40x40 input, channels 10 and 20, kernel 5, dropout 0.5 on the second conv,
     MLP 980-128-128-128-128, leaky ReLU. Returns LatentGaussian(r (..., L), sigma^2 (..., L)).
     `variance=False` builds no uncertainty tower and returns sigma^2 = 1 (for models that only use r).
-    `channels_last=True` keeps the conv weights and activations in the NHWC memory format, which the CPU conv
-    and pooling kernels run about twice as fast (the same numbers to round-off; the layout is not saved in
-    the state dict, so checkpoints load into either).
+    `channels_last=True` keeps the conv weights and activations in the NHWC memory format, in which the CPU conv
+    and pooling kernels run faster (encoder forward 1.7x, backward 1.3x at batch 512, one thread); the same
+    numbers to round-off, and the layout is not saved in the state dict, so checkpoints load into either.
     """
 
     def __init__(self, image_size: int = 40, latent_dim: int = 128, channels: Sequence[int] = (10, 20),
