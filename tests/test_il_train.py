@@ -3,12 +3,15 @@
 from __future__ import annotations
 
 import json
+import math
 import shutil
 
 import pytest
 import torch
 
 from mpil.il.config import load_il_config
+from mpil.il.data import load_split
+from mpil.il.schedule import learning_rate
 from mpil.il.train import load_run, train
 from mpil.runs import DivergedError
 
@@ -24,8 +27,10 @@ def dataset(tmp_path_factory):
 
 
 def _cfg(dataset, *extra):
+    """one_digit.yaml at batch 32 and a constant lr 1e-3 (a test may set a schedule in `extra`)."""
     return load_il_config("configs/il/one_digit.yaml", [f"data.path={dataset}", "train.batch_size=32",
-                                                    "train.lr=1e-3", "train.progress=false", *extra])
+                                                    "train.lr=1e-3", "train.warmup_epochs=0", "train.decay_epochs=0",
+                                                    "train.progress=false", *extra])
 
 
 def _rows(run):
@@ -47,24 +52,32 @@ def test_validation_loss_falls_and_run_folder_is_complete(dataset, tmp_path):
 
 
 def test_resume_after_kill_continues_exactly(dataset, tmp_path):
-    full = train(_cfg(dataset, "train.epochs=4", "model.mp.kind=promp"), tmp_path / "full")
-    part = train(_cfg(dataset, "train.epochs=2", "model.mp.kind=promp"), tmp_path / "part")
+    # warmup over epoch 1, cosine decay to the end of epoch 3: the kill after epoch 2 falls mid-decay
+    promp = ["model.mp.kind=promp", "train.warmup_epochs=1", "train.decay_epochs=3", "train.final_lr_fraction=0.1"]
+    full = train(_cfg(dataset, "train.epochs=4", *promp), tmp_path / "full")
+    part = train(_cfg(dataset, "train.epochs=2", *promp), tmp_path / "part")
     (part / "config.yaml").write_text((full / "config.yaml").read_text())  # same run, stopped after epoch 2
-    resumed = train(_cfg(dataset, "train.epochs=4", "model.mp.kind=promp"), part)
+    resumed = train(_cfg(dataset, "train.epochs=4", *promp), part)
     a, b = _rows(full), _rows(resumed)
     assert [r["epoch"] for r in b] == [1, 2, 3, 4]
     for ra, rb in zip(a, b):
         assert rb["valid_loss"] == pytest.approx(ra["valid_loss"], rel=1e-5)
+        assert rb["lr"] == ra["lr"]
     wa = torch.load(full / "checkpoints/last.pt", weights_only=False)["model"]
     wb = torch.load(resumed / "checkpoints/last.pt", weights_only=False)["model"]
     for key in wa:
         torch.testing.assert_close(wa[key], wb[key], rtol=1e-5, atol=1e-6)
+    # the logged rate is that of each epoch's last iteration; the floor after the decay
+    steps = math.ceil(len(load_split(_cfg(dataset).data, "train")) / 32)
+    assert [r["lr"] for r in a] == pytest.approx(
+        [learning_rate((e + 1) * steps - 1, lr=1e-3, warmup_steps=steps, decay_steps=3 * steps,
+                       final_fraction=0.1) for e in range(4)])
+    assert a[-1]["lr"] == pytest.approx(1e-4) and a[-1]["cpu_time_s"] > a[0]["cpu_time_s"] > 0
     # a finished run can be extended; bookkeeping and an equivalent path spelling do not count as changes
-    extended = train(_cfg(dataset, "train.epochs=5", "model.mp.kind=promp", "train.threads=1",
-                          f"data.path={dataset}/"), part)
+    extended = train(_cfg(dataset, "train.epochs=5", *promp, "train.threads=1", f"data.path={dataset}/"), part)
     assert [r["epoch"] for r in _rows(extended)] == [1, 2, 3, 4, 5]
     with pytest.raises(ValueError, match=r"different config: train\.lr \(0\.001 -> 0\.002\)"):
-        train(_cfg(dataset, "train.epochs=5", "model.mp.kind=promp", "train.lr=2e-3"), part)
+        train(_cfg(dataset, "train.epochs=5", *promp, "train.lr=2e-3"), part)
 
 
 def test_resume_on_another_dataset_is_refused(dataset, tmp_path):
@@ -178,18 +191,36 @@ def test_temporal_correlation_of_an_ar1_process_is_rho_to_the_lag():
     assert measured == pytest.approx([rho**lag for lag in lags], abs=0.01)
 
 
-def test_bench_il_times_epochs_and_the_layer_alone(dataset, tmp_path, monkeypatch):
+def test_bench_il_times_epochs_interleaved_the_layer_alone_and_the_time_to_target(dataset, tmp_path, monkeypatch):
     from mpil.bench.il import speed
 
+    steps = math.ceil(len(load_split(_cfg(dataset).data, "train")) / 64)
     monkeypatch.chdir(tmp_path)  # the configs are found from any working directory
-    first = speed(dataset, tmp_path, epochs=1, threads=1)
-    result = speed(dataset, tmp_path, epochs=1, threads=1)  # the same --out measures again
-    assert result["prodmp_mse"]["epoch_time_s"] != first["prodmp_mse"]["epoch_time_s"]
-    assert len(result["nn_dmp"]["epoch_time_s"]) == 1
-    assert json.loads((tmp_path / "speed.json").read_text()) == result
-    assert all(result[name]["median_epoch_s"] > 0 for name in ("prodmp_mse", "nn_dmp"))
+    fast = ["train.epochs=2", "train.batch_size=64", "model.mp.kind=promp"]
+    first = speed(dataset, tmp_path, epochs=1, rounds=1, target_px=0)
+    result = speed(dataset, tmp_path, epochs=1, rounds=2, target_px=1e3, target_overrides=fast)
+    times = result["epoch_times"]
+    assert times["prodmp_mse"]["epoch_time_s"][0] != first["epoch_times"]["prodmp_mse"]["epoch_time_s"][0]
+    assert "time_to_target" not in first and result["threads"] == 1 and len(result["load_avg_start"]) == 3
+    for name in ("prodmp_mse", "nn_dmp"):  # one epoch per round, both rounds
+        assert len(times[name]["epoch_time_s"]) == len(times[name]["epoch_cpu_s"]) == 2
+        assert times[name]["cpu_s"]["min"] <= times[name]["cpu_s"]["median"] <= times[name]["cpu_s"]["max"]
+    ratio = times["ratio"]
+    assert ratio["of"] == "nn_dmp / prodmp_mse" and len(ratio["per_round_cpu"]) == 2 and ratio["cpu"]["median"] > 0
+    assert json.loads((tmp_path / "speed.json").read_text()) == json.loads(json.dumps(result))
     layer = result["layer_ms"]
     assert layer["batch"] == 512 and layer["time_steps"] == 301 and layer["prodmp_mse"] > 0 < layer["nn_dmp"]
+    step = result["step_cpu_ms"]
+    assert step["batch"] == 64
+    for layout in ("contiguous", "channels_last"):
+        parts = step[layout]
+        assert all(parts[k] >= 0 for k in parts) and parts["encoder_forward"] > 0 < parts["encoder_backward"]
+        assert parts["total"] >= max(v for k, v in parts.items() if k != "total")
+    hit = result["time_to_target"]  # any model is within 1000 px after its first epoch
+    assert hit["reached"] and hit["epoch"] == 1 and hit["iteration"] == steps and hit["epochs"] == 2
+    assert 0 < hit["cpu_s"] < hit["cpu_time_s"] and 0 < hit["best_test_rmse"] < 1e3
+    with pytest.raises(ValueError, match="rounds"):
+        speed(dataset, tmp_path, rounds=0)
 
 
 def test_a_second_run_into_a_locked_folder_is_refused(dataset, tmp_path):
