@@ -17,8 +17,8 @@ import numpy as np
 from mpil.envs.base import TORQUE_SCALE
 from mpil.envs.scene import FINGER_MAX
 
-Space = Literal["joint", "xy", "xyz_gripper"]
-SPACE_DOF = {"joint": 7, "xy": 2, "xyz_gripper": 4}
+Space = Literal["joint", "xy", "xyz_gripper", "joint_gripper"]
+SPACE_DOF = {"joint": 7, "xy": 2, "xyz_gripper": 4, "joint_gripper": 8}
 
 
 @dataclass(frozen=True)
@@ -61,8 +61,10 @@ def measured_state(env: gym.Env, space: Space) -> tuple[np.ndarray, np.ndarray]:
     base = env.unwrapped
     if space == "joint":
         return base.q, base.qdot
+    grip = 2.0 * float(base.data.ctrl[7]) / FINGER_MAX - 1.0 if space.endswith("gripper") else 0.0
+    if space == "joint_gripper":  # the commanded opening, in [-1, 1]
+        return np.append(base.q, grip), np.append(base.qdot, 0.0)
     pos, vel = frame_state(env)
     if space == "xy":
         return pos[:2], vel[:2]
-    grip = 2.0 * float(base.data.ctrl[7]) / FINGER_MAX - 1.0  # the commanded opening, in [-1, 1]
     return np.append(pos, grip), np.append(vel, 0.0)

@@ -78,6 +78,11 @@ class PickShiftEnv(PandaTorqueEnv):
         return self.data.xpos[self._obj_body].copy()
 
     @property
+    def object_quat(self) -> np.ndarray:
+        """Cube orientation (4,) wxyz."""
+        return self.data.xquat[self._obj_body].copy()
+
+    @property
     def tcp(self) -> np.ndarray:
         """Gripper TCP position (3,) m."""
         return self.data.site_xpos[self._tcp].copy()

@@ -10,7 +10,11 @@ Spaces of the ProDMP:
 * "joint": the 7 arm joints (rad);
 * "xy": the env's IK frame (rod tip or gripper TCP) in x-y (m), height and orientation held at their start
   values; mink differential IK (`DiffIK.step`) turns each desired point into a joint target and velocity;
-* "xyz_gripper": the IK frame in x-y-z (m) plus the gripper command in [-1, 1] (pick env only).
+* "xyz_gripper": the IK frame in x-y-z (m) plus the gripper command in [-1, 1] (pick env only);
+* "joint_gripper": the 7 arm joints (rad) plus the gripper command in [-1, 1] (pick env only).
+
+`execute_plans` runs any source of plans (a network, recorded commands) this way; `execute_prodmp` is it
+with ProDMP parameters.
 """
 
 from __future__ import annotations
@@ -33,7 +37,8 @@ class Rollout:
 
     observations (T+1, O); actions (T, A) as sent to env.step; rewards (T,); desired_pos/desired_vel (T, D) in
     the ProDMP's space (units of the space, per s); desired_q/desired_qd (T, 7) rad, rad/s; q/qd (T+1, 7)
-    measured; plan_steps: the step index at which each segment was planned; infos: env info per step.
+    measured; plan_steps: the step index at which each segment was planned; infos: env info per step;
+    plan_start_pos / plan_start_vel (K, D): each plan's position and velocity at its own initial time.
     """
 
     observations: np.ndarray
@@ -49,6 +54,8 @@ class Rollout:
     infos: list[dict[str, Any]] = field(default_factory=list)
     terminated: bool = False
     truncated: bool = False
+    plan_start_pos: np.ndarray | None = None
+    plan_start_vel: np.ndarray | None = None
 
     @property
     def episode_return(self) -> float:
@@ -62,6 +69,9 @@ class Rollout:
 
 
 ParamSource = torch.Tensor | np.ndarray | Callable[[np.ndarray, float], torch.Tensor | np.ndarray]
+# plan(step, obs, y0, v0, times) -> desired positions and velocities (n + 1, D) at times (n + 1,) s, of which
+# times[0] = step dt is the plan's own initial time (where y0, v0 hold) and times[1:] the control steps
+Plan = Callable[[int, np.ndarray, np.ndarray, np.ndarray, np.ndarray], tuple[np.ndarray, np.ndarray]]
 
 
 def execute_prodmp(env: gym.Env, mp: ProDMP, params: ParamSource, *, obs: np.ndarray, space: Space = "joint",
@@ -77,51 +87,86 @@ def execute_prodmp(env: gym.Env, mp: ProDMP, params: ParamSource, *, obs: np.nda
         condition_on_desired: start a replanned segment from the last desired state (else the measured one).
         num_steps: control steps to run at most (default: until the env terminates or truncates).
     """
+    if mp.num_dof != SPACE_DOF.get(space, mp.num_dof):
+        raise ValueError(f"mp.num_dof must be {SPACE_DOF[space]} for space {space!r}, got {mp.num_dof}")
+    limit = env.unwrapped.episode_steps if num_steps is None else int(num_steps)
+    if mp.duration < limit * env.unwrapped.dt - 1e-9:
+        raise ValueError(f"mp.duration ({mp.duration} s) must cover {limit} steps of {env.unwrapped.dt} s")
+    policy = params if callable(params) else (lambda _obs, _t: params)
+
+    def plan(step: int, last_obs: np.ndarray, y0: np.ndarray, v0: np.ndarray,
+             times: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        p = torch.as_tensor(np.asarray(policy(last_obs, float(times[0]))), dtype=torch.float64)
+        traj = mp.trajectory(p, torch.as_tensor(times), init_time=float(times[0]),
+                             init_pos=torch.as_tensor(y0, dtype=torch.float64),
+                             init_vel=torch.as_tensor(v0, dtype=torch.float64))
+        return traj.pos.numpy(), traj.vel.numpy()
+
+    return execute_plans(env, plan, obs=obs, space=space, pd=pd, replan_every=replan_every,
+                         condition_on_desired=condition_on_desired, num_steps=num_steps)
+
+
+def execute_plans(env: gym.Env, plan: Plan, *, obs: np.ndarray, space: Space = "joint",
+                  pd: JointPD = BOX_PUSHING_PD, replan_every: int | None = None, condition_on_desired: bool = True,
+                  num_steps: int | None = None, orientation: np.ndarray | None = None,
+                  observe: Callable[[gym.Env], None] | None = None) -> Rollout:
+    """Run the plans of `plan` (any trajectory source: a ProDMP, a network, recorded commands) in a freshly
+    reset `env` (whose last observation is `obs`) until it ends; see `Plan` for what it is asked.
+
+    Args:
+        replan_every, condition_on_desired, num_steps: as for `execute_prodmp`. The first plan starts from
+            the measured state (velocity as measured).
+        orientation: wxyz orientation the IK holds the frame at in the task spaces (default: its start one).
+        observe: called with the env before every control step (before the step's plan), e.g. to record
+            the observations a policy reads.
+    Returns the `Rollout`, with each plan's initial point in plan_start_pos / plan_start_vel (K, D), so the
+    jumps at the replanning instants are plan_start_pos[k] - desired_pos[plan_steps[k] - 1] (k >= 1).
+    """
     base = env.unwrapped
     if space not in SPACE_DOF:
         raise ValueError(f"space must be one of {tuple(SPACE_DOF)}, got {space!r}")
-    if mp.num_dof != SPACE_DOF[space]:
-        raise ValueError(f"mp.num_dof must be {SPACE_DOF[space]} for space {space!r}, got {mp.num_dof}")
-    if space == "xyz_gripper" and base.action_space.shape[0] < 8:
-        raise ValueError("space 'xyz_gripper' needs an env with a gripper action (8 entries)")
+    if space in ("xyz_gripper", "joint_gripper") and base.action_space.shape[0] < 8:
+        raise ValueError(f"space {space!r} needs an env with a gripper action (8 entries)")
     if replan_every is not None and replan_every < 1:
         raise ValueError(f"replan_every must be >= 1 or None, got {replan_every}")
     dt = base.dt
     limit = base.episode_steps if num_steps is None else int(num_steps)
-    if mp.duration < limit * dt - 1e-9:
-        raise ValueError(f"mp.duration ({mp.duration} s) must cover {limit} steps of {dt} s")
     segment = limit if replan_every is None else replan_every
-    policy = params if callable(params) else (lambda _obs, _t: params)
 
     pos0, _ = frame_state(env)
-    quat0 = frame_quat(env)
-    if space != "joint":
+    quat0 = frame_quat(env) if orientation is None else np.asarray(orientation, dtype=float)
+    if space not in ("joint", "joint_gripper"):
         base.ik.reset(base.q)
     record: dict[str, list] = {k: [] for k in ("actions", "rewards", "dpos", "dvel", "dq", "dqd", "infos")}
-    observations, qs, qds, plan_steps = [obs], [base.q], [base.qdot], []
+    observations, qs, qds, plan_steps, starts = [obs], [base.q], [base.qdot], [], []
     desired = None
     terminated = truncated = False
     step = 0
+    dof = SPACE_DOF[space]
     while step < limit and not (terminated or truncated):
+        if observe is not None:
+            observe(env)
         # plan a segment from the initial condition at t = step dt
         y0, v0 = desired if (desired is not None and condition_on_desired) else measured_state(env, space)
         n = min(segment, limit - step)
-        times = torch.arange(step + 1, step + n + 1, dtype=torch.float64) * dt
-        p = torch.as_tensor(np.asarray(policy(observations[-1], step * dt)), dtype=torch.float64)
-        traj = mp.trajectory(p, times, init_time=step * dt, init_pos=torch.as_tensor(y0, dtype=torch.float64),
-                             init_vel=torch.as_tensor(v0, dtype=torch.float64))
-        plan_pos, plan_vel = traj.pos.numpy(), traj.vel.numpy()
+        plan_pos, plan_vel = plan(step, observations[-1], y0, v0, np.arange(step, step + n + 1) * dt)
+        if np.shape(plan_pos) != (n + 1, dof) or np.shape(plan_vel) != (n + 1, dof):
+            raise ValueError(f"a plan must give positions and velocities of shape ({n + 1}, {dof}), got "
+                             f"{np.shape(plan_pos)} and {np.shape(plan_vel)}")
         plan_steps.append(step)
-        for k in range(n):
+        starts.append((plan_pos[0], plan_vel[0]))
+        for k in range(1, n + 1):
             y, v = plan_pos[k], plan_vel[k]
-            if space == "joint":
-                q_des, qd_des = y, v
+            if k > 1 and observe is not None:
+                observe(env)
+            if space in ("joint", "joint_gripper"):
+                q_des, qd_des = y[:7], v[:7]
             else:
                 target = np.concatenate([y[:2], [pos0[2]]]) if space == "xy" else y[:3]
                 q_des, qd_des = base.ik.step(target, quat0, dt)
             action = pd.action(q_des, qd_des, base.q, base.qdot)
-            if space == "xyz_gripper":
-                action = np.append(action, np.clip(y[3], -1.0, 1.0))
+            if space in ("xyz_gripper", "joint_gripper"):
+                action = np.append(action, np.clip(y[-1], -1.0, 1.0))
             o, r, terminated, truncated, info = env.step(action)
             for key, val in zip(record, (action, r, y, v, q_des, qd_des, info)):
                 record[key].append(val)
@@ -135,4 +180,4 @@ def execute_prodmp(env: gym.Env, mp: ProDMP, params: ParamSource, *, obs: np.nda
     stack = lambda key: np.asarray(record[key], dtype=float)  # noqa: E731
     return Rollout(np.asarray(observations), stack("actions"), stack("rewards"), stack("dpos"), stack("dvel"),
                    stack("dq"), stack("dqd"), np.asarray(qs), np.asarray(qds), plan_steps, record["infos"],
-                   terminated, truncated)
+                   terminated, truncated, np.asarray([p for p, _ in starts]), np.asarray([v for _, v in starts]))
