@@ -7,8 +7,8 @@ data:
   path: datasets/box_push/data
   observation_keys: [obs/box_pos, obs/box_quat, obs/ee_pos, obs/ee_vel]
   history_steps: 5
-  target: operator/command
-  target_vel: operator/command_vel
+  target: [operator/command]
+  target_vel: [operator/command_vel]
   horizon_steps: 25
   segment_stride: 1
 model:
@@ -30,3 +30,8 @@ train:
   batch_size: 512
   lr: 1.0e-3
   seed: 1234
+closed_loop:  # `mpil eval il`: replan every 0.5 s (6 segments over 3 s), mean and sample execution
+  space: xy
+  replan_every: 25
+  modes: [mean, sample]
+  rollouts: 100

@@ -9,6 +9,7 @@ pairs) per batch.
 
 from __future__ import annotations
 
+import re
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Literal
@@ -31,8 +32,10 @@ class DataConfig:
     Episodes layout (robot demos, segments cut at every `segment_stride`-th step; see `mpil.il.data`):
     observation_keys: per-step arrays concatenated into one observation vector; history_steps: observations
     of the last this many steps up to the replanning time, each one observation of the aggregation;
-    target: the array whose future the model predicts (its first `target_dims` columns, 0 = all), target_vel:
-    its velocity array ("" = finite differences); horizon_steps: predicted steps after the replanning time.
+    target: the arrays whose future the model predicts, their columns concatenated; an entry "name[a:b]" takes
+    columns a..b-1 of an array (e.g. [desired/joint_pos, "operator/command[3:4]"] for the pick's joints and
+    gripper); target_vel: their velocity arrays, one per target entry (empty = finite differences);
+    horizon_steps: predicted steps after the replanning time.
     A split is read into memory once (the digits: ~120 MB for 14,000 samples with noisy views).
     """
 
@@ -44,9 +47,8 @@ class DataConfig:
     normalization_samples: int = 2000
     observation_keys: list[str] = field(default_factory=list)
     history_steps: int = 5
-    target: str = "operator/command"
-    target_dims: int = 0
-    target_vel: str = ""
+    target: list[str] = field(default_factory=lambda: ["operator/command"])
+    target_vel: list[str] = field(default_factory=list)
     horizon_steps: int = 25
     segment_stride: int = 1
 
@@ -61,11 +63,50 @@ class DataConfig:
         for name in ("history_steps", "horizon_steps", "segment_stride", "normalization_samples"):
             if getattr(self, name) < 1:
                 raise ValueError(f"data.{name} must be >= 1, got {getattr(self, name)}")
-        if self.target_dims < 0:
-            raise ValueError(f"data.target_dims must be >= 0 (0: all columns), got {self.target_dims}")
+        if not self.target:
+            raise ValueError("data.target must name at least one array")
+        for key in (*self.target, *self.target_vel):
+            array_columns(key)  # raises on a malformed column range
+        if self.target_vel and len(self.target_vel) != len(self.target):
+            raise ValueError(f"data.target_vel must be empty or name one array per data.target entry "
+                             f"({len(self.target)}), got {self.target_vel}")
         if self.observation == "images" and max(self.obs_counts) > 1:
             raise ValueError("data.obs_counts > 1 needs several views per sample: set data.observation to "
                              "'noisy_images'")
+
+
+def array_columns(key: str) -> tuple[str, slice]:
+    """"name" -> (name, all columns); "name[a:b]" -> (name, slice(a, b)) (ValueError if malformed)."""
+    match = re.fullmatch(r"([^\[\]]+)(?:\[(\d*):(\d*)\])?", key)
+    if match is None:
+        raise ValueError(f"data: {key!r} is neither an array name nor 'name[a:b]' (a column range)")
+    name, a, b = match.groups()
+    return name, slice(int(a) if a else None, int(b) if b else None)
+
+
+@dataclass
+class ClosedLoopConfig:
+    """How `mpil eval il` runs a robot run in closed loop (Sec. 3.5.3-3.5.4; `mpil.il.closed_loop`).
+
+    space: the command space the target lives in ("xy": rod-tip x-y through IK; "joint_gripper": 7 joints and
+    the gripper; `mpil.rollout.sim`). replan_every: control steps between plans (25 = 0.5 s at 50 Hz; 150 =
+    one plan for a 3 s episode; 1 = per-step behaviour cloning). modes: "mean" and/or "sample" execution.
+    rollouts: starts evaluated (the test split's demo seeds first, then fresh seeds). seed: of the fresh
+    starts and the samples.
+    """
+
+    space: Literal["xy", "joint_gripper"] = "xy"
+    replan_every: int = 25
+    modes: list[Literal["mean", "sample"]] = field(default_factory=lambda: ["mean", "sample"])
+    rollouts: int = 100
+    seed: int = 0
+
+    def __post_init__(self) -> None:
+        if self.replan_every < 1 or self.rollouts < 1:
+            raise ValueError(f"closed_loop.replan_every and closed_loop.rollouts must be >= 1, got "
+                             f"{self.replan_every}, {self.rollouts}")
+        if not self.modes:
+            raise ValueError("closed_loop.modes must name 'mean' and/or 'sample'")
 
 
 @dataclass
@@ -107,6 +148,12 @@ class ILConfig:
     data: DataConfig = field(default_factory=DataConfig)
     model: ModelConfig = field(default_factory=ModelConfig)
     train: TrainConfig = field(default_factory=TrainConfig)
+    closed_loop: ClosedLoopConfig = field(default_factory=ClosedLoopConfig)
+
+    def __post_init__(self) -> None:
+        if self.closed_loop.replan_every > self.data.horizon_steps:
+            raise ValueError(f"closed_loop.replan_every ({self.closed_loop.replan_every} steps) must not exceed "
+                             f"data.horizon_steps ({self.data.horizon_steps}): a plan must cover its segment")
 
 
 def load_il_config(path: Path | str | None = None, overrides: list[str] | tuple[str, ...] = ()) -> ILConfig:

@@ -3,13 +3,16 @@
 Both loaders return a `TrainingSet`: per-sample tensors indexed along dim 0 and the time grid (T,) s the
 trajectories live on.
 * Digit samples (samples layout, Sec. 3.5.2): obs (N, M views, H, W), trajectories (N, T, D), labels (N,).
-* Episode segments (episodes layout, the robot demos, Sec. 3.5.3-3.5.4): one sample per replanning time t_b of
-  an episode. obs (N, M, F + 1): the observation vectors of the last M steps up to t_b, each with its time
-  stamp relative to t_b (s, <= 0) as the last feature, one observation each for the Bayesian aggregation;
-  mask (N, M): False for steps before the episode start; state_pos / state_vel (N, D): the target's position
-  and velocity at t_b (the boundary state the prediction starts from); trajectories (N, H + 1, D): the target
-  from t_b on, on the segment's local time grid 0, dt, ..., H dt (held at its last value past the episode's
-  end, where the operator's command rests).
+* Episode segments (episodes layout, the robot demos, Sec. 3.5.3-3.5.4): one sample per replanning step b of
+  an episode (t_b = b dt), as the closed loop (`mpil.il.closed_loop`) meets it: before the action of step b it
+  has seen the observations up to step b and executed the commands up to step b - 1.
+  obs (N, M, F + 1): the observation vectors of the last M steps up to b, each with its time stamp relative
+  to t_b (s, <= 0) as the last feature, one observation each for the Bayesian aggregation; mask (N, M): False
+  for steps before the episode start; state_pos / state_vel (N, D): the last executed command c_{b-1} and its
+  velocity (the boundary state the prediction starts from; before the first step, c_0 at rest);
+  trajectories (N, H + 1, D): c_{b-1}, c_b, ..., c_{b-1+H} on the segment's local time grid 0, dt, ..., H dt
+  (held at its last value past the episode's end, where the operator's command rests), so local time k dt
+  is the command of step b - 1 + k.
 """
 
 from __future__ import annotations
@@ -22,7 +25,7 @@ from torch import Tensor
 
 from mpil.data import open_dataset
 from mpil.data.store import StoredDataset
-from mpil.il.config import DataConfig
+from mpil.il.config import DataConfig, array_columns
 from mpil.mp import finite_difference_velocity
 
 
@@ -75,7 +78,10 @@ def _segments(ds: StoredDataset, data: DataConfig, split: str) -> TrainingSet:
         raise ValueError(f"{ds.path} holds episodes: set data.observation_keys to the per-step arrays that form "
                          "an observation (e.g. obs/box_pos, obs/ee_pos)")
     known = {spec.name for spec in ds.info.arrays}
-    for key in (*data.observation_keys, data.target, *([data.target_vel] if data.target_vel else [])):
+    targets = [array_columns(k) for k in data.target]
+    target_vels = [array_columns(k) for k in data.target_vel]
+    names = list(dict.fromkeys([*data.observation_keys, *(n for n, _ in targets + target_vels)]))
+    for key in names:
         if key not in known:
             raise ValueError(f"data: {key!r} is not an array of {ds.path} (it has {', '.join(sorted(known))})")
     fps = ds.info.fps
@@ -84,24 +90,30 @@ def _segments(ds: StoredDataset, data: DataConfig, split: str) -> TrainingSet:
     dt, m, h = 1.0 / fps, data.history_steps, data.horizon_steps
     columns: dict[str, list[np.ndarray]] = {k: [] for k in ("obs", "mask", "state_pos", "state_vel",
                                                             "trajectories", "episode")}
-    names = [*data.observation_keys, data.target, *([data.target_vel] if data.target_vel else [])]
     for e in ds.split(split):
         steps, _ = ds.episode(int(e), names)
+        columns_of = lambda picks: np.concatenate([steps[n].reshape(len(steps[n]), -1)[:, c]  # noqa: E731
+                                                   for n, c in picks], -1)
         obs = np.concatenate([steps[k].reshape(len(steps[k]), -1) for k in data.observation_keys], -1)
-        target = steps[data.target][:, :data.target_dims or None]
-        n = len(target)
-        if data.target_vel:
-            vel = steps[data.target_vel][:, :target.shape[1]]
+        target = columns_of(targets)
+        if target_vels:
+            vel = columns_of(target_vels)
+            if vel.shape != target.shape:
+                raise ValueError(f"data.target_vel {data.target_vel} gives {vel.shape[1]} columns, data.target "
+                                 f"{data.target} {target.shape[1]}")
         else:
             vel = finite_difference_velocity(torch.from_numpy(target), dt, dim=0).numpy()
-        padded = np.concatenate([target, np.repeat(target[-1:], h, 0)])  # the command rests after the end
+        n = len(target)
+        # c_{-1} := c_0 at rest, then the command rests at its last value after the end
+        padded = np.concatenate([target[:1], target, np.repeat(target[-1:], h, 0)])
+        padded_vel = np.concatenate([np.zeros_like(vel[:1]), vel])
         for b in range(0, n - 1, data.segment_stride):
             rows = np.arange(b - m + 1, b + 1)
             stamps = (rows - b) * dt
             columns["obs"].append(np.concatenate([obs[rows.clip(0)], stamps[:, None]], -1))
             columns["mask"].append(rows >= 0)
-            columns["state_pos"].append(target[b])
-            columns["state_vel"].append(vel[b])
+            columns["state_pos"].append(padded[b])
+            columns["state_vel"].append(padded_vel[b])
             columns["trajectories"].append(padded[b:b + h + 1])
             columns["episode"].append(np.asarray(e))
     if not columns["obs"]:

@@ -33,7 +33,8 @@ from mpil.runs import DivergedError, DivergenceGuard, RunFolder, load_model
 log = logging.getLogger(__name__)
 
 # config fields that do not change what a run computes (compared on resume; the dataset by its checksum)
-BOOKKEEPING = ("train.progress", "train.threads", "data.path")
+BOOKKEEPING = ("train.progress", "train.threads", "data.path", *(f"closed_loop.{k}" for k in
+               ("space", "replan_every", "modes", "rollouts", "seed")))
 
 
 # -- losses ---------------------------------------------------------------------------------------------------
@@ -122,7 +123,7 @@ def load_run(run: Path | str, which: str = "best") -> tuple[ILConfig, Trajectory
 def train(cfg: ILConfig, out: Path | str) -> Path:
     """Train `cfg` into the run folder `out` (resuming it if it holds a checkpoint of a compatible run)."""
     with open_dataset(cfg.data.path, verify=True) as ds:  # refuse a changed or corrupted dataset up front
-        fingerprint = ds.checksum
+        fingerprint, task = ds.checksum, ds.info.builder
     run = RunFolder(out, config_to_dict(cfg), ignore=BOOKKEEPING, may_grow=("train.epochs",),
                     fingerprints={"data": fingerprint})
     state = run.resume_state()
@@ -194,7 +195,7 @@ def train(cfg: ILConfig, out: Path | str) -> Path:
             if value < best["value"]:
                 best = {"epoch": epoch + 1, "value": value}
             run.save({"model": model.state_dict(), "optimizer": opt.state_dict(), "epoch": epoch + 1, "best": best,
-                      "model_config": config_to_dict(cfg.model), "obs_shape": list(obs_shape)},
+                      "model_config": config_to_dict(cfg.model), "obs_shape": list(obs_shape), "task": task},
                      best=best["epoch"] == epoch + 1)
             if cfg.train.progress:
                 tqdm.write(f"epoch {epoch + 1}: train {row['train_loss']:.4f}  valid {valid['loss']:.4f}  "

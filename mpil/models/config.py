@@ -10,20 +10,21 @@ from mpil.models.decoders import GaussianDecoder
 from mpil.models.encoders import ImageEncoder, VectorEncoder
 from mpil.models.heads import MPHead, MPSpec
 from mpil.models.losses import NOISE_VAR
-from mpil.models.models import CNMP, MPModel, TrajectoryModel
+from mpil.models.models import CNMP, MPModel, StepBC, TrajectoryModel
 
 
 @dataclass
 class ModelConfig:
     """The network and its likelihood.
 
-    type: "mp" (encoder -> aggregator -> decoder -> MP head; ProDMP, ProMP, NN-DMP, ProDMP+MSE) or "cnmp".
+    type: "mp" (encoder -> aggregator -> decoder -> MP head; ProDMP, ProMP, NN-DMP, ProDMP+MSE), "cnmp" or
+    "bc" (per-step behaviour cloning, `StepBC`: mean_hidden is its MLP; mp.num_dof its command size).
     encoder: "image" (CNN of Table A.1 for square single-channel images) or "vector" (MLP for state vectors).
     mp: the primitive (`MPSpec`). aggregator: "bayesian" (Eq. 3.21) or "mean". loss: "pairwise_nll",
     "step_nll", "trajectory_nll" or "mse". full_cov: predict the Cholesky factor (False: mean only).
     """
 
-    type: Literal["mp", "cnmp"] = "mp"
+    type: Literal["mp", "cnmp", "bc"] = "mp"
     encoder: Literal["image", "vector"] = "image"
     mp: MPSpec = field(default_factory=MPSpec)
     aggregator: Literal["bayesian", "mean"] = "bayesian"
@@ -40,8 +41,8 @@ class ModelConfig:
     noise_var: float = NOISE_VAR
 
     def __post_init__(self) -> None:
-        if self.type not in ("mp", "cnmp"):
-            raise ValueError(f"model.type must be 'mp' or 'cnmp', got {self.type!r}")
+        if self.type not in ("mp", "cnmp", "bc"):
+            raise ValueError(f"model.type must be 'mp', 'cnmp' or 'bc', got {self.type!r}")
         if self.aggregator not in ("bayesian", "mean"):
             raise ValueError(f"model.aggregator must be 'bayesian' or 'mean', got {self.aggregator!r}")
 
@@ -50,7 +51,7 @@ def build_model(cfg: ModelConfig, obs_shape: tuple[int, ...] = (40, 40)) -> Traj
     """The model of `cfg` for observations of shape `obs_shape`: (H, W) images (square, single channel, px)
     for the image encoder, (F,) vectors for the vector encoder."""
     needs_var = cfg.type == "mp" and cfg.full_cov  # only the Cholesky decoder consumes sigma^2_z
-    variance = needs_var or cfg.aggregator == "bayesian"
+    variance = cfg.type != "bc" and (needs_var or cfg.aggregator == "bayesian")
     if cfg.encoder == "image":
         if len(obs_shape) != 2 or obs_shape[0] != obs_shape[1]:
             raise ValueError(f"model.encoder 'image' needs square (H, W) observations, got shape {tuple(obs_shape)}")
@@ -61,6 +62,8 @@ def build_model(cfg: ModelConfig, obs_shape: tuple[int, ...] = (40, 40)) -> Traj
             raise ValueError(f"model.encoder 'vector' needs (F,) observations, got shape {tuple(obs_shape)}")
         encoder = VectorEncoder(obs_shape[0], cfg.latent_dim, hidden=cfg.encoder_hidden, act=cfg.activation,
                                 variance=variance)
+    if cfg.type == "bc":
+        return StepBC(encoder, cfg.mp.num_dof, cfg.latent_dim, cfg.mean_hidden, cfg.activation)
     if cfg.type == "cnmp":
         return CNMP(encoder, cfg.mp.num_dof, cfg.mp.tau, cfg.latent_dim, cfg.mean_hidden, cfg.activation,
                     num_points=cfg.num_points)

@@ -209,3 +209,39 @@ class CNMP(TrajectoryModel):
         if pairs is None:
             return per_step.sum(-1)
         return per_step[..., pairs].sum(-1).mean(-1)
+
+
+class StepBC(TrajectoryModel):
+    """Per-step behaviour cloning (the baseline of Table 3.2): an MLP from the current observation to the next
+    command, trained with the MSE (in normalised units: the command minus its training mean, over its std).
+
+    The current observation is the last one of the set (..., M, F) (M = 1 in its config); the next command is
+    the target at local time dt of a segment (`mpil.il.data`: local 0 is the last executed command). Its
+    "trajectory" holds that command at every asked time, so a closed loop replans it every step.
+    """
+
+    has_distribution = False
+
+    def __init__(self, encoder: nn.Module, num_dof: int, latent_dim: int = 128,
+                 hidden: Sequence[int] = (128, 128, 128), act: str = "leaky_relu") -> None:
+        super().__init__()
+        self.encoder, self.num_dof = encoder, int(num_dof)
+        self.decoder = mlp(latent_dim, hidden, num_dof, act)
+        self.register_buffer("loc", torch.zeros(num_dof))
+        self.register_buffer("scale", torch.ones(num_dof))
+
+    def fit_output_normalization(self, times: Tensor, trajs: Tensor) -> None:
+        """Per-DoF mean and std of the next commands trajs[:, 1] (N, D)."""
+        self.loc.copy_(trajs[:, 1].mean(0))
+        self.scale.copy_(trajs[:, 1].std(0).clamp(min=1e-6))
+
+    def predict(self, latents: LatentGaussian, mask: Tensor | None = None) -> Tensor:
+        """The next command in normalised units (..., D), from the latent of the current observation."""
+        return self.decoder(latents.mean[..., -1, :])
+
+    def mean_trajectory(self, pred: Tensor, times: Tensor, state: BoundaryState | None = None) -> Tensor:
+        return (self.loc + self.scale * pred)[..., None, :].expand(*pred.shape[:-1], times.shape[-1], -1)
+
+    def loss(self, pred: Tensor, traj: Tensor, times: Tensor, *, state: BoundaryState | None = None,
+             start_index: int = 0, generator: torch.Generator | None = None) -> Tensor:
+        return (pred - (traj[..., 1, :] - self.loc) / self.scale).pow(2).mean(-1)
