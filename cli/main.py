@@ -149,13 +149,14 @@ def _train_il(args: argparse.Namespace) -> int:
 
 
 def _eval_il(args: argparse.Namespace) -> int:
-    from mpil.il.evaluate import evaluate, format_metrics
+    from mpil.il.evaluate import evaluate_runs, format_any
 
-    metrics = evaluate(Path(args.run), Path(args.out) if args.out else None, split=args.split,
-                       num_samples=args.samples, which=args.checkpoint,
-                       replan=list(args.replan) if args.replan else None)
-    print(format_metrics(metrics))
-    print(Path(args.out) if args.out else Path(args.run) / "eval")
+    results = evaluate_runs(list(args.run), Path(args.out) if args.out else None, rollouts=args.rollouts,
+                            workers=args.workers, which=args.checkpoint, progress=not args.quiet,
+                            split=args.split, num_samples=args.samples,
+                            replan=list(args.replan) if args.replan else None)
+    for metrics in results:
+        print(format_any(metrics))
     return 0
 
 
@@ -271,9 +272,14 @@ COMMANDS: list[tuple] = [
       _opt("--set", action="append", default=[], metavar="KEY=VALUE",
            help="override a config field, e.g. train.epochs=5 (repeatable)"),
       _out(None, "run folder; resumes from its checkpoint (default: runs/il/<config name>)", metavar="RUN_DIR")]),
-    (("eval", "il"), "Test metrics and figures of an imitation-learning run.", _eval_il,
-     [_opt("run", metavar="RUN_DIR", help="a train-il run folder"),
-      _out(None, "output folder (default: RUN_DIR/eval)"),
+    (("eval", "il"), "Test metrics and figures of imitation-learning runs (robot runs: closed loop in MuJoCo).",
+     _eval_il,
+     [_opt("run", metavar="RUN_DIR", nargs="+", help="train-il run folders (several robot runs: also a "
+           "comparison figure)"),
+      _out(None, "output folder (default: RUN_DIR/eval; several runs: OUT/<run name>)"),
+      _opt("--rollouts", type=_positive_int, default=None, metavar="N",
+           help="robot runs: closed-loop starts (default: the config's closed_loop.rollouts)"),
+      "workers", "quiet",
       _opt("--split", default="test", help="dataset split (default: %(default)s)"),
       _opt("--samples", type=_positive_int, default=20, metavar="N",
            help="trajectory samples per input (default: %(default)s)"),

@@ -2,15 +2,19 @@
 
 from __future__ import annotations
 
+import functools
 import json
+import shutil
 
 import numpy as np
 import pytest
 import torch
 
+from cli.main import main
 from mpil.builders.robot_demos import build_robot_demos
 from mpil.data import open_dataset
 from mpil.il.config import load_il_config
+from mpil.il import closed_loop
 from mpil.il.data import load_split
 from mpil.il.train import load_run, train
 
@@ -38,12 +42,14 @@ def test_segments_are_cut_from_the_stored_episodes(push_set):
     first = arrays["episode"] == int(episodes[0])
     assert int(first.sum()) == len(range(0, n - 1, 7))
     rows = torch.nonzero(first).flatten()
+    command, command_vel = steps["operator/command"], steps["operator/command_vel"]
     for j, b in zip(rows.tolist(), range(0, n - 1, 7)):
-        np.testing.assert_allclose(arrays["state_pos"][j], steps["operator/command"][b], rtol=1e-6)
-        np.testing.assert_allclose(arrays["state_vel"][j], steps["operator/command_vel"][b], rtol=1e-6, atol=1e-7)
-        future = steps["operator/command"][b:b + 26]
-        future = np.concatenate([future, np.repeat(future[-1:], 26 - len(future), 0)])  # held after the end
-        np.testing.assert_allclose(arrays["trajectories"][j], future, rtol=1e-6)
+        # the boundary is the last executed command c_{b-1} (c_0 at rest before the first step) ...
+        np.testing.assert_allclose(arrays["state_pos"][j], command[max(b - 1, 0)], rtol=1e-6)
+        np.testing.assert_allclose(arrays["state_vel"][j], command_vel[b - 1] if b else 0.0, rtol=1e-6, atol=1e-7)
+        # ... and local time k dt is the command of step b - 1 + k, held after the end
+        rows_k = np.arange(b - 1, b + 25).clip(0, n - 1)
+        np.testing.assert_allclose(arrays["trajectories"][j], command[rows_k], rtol=1e-6)
         obs = np.concatenate([steps[k] for k in ("obs/box_pos", "obs/box_quat", "obs/ee_pos", "obs/ee_vel")], -1)
         for m, row in enumerate(range(b - 4, b + 1)):
             assert bool(arrays["mask"][j, m]) == (row >= 0)
@@ -64,3 +70,100 @@ def test_a_short_run_on_demo_segments_lowers_the_validation_loss(push_set, tmp_p
 def test_config_keys_missing_from_the_dataset_are_named(push_set):
     with pytest.raises(ValueError, match="'obs/box_vel' is not an array of"):
         load_split(_cfg(push_set, "data.observation_keys=[obs/box_vel]").data, "train")
+
+
+# -- the closed-loop harness ----------------------------------------------------------------------------------
+@pytest.fixture(scope="module")
+def pick_set(tmp_path_factory):
+    out = tmp_path_factory.mktemp("pick")
+    return build_robot_demos("pick", out, num_demos=2, seed=5, workers=1, progress=False)
+
+
+@pytest.fixture(scope="module")
+def push_runs(push_set, tmp_path_factory):
+    """A ProDMP and a ProMP run, 3 epochs each on the small set (their config's networks)."""
+    root = tmp_path_factory.mktemp("runs")
+    return {name: train(load_il_config(f"configs/il/{config}.yaml", [
+        f"data.path={push_set}", "train.progress=false", "train.batch_size=256", "train.epochs=3",
+        "data.segment_stride=3", "closed_loop.rollouts=2"]), root / name)
+        for name, config in (("prodmp", "box_push"), ("promp", "box_push_promp"))}
+
+
+def _replayed(path, task, space, columns):
+    """Replay each demo's recorded commands (`columns(steps)` -> positions, velocities) through the harness."""
+    with open_dataset(path) as ds:
+        for i in range(len(ds)):
+            steps, attrs = ds.episode(i, None)
+            start = closed_loop.Start(int(attrs["seed"]), json.loads(attrs["env_kwargs"]), "demo", i)
+            policy = closed_loop.ReplayPolicy(*columns(steps))
+            result = closed_loop.rollout(policy, task, start, space=space, replan_every=25, seed=0, index=i,
+                                         keep=True)
+            yield steps, attrs, result, result["observed"]
+
+
+def test_replaying_the_operators_commands_reproduces_the_stored_demos(push_set, pick_set):
+    for steps, attrs, result, history in _replayed(push_set, "box_push", "xy",
+                                                   lambda s: (s["operator/command"], s["operator/command_vel"])):
+        assert result["x_mm"] == pytest.approx(1e3 * attrs["final_x_err"], abs=1e-9)
+        assert result["y_mm"] == pytest.approx(1e3 * attrs["final_y_err"], abs=1e-9)
+        assert result["yaw_deg"] == pytest.approx(np.rad2deg(attrs["final_yaw_err"]), abs=1e-9)
+        assert result["success"]  # the set keeps successful demos only
+        for key in ("obs/box_pos", "obs/box_quat", "obs/ee_pos", "obs/ee_vel", "obs/state"):  # what policies see
+            np.testing.assert_allclose(history[key], steps[key], atol=1e-12)
+
+    def joints(s):
+        pos = np.concatenate([s["desired/joint_pos"], s["operator/command"][:, 3:]], 1)
+        return pos, np.concatenate([s["desired/joint_vel"], np.zeros((len(pos), 1))], 1)
+
+    for steps, attrs, result, history in _replayed(pick_set, "pick", "joint_gripper", joints):
+        assert result["success"] and result["shift_cm"] == pytest.approx(100 * attrs["shift_size"], abs=1e-9)
+        np.testing.assert_allclose(history["obs/object_pos"], steps["obs/object_pos"], atol=1e-12)
+
+
+def test_prodmp_replans_continuously_and_promp_jumps(push_set, push_runs):
+    start = closed_loop.starts(str(push_set), 1)[0]
+    jumps = {}
+    for name, run in push_runs.items():
+        policy = closed_loop.model_policy(str(run), "last", "mean")
+        jumps[name] = closed_loop.rollout(policy, "box_push", start, space="xy", replan_every=25, seed=0, index=0)
+    # ProDMP: each plan starts at the last executed command's position and velocity (Eq. 3.14), up to round-off
+    assert jumps["prodmp"]["max_pos_jump"] < 1e-12 and jumps["prodmp"]["max_vel_jump"] < 1e-9
+    # ProMP: no initial-condition terms, so the new plan starts wherever its weights put it
+    assert jumps["promp"]["max_pos_jump"] > 1e-4 and jumps["promp"]["max_vel_jump"] > 1e-3
+
+
+def test_the_closed_loop_evaluation_does_not_depend_on_the_worker_count(push_set, push_runs):
+    start_list = closed_loop.starts(str(push_set), 2, seed=7)
+    assert [s.source for s in start_list] == ["test", "fresh"]  # the set's one test demo, then a fresh seed
+    factory = functools.partial(closed_loop.model_policy, str(push_runs["prodmp"]), "last", "sample")
+    one, two = (closed_loop.evaluate(factory, "box_push", start_list, space="xy", replan_every=25, seed=3,
+                                     workers=w, progress=False) for w in (1, 2))
+    assert one == two
+    assert one[0]["x_mm"] != one[1]["x_mm"]
+
+
+def test_mpil_eval_il_runs_a_robot_run_in_closed_loop(push_runs, tmp_path, capsys):
+    assert main(["eval", "il", str(push_runs["prodmp"]), str(push_runs["promp"]), "--rollouts", "1",
+                 "--workers", "1", "--quiet", "--out", str(tmp_path)]) == 0
+    text = capsys.readouterr().out
+    assert "box_push, replanning every 25 steps, 1 test-split and 0 fresh starts" in text
+    metrics = json.loads((tmp_path / push_runs["prodmp"].name / "closed_loop.json").read_text())
+    assert set(metrics["modes"]) == {"mean", "sample"} and metrics["modes"]["mean"]["rollouts"] == 1
+    assert (tmp_path / "commands.png").exists()
+
+
+def test_a_checkpoint_of_another_task_is_refused(push_runs, pick_set, tmp_path):
+    run = tmp_path / "moved"
+    shutil.copytree(push_runs["prodmp"], run)
+    config = (run / "config.yaml").read_text()
+    (run / "config.yaml").write_text(config.replace(f"path: {load_run(run)[0].data.path}", f"path: {pick_set}"))
+    with pytest.raises(ValueError, match="a checkpoint of the box_push task, but its data.path .* holds pick"):
+        closed_loop.evaluate_run(run, rollouts=1, progress=False)
+
+
+def test_a_dataset_without_the_arrays_of_a_config_is_named(pick_set):
+    cfg = load_il_config("configs/il/box_push.yaml", [f"data.path={pick_set}"])
+    with pytest.raises(ValueError, match="'obs/box_pos' is not an array of"):
+        load_split(cfg.data, "train")
+    with pytest.raises(ValueError, match="neither an array name nor 'name\\[a:b\\]'"):
+        load_il_config("configs/il/pick.yaml", ['data.target=[desired/joint_pos, "operator/command[3]"]'])

@@ -1,4 +1,5 @@
-"""`mpil eval il RUN_DIR`: test-split metrics and the figures of Sec. 3.5.2 for a train-il run.
+"""`mpil eval il RUN_DIR`: test-split metrics and the figures of Sec. 3.5.2 for a train-il run on digits; runs
+on robot demos are evaluated in closed loop (`mpil.il.closed_loop`, Sec. 3.5.3-3.5.4), see `evaluate_runs`.
 
 Metrics (metrics.json), per number of aggregated views m of the config's data.obs_counts:
 * rmse_px: RMS Euclidean distance (px) of the mean trajectory to the ground truth; endpoint_px: mean end-point error.
@@ -19,12 +20,16 @@ replanning_xy.png (the executed x and y over time, where jumps at the replanning
 from __future__ import annotations
 
 import math
+import os
 from pathlib import Path
 from typing import Any
 
 import torch
 from torch import Tensor
 
+from mpil.data import open_dataset
+from mpil.il.closed_loop import evaluate_run, format_closed_loop, plot_commands
+from mpil.il.config import ILConfig, load_il_config
 from mpil.il.data import load_split
 from mpil.il.train import load_run
 from mpil.io import save_figure, write_json_atomic
@@ -35,6 +40,13 @@ from mpil.rollout import ExecutedState, replan
 
 
 CORRELATION_LAGS_S = (0.1, 0.3, 0.5, 1.0)
+
+
+def load_run_config(run: Path) -> ILConfig:
+    """The config of a train-il run folder."""
+    if not (run / "config.yaml").exists():
+        raise ValueError(f"{run}: no config.yaml (is it a train-il run folder?)")
+    return load_il_config(run / "config.yaml")
 
 
 def _lag_products(dev: Tensor, lags: list[int]) -> Tensor:
@@ -81,10 +93,45 @@ def execute_replanning(model: TrajectoryModel, obs: Tensor, times: Tensor, count
     return done.executed, done.starts, done.pos_jumps, done.vel_jumps
 
 
+def evaluate_runs(runs: list[Path | str], out: Path | str | None = None, *, rollouts: int | None = None,
+                  workers: int | None = None, which: str = "best", progress: bool = True,
+                  **digit_kwargs: Any) -> list[dict[str, Any]]:
+    """`mpil eval il RUN [RUN ...]`: each run's metrics (`evaluate` for digit runs; for runs on robot demos the
+    closed loop, `mpil.il.closed_loop.evaluate_run`, with `rollouts` starts in `workers` processes, default
+    the usable cores), written
+    to RUN/eval, or to out/<run name> when several runs are given. Several robot runs of one task also get
+    out/commands.png (Fig. 3.10: the executed command of the same start, one panel per run)."""
+    if not runs:
+        raise ValueError("name at least one run folder")
+    paths = [Path(r) for r in runs]
+    outs = [None if out is None else Path(out) for _ in paths] if len(paths) == 1 else \
+        [(Path(out) if out is not None else paths[0].parent / "eval") / p.name for p in paths]
+    results = []
+    for run, target in zip(paths, outs):
+        cfg = load_run_config(run)
+        with open_dataset(cfg.data.path) as ds:
+            episodes = ds.info.layout == "episodes"
+        if episodes:
+            results.append(evaluate_run(run, target, rollouts=rollouts, which=which, progress=progress,
+                                        workers=workers or len(os.sched_getaffinity(0))))
+        else:
+            results.append(evaluate(run, target, which=which, **digit_kwargs))
+    robot = [r for r in results if "modes" in r]
+    if len(paths) > 1 and len(robot) == len(results) and len({r["task"] for r in robot}) == 1:
+        folders = {load_run_config(p).name: t for p, t in zip(paths, outs)}
+        plot_commands(folders, outs[0].parent / "commands.png")
+    return results
+
+
+def format_any(metrics: dict[str, Any]) -> str:
+    """The text table of a digit (`format_metrics`) or closed-loop (`format_closed_loop`) evaluation."""
+    return format_closed_loop(metrics) if "modes" in metrics else format_metrics(metrics)
+
+
 @torch.no_grad()
 def evaluate(run: Path | str, out: Path | str | None = None, *, split: str = "test", num_samples: int = 20,
              seed: int = 0, which: str = "best", replan: list[float] | None = None) -> dict[str, Any]:
-    """Metrics and figures of a run on `split`; written to `out` (default RUN/eval). Returns the metrics.
+    """Metrics and figures of a digit run on `split`; written to `out` (default RUN/eval). Returns the metrics.
 
     `replan` (fractions of the motion, e.g. [0, 0.25, 0.5]) also executes every model with replanning from
     the executed state, with the largest view count at each step, so models trained without replanning can
@@ -94,8 +141,6 @@ def evaluate(run: Path | str, out: Path | str | None = None, *, split: str = "te
     out = run / "eval" if out is None else Path(out)
     cfg, model, ckpt = load_run(run, which)
     data_set = load_split(cfg.data, split)
-    if data_set.is_segments:
-        raise ValueError(f"{run} was trained on robot episode segments; this evaluation is for digit runs")
     obs, traj, times = data_set.arrays["obs"], data_set.arrays["trajectories"], data_set.times
     g = torch.Generator().manual_seed(seed)
     pairs = draw_pairs(times.shape[0], 10, generator=g)

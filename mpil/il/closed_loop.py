@@ -1,0 +1,475 @@
+"""Closed-loop evaluation of robot IL policies in MuJoCo (Sec. 3.5.3-3.5.4, Tables 3.2-3.3, Figs. 3.10-3.11).
+
+One harness for every model: a `Policy` maps what the robot has observed so far and the current command state
+to a command trajectory for the next segment; `rollout` executes it through the operator's own path (the
+task's IK + the stiff teleop joint PD `TELEOP_PD`, `mpil.rollout.sim.execute_plans`), replanning every
+`replan_every` control steps from the last executed command (position and velocity) with the latest
+observations. Policies:
+
+* `ModelPolicy`: any `mpil.models` model (ProDMP, ProMP, CNMP, per-step BC), executing the mean or one sample
+  of each prediction;
+* `ReplayPolicy`: a demo's recorded commands (the harness check: it reproduces the demo's stored errors);
+* `mpil.il.lerobot_policy.DiffusionPolicy`: LeRobot's Diffusion Policy.
+
+Starts (`starts`): the env seeds of the dataset's test split (box starts no training demo used), then fresh
+seeds. Every rollout draws its samples from a generator seeded by (seed, rollout index), and runs in a fresh
+env, so `evaluate` gives identical results for any number of worker processes.
+
+Per rollout (`rollout`): box pushing: final |x|, |y| errors (mm), |yaw| error (deg), success (box within
+5 cm and 0.5 rad), ASA of the executed command (`mpil.metrics.smoothness`, the dataset quality report's
+measure; m^2/s^4); picking: success, shift distance (cm), the ASA of the command (rad^2/s^4). Both: the
+largest position and velocity jump of the command at the replanning instants.
+"""
+
+from __future__ import annotations
+
+import functools
+import json
+import time
+from collections.abc import Callable, Sequence
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import dataclass
+from multiprocessing import get_context
+from pathlib import Path
+from typing import Any, Literal, Protocol
+
+import gymnasium as gym
+import numpy as np
+import torch
+from tqdm import tqdm
+
+from mpil.builders.teleop import TELEOP_PD
+from mpil.data import open_dataset
+from mpil.envs.box_pushing import BoxPushingEnv
+from mpil.envs.control import SPACE_DOF, Space, frame_quat, frame_state
+from mpil.envs.geometry import ROD_DOWN_QUAT
+from mpil.envs.pick import PickShiftEnv
+from mpil.il.config import DataConfig
+from mpil.io import save_figure, write_atomic, write_json_atomic
+from mpil.metrics import smoothness
+from mpil.models import BoundaryState, MPModel, TrajectoryModel
+from mpil.rollout.sim import execute_plans
+
+Mode = Literal["mean", "sample"]
+History = list[dict[str, np.ndarray]]  # per control step so far: the arrays named as the dataset stores them
+TASKS = ("box_push", "pick")
+
+
+# -- starts and observations --------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class Start:
+    """One start of a task: env seed and constructor kwargs; source "test" (a test-split demo's start,
+    `demo` its episode index) or "fresh" (a seed no demo used)."""
+
+    seed: int
+    env_kwargs: dict[str, Any]
+    source: str
+    demo: int = -1
+
+
+def dataset_task(path: str) -> str:
+    """The builder of the robot demo set at `path` (ValueError unless box_push or pick)."""
+    with open_dataset(path) as ds:
+        builder = ds.info.builder
+    if builder not in TASKS:
+        raise ValueError(f"{path}: closed-loop evaluation needs a box_push or pick demo set, got builder "
+                         f"{builder!r}")
+    return builder
+
+
+def starts(path: str, count: int, seed: int = 0) -> list[Start]:
+    """`count` starts of the demo set at `path`: its test split's demo seeds first, then fresh seeds drawn
+    from SeedSequence([seed, i]) that no demo of the set (any split) used."""
+    with open_dataset(path) as ds:
+        attrs = [ds.episode(i, [])[1] for i in range(len(ds))]
+        test = [int(i) for i in ds.split("test")]
+    used = {int(a["seed"]) for a in attrs}
+    kwargs = json.loads(attrs[test[0] if test else 0].get("env_kwargs", "{}"))
+    for key in ("width", "height", "camera"):  # rendering settings of the build, not of the task
+        kwargs.pop(key, None)
+    out = [Start(int(attrs[i]["seed"]), kwargs, "test", i) for i in test[:count]]
+    i = 0
+    while len(out) < count:
+        s = int(np.random.SeedSequence([seed, i]).generate_state(1)[0])
+        i += 1
+        if s not in used:
+            out.append(Start(s, kwargs, "fresh"))
+            used.add(s)
+    return out
+
+
+def make_env(task: str, env_kwargs: dict[str, Any]) -> gym.Env:
+    """The env of `task` ("box_push": the fixed-target box pushing of the demos; "pick": the shifting cube)."""
+    if task == "box_push":
+        return BoxPushingEnv(**env_kwargs)
+    if task == "pick":
+        return PickShiftEnv(**env_kwargs)
+    raise ValueError(f"task must be one of {TASKS}, got {task!r}")
+
+
+def observe(env: gym.Env) -> dict[str, np.ndarray]:
+    """The per-step arrays the demo builders store for the env's current state (before a step), by name."""
+    base = env.unwrapped
+    ee_pos, ee_vel = frame_state(env)
+    out = {"obs/joint_pos": base.q, "obs/joint_vel": base.qdot, "obs/ee_pos": ee_pos, "obs/ee_quat": frame_quat(env),
+           "obs/ee_vel": ee_vel, "obs/state": base._obs()}
+    if isinstance(base, BoxPushingEnv):
+        (box_pos, box_quat), (target_pos, target_quat) = base.box_pose, base.target_pose
+        out.update({"obs/box_pos": box_pos, "obs/box_quat": box_quat, "obs/target_pos": target_pos,
+                    "obs/target_quat": target_quat})
+    else:
+        out.update({"obs/object_pos": base.object_pos, "obs/object_quat": base.object_quat})
+    return out
+
+
+# -- policies -----------------------------------------------------------------------------------------------
+class Policy(Protocol):
+    """Observations in, a command trajectory out.
+
+    `plan(history, y0, v0, times)`: history of observed steps (the last entry is the current step b), the
+    current command state y0, v0 (D,) (the last executed command and its velocity, per s), times (n + 1,) s
+    (times[0] = t_b); returns the command positions and velocities (n + 1, D) at `times`. `reset(rng)` is
+    called before each rollout with its own generator. `info` holds what the last plan reports (e.g. the
+    predicted std for Fig. 3.11b), or None.
+    """
+
+    info: dict[str, Any] | None
+
+    def reset(self, rng: np.random.Generator) -> None: ...
+
+    def plan(self, history: History, y0: np.ndarray, v0: np.ndarray,
+             times: np.ndarray) -> tuple[np.ndarray, np.ndarray]: ...
+
+
+def step_velocity(pos: np.ndarray, y0: np.ndarray, dt: float) -> np.ndarray:
+    """Velocities (n + 1, D) of a plan without its own: backward differences of the commands, starting from
+    the executed command y0, and the first step's difference at the plan's start."""
+    steps = np.diff(np.concatenate([y0[None], pos[1:]]), axis=0) / dt
+    return np.concatenate([steps[:1], steps])
+
+
+class ReplayPolicy:
+    """A demo's recorded commands, positions (T, D) and velocities (T, D) (None: backward differences):
+    plan at step b returns the commands of steps b..b+n-1 (held after the end)."""
+
+    info = None
+
+    def __init__(self, pos: np.ndarray, vel: np.ndarray | None = None) -> None:
+        self.pos, self.vel = np.asarray(pos, float), None if vel is None else np.asarray(vel, float)
+
+    def reset(self, rng: np.random.Generator) -> None:
+        pass
+
+    def plan(self, history: History, y0: np.ndarray, v0: np.ndarray,
+             times: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        b, n = len(history) - 1, len(times) - 1
+        rows = np.arange(b, b + n).clip(max=len(self.pos) - 1)
+        pos = np.concatenate([y0[None], self.pos[rows]])
+        if self.vel is None:
+            return pos, step_velocity(pos, y0, float(times[1] - times[0]))
+        return pos, np.concatenate([v0[None], self.vel[rows]])
+
+
+class ModelPolicy:
+    """An `mpil.models` model trained on episode segments (`mpil.il.data`), in float64.
+
+    At step b it sees the last `data.history_steps` observations (the arrays data.observation_keys, with
+    their time stamps relative to t_b and a mask before the start) and the command state (y0, v0) as the
+    boundary state at local time 0, and executes the mean or one sample of its prediction on the plan's
+    local times. Models with a linear MP head (ProDMP, ProMP) give analytic velocities, and a ProDMP starts
+    exactly at (y0, v0) (Eq. 3.14's initial conditions); the others take backward differences.
+    `info["std"]` (H + 1, D): the predicted std of the trajectory over the model's whole horizon (from
+    `std_samples` samples), for distribution models.
+    """
+
+    def __init__(self, model: TrajectoryModel, data: DataConfig, mode: Mode = "mean", std_samples: int = 0) -> None:
+        if mode not in ("mean", "sample"):
+            raise ValueError(f"mode must be 'mean' or 'sample', got {mode!r}")
+        if mode == "sample" and not model.has_distribution:
+            raise ValueError(f"{type(model).__name__} has no distribution to sample; use mode 'mean'")
+        self.model, self.data, self.mode, self.std_samples = model.double().eval(), data, mode, int(std_samples)
+        self.info: dict[str, Any] | None = None
+        self.generator = torch.Generator()
+
+    def reset(self, rng: np.random.Generator) -> None:
+        self.generator.manual_seed(int(rng.integers(2**62)))
+
+    def observations(self, history: History, dt: float) -> tuple[torch.Tensor, torch.Tensor]:
+        """(1, M, F + 1) observations with relative time stamps and their (1, M) mask, as in training."""
+        m, b = self.data.history_steps, len(history) - 1
+        rows = np.arange(b - m + 1, b + 1)
+        vecs = [np.concatenate([np.ravel(history[max(r, 0)][k]) for k in self.data.observation_keys]) for r in rows]
+        obs = np.concatenate([np.stack(vecs), ((rows - b) * dt)[:, None]], -1)
+        return torch.from_numpy(obs)[None], torch.from_numpy(rows >= 0)[None]
+
+    @torch.no_grad()
+    def plan(self, history: History, y0: np.ndarray, v0: np.ndarray,
+             times: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        model, dt = self.model, float(times[1] - times[0])
+        obs, mask = self.observations(history, dt)
+        pred = model(obs, mask)
+        local = torch.from_numpy(times - times[0])
+        state = BoundaryState(torch.zeros(1, dtype=torch.float64), torch.from_numpy(y0)[None],
+                              torch.from_numpy(v0)[None])
+        if self.std_samples and model.has_distribution:
+            grid = torch.arange(self.data.horizon_steps + 1, dtype=torch.float64) * dt
+            spread = model.sample(pred, grid, self.std_samples, state=state, generator=self.generator)
+            self.info = {"std": spread[0].std(0).numpy()}
+        if isinstance(model, MPModel) and model.head.is_linear:
+            mp, params, init = model.head.resolve(pred, state)
+            theta = params.mean
+            if self.mode == "sample":
+                eps = torch.randn(theta.shape[-1], 1, generator=self.generator, dtype=theta.dtype)
+                theta = theta + (params.chol @ eps)[..., 0]
+            traj = mp.trajectory(theta, local, **init)
+            return traj.pos[0].numpy(), traj.vel[0].numpy()
+        if self.mode == "sample":
+            pos = model.sample(pred, local, 1, state=state, generator=self.generator)[0, 0].numpy()
+        else:
+            pos = model.mean_trajectory(pred, local, state)[0].numpy()
+        return pos, step_velocity(pos, y0, dt)
+
+
+# -- one rollout and many -----------------------------------------------------------------------------------
+def rollout(policy: Policy, task: str, start: Start, *, space: Space, replan_every: int, seed: int,
+            index: int, keep: bool = False) -> dict[str, Any]:
+    """Run `policy` from `start` in closed loop (see the module doc); the metrics of the rollout.
+
+    The policy's generator is seeded by (seed, index). With `keep`, also the executed command "command"
+    (T, D), the plan steps, each plan's `policy.info` ("plans") and what the policy observed ("observed":
+    name -> (T, ...) arrays, as the dataset stores them).
+    """
+    env = make_env(task, start.env_kwargs)
+    history: History = []
+    plans: list[dict[str, Any]] = []
+    policy.reset(np.random.default_rng(np.random.SeedSequence([seed, index])))
+
+    def plan(step: int, _obs: np.ndarray, y0: np.ndarray, v0: np.ndarray,
+             times: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        out = policy.plan(history, np.asarray(y0, float), np.asarray(v0, float), times)
+        if keep:
+            plans.append({"step": step, **(policy.info or {})})
+        return out
+
+    obs, _ = env.reset(seed=start.seed)
+    ro = execute_plans(env, plan, obs=obs, space=space, pd=TELEOP_PD, replan_every=replan_every,
+                       orientation=ROD_DOWN_QUAT, observe=lambda e: history.append(observe(e)))
+    base, info = env.unwrapped, ro.infos[-1]
+    env.close()
+    prev = np.asarray(ro.plan_steps[1:]) - 1
+    pos_jumps = np.linalg.norm(ro.plan_start_pos[1:] - ro.desired_pos[prev], axis=-1)
+    vel_jumps = np.linalg.norm(ro.plan_start_vel[1:] - ro.desired_vel[prev], axis=-1)
+    command = ro.desired_pos if space == "xy" else ro.desired_pos[:, :7]
+    result: dict[str, Any] = {
+        "index": index, "seed": start.seed, "source": start.source, "demo": start.demo, "success": ro.success,
+        "asa": smoothness(command, base.dt)[0],
+        "max_pos_jump": float(pos_jumps.max(initial=0.0)), "max_vel_jump": float(vel_jumps.max(initial=0.0))}
+    if task == "box_push":
+        result.update(x_mm=1e3 * info["box_goal_x_err"], y_mm=1e3 * info["box_goal_y_err"],
+                      yaw_deg=float(np.rad2deg(info["box_goal_yaw_err"])))
+    else:
+        result.update(shift_cm=100 * float(np.linalg.norm(base.shift)), shift_time_s=float(base.shift_time))
+    if keep:
+        result.update(command=ro.desired_pos, plan_steps=list(ro.plan_steps), plans=plans, dt=base.dt,
+                      observed={k: np.stack([h[k] for h in history]) for k in history[0]})
+    return result
+
+
+PolicyFactory = Callable[[], Policy]
+_worker_policy: Policy | None = None
+
+
+def _init_worker(factory: PolicyFactory) -> None:
+    global _worker_policy
+    torch.set_num_threads(1)
+    _worker_policy = factory()
+
+
+def _run_one(args: tuple) -> dict[str, Any]:
+    assert _worker_policy is not None
+    return rollout(_worker_policy, *args[:2], **args[2])
+
+
+def evaluate(factory: PolicyFactory, task: str, start_list: Sequence[Start], *, space: Space, replan_every: int,
+             seed: int = 0, workers: int = 1, keep: int = 0, progress: bool = True,
+             desc: str = "rollouts") -> list[dict[str, Any]]:
+    """The `rollout` results for every start, in order, from `workers` spawned processes (each builds its
+    policy once with `factory`, a picklable callable); the first `keep` rollouts keep their arrays.
+    Identical for any `workers` (torch runs single-threaded in every process)."""
+    if workers < 1:
+        raise ValueError(f"workers must be >= 1, got {workers}")
+    if space not in SPACE_DOF:
+        raise ValueError(f"space must be one of {tuple(SPACE_DOF)}, got {space!r}")
+    jobs = [(task, s, {"space": space, "replan_every": replan_every, "seed": seed, "index": i, "keep": i < keep})
+            for i, s in enumerate(start_list)]
+    bar = tqdm(total=len(jobs), desc=desc, unit="rollout", disable=not progress, leave=False)
+    results = []
+    if workers == 1:
+        threads = torch.get_num_threads()
+        torch.set_num_threads(1)
+        try:
+            policy = factory()
+            for job in jobs:
+                results.append(rollout(policy, *job[:2], **job[2]))
+                bar.update(1)
+        finally:
+            torch.set_num_threads(threads)
+    else:
+        with ProcessPoolExecutor(workers, mp_context=get_context("spawn"), initializer=_init_worker,
+                                 initargs=(factory,)) as pool:
+            for result in pool.map(_run_one, jobs):
+                results.append(result)
+                bar.update(1)
+    bar.close()
+    return results
+
+
+def summarize(results: Sequence[dict[str, Any]]) -> dict[str, Any]:
+    """Mean and std over rollouts of every numeric metric, and the success rate."""
+    out: dict[str, Any] = {"rollouts": len(results), "success_rate": float(np.mean([r["success"] for r in results]))}
+    for key in ("x_mm", "y_mm", "yaw_deg", "asa", "shift_cm", "max_pos_jump", "max_vel_jump"):
+        if key in results[0]:
+            values = np.array([r[key] for r in results], dtype=float)
+            out[key] = [float(values.mean()), float(values.std())]
+    return out
+
+
+# -- a train-il run in closed loop (`mpil eval il` on robot runs) -------------------------------------------
+def model_policy(run: str, which: str, mode: Mode, std_samples: int = 0) -> ModelPolicy:
+    """The `ModelPolicy` of a train-il run's checkpoint (a picklable factory for the workers)."""
+    from mpil.il.train import load_run
+
+    cfg, model, _ = load_run(run, which)
+    return ModelPolicy(model, cfg.data, mode, std_samples)
+
+
+ARRAYS = ("command", "plan_steps", "plans", "dt", "observed")  # what `rollout` keeps besides the metrics
+KEEP = 3  # rollouts per mode whose commands (and predicted stds) are kept for the figures
+
+
+def evaluate_run(run: Path | str, out: Path | str | None = None, *, rollouts: int | None = None,
+                 workers: int = 1, which: str = "best", modes: Sequence[Mode] | None = None,
+                 progress: bool = True) -> dict[str, Any]:
+    """Closed-loop metrics of a robot train-il run (config section closed_loop: space, replanning, modes,
+    rollouts, seed), written to `out` (default RUN/eval): closed_loop.json (per mode the `summarize` of its
+    rollouts, and the config), rollouts.jsonl (one line per rollout), kept_<mode>.npz (the executed commands
+    of the first KEEP rollouts, for `plot_commands`; with the predicted stds of every plan for pick) and
+    commands.png (the executed commands with the replanning instants). Returns the metrics."""
+    from mpil.il.train import load_run
+
+    run = Path(run)
+    out = run / "eval" if out is None else Path(out)
+    cfg, model, ckpt = load_run(run, which)
+    task = dataset_task(cfg.data.path)
+    trained_on = ckpt.get("task")
+    if trained_on is not None and trained_on != task:
+        raise ValueError(f"{run} is a checkpoint of the {trained_on} task, but its data.path {cfg.data.path} holds "
+                         f"{task} demos")
+    loop = cfg.closed_loop
+    if model.num_dof != SPACE_DOF[loop.space]:
+        raise ValueError(f"{run}: the model predicts {model.num_dof} DoF, but closed_loop.space {loop.space!r} "
+                         f"commands {SPACE_DOF[loop.space]} (a checkpoint of another task?)")
+    known = set(observe(make_env(task, {})))
+    missing = [k for k in cfg.data.observation_keys if k not in known]
+    if missing:
+        raise ValueError(f"{run}: the closed loop does not observe {', '.join(missing)} on {task} "
+                         f"(it observes {', '.join(sorted(known))})")
+    modes = list(loop.modes if modes is None else modes)
+    start_list = starts(cfg.data.path, loop.rollouts if rollouts is None else rollouts, loop.seed)
+    metrics: dict[str, Any] = {"run": str(run), "checkpoint": which, "epoch": ckpt["epoch"], "task": task,
+                               "space": loop.space, "replan_every": loop.replan_every,
+                               "starts": {"test": sum(s.source == "test" for s in start_list),
+                                          "fresh": sum(s.source == "fresh" for s in start_list)},
+                               "workers": workers, "modes": {}}
+    lines = []
+    for mode in modes:
+        std = 64 if task == "pick" and model.has_distribution else 0
+        clock = time.perf_counter()
+        results = evaluate(functools.partial(model_policy, str(run), which, mode, std), task, start_list,
+                           space=loop.space, replan_every=loop.replan_every, seed=loop.seed, workers=workers,
+                           keep=KEEP, progress=progress, desc=f"{cfg.name} {mode}")
+        metrics["modes"][mode] = {**summarize(results), "wall_s": time.perf_counter() - clock}
+        kept = [r for r in results if "command" in r]
+        arrays = {"command": np.stack([r["command"] for r in kept]),
+                  "plan_steps": np.array([r["plan_steps"] for r in kept]), "dt": kept[0]["dt"]}
+        if task == "pick" and std:
+            arrays["std"] = np.stack([np.stack([p["std"] for p in r["plans"]]) for r in kept])
+            arrays["shift_time"] = np.array([r["shift_time_s"] for r in kept])
+        out.mkdir(parents=True, exist_ok=True)
+        np.savez(out / f"kept_{mode}.npz", **arrays)
+        lines += [json.dumps({"mode": mode, **{k: v for k, v in r.items()
+                                               if k not in ARRAYS}})
+                  for r in results]
+    write_json_atomic(out / "closed_loop.json", metrics)
+    write_atomic(out / "rollouts.jsonl", lambda f: f.write(("\n".join(lines) + "\n").encode()))
+    plot_commands({cfg.name: out}, out / "commands.png")
+    if task == "pick" and (out / "kept_mean.npz").exists() and "std" in np.load(out / "kept_mean.npz"):
+        plot_pick_std(out / "kept_mean.npz", out / "pick_std.png")
+    return metrics
+
+
+def format_closed_loop(metrics: dict[str, Any]) -> str:
+    """`evaluate_run`'s metrics as a table (Table 3.2 or 3.3 layout), one row per mode."""
+    box = metrics["task"] == "box_push"
+    cols = ([("x_mm", "x mm"), ("y_mm", "y mm"), ("yaw_deg", "yaw deg"), ("asa", "ASA")] if box
+            else [("shift_cm", "shift cm"), ("asa", "ASA")])
+    lines = [f"{metrics['run']} ({metrics['checkpoint']} checkpoint, epoch {metrics['epoch']}): {metrics['task']}, "
+             f"replanning every {metrics['replan_every']} steps, {metrics['starts']['test']} test-split and "
+             f"{metrics['starts']['fresh']} fresh starts",
+             f"{'mode':<7}" + "".join(f"{title:>18}" for _, title in cols) + f"{'success':>9}{'jump mm':>9}"
+             + f"{'wall s':>8}"]
+    for mode, row in metrics["modes"].items():
+        cells = "".join(f"{row[k][0]:>10.3g} +- {row[k][1]:<4.2g}" for k, _ in cols)
+        lines.append(f"{mode:<7}{cells}{100 * row['success_rate']:>8.0f}%{1e3 * row['max_pos_jump'][0]:>9.3g}"
+                     f"{row['wall_s']:>8.0f}")
+    return "\n".join(lines)
+
+
+def plot_commands(evals: dict[str, Path], out: Path | str, *, mode: str = "mean", rollout: int = 0) -> Path:
+    """Fig. 3.10: the executed y command (box pushing; the first joint for picking) over time of one rollout
+    (the same start for every run), with its replanning instants, one panel per run (label -> eval folder)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, len(evals), figsize=(4.2 * len(evals), 3.0), squeeze=False, sharey=True)
+    for ax, (label, folder) in zip(axes[0], evals.items()):
+        kept = np.load(Path(folder) / f"kept_{mode}.npz")
+        command, plan_steps, dt = kept["command"][rollout], kept["plan_steps"][rollout], float(kept["dt"])
+        column = 1 if command.shape[1] == 2 else 0
+        t = np.arange(1, len(command) + 1) * dt
+        ax.plot(t, 1e3 * command[:, column] if column else command[:, column], color="tab:blue", lw=1.4)
+        for k in plan_steps[1:]:
+            ax.axvline(k * dt, color="0.75", lw=0.8, ls="--")
+        ax.set_title(label, fontsize=9)
+        ax.set_xlabel("time (s)")
+    axes[0, 0].set_ylabel("executed y command (mm)" if column else "executed joint 1 command (rad)")
+    fig.suptitle(f"executed command, {mode} execution; dashed: replanning instants", fontsize=9)
+    fig.tight_layout()
+    return save_figure(fig, out)
+
+
+def plot_pick_std(kept: Path | str, out: Path | str, rollout: int = 0) -> Path:
+    """Fig. 3.11b: the predicted std of each replanned distribution (mean over the joints, rad) over time,
+    plans before the cube's shift in orange, after it in blue."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    data = np.load(kept)
+    std, steps, dt = data["std"][rollout], data["plan_steps"][rollout], float(data["dt"])
+    shift = float(data["shift_time"][rollout])
+    fig, ax = plt.subplots(figsize=(5.5, 3.2))
+    for plan_std, step in zip(std, steps):
+        t = (step + np.arange(len(plan_std))) * dt
+        after = step * dt > shift
+        ax.plot(t, plan_std[:, :7].mean(-1), color="tab:blue" if after else "tab:orange", lw=1.4,
+                label=f"plan at {step * dt:.0f} s ({'after' if after else 'before'} the shift)")
+    ax.axvline(shift, color="k", ls=":", lw=1, label=f"shift at {shift:.2f} s")
+    ax.set_xlabel("time (s)")
+    ax.set_ylabel("predicted std, mean over joints (rad)")
+    ax.legend(fontsize=7)
+    fig.tight_layout()
+    return save_figure(fig, out)
