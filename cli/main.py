@@ -75,6 +75,14 @@ def _name_list(text: str) -> tuple[str, ...]:
     return names
 
 
+def _pair_list(text: str) -> tuple[tuple[str, str], ...]:
+    """argparse type: comma-separated KEY=VALUE pairs, e.g. 'operator/command=action'."""
+    pairs = tuple(tuple(part.split("=", 1)) for part in _name_list(text))
+    if any(len(p) != 2 or not p[0] or not p[1] for p in pairs):
+        raise argparse.ArgumentTypeError(f"expected KEY=VALUE pairs separated by commas, got {text!r}")
+    return pairs  # type: ignore[return-value]
+
+
 # -- handlers: call the library, print where the output went ----------------------------------------------------
 def _workers(args: argparse.Namespace) -> int:
     from mpil.builders.mnist import default_workers
@@ -135,7 +143,8 @@ def _export_lerobot(args: argparse.Namespace) -> int:
     from mpil.data.lerobot_export import export_lerobot
 
     print(export_lerobot(Path(args.dir), Path(args.out), repo_id=args.repo_id, max_episodes=args.max_episodes,
-                         arrays=args.arrays, use_videos=not args.no_video, progress=not args.quiet))
+                         arrays=args.arrays, use_videos=not args.no_video, progress=not args.quiet,
+                         rename=dict(args.rename or ())))
     return 0
 
 
@@ -182,6 +191,26 @@ def _bench_il(args: argparse.Namespace) -> int:
 
     speed(Path(args.data), Path(args.out), epochs=args.epochs)
     print(Path(args.out) / "speed.json")
+    return 0
+
+
+def _bench_il_robot(args: argparse.Namespace) -> int:
+    from mpil.bench.il_robot import robot_speed
+
+    robot_speed(Path(args.config), Path(args.out), data=args.data, epochs=args.epochs, rollouts=args.rollouts,
+                workers=tuple(args.workers))
+    print(Path(args.out) / "speed.json")
+    return 0
+
+
+def _eval_lerobot(args: argparse.Namespace) -> int:
+    from mpil.il.closed_loop import format_closed_loop
+    from mpil.il.lerobot_policy import evaluate_lerobot
+
+    metrics = evaluate_lerobot(Path(args.policy), Path(args.data), Path(args.out) if args.out else None,
+                               rollouts=args.rollouts, workers=args.workers or 1, seed=args.seed,
+                               progress=not args.quiet)
+    print(format_closed_loop(metrics))
     return 0
 
 
@@ -266,6 +295,8 @@ COMMANDS: list[tuple] = [
            help="export only the first N items (default: all)"),
       _opt("--arrays", type=_name_list, default=None, metavar="A,B",
            help="store arrays to export (default: all); fewer features export faster"),
+      _opt("--rename", type=_pair_list, default=None, metavar="ARRAY=FEATURE,...",
+           help="LeRobot feature of a per-step array, e.g. operator/command=action"),
       _opt("--no-video", action="store_true", help="per-step cameras as images, not video"), "quiet"]),
     (("train-il",), "Train an imitation-learning model from a config.", _train_il,
      [_opt("--config", required=True, metavar="YAML", help="e.g. configs/il/one_digit.yaml"),
@@ -286,6 +317,13 @@ COMMANDS: list[tuple] = [
       _opt("--checkpoint", choices=("best", "last"), default="best", help="which checkpoint (default: best)"),
       _opt("--replan", type=_fraction_list, default=None, metavar="F,F",
            help="also execute with replanning at these fractions of the motion, e.g. 0,0.25,0.5")]),
+    (("eval", "lerobot"), "Closed-loop box-push metrics of a lerobot Diffusion Policy checkpoint.", _eval_lerobot,
+     [_opt("policy", metavar="PRETRAINED_DIR", help="lerobot-train output .../checkpoints/<step>/pretrained_model"),
+      _opt("--data", default="datasets/box_push/data", metavar="DIR",
+           help="box-push demo set whose test split (then fresh seeds) gives the starts (default: %(default)s)"),
+      _out(None, "output folder (default: PRETRAINED_DIR/../eval)"),
+      _opt("--rollouts", type=_positive_int, default=100, metavar="N", help="starts (default: %(default)s)"),
+      "workers", "seed", "quiet"]),
     (("finetune",), "Fine-tune a policy with RL (TCE, TOP-ERL, BBRL).",
      functools.partial(_not_built, "finetune", "RL fine-tuning with TCE/TOP-ERL/BBRL"), None),
     (("bench", "mp"), "Benchmark the movement-primitive math.", _bench_mp,
@@ -304,6 +342,15 @@ COMMANDS: list[tuple] = [
       _out("runs/bench/il"),
       _opt("--epochs", type=_positive_int, default=2, metavar="N",
            help="epochs timed per pipeline (default: %(default)s)")]),
+    (("bench", "il-robot"), "Benchmark robot IL: one training epoch and closed-loop rollouts per second.",
+     _bench_il_robot,
+     [_opt("--config", default="configs/il/box_push.yaml", metavar="YAML", help="robot config (default: %(default)s)"),
+      _opt("--data", default=None, metavar="DIR", help="demo set (default: the config's data.path)"),
+      _out("runs/bench/il_robot"),
+      _opt("--epochs", type=_positive_int, default=1, metavar="N", help="epochs timed (default: %(default)s)"),
+      _opt("--rollouts", type=_positive_int, default=10, metavar="N",
+           help="closed-loop rollouts timed per worker count (default: %(default)s)"),
+      _opt("--workers", type=_int_list, default=(1, 2), metavar="W,W", help="worker counts (default: 1,2)")]),
     (("bench", "envs"), "Benchmark the box-pushing env and the demo builds.", _bench_envs,
      [_out("runs/bench/envs.json", "JSON result file", metavar="FILE"),
       _opt("--steps", type=_positive_int, default=20_000, metavar="N",

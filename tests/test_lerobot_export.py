@@ -142,3 +142,19 @@ def test_export_refuses_an_existing_folder_and_leaves_no_partial_output(tmp_path
     with pytest.raises(ValueError, match="episode 2 has attribute 'operator' that episode 0 lacks"):
         export_lerobot(tmp_path / "uneven", tmp_path / "out", progress=False)
     assert sorted(p.name for p in tmp_path.iterdir()) == ["bad", "robot", "taken", "uneven"]
+
+
+def test_rename_puts_a_chosen_array_in_a_lerobot_feature(tmp_path: Path) -> None:
+    info, eps = robot_episodes()
+    write_episodes(tmp_path / "robot", info, eps, {"train": [0, 2], "test": [1]})
+    rename = {"obs/box_pos": "action", "obs/joint_pos": "observation.environment_state"}
+    lr = load(export_lerobot(tmp_path / "robot", tmp_path / "lr", arrays=["obs/box_pos"], rename=rename,
+                             use_videos=False, progress=False))
+    assert {"action", "observation.environment_state"} <= set(lr.meta.features)
+    assert "observation.state" not in lr.meta.features and "observation.box_pos" not in lr.meta.features
+    np.testing.assert_array_equal(lr[3]["action"].numpy(), eps[0][0]["obs/box_pos"][3].astype(np.float32))
+    np.testing.assert_array_equal(lr[3]["observation.environment_state"].numpy(), eps[0][0]["obs/joint_pos"][3])
+    with pytest.raises(ValueError, match="several arrays would become action"):
+        export_lerobot(tmp_path / "robot", tmp_path / "lr2", rename={"obs/box_pos": "action"}, progress=False)
+    with pytest.raises(ValueError, match="'obs/nothing' is not an exported per-step array"):
+        export_lerobot(tmp_path / "robot", tmp_path / "lr3", rename={"obs/nothing": "action"}, progress=False)

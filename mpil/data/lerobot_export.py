@@ -23,7 +23,7 @@ import contextlib
 import logging
 import shutil
 import string
-from collections.abc import Iterator, Sequence
+from collections.abc import Iterator, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -54,8 +54,9 @@ class _Plan:
     """Which store array feeds which LeRobot feature, and how an item becomes frames."""
 
     def __init__(self, info: DatasetInfo, episode_attrs: dict[str, Any], use_videos: bool,
-                 arrays: Sequence[str] | None) -> None:
+                 arrays: Sequence[str] | None, rename: Mapping[str, str] | None = None) -> None:
         self.info = info
+        self.rename = dict(rename or {})
         self.episodic = info.layout == "episodes"
         per_item = [s for s in info.arrays if not s.shared]
         if arrays is not None:
@@ -72,14 +73,24 @@ class _Plan:
         roles = {s.role for s in self.per_step}
         if "state" not in roles:
             raise ValueError(f"dataset '{info.builder}' has no per-step array with role 'state' to export")
-        self.derive_action = "action" not in roles
+        numeric = {s.name for s in self.per_step if s.role != "image"}
+        unknown = sorted(set(self.rename) - numeric)
+        if unknown:
+            raise ValueError(f"--rename: {', '.join(map(repr, unknown))} is not an exported per-step array "
+                             f"(exported: {', '.join(sorted(numeric))})")
+        names = [self.name(s) for s in self.per_step if s.role != "image"]
+        clashes = sorted({n for n in names if names.count(n) > 1})
+        if clashes:
+            raise ValueError(f"--rename: several arrays would become {', '.join(clashes)}; rename or leave out "
+                             "the others (--arrays)")
+        self.derive_action = "action" not in names
         self.features: dict[str, dict[str, Any]] = {}
         self.cameras: dict[str, tuple[ArraySpec, int | None]] = {}
         for spec in self.per_step:
             if spec.role == "image":
                 self._camera(spec, video=use_videos)
             else:
-                self.features[_feature_name(spec)] = _numeric(self.frame_shape(spec), spec.dtype, spec.names)
+                self.features[self.name(spec)] = _numeric(self.frame_shape(spec), spec.dtype, spec.names)
         if self.derive_action:
             state = next(s for s in self.per_step if s.role == "state")
             self.features["action"] = _numeric(self.frame_shape(state), state.dtype, state.names)
@@ -97,6 +108,10 @@ class _Plan:
                 self.features[f"episode.{key}"] = _numeric(value.shape, _lerobot_dtype(value.dtype.name))
         self.features["episode.source_index"] = {"dtype": "int64", "shape": (1,), "names": None}
         self.features["episode.split"] = {"dtype": "string", "shape": (1,), "names": None}
+
+    def name(self, spec: ArraySpec) -> str:
+        """The LeRobot feature of a per-step numeric array: its --rename entry, else the role mapping."""
+        return self.rename.get(spec.name) or _feature_name(spec)
 
     def frame_shape(self, spec: ArraySpec) -> tuple[int, ...]:
         """Shape of one frame: a samples-layout per-step array stores (T, ...) per sample."""
@@ -143,7 +158,7 @@ def _items(ds: StoredDataset, plan: _Plan, count: int) -> Iterator[tuple[int, di
 
 def export_lerobot(source: Path | str, out: Path | str, *, repo_id: str | None = None,
                    max_episodes: int | None = None, arrays: Sequence[str] | None = None,
-                   use_videos: bool = True, progress: bool = True) -> Path:
+                   use_videos: bool = True, progress: bool = True, rename: Mapping[str, str] | None = None) -> Path:
     """Export the dataset at `source` to a new LeRobot v3.0 dataset folder `out`; return `out`.
 
     Args:
@@ -153,6 +168,10 @@ def export_lerobot(source: Path | str, out: Path | str, *, repo_id: str | None =
             names are always exported). lerobot's
             writer spends time per frame and feature, so leaving out what a user does not need pays.
         use_videos: per-step camera frames as video (True) or as images in the parquet files (False).
+        rename: store array -> LeRobot feature for per-step numeric arrays, over the role mapping, e.g.
+            {"operator/command": "action", "obs/state": "observation.environment_state"} for a policy that
+            outputs the operator's command and reads the env state (lerobot's Diffusion Policy needs an
+            image or observation.environment_state).
     """
     import datasets
     # lerobot warns at length at import when torchcodec finds no system FFmpeg; it then decodes with PyAV.
@@ -162,14 +181,16 @@ def export_lerobot(source: Path | str, out: Path | str, *, repo_id: str | None =
     bars_were_enabled = datasets.is_progress_bar_enabled()
     datasets.disable_progress_bars()  # lerobot maps every episode through `datasets`: one bar per episode
     try:
-        return _export(source, Path(out), repo_id, max_episodes, arrays, use_videos, progress, LeRobotDataset)
+        return _export(source, Path(out), repo_id, max_episodes, arrays, use_videos, progress, LeRobotDataset,
+                       rename)
     finally:
         if bars_were_enabled:
             datasets.enable_progress_bars()
 
 
 def _export(source: Path | str, out: Path, repo_id: str | None, max_episodes: int | None,
-            arrays: Sequence[str] | None, use_videos: bool, progress: bool, LeRobotDataset) -> Path:
+            arrays: Sequence[str] | None, use_videos: bool, progress: bool, LeRobotDataset,
+            rename: Mapping[str, str] | None = None) -> Path:
 
     if out.exists():
         raise ValueError(f"--out {out} exists; LeRobot export needs a new folder")
@@ -182,7 +203,7 @@ def _export(source: Path | str, out: Path, repo_id: str | None, max_episodes: in
         if count == 0:
             raise ValueError(f"{ds.path}: nothing to export (0 items)")
         first_attrs = ds.episode(0, names=())[1] if info.layout == "episodes" else {}
-        plan = _Plan(info, first_attrs, use_videos, arrays)
+        plan = _Plan(info, first_attrs, use_videos, arrays, rename)
         tmp = out.with_name(f".{out.name}.partial")
         shutil.rmtree(tmp, ignore_errors=True)  # left over by a killed export
         lr = None
@@ -224,7 +245,7 @@ def _episode_buffer(plan: _Plan, lr, root: Path, index: int, arrays: dict[str, n
 
     for spec in plan.per_step:
         if spec.role != "image":
-            buf[_feature_name(spec)] = arrays[spec.name].reshape(length, -1)
+            buf[plan.name(spec)] = arrays[spec.name].reshape(length, -1)
     if plan.derive_action:
         state = arrays[state_spec.name].reshape(length, -1)
         buf["action"] = np.concatenate([state[1:], state[-1:]])
