@@ -351,14 +351,10 @@ def evaluate_run(run: Path | str, out: Path | str | None = None, *, rollouts: in
                  workers: int = 1, which: str = "best", modes: Sequence[Mode] | None = None,
                  progress: bool = True) -> dict[str, Any]:
     """Closed-loop metrics of a robot train-il run (config section closed_loop: space, replanning, modes,
-    rollouts, seed), written to `out` (default RUN/eval): closed_loop.json (per mode the `summarize` of its
-    rollouts, and the config), rollouts.jsonl (one line per rollout), kept_<mode>.npz (the executed commands
-    of the first KEEP rollouts, for `plot_commands`; with the predicted stds of every plan for pick) and
-    commands.png (the executed commands with the replanning instants). Returns the metrics."""
+    rollouts, seed), written to `out` (default RUN/eval) by `evaluate_policy`. Returns the metrics."""
     from mpil.il.train import load_run
 
     run = Path(run)
-    out = run / "eval" if out is None else Path(out)
     cfg, model, ckpt = load_run(run, which)
     task = dataset_task(cfg.data.path)
     trained_on = ckpt.get("task")
@@ -369,42 +365,58 @@ def evaluate_run(run: Path | str, out: Path | str | None = None, *, rollouts: in
     if model.num_dof != SPACE_DOF[loop.space]:
         raise ValueError(f"{run}: the model predicts {model.num_dof} DoF, but closed_loop.space {loop.space!r} "
                          f"commands {SPACE_DOF[loop.space]} (a checkpoint of another task?)")
-    known = set(observe(make_env(task, {})))
-    missing = [k for k in cfg.data.observation_keys if k not in known]
-    if missing:
-        raise ValueError(f"{run}: the closed loop does not observe {', '.join(missing)} on {task} "
-                         f"(it observes {', '.join(sorted(known))})")
-    modes = list(loop.modes if modes is None else modes)
+    check_observed(task, cfg.data.observation_keys, str(run))
+    std = 64 if task == "pick" and model.has_distribution else 0
+    factories = {mode: functools.partial(model_policy, str(run), which, mode, std)
+                 for mode in (loop.modes if modes is None else modes)}
     start_list = starts(cfg.data.path, loop.rollouts if rollouts is None else rollouts, loop.seed)
-    metrics: dict[str, Any] = {"run": str(run), "checkpoint": which, "epoch": ckpt["epoch"], "task": task,
-                               "space": loop.space, "replan_every": loop.replan_every,
+    return evaluate_policy(cfg.name, factories, task, start_list, space=loop.space, replan_every=loop.replan_every,
+                           seed=loop.seed, workers=workers, out=run / "eval" if out is None else Path(out),
+                           progress=progress, about={"run": str(run), "checkpoint": which, "epoch": ckpt["epoch"]})
+
+
+def check_observed(task: str, keys: Sequence[str], what: str) -> None:
+    """ValueError unless the closed loop observes every array of `keys` on `task`."""
+    known = set(observe(make_env(task, {})))
+    missing = [k for k in keys if k not in known]
+    if missing:
+        raise ValueError(f"{what}: the closed loop does not observe {', '.join(missing)} on {task} "
+                         f"(it observes {', '.join(sorted(known))})")
+
+
+def evaluate_policy(name: str, factories: dict[str, PolicyFactory], task: str, start_list: Sequence[Start], *,
+                    space: Space, replan_every: int, seed: int, workers: int, out: Path, progress: bool = True,
+                    about: dict[str, Any] | None = None) -> dict[str, Any]:
+    """`evaluate` each mode's policy (mode -> factory) on `start_list` and write to `out`: closed_loop.json
+    (per mode the `summarize` of its rollouts and its wall time, with `about` and the settings),
+    rollouts.jsonl (one line per rollout), kept_<mode>.npz (the executed commands of the first KEEP
+    rollouts, for `plot_commands`; for pick with the predicted stds of every plan) and commands.png
+    (the executed commands with the replanning instants). Returns the metrics."""
+    metrics: dict[str, Any] = {"name": name, **(about or {}), "task": task, "space": space,
+                               "replan_every": replan_every,
                                "starts": {"test": sum(s.source == "test" for s in start_list),
                                           "fresh": sum(s.source == "fresh" for s in start_list)},
                                "workers": workers, "modes": {}}
     lines = []
-    for mode in modes:
-        std = 64 if task == "pick" and model.has_distribution else 0
+    out.mkdir(parents=True, exist_ok=True)
+    for mode, factory in factories.items():
         clock = time.perf_counter()
-        results = evaluate(functools.partial(model_policy, str(run), which, mode, std), task, start_list,
-                           space=loop.space, replan_every=loop.replan_every, seed=loop.seed, workers=workers,
-                           keep=KEEP, progress=progress, desc=f"{cfg.name} {mode}")
+        results = evaluate(factory, task, start_list, space=space, replan_every=replan_every, seed=seed,
+                           workers=workers, keep=KEEP, progress=progress, desc=f"{name} {mode}")
         metrics["modes"][mode] = {**summarize(results), "wall_s": time.perf_counter() - clock}
         kept = [r for r in results if "command" in r]
         arrays = {"command": np.stack([r["command"] for r in kept]),
                   "plan_steps": np.array([r["plan_steps"] for r in kept]), "dt": kept[0]["dt"]}
-        if task == "pick" and std:
+        if kept[0]["plans"] and "std" in kept[0]["plans"][0]:
             arrays["std"] = np.stack([np.stack([p["std"] for p in r["plans"]]) for r in kept])
-            arrays["shift_time"] = np.array([r["shift_time_s"] for r in kept])
-        out.mkdir(parents=True, exist_ok=True)
+            arrays["shift_time"] = np.array([r.get("shift_time_s", np.nan) for r in kept])
         np.savez(out / f"kept_{mode}.npz", **arrays)
-        lines += [json.dumps({"mode": mode, **{k: v for k, v in r.items()
-                                               if k not in ARRAYS}})
-                  for r in results]
+        lines += [json.dumps({"mode": mode, **{k: v for k, v in r.items() if k not in ARRAYS}}) for r in results]
     write_json_atomic(out / "closed_loop.json", metrics)
     write_atomic(out / "rollouts.jsonl", lambda f: f.write(("\n".join(lines) + "\n").encode()))
-    plot_commands({cfg.name: out}, out / "commands.png")
-    if task == "pick" and (out / "kept_mean.npz").exists() and "std" in np.load(out / "kept_mean.npz"):
-        plot_pick_std(out / "kept_mean.npz", out / "pick_std.png")
+    plot_commands({name: out}, out / "commands.png", mode=next(iter(factories)))
+    if task == "pick" and "std" in np.load(out / f"kept_{next(iter(factories))}.npz"):
+        plot_pick_std(out / f"kept_{next(iter(factories))}.npz", out / "pick_std.png")
     return metrics
 
 
@@ -413,7 +425,9 @@ def format_closed_loop(metrics: dict[str, Any]) -> str:
     box = metrics["task"] == "box_push"
     cols = ([("x_mm", "x mm"), ("y_mm", "y mm"), ("yaw_deg", "yaw deg"), ("asa", "ASA")] if box
             else [("shift_cm", "shift cm"), ("asa", "ASA")])
-    lines = [f"{metrics['run']} ({metrics['checkpoint']} checkpoint, epoch {metrics['epoch']}): {metrics['task']}, "
+    source = f"{metrics['run']} ({metrics['checkpoint']} checkpoint, epoch {metrics['epoch']})" if "run" in metrics \
+        else metrics.get("policy", metrics["name"])
+    lines = [f"{source}: {metrics['task']}, "
              f"replanning every {metrics['replan_every']} steps, {metrics['starts']['test']} test-split and "
              f"{metrics['starts']['fresh']} fresh starts",
              f"{'mode':<7}" + "".join(f"{title:>18}" for _, title in cols) + f"{'success':>9}{'jump mm':>9}"
