@@ -167,3 +167,19 @@ def test_a_dataset_without_the_arrays_of_a_config_is_named(pick_set):
         load_split(cfg.data, "train")
     with pytest.raises(ValueError, match="neither an array name nor 'name\\[a:b\\]'"):
         load_il_config("configs/il/pick.yaml", ['data.target=[desired/joint_pos, "operator/command[3]"]'])
+
+
+def test_pick_segments_join_joint_targets_and_the_gripper_with_differenced_velocities(pick_set):
+    cfg = load_il_config("configs/il/pick.yaml", [f"data.path={pick_set}", "data.segment_stride=50"])
+    segments = load_split(cfg.data, "train")
+    with open_dataset(pick_set) as ds:
+        e = int(ds.split("train")[0])
+        steps, _ = ds.episode(e, None)
+    target = np.concatenate([steps["desired/joint_pos"], steps["operator/command"][:, 3:4]], 1)
+    vel = np.gradient(target, 0.02, axis=0, edge_order=2)  # numpy's differences as the reference
+    rows = torch.nonzero(segments.arrays["episode"] == e).flatten().tolist()
+    assert segments.arrays["trajectories"].shape[1:] == (201, 8) and len(rows) == 4  # b = 0, 50, 100, 150
+    for j, b in zip(rows, (0, 50, 100, 150)):
+        np.testing.assert_allclose(segments.arrays["state_pos"][j], target[max(b - 1, 0)], rtol=1e-6, atol=1e-7)
+        np.testing.assert_allclose(segments.arrays["state_vel"][j], vel[b - 1] if b else 0.0, rtol=1e-5, atol=1e-5)
+        np.testing.assert_allclose(segments.arrays["trajectories"][j, -1], target[-1], rtol=1e-6)  # held at the end

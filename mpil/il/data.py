@@ -102,7 +102,7 @@ def _segments(ds: StoredDataset, data: DataConfig, split: str) -> TrainingSet:
                 raise ValueError(f"data.target_vel {data.target_vel} gives {vel.shape[1]} columns, data.target "
                                  f"{data.target} {target.shape[1]}")
         else:
-            vel = finite_difference_velocity(torch.from_numpy(target), dt, dim=0).numpy()
+            vel = finite_difference_velocity(torch.from_numpy(target), torch.arange(len(target)) * dt).numpy()
         n = len(target)
         # c_{-1} := c_0 at rest, then the command rests at its last value after the end
         padded = np.concatenate([target[:1], target, np.repeat(target[-1:], h, 0)])
