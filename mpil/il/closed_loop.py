@@ -256,7 +256,7 @@ def rollout(policy: Policy, task: str, start: Start, *, space: Space, replan_eve
                        orientation=ROD_DOWN_QUAT, observe=lambda e: history.append(observe(e)))
     base, info = env.unwrapped, ro.infos[-1]
     env.close()
-    prev = np.asarray(ro.plan_steps[1:]) - 1
+    prev = np.asarray(ro.plan_steps[1:], dtype=int) - 1
     pos_jumps = np.linalg.norm(ro.plan_start_pos[1:] - ro.desired_pos[prev], axis=-1)
     vel_jumps = np.linalg.norm(ro.plan_start_vel[1:] - ro.desired_vel[prev], axis=-1)
     command = ro.desired_pos if space == "xy" else ro.desired_pos[:, :7]
