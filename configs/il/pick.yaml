@@ -2,8 +2,9 @@
 # (every 1 s in closed loop) the model sees the current joint state and the latest cube position (one
 # observation) and predicts a ProDMP distribution over the arm's joint targets (the IK's desired joints of
 # the demos) and the gripper command from the current command state to the end of the 4 s episode
-# (horizon 4 s on the local grid, held after the end; 25 bases per DoF, tau 4 s). Training segments every
-# 5 steps (0.1 s) of the demos.
+# (horizon 4 s on the local grid, held after the end; tau 4 s). Training segments every 5 steps (0.1 s) of the
+# demos. 10 bases per DoF (88 parameters): with 25 (208 parameters, a 21,736-entry Cholesky factor) an epoch
+# took 40 s on the shared 2-core machine, too slow for the 100 epochs it needs there.
 name: pick_prodmp
 data:
   path: datasets/pick/data
@@ -15,7 +16,7 @@ data:
 model:
   type: mp
   encoder: vector
-  mp: {kind: prodmp, num_dof: 8, num_basis: 25, tau: 4.0, alpha: 25.0, alpha_phase: 2.0, basis_width: 2.0,
+  mp: {kind: prodmp, num_dof: 8, num_basis: 10, tau: 4.0, alpha: 25.0, alpha_phase: 2.0, basis_width: 2.0,
        init: given}
   aggregator: bayesian
   loss: pairwise_nll
@@ -27,7 +28,7 @@ model:
   dropout: 0.0
   noise_var: 1.0e-6  # (rad^2): 1 mrad, the targets are joint angles
 train:
-  epochs: 100
+  epochs: 40
   batch_size: 256
   lr: 1.0e-3
   seed: 1234

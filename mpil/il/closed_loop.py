@@ -474,9 +474,10 @@ def plot_pick_std(kept: Path | str, out: Path | str, rollout: int = 0) -> Path:
 
     data = np.load(kept)
     std, steps, dt = data["std"][rollout], data["plan_steps"][rollout], float(data["dt"])
-    shift = float(data["shift_time"][rollout])
+    shift, end = float(data["shift_time"][rollout]), len(data["command"][rollout])
     fig, ax = plt.subplots(figsize=(5.5, 3.2))
     for plan_std, step in zip(std, steps):
+        plan_std = plan_std[:end - step + 1]  # up to the episode's end
         t = (step + np.arange(len(plan_std))) * dt
         after = step * dt > shift
         ax.plot(t, plan_std[:, :7].mean(-1), color="tab:blue" if after else "tab:orange", lw=1.4,
