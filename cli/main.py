@@ -10,6 +10,8 @@ from __future__ import annotations
 import argparse
 import functools
 import json
+import os
+import signal
 import sys
 from collections.abc import Callable
 from pathlib import Path
@@ -91,10 +93,9 @@ def _workers(args: argparse.Namespace) -> int:
 
 
 def _demo(args: argparse.Namespace) -> int:
-    from mpil.demo import prodmp_demo
+    from mpil.demo import run_demo
 
-    for path in prodmp_demo(Path(args.out)):
-        print(path)
+    run_demo(Path(args.out), seed=args.seed, progress=not args.quiet)
     return 0
 
 
@@ -172,7 +173,8 @@ def _eval_il(args: argparse.Namespace) -> int:
 def _bench_mp(args: argparse.Namespace) -> int:
     from mpil.bench.mp import run_mp_benchmark
 
-    run_mp_benchmark(out=Path(args.out), repeats=args.repeats)
+    run_mp_benchmark(out=Path(args.out), repeats=args.repeats, rounds=args.rounds, threads=args.threads,
+                     mp_pytorch=False if args.no_mp_pytorch else None)
     print(args.out)
     return 0
 
@@ -181,7 +183,7 @@ def _bench_data(args: argparse.Namespace) -> int:
     from mpil.bench.data import run_data_benchmark
 
     run_data_benchmark(Path(args.out), per_digit=args.per_digit, workers=args.workers,
-                       export_episodes=args.export_episodes)
+                       export_episodes=args.export_episodes, rounds=args.rounds, threads=args.threads)
     print(args.out)
     return 0
 
@@ -217,7 +219,8 @@ def _eval_lerobot(args: argparse.Namespace) -> int:
 def _bench_envs(args: argparse.Namespace) -> int:
     from mpil.bench.envs import run_envs_benchmark
 
-    run_envs_benchmark(Path(args.out), steps=args.steps, seed=args.seed, build_demos=args.build_demos)
+    run_envs_benchmark(Path(args.out), steps=args.steps, seed=args.seed, build_demos=args.build_demos,
+                       rounds=args.rounds, threads=args.threads)
     print(args.out)
     return 0
 
@@ -328,7 +331,14 @@ COMMANDS: list[tuple] = [
      functools.partial(_not_built, "finetune", "RL fine-tuning with TCE/TOP-ERL/BBRL"), None),
     (("bench", "mp"), "Benchmark the movement-primitive math.", _bench_mp,
      [_out("runs/bench/mp.json", "JSON result file", metavar="FILE"),
-      _opt("--repeats", type=_positive_int, default=20, metavar="N", help="timed repeats (default: %(default)s)")]),
+      _opt("--repeats", type=_positive_int, default=10, metavar="N",
+           help="timed repeats per case and round (default: %(default)s)"),
+      _opt("--rounds", type=_positive_int, default=3, metavar="N",
+           help="interleaved rounds over all cases (default: %(default)s)"),
+      _opt("--threads", type=_positive_int, default=1, metavar="N",
+           help="torch threads, recorded with the load average (default: %(default)s)"),
+      _opt("--no-mp-pytorch", action="store_true",
+           help="skip mp_pytorch 0.1.4 even where the bench extra is installed")]),
     (("bench", "data"), "Benchmark the digit dataset build and the LeRobot export.", _bench_data,
      [_out("runs/bench/data.json", "JSON result file", metavar="FILE"),
       _opt("--per-digit", type=_positive_int, default=2000, metavar="N",
@@ -336,7 +346,11 @@ COMMANDS: list[tuple] = [
       _opt("--workers", type=_int_list, default=(1, 2), metavar="W,W",
            help="worker counts to time; the first is the baseline (default: 1,2)"),
       _opt("--export-episodes", type=_positive_int, default=20, metavar="N",
-           help="digits exported to LeRobot for the export timing (default: %(default)s)")]),
+           help="digits exported to LeRobot for the export timing (default: %(default)s)"),
+      _opt("--rounds", type=_positive_int, default=1, metavar="N",
+           help="rounds over the worker counts, medians reported (default: %(default)s)"),
+      _opt("--threads", type=_positive_int, default=1, metavar="N",
+           help="torch threads, recorded with the load average (default: %(default)s)")]),
     (("bench", "il"), "Benchmark IL training: ProDMP vs NN-DMP, both MSE.", _bench_il,
      [_opt("--data", default="datasets/mnist/data", metavar="DIR", help="digit dataset (default: %(default)s)"),
       _out("runs/bench/il"),
@@ -356,8 +370,13 @@ COMMANDS: list[tuple] = [
       _opt("--steps", type=_positive_int, default=20_000, metavar="N",
            help="control steps per timing (default: %(default)s)"), "seed",
       _opt("--build-demos", type=int, default=10, metavar="N",
-           help="demos of each set to build for the build timing, 0 to skip (default: %(default)s)")]),
-    (("demo",), "Plot a ProDMP demo to PNG files.", _demo, [_out("runs/demo")]),
+           help="demos of each set to build for the build timing, 0 to skip (default: %(default)s)"),
+      _opt("--rounds", type=_positive_int, default=3, metavar="N",
+           help="interleaved rounds of the three timings, medians reported (default: %(default)s)"),
+      _opt("--threads", type=_positive_int, default=1, metavar="N",
+           help="torch threads, recorded with the load average (default: %(default)s)")]),
+    (("demo",), "Run the whole pipeline on small defaults: digits -> IL, demos -> LeRobot (a few minutes).", _demo,
+     [_out("runs/demo"), "seed", "quiet"]),
 ]
 
 
@@ -395,7 +414,12 @@ def main(argv: list[str] | None = None) -> int:
         return exc.code if isinstance(exc.code, int) else 2
     try:
         handler: Handler = args.handler
-        return handler(args)
+        status = handler(args)
+        sys.stdout.flush()  # so that a closed pipe shows here, not at exit
+        return status
+    except BrokenPipeError:  # the reader left (`mpil dataset info DS | head -3`): stop quietly, as `cat` does
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())  # or Python's exit flush fails again
+        return 128 + signal.SIGPIPE  # what a shell reports for a program a closed pipe stopped
     except KeyboardInterrupt:
         print("mpil: interrupted", file=sys.stderr)
         return 130

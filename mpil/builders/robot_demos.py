@@ -4,29 +4,29 @@ Each attempt i of a build runs one demo of `mpil.builders.teleop` with its own s
 (dataset seed, i), so the result does not depend on the number of workers. The demos are success-filtered:
 attempts go on until `num_demos` have succeeded, the first `num_demos` successes (in attempt order) are kept,
 and the rejection rate is recorded in the metadata (`extra`). Per-step arrays are stored at the control rate
-(50 Hz) in robomimic's layout; camera frames (role "image") come from the envs' offscreen renderer.
+(50 Hz) in robomimic's layout: `obs/<key>` is read before the step's action, `next_obs/<key>` after it (so
+`next_obs/<key>[t] == obs/<key>[t + 1]`, and the last row is the state the episode ends in); camera frames
+(role "image") come from the envs' offscreen renderer.
 """
 
 from __future__ import annotations
 
 import json
 from collections.abc import Callable, Iterator
-from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
 from datetime import UTC, datetime
-from multiprocessing import get_context
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 from tqdm import tqdm
 
+from mpil.builders.workers import worker_pool
 from mpil.data.schema import ArraySpec, DatasetInfo
-from mpil.data.store import write_episodes
+from mpil.data.store import dataset_output, write_episodes
 from mpil.io import package_version
 
-# 3: push model with slide, repositioning timed by distance, 13-cm final stretch, looks every 0.08 s
-BUILDER_VERSION = 3
+BUILDER_VERSION = 4  # what each version changed: the dataset cards (datasets/box_push, datasets/pick)
 LICENSE = "CC0-1.0 (generated data; the generator and the primitive Panda model are part of mpil, MIT)"
 ATTRIBUTION = ("Tasks after Li et al., ProDMP (dissertation Sec. 3.5.3-3.5.4) and the fancy_gym box-pushing "
                "environment; scripted operator, scenes and IK (mink) in mpil")
@@ -91,13 +91,28 @@ _PICK: tuple[Column, ...] = (
 )
 
 
+def _next_obs(columns: tuple[Column, ...]) -> tuple[Column, ...]:
+    """robomimic's next_obs: every `obs/<key>` column again as `next_obs/<key>`, read after the step (the teleop
+    demos record it as `next_<key>`). Camera frames are left out: next_obs frame t is frame t + 1, and the
+    frames are most of a camera set's size."""
+    return tuple((f"next_obs/{name.removeprefix('obs/')}", f"next_{key}", dtype, unit,
+                  f"{description}, after the step", None, names)
+                 for name, key, dtype, unit, description, _, names in columns if name.startswith("obs/"))
+
+
+def _after_step(name: str) -> bool:
+    """Whether column `name` holds a value taken after the step's action: next_obs, rewards, dones, the success
+    flag and the env's info."""
+    return name.startswith(("next_obs/", "info/")) or name in ("rewards", "dones", "success")
+
+
 @dataclass(frozen=True)
 class RobotTask:
     """What a robot demo builder stores: columns of the teleop demo, episode facts, task string."""
 
     builder: str
     columns: tuple[Column, ...]
-    facts: tuple[str, ...]  # per-episode scalars of the demo dict kept as episode attributes
+    facts: tuple[str, ...]  # per-episode facts (scalars, small vectors) of the demo dict kept as episode attributes
     task: str
     demo: Callable[..., dict]
 
@@ -106,9 +121,11 @@ def _tasks() -> dict[str, RobotTask]:
     from mpil.builders.teleop import pick_demo, push_demo
 
     return {
-        "box_push": RobotTask("box_push", _ARM + _PUSH, ("final_x_err", "final_y_err", "final_yaw_err"),
+        "box_push": RobotTask("box_push", _ARM + _PUSH + _next_obs(_ARM + _PUSH),
+                              ("final_x_err", "final_y_err", "final_yaw_err"),
                               "push the box to the target pose", push_demo),
-        "pick": RobotTask("pick", _ARM + _PICK, ("shift_size", "shift_time", "reaction_delay"),
+        "pick": RobotTask("pick", _ARM + _PICK + _next_obs(_ARM + _PICK),
+                          ("shift", "shift_size", "shift_time", "reaction_delay", "lift_time", "lift_goal"),
                           "pick up the cube, which jumps once", pick_demo),
     }
 
@@ -132,9 +149,7 @@ def attempt(builder: str, seed: int, index: int, cameras: bool) -> tuple[dict[st
     s = demo_seed(seed, index)
     demo = task.demo(s, render=cameras, env_kwargs=dict(width=width, height=height, camera=CAMERA))
     facts = {"index": index, "seed": s, "success": bool(demo["success"]),
-             **{k: float(demo[k]) for k in task.facts}}
-    if builder == "pick":
-        facts["shift"] = [float(v) for v in demo["shift"]]
+             **{k: np.asarray(demo[k], dtype=float).tolist() for k in task.facts}}
     if not demo["success"]:
         return facts, None
     demo["done"] = np.arange(len(demo["time"])) == len(demo["time"]) - 1
@@ -149,7 +164,7 @@ def attempt(builder: str, seed: int, index: int, cameras: bool) -> tuple[dict[st
 def array_specs(task: RobotTask, cameras: bool) -> tuple[ArraySpec, ...]:
     """The stored arrays of `task` (per step), with the camera when `cameras`."""
     shapes = _column_shapes(task)
-    specs = [ArraySpec(name, dtype, shapes[name], unit, desc, role=role, names=names)
+    specs = [ArraySpec(name, dtype, shapes[name], unit, desc, role=role, names=names, after_step=_after_step(name))
              for name, _, dtype, unit, desc, role, names in task.columns]
     if cameras:
         width, height = CAMERA_SIZE
@@ -180,11 +195,14 @@ def build_robot_demos(builder: str, out_dir: Path | str, *, num_demos: int, seed
     """Build `num_demos` successful demos of `builder` ("box_push" or "pick") into `out_dir/dataset.h5`.
 
     Attempts run in `workers` spawned processes, in batches; at most `max_attempts` (default 4 num_demos)
-    are tried before a RuntimeError. The result is identical for any `workers`.
+    are tried before a RuntimeError. The result is identical for any `workers`. `out_dir` is locked for the
+    build and what killed builds left in it is removed (`mpil.data.store.dataset_output`).
     """
     task = _task(builder)
     if num_demos < 1:
         raise ValueError(f"num_demos must be >= 1, got {num_demos}")
+    if seed < 0:
+        raise ValueError(f"seed must be >= 0, got {seed}")
     if workers < 1:
         raise ValueError(f"workers must be >= 1, got {workers}")
     max_attempts = 4 * num_demos if max_attempts is None else int(max_attempts)
@@ -195,8 +213,7 @@ def build_robot_demos(builder: str, out_dir: Path | str, *, num_demos: int, seed
     def episodes() -> Iterator[tuple[dict[str, np.ndarray], dict[str, Any]]]:
         kept = 0
         bar = tqdm(total=num_demos, desc=f"{builder} demos", unit="demo", disable=not progress)
-        # spawn: workers start clean (no torch, no inherited threads, no EGL context of the parent)
-        pool = ProcessPoolExecutor(workers, mp_context=get_context("spawn")) if workers > 1 else None
+        pool = worker_pool(workers)
         try:
             while kept < num_demos:
                 start = len(facts)
@@ -227,7 +244,8 @@ def build_robot_demos(builder: str, out_dir: Path | str, *, num_demos: int, seed
                        arrays=array_specs(task, cameras), splits=("train", "valid", "test"), fps=50.0,
                        task=task.task, license=LICENSE, attribution=ATTRIBUTION,
                        created=datetime.now(UTC).isoformat(timespec="seconds"), extra=extra)
-    return write_episodes(out_dir, info, episodes(), splits(num_demos, seed))
+    with dataset_output(out_dir):
+        return write_episodes(out_dir, info, episodes(), splits(num_demos, seed))
 
 
 def _attempt_summary(facts: list[dict[str, Any]]) -> dict[str, Any]:

@@ -3,9 +3,15 @@
 Mapping (the roles of the `ArraySpec`s decide it, so it works for every builder):
 
 * every item (a sample or an episode) becomes one episode; per-step arrays give its frames at `info.fps`;
+* episodes are numbered split by split (in `info.splits` order, by source index within a split; items in no
+  split last), so that each split is one contiguous range of episode indices: LeRobot's ``splits`` in
+  meta/info.json holds these ranges ("start:end"), and ``episode.source_index`` maps an episode back;
 * the ``state`` array -> ``observation.state``; the ``action`` array -> ``action``, or, for datasets that
   record only positions (the digits), the next position (the last frame repeats its own);
-* ``reward`` -> ``next.reward``, ``done`` -> ``next.done``; other per-step arrays -> ``observation.<name>``;
+* ``reward`` -> ``next.reward``, ``done`` -> ``next.done``; the other values taken after the step
+  (`ArraySpec.after_step`): ``next_obs/<key>`` -> ``next.observation.<key>``, ``success`` or ``info/<key>``
+  -> ``next.success``, ``next.<key>`` (LeRobot's ``next.*`` convention; policies read ``observation.*`` as
+  inputs and leave ``next.*`` alone); other per-step arrays -> ``observation.<name>``;
 * ``image`` arrays -> camera features ``observation.images.<name>`` (``<name>_<k>`` for stacked views):
   per-step frames (robot cameras) as video; a per-item image (the digit) as an image feature repeated
   on every frame (grey images become 3-channel uint8, which lerobot's image writer needs);
@@ -13,8 +19,10 @@ Mapping (the roles of the `ArraySpec`s decide it, so it works for every builder)
   plus ``episode.source_index`` and ``episode.split`` so an episode can be traced back;
 * the task string is `info.task` filled with the item's scalars (e.g. "write the digit 7").
 
-The export is written to a hidden folder beside `out` and renamed onto it when complete, so a killed
-export leaves nothing under the final name.
+The export is written to a hidden folder beside `out`, unique to the process, and renamed onto `out` when
+complete, so a killed export leaves nothing under the final name; `out` is locked meanwhile
+(`mpil.io.lock_dir`), so a second export to it fails at once, and the next export to it removes the hidden
+folders of killed ones. The exported arrays are verified against their digests before anything is written.
 """
 
 from __future__ import annotations
@@ -32,6 +40,7 @@ from tqdm import tqdm
 
 from mpil.data.schema import ArraySpec, DatasetInfo
 from mpil.data.store import StoredDataset, open_dataset
+from mpil.io import lock_dir, remove_stale_temporaries, temporary_sibling
 
 IMAGE_PATH = "images/{key}/episode-{episode:06d}/frame-{frame:06d}.png"  # lerobot's DEFAULT_IMAGE_PATH
 
@@ -40,8 +49,13 @@ def _feature_name(spec: ArraySpec, index: int | None = None) -> str:
     base = spec.name.replace("/", ".")
     if spec.role == "image":
         return f"observation.images.{spec.camera or base}" + ("" if index is None else f"_{index}")
-    return {"state": "observation.state", "action": "action", "reward": "next.reward",
-            "done": "next.done"}.get(spec.role or "", f"observation.{base.removeprefix('obs.')}")
+    if spec.role in ("state", "action", "reward", "done"):
+        return {"state": "observation.state", "action": "action", "reward": "next.reward",
+                "done": "next.done"}[spec.role]
+    if spec.after_step:
+        group, _, leaf = spec.name.rpartition("/")
+        return f"next.observation.{leaf}" if group == "next_obs" else f"next.{leaf}"
+    return f"observation.{base.removeprefix('obs.')}"
 
 
 def _numeric(shape: tuple[int, ...], dtype: str, names: tuple[str, ...] | None = None) -> dict[str, Any]:
@@ -78,19 +92,18 @@ class _Plan:
         if unknown:
             raise ValueError(f"--rename: {', '.join(map(repr, unknown))} is not an exported per-step array "
                              f"(exported: {', '.join(sorted(numeric))})")
-        names = [self.name(s) for s in self.per_step if s.role != "image"]
-        clashes = sorted({n for n in names if names.count(n) > 1})
-        if clashes:
-            raise ValueError(f"--rename: several arrays would become {', '.join(clashes)}; rename or leave out "
-                             "the others (--arrays)")
-        self.derive_action = "action" not in names
+        self.derive_action = "action" not in {self.name(s) for s in self.per_step if s.role != "image"}
         self.features: dict[str, dict[str, Any]] = {}
         self.cameras: dict[str, tuple[ArraySpec, int | None]] = {}
         for spec in self.per_step:
             if spec.role == "image":
                 self._camera(spec, video=use_videos)
             else:
-                self.features[self.name(spec)] = _numeric(self.frame_shape(spec), spec.dtype, spec.names)
+                name = self.name(spec)
+                if name in self.features:
+                    other = next(s.name for s in self.per_step if s is not spec and self.name(s) == name)
+                    raise ValueError(f"arrays {other!r} and {spec.name!r} would both be exported as {name!r}")
+                self.features[name] = _numeric(self.frame_shape(spec), spec.dtype, spec.names)
         if self.derive_action:
             state = next(s for s in self.per_step if s.role == "state")
             self.features["action"] = _numeric(self.frame_shape(state), state.dtype, state.names)
@@ -147,9 +160,22 @@ def _rgb(image: np.ndarray) -> np.ndarray:
     return np.repeat(image[..., None], 3, -1) if image.ndim == 2 else image
 
 
-def _items(ds: StoredDataset, plan: _Plan, count: int) -> Iterator[tuple[int, dict[str, np.ndarray], dict[str, Any]]]:
+def _split_order(ds: StoredDataset, count: int) -> tuple[list[int], dict[str, str]]:
+    """Items 0..count-1 in export order, split by split, and each split's LeRobot episode range "start:end"."""
+    order: list[int] = []
+    ranges: dict[str, str] = {}
+    for name in ds.info.splits:
+        members = sorted(int(i) for i in ds.split(name) if i < count)
+        ranges[name] = f"{len(order)}:{len(order) + len(members)}"
+        order += members
+    placed = set(order)
+    return order + [i for i in range(count) if i not in placed], ranges
+
+
+def _items(ds: StoredDataset, plan: _Plan,
+           order: Sequence[int]) -> Iterator[tuple[int, dict[str, np.ndarray], dict[str, Any]]]:
     names = [s.name for s in (*plan.per_step, *plan.constant)]
-    for i in range(count):
+    for i in order:
         if ds.info.layout == "episodes":
             yield i, *ds.episode(i, names)
         else:
@@ -163,7 +189,7 @@ def export_lerobot(source: Path | str, out: Path | str, *, repo_id: str | None =
 
     Args:
         repo_id: the dataset's name in LeRobot (default ``local/<builder>``).
-        max_episodes: export only the first items (all by default).
+        max_episodes: export only the items with source index below this (all by default).
         arrays: the store arrays to export (default all; the state array and the arrays the task string
             names are always exported). lerobot's
             writer spends time per frame and feature, so leaving out what a user does not need pays.
@@ -181,8 +207,10 @@ def export_lerobot(source: Path | str, out: Path | str, *, repo_id: str | None =
     bars_were_enabled = datasets.is_progress_bar_enabled()
     datasets.disable_progress_bars()  # lerobot maps every episode through `datasets`: one bar per episode
     try:
-        return _export(source, Path(out), repo_id, max_episodes, arrays, use_videos, progress, LeRobotDataset,
-                       rename)
+        with lock_dir(out, "export lerobot"):
+            remove_stale_temporaries(out)  # the folders of killed exports
+            return _export(source, Path(out), repo_id, max_episodes, arrays, use_videos, progress, LeRobotDataset,
+                           rename)
     finally:
         if bars_were_enabled:
             datasets.enable_progress_bars()
@@ -191,6 +219,7 @@ def export_lerobot(source: Path | str, out: Path | str, *, repo_id: str | None =
 def _export(source: Path | str, out: Path, repo_id: str | None, max_episodes: int | None,
             arrays: Sequence[str] | None, use_videos: bool, progress: bool, LeRobotDataset,
             rename: Mapping[str, str] | None = None) -> Path:
+    from lerobot.datasets.io_utils import write_info
 
     if out.exists():
         raise ValueError(f"--out {out} exists; LeRobot export needs a new folder")
@@ -202,21 +231,25 @@ def _export(source: Path | str, out: Path, repo_id: str | None, max_episodes: in
         count = len(ds) if max_episodes is None else min(len(ds), max_episodes)
         if count == 0:
             raise ValueError(f"{ds.path}: nothing to export (0 items)")
+        order, split_ranges = _split_order(ds, count)
         first_attrs = ds.episode(0, names=())[1] if info.layout == "episodes" else {}
         plan = _Plan(info, first_attrs, use_videos, arrays, rename)
-        tmp = out.with_name(f".{out.name}.partial")
-        shutil.rmtree(tmp, ignore_errors=True)  # left over by a killed export
+        ds.verify([s.name for s in (*plan.per_step, *plan.constant)])  # an edited file fails before any work
+        tmp = temporary_sibling(out)
         lr = None
         try:
             lr = LeRobotDataset.create(repo_id or f"local/{info.builder}", fps=int(info.fps),
                                        features=plan.features, root=tmp, use_videos=use_videos)
             bar = tqdm(total=count, desc="lerobot episodes", unit="episode", disable=not progress)
-            for i, item, attrs in _items(ds, plan, count):
+            for i, item, attrs in _items(ds, plan, order):
                 lr.save_episode(episode_data=_episode_buffer(plan, lr, tmp, i, item, attrs, split_of.get(i, "")))
                 shutil.rmtree(tmp / "images", ignore_errors=True)
                 bar.update()
             bar.close()
             lr.finalize()
+            # lerobot's writer records {"train": "0:N"} after every episode; the real ranges replace it
+            lr.meta.info.splits = split_ranges
+            write_info(lr.meta.info, tmp)
             shutil.rmtree(tmp / "images", ignore_errors=True)
             tmp.rename(out)
         except BaseException:
@@ -288,3 +321,14 @@ def _write_png(root: Path, key: str, episode: int, frame: int, image: np.ndarray
     path.parent.mkdir(parents=True, exist_ok=True)
     Image.fromarray(np.ascontiguousarray(image)).save(path, compress_level=1)
     return str(path)
+
+
+def load_lerobot(root: Path | str, repo_id: str | None = None):
+    """Open an export with lerobot's own `LeRobotDataset` (offline, PyAV video decoding); ValueError if the
+    folder holds no LeRobot dataset."""
+    from lerobot.datasets import LeRobotDataset
+
+    root = Path(root)
+    if not (root / "meta" / "info.json").exists():
+        raise ValueError(f"{root}: not a LeRobot dataset (no meta/info.json)")
+    return LeRobotDataset(repo_id or "local/export", root=root, video_backend="pyav")

@@ -22,7 +22,7 @@ from typing import Any, Literal
 
 import numpy as np
 
-SCHEMA_VERSION = 1
+SCHEMA_VERSION = 2  # 2: a digest per array; the file checksum covers the metadata and attributes
 DATASET_FILE = "dataset.h5"
 Layout = Literal["samples", "episodes"]
 Role = Literal["state", "action", "image", "reward", "done", "time", "label"]
@@ -51,6 +51,8 @@ class ArraySpec:
         shared: a dataset-level array stored once under ``/shared`` (e.g. the time grid).
         names: optional labels of the last axis (e.g. ``["x", "y"]``), used by exporters and plots.
         camera: for ``image`` arrays, the camera name exporters use (``observation.images.<camera>``).
+        after_step: the value is taken after the step's action (robomimic's ``next_obs/<key>``, the env's
+            success flag and info), not with the state the step starts from; exporters put it under ``next.*``.
     """
 
     name: str
@@ -63,6 +65,7 @@ class ArraySpec:
     shared: bool = False
     names: tuple[str, ...] | None = None
     camera: str | None = None
+    after_step: bool = False
 
     def __post_init__(self) -> None:
         if not _NAME.match(self.name):
@@ -123,7 +126,9 @@ class DatasetInfo:
             raise DatasetError(f"{source}: the 'mpil' metadata is not valid JSON ({exc})") from None
         version = raw.get("schema_version") if isinstance(raw, dict) else None
         if version != SCHEMA_VERSION:
-            raise DatasetError(f"{source}: unknown schema version {version!r} (this mpil reads {SCHEMA_VERSION})")
+            older = isinstance(version, int) and version < SCHEMA_VERSION
+            raise DatasetError(f"{source}: unknown schema version {version!r} (this mpil reads {SCHEMA_VERSION})"
+                               + ("; written by an older mpil: rebuild it" if older else ""))
         try:
             arrays = tuple(ArraySpec(**{**a, "shape": tuple(a["shape"])}) for a in raw.pop("arrays"))
             return cls(**{**raw, "arrays": arrays, "splits": tuple(raw["splits"])})

@@ -15,6 +15,7 @@ import mujoco
 import numpy as np
 
 from mpil.envs.base import TORQUE_SCALE
+from mpil.envs.hopper_jump import GEAR, PD_KD, PD_KP
 from mpil.envs.scene import FINGER_MAX
 
 Space = Literal["joint", "xy", "xyz_gripper", "joint_gripper"]
@@ -23,20 +24,24 @@ SPACE_DOF = {"joint": 7, "xy": 2, "xyz_gripper": 4, "joint_gripper": 8}
 
 @dataclass(frozen=True)
 class JointPD:
-    """Joint PD gains: kp (7,) Nm/rad and kd (7,) Nm s/rad, applied through the env's x10 torque scale."""
+    """Joint PD gains: kp (D,) Nm/rad and kd (D,) Nm s/rad, applied through the env's torque per unit action
+    `torque_scale` (Nm; 10 for the Panda envs, the motor gear 200 for the hopper)."""
 
     kp: np.ndarray
     kd: np.ndarray
+    torque_scale: float = TORQUE_SCALE
 
     def action(self, q_des: np.ndarray, qd_des: np.ndarray, q: np.ndarray, qd: np.ndarray) -> np.ndarray:
-        """Normalised torque action (7,) in [-1, 1]: the PD torque saturates at +-10 Nm per joint."""
-        return np.clip((self.kp * (q_des - q) + self.kd * (qd_des - qd)) / TORQUE_SCALE, -1.0, 1.0)
+        """Normalised torque action (D,) in [-1, 1]: the PD torque saturates at +-torque_scale Nm per joint."""
+        return np.clip((self.kp * (q_des - q) + self.kd * (qd_des - qd)) / self.torque_scale, -1.0, 1.0)
 
 
 # box-pushing gains of the reference ProDMP config, p = 0.01 [120 120 120 120 50 30 10], d = 0.01 [10 10 10 10 6
 # 5 3], times the env's torque scale 10 (environments.md Sec. 1.8)
 BOX_PUSHING_PD = JointPD(kp=np.array([12.0, 12.0, 12.0, 12.0, 5.0, 3.0, 1.0]),
                          kd=np.array([1.0, 1.0, 1.0, 1.0, 0.6, 0.5, 0.3]))
+# hopper gains p 1.0, d 0.1 in normalised action on the 3 joints (environments.md Sec. 1.8), in Nm via the gear
+HOPPER_JUMP_PD = JointPD(kp=np.full(3, PD_KP * GEAR), kd=np.full(3, PD_KD * GEAR), torque_scale=GEAR)
 
 
 def frame_state(env: gym.Env) -> tuple[np.ndarray, np.ndarray]:

@@ -2,7 +2,7 @@
 
 One harness for every model: a `Policy` maps what the robot has observed so far and the current command state
 to a command trajectory for the next segment; `rollout` executes it through the operator's own path (the
-task's IK + the stiff teleop joint PD `TELEOP_PD`, `mpil.rollout.sim.execute_plans`), replanning every
+task's IK + the operator's stiff joint PD, `TASK_PD`, `mpil.rollout.sim.execute_plans`), replanning every
 `replan_every` control steps from the last executed command (position and velocity) with the latest
 observations. Policies:
 
@@ -38,7 +38,7 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
-from mpil.builders.teleop import TELEOP_PD
+from mpil.builders.teleop import PICK_PD, TELEOP_PD
 from mpil.data import open_dataset
 from mpil.envs.box_pushing import BoxPushingEnv
 from mpil.envs.control import SPACE_DOF, Space, frame_quat, frame_state
@@ -53,6 +53,7 @@ from mpil.rollout.sim import execute_plans
 Mode = Literal["mean", "sample"]
 History = list[dict[str, np.ndarray]]  # per control step so far: the arrays named as the dataset stores them
 TASKS = ("box_push", "pick")
+TASK_PD = {"box_push": TELEOP_PD, "pick": PICK_PD}  # the joint PD each task's operator tracked its IK with
 
 
 # -- starts and observations --------------------------------------------------------------------------------
@@ -252,7 +253,7 @@ def rollout(policy: Policy, task: str, start: Start, *, space: Space, replan_eve
         return out
 
     obs, _ = env.reset(seed=start.seed)
-    ro = execute_plans(env, plan, obs=obs, space=space, pd=TELEOP_PD, replan_every=replan_every,
+    ro = execute_plans(env, plan, obs=obs, space=space, pd=TASK_PD[task], replan_every=replan_every,
                        orientation=ROD_DOWN_QUAT, observe=lambda e: history.append(observe(e)))
     base, info = env.unwrapped, ro.infos[-1]
     env.close()

@@ -14,7 +14,13 @@ solutions matched to the boundary state. Numerics (see shared/reference/movement
   overflows or cancels for any alpha, tau or duration.
 * Phi_g, xi_1, xi_2 in closed form, the latter in Delta = s - s_b (no division by the Wronskian e^{-alpha s_b}).
 * Second derivatives come from the ODE itself; between grid nodes the basis is a quintic Hermite interpolant of
-  (Phi, Phi', Phi''), accurate to ~1e-13 relative, with continuous derivatives for autograd.
+  (Phi, Phi', Phi''), accurate to ~1e-13 relative, with continuous derivatives for autograd. It is evaluated by
+  Horner's rule in the dtype of the times (cell and offset located in float64), from a table kept in float64 and
+  float32.
+* With a precomputed basis the initial-condition terms fold into the basis contraction (`_FOLD_LIMIT`): with
+  h = alpha / 2 and a fixed reference s_r, c_1 xi_1 + c_2 xi_2 = e^{-h (s - s_r)} (a_0 + a_1 (s - s_r)) with
+  per-element coefficients a_0, a_1, so [Phi | E | F], E = e^{-h (s - s_r)}, F = (s - s_r) E (closed form), is
+  one shared basis and the whole trajectory one matrix product with [w; g; a_0; a_1] for any boundary states.
 
 Parameter layout (flat, DoF-major): [w_1..w_B, g] for DoF 1, then DoF 2, ...; with `init_pos_in_params` the
 D initial positions come first: [y_b (D), blocks...]. Units follow the space (rad, m, px); times in s.
@@ -30,26 +36,43 @@ import torch
 from torch import Tensor
 
 from mpil.mp.differences import finite_difference_velocity
-from mpil.mp._checks import as_tensor, check_count, check_positive, check_trailing, check_within
+from mpil.mp._checks import (as_tensor, check_count, check_not_before, check_positive, check_same_dtype, check_times,
+                             check_trailing, check_within)
 from mpil.mp.basis import NormalizedRBF
 from mpil.mp.linear import Features, LinearMP, Trajectory, ridge_solve
 from mpil.mp.phase import ExponentialPhase
 
 _QUADRATURE_ORDER = 6
+# auto_scale_basis takes the column peaks over s = t / tau in [0, 6] whatever the duration: the range of
+# mp_pytorch 0.1.4's pre-computed table (pre_compute_length_factor), so its auto-scaled parameters carry over
+_SCALE_RANGE = 6.0
+# largest basis table (grid cells x columns); building it peaks at ~250 bytes per entry, ~2 GB here
+_MAX_TABLE_ENTRIES = 1 << 23
+# a precomputed basis folds the IC terms (module docstring) while h * duration / tau <= _FOLD_LIMIT: the shared
+# columns and the coefficients stay within e^{+-_FOLD_LIMIT / 2}, and since a_0 E and a_1 F partly cancel their
+# sum carries ~(1 + h |s_b - s_r| + h |s - s_r|) <= 1 + _FOLD_LIMIT rounding errors of the boundary mismatch
+# (float32: ~5e-7 relative at alpha = 25 over [0, tau], against ~1e-7 per element); beyond, or with
+# basis(times, fold=False) and for plain times, the xi terms are formed per batch element in Delta = s - s_b
+_FOLD_LIMIT = 16.0
+# up to this many points (boundary states) the basis is evaluated as one small matrix product per point
+_FEW_POINTS = 256
 
 
 class TimeBasis(NamedTuple):
     """ProDMP basis evaluated at T query times; pass it instead of `times` to reuse it across calls.
 
     times (..., T) in s; values (..., 3, T, B+1): Phi, dPhi/dt (1/s) and d2Phi/dt2 (1/s^2), goal column last.
+    rows (..., 3, T, B+3): the same with the two shared initial-condition columns E, F appended (see the module
+    docstring), `values` being a view of it; None where the ProDMP does not fold (`_FOLD_LIMIT`).
     """
 
     times: Tensor
     values: Tensor
+    rows: Tensor | None = None
 
 
 def _hermite_coefficients(val: Tensor, d1: Tensor, d2: Tensor, h: float) -> Tensor:
-    """Quintic Hermite coefficients a_0..a_5 of each grid cell in the local coordinate u in [0, 1]."""
+    """Quintic Hermite coefficients a_0..a_5 (6, N, K) of each grid cell in the local coordinate u in [0, 1]."""
     f0, f1 = val[:-1], val[1:]
     g0, g1 = h * d1[:-1], h * d1[1:]
     c0, c1 = h * h * d2[:-1], h * h * d2[1:]
@@ -57,7 +80,7 @@ def _hermite_coefficients(val: Tensor, d1: Tensor, d2: Tensor, h: float) -> Tens
     a3 = 10 * df - 6 * g0 - 4 * g1 - 1.5 * c0 + 0.5 * c1
     a4 = -15 * df + 8 * g0 + 7 * g1 + 1.5 * c0 - c1
     a5 = 6 * df - 3 * g0 - 3 * g1 - 0.5 * c0 + 0.5 * c1
-    return torch.stack([f0, g0, 0.5 * c0, a3, a4, a5], 1)  # (N, 6, K)
+    return torch.stack([f0, g0, 0.5 * c0, a3, a4, a5])  # (6, N, K): one coefficient per contiguous slab
 
 
 class ProDMP(LinearMP):
@@ -71,19 +94,20 @@ class ProDMP(LinearMP):
         alpha_phase: decay rate of the phase x = exp(-alpha_phase t / tau).
         duration: end of the covered time range (s), default tau. Any length works; the table grows with it.
         basis_width: RBF bandwidth factor. num_basis_outside: extra centres beyond [0, tau].
-        weights_scale, goal_scale: fixed multipliers of the weights and the goal (a parameter scaling that
-            keeps network outputs O(1)).
-        auto_scale_basis: also divide each weight column by its peak |Phi_w| and the goal column by max Phi_g
-            over the covered range, so every parameter moves the trajectory by O(scale).
+        weights_scale, goal_scale: fixed multipliers (> 0) of the weights and the goal (a parameter scaling
+            that keeps network outputs O(1)).
+        auto_scale_basis: also divide each weight column by its peak Phi_w and the goal column by its peak
+            Phi_g over t in [0, 6 tau] (mp_pytorch 0.1.4's convention), whatever `duration`, so every
+            parameter moves the trajectory by at most its scale and means the same for every duration.
         relative_goal: the goal is relative to the initial position: g_eff = goal_scale g + y_b.
         init_pos_in_params: the initial position y_b is part of the (random) parameter vector, in front.
-        grid_step: step of the internal s-grid; default resolves the narrowest RBF and 1/alpha.
+        grid_step: step of the internal grid in s = t / tau; default resolves the narrowest RBF and 1/alpha.
 
     `trajectory`, `features`, `sample`, `cov`, `std`, `step_marginals`, `log_prob` and `condition` accept
     `times` as a tensor (..., T) or as the `TimeBasis` returned by `basis(times)`; the pair methods take the
     time grid as a tensor. Times, parameters and initial conditions share one dtype.
     Initial conditions: init_time (s, a number or (...,)), init_pos (..., D), init_vel (..., D) in units/s,
-    default zero velocity.
+    default zero velocity. Times must not lie before init_time (a value check).
     """
 
     def __init__(self, num_dof: int, num_basis: int, *, tau: float = 1.0, alpha: float = 25.0,
@@ -111,20 +135,39 @@ class ProDMP(LinearMP):
             grid_step = min(1e-3, rbf_width / 30, 0.025 / self.alpha)
         cells = max(2, math.ceil(s_max / check_positive("grid_step", grid_step)))
         self.grid_step = s_max / cells
-        val, d1, d2 = self._integrate_basis(cells)
-        self.register_buffer("_coef", _hermite_coefficients(val, d1, d2, self.grid_step), persistent=False)
+        # the auto-scale peaks need the basis up to s = _SCALE_RANGE, also when the table ends earlier
+        span = max(cells, math.ceil(_SCALE_RANGE / self.grid_step)) if auto_scale_basis else cells
+        if span * k > _MAX_TABLE_ENTRIES:
+            raise ValueError(f"grid_step={self.grid_step:g} over s in [0, {span * self.grid_step:g}] (duration / tau, "
+                             f"or {_SCALE_RANGE:g} with auto_scale_basis) needs a table of {span} x {k} entries, more "
+                             f"than {_MAX_TABLE_ENTRIES}: use a larger grid_step or a shorter duration")
+        val, d1, d2 = self._integrate_basis(span)
+        table = slice(0, cells + 1)
+        self._fold = 0.5 * self.alpha * s_max <= _FOLD_LIMIT
+        self._fold_ref = 0.5 * s_max  # s_r: the middle of the range halves the largest h |s - s_r|
+        coef = _hermite_coefficients(val[table], d1[table], d2[table], self.grid_step)
+        # float64 for accuracy (the boundary state, float64 times); a float32 copy so that float32 times are
+        # evaluated at float32 speed (module casts such as `.float()` cast both)
+        self.register_buffer("_coef", coef, persistent=False)
+        self.register_buffer("_coef_single", coef.float(), persistent=False)
+        # d^j/du^j u^m = m! / (m - j)! u^(m - j) for j = 0, 1, 2, times (du/dt)^j = (1 / (h tau))^j: (3, 6)
         m = torch.arange(6, dtype=torch.float64)
         exponent = (m - torch.arange(3, dtype=torch.float64)[:, None]).clamp(min=0)
-        falling = torch.stack([torch.ones(6), m, m * (m - 1)]).to(torch.float64)  # d^j/du^j u^m = m!/(m-j)! u^(m-j)
-        # du/dt = 1/(h tau)
+        falling = torch.stack([torch.ones(6, dtype=torch.float64), m, m * (m - 1)])
         chain = (1.0 / (self.grid_step * self.tau)) ** torch.arange(3, dtype=torch.float64)[:, None]
         self.register_buffer("_pow_exponent", exponent, persistent=False)
         self.register_buffer("_pow_factor", falling * chain, persistent=False)
+        # the fold matrix M(sigma) = e^{h sigma} (M0 + sigma M1) of `_folded`
+        h = 0.5 * self.alpha
+        self.register_buffer("_fold_m0", torch.tensor([[1.0, 0.0], [h, self.tau]], dtype=torch.float64),
+                             persistent=False)
+        self.register_buffer("_fold_m1", torch.tensor([[-h, -self.tau], [0.0, 0.0]], dtype=torch.float64),
+                             persistent=False)
 
-        scale = torch.full((k,), float(weights_scale), dtype=torch.float64)
-        scale[-1] = float(goal_scale)
+        scale = torch.full((k,), check_positive("weights_scale", weights_scale), dtype=torch.float64)
+        scale[-1] = check_positive("goal_scale", goal_scale)
         if auto_scale_basis:
-            scale = scale / val.abs().amax(0)
+            scale = scale / self._peaks(val, d1, d2)
         self.register_buffer("param_scale", scale, persistent=False)
 
         offset = num_dof if init_pos_in_params else 0
@@ -134,6 +177,23 @@ class ProDMP(LinearMP):
         self.register_buffer("dof_index", index, persistent=False)
 
     # -- the basis ------------------------------------------------------------------------------------------
+    def _peaks(self, val: Tensor, d1: Tensor, d2: Tensor) -> Tensor:
+        """Peaks (B+1,) of the basis columns over s in [0, _SCALE_RANGE], from Phi, Phi', Phi'' on the grid.
+
+        Phi_w >= 0 (a non-negative forcing through a non-negative kernel): its peak is the largest grid value,
+        refined by the vertex of the local Taylor parabola, f - f'^2 / (2 f''), where f'' < 0. Phi_g rises
+        monotonically: its peak is Phi_g(6) in closed form.
+        """
+        last = math.floor(_SCALE_RANGE / self.grid_step + 1e-9)
+        f = val[: last + 1, :-1]
+        node = f.argmax(0, keepdim=True)
+        top, slope, curv = (x[: last + 1, :-1].gather(0, node)[0] for x in (val, d1, d2))
+        # (the clamp only keeps the unused branch of torch.where finite)
+        weights = torch.where(curv < 0, top - slope**2 / (2 * curv.clamp(max=-1e-300)), top)
+        end = 0.5 * self.alpha * _SCALE_RANGE
+        goal = torch.tensor([1 - (1 + end) * math.exp(-end)], dtype=val.dtype)
+        return torch.cat([weights, goal])
+
     def _forcing(self, s: Tensor) -> Tensor:
         """x(s) phi(x(s)) at scaled times s (...,) -> (..., B)."""
         x = self.phase(s * self.tau)
@@ -165,43 +225,109 @@ class ProDMP(LinearMP):
         cat = lambda w, g: torch.cat([w, g[:, None]], 1)  # noqa: E731
         return cat(phi_w, phi_g), cat(dphi_w, dphi_g), cat(ddphi_w, ddphi_g)
 
-    def _evaluate(self, s: Tensor) -> Tensor:
-        """Phi and its first two derivatives d/dt at scaled times s (...,) -> (..., 3, B+1) in the table dtype.
+    def _ic_rows(self, times: Tensor, orders: int) -> Tensor:
+        """The shared IC columns E, F (module docstring) and their d/dt at `times` (..., T), in closed form:
+        (..., orders, T, 2)."""
+        h, tau = 0.5 * self.alpha, self.tau
+        d = times.to(torch.float64) / tau - self._fold_ref
+        e = torch.exp(-h * d)
+        f = d * e
+        rows = [(e, f), (-h / tau * e, (e - h * f) / tau), (h * h / tau**2 * e, (h * h * f - 2 * h * e) / tau**2)]
+        return torch.stack([torch.stack(r, -1) for r in rows[:orders]], -3).to(times.dtype)
 
-        The table is float64 unless the module was cast (e.g. `.float()`), which then only costs accuracy.
+    def _evaluate(self, s: Tensor, orders: int, dtype: torch.dtype, stack_dim: int = -2) -> Tensor:
+        """Phi and its first `orders` - 1 derivatives d/dt at float64 scaled times s (...,) in `dtype`, stacked
+        at `stack_dim`: (..., orders, K) by default, (..., orders, T, K) with -3 for s (..., T).
+
+        The cell and the offset u in it are located in float64 (a float32 s / h at s ~ 40 loses ~1e-3 of u);
+        the polynomial runs in `dtype` from the table of that dtype. The table is float64 and float32 unless
+        the module was cast (e.g. `.float()`), which then only costs accuracy.
         """
         h = self.grid_step
-        s = s.to(self._coef.dtype)
-        pos = s.clamp(0.0, self.duration / self.tau) / h
-        cell = pos.detach().floor().clamp(max=self._coef.shape[0] - 1)
-        u = (pos - cell)[..., None, None]  # (..., 1, 1)
-        # rows: d^j/du^j of [1, u, ..., u^5] for j = 0, 1, 2, as (..., 3, 6), times (1, 1/(h tau), 1/(h tau)^2)
-        powers = u ** self._pow_exponent * self._pow_factor
-        return powers @ self._coef[cell.long()]
+        pos = s.clamp(0.0, self.duration / self.tau) / h  # s is float64
+        coef = self._coef if self._coef.dtype == dtype else self._coef_single
+        cell = pos.detach().floor().clamp(max=coef.shape[1] - 1)
+        k = coef.shape[-1]
+        u = pos - cell
+        a = coef.to(dtype).index_select(1, cell.long().reshape(-1))  # (6, n, K)
+        if s.numel() <= _FEW_POINTS:
+            # a few points (boundary states): [d^j/du^j u^m] (n, orders, 6) times the cell's coefficients, one
+            # small matrix product per point, the fewest operations
+            powers = (u.reshape(-1, 1, 1) ** self._pow_exponent[:orders] * self._pow_factor[:orders]).to(dtype)
+            out = (powers @ a.transpose(0, 1)).reshape(*s.shape, orders, k)
+            return out if stack_dim == -2 else out.movedim(-2, stack_dim)
+        # many points: u broadcast to (..., K) once, so that the Horner steps run over contiguous memory
+        u = u.to(dtype)[..., None].expand(*s.shape, k).contiguous()
+        a = a.reshape(6, *s.shape, k)
+        # Horner's rule for p = sum_m a_m u^m with p' and p''/2 alongside; without a graph through the times the
+        # steps run in place (no new (T, K) buffer per step: on CPU each large allocation costs page faults)
+        into = (lambda x: None) if torch.is_grad_enabled() and s.requires_grad else (lambda x: x)  # noqa: E731
+        p, dp, ddp = a[5], None, None
+        for m in range(4, -1, -1):
+            if orders > 2 and dp is not None:
+                ddp = dp.clone() if ddp is None else torch.addcmul(dp, ddp, u, out=into(ddp))
+            if orders > 1:
+                dp = p.clone() if dp is None else torch.addcmul(p, dp, u, out=into(dp))
+            p = torch.addcmul(a[m], p, u, out=into(p) if m < 4 else None)
+        rate = 1.0 / (h * self.tau)  # du/dt
+        out = [p] + ([dp * rate] if orders > 1 else []) + ([ddp * (2 * rate * rate)] if orders > 2 else [])
+        return torch.stack(out, stack_dim)
 
-    def basis(self, times: Tensor) -> TimeBasis:
-        """Evaluate the basis at `times` (..., T) in s, within [0, duration]; reuse the result across calls."""
-        check_trailing("times", times, (None,), "(..., T)")
+    def basis(self, times: Tensor, *, fold: bool = True) -> TimeBasis:
+        """Evaluate the basis at `times` (..., T) in s, within [0, duration]; reuse the result across calls.
+
+        With `fold` (where alpha duration / (2 tau) <= 16), the result also holds the two shared
+        initial-condition columns, and `trajectory` then computes the whole trajectory as one matrix product
+        whatever the initial conditions; it agrees with the per-element form (that plain `times` and
+        fold=False use) to round-off: float64 ~1e-15, float32 ~(1 + alpha duration / (2 tau)) rounding errors
+        of the boundary mismatch instead of ~1, the boundary state included.
+        """
+        return self._basis(times, 3, fold and self._fold)
+
+    def _basis(self, times: Tensor, orders: int, fold: bool) -> TimeBasis:
+        check_times("times", times)
         check_within("times", times, 0.0, self.duration)
-        values = self._evaluate(times.to(torch.float64) / self.tau).to(times.dtype)  # (..., T, 3, K)
-        return TimeBasis(times, values.transpose(-3, -2).contiguous())
+        values = self._evaluate(times.to(torch.float64) / self.tau, orders, times.dtype, stack_dim=-3)
+        if not fold:
+            return TimeBasis(times, values)  # (..., orders, T, K)
+        rows = torch.cat([values, self._ic_rows(times, orders)], -1)
+        return TimeBasis(times, rows[..., :-2], rows)
 
-    def _as_basis(self, times: Tensor | TimeBasis) -> TimeBasis:
-        return times if isinstance(times, TimeBasis) else self.basis(times)
+    def _as_basis(self, times: Tensor | TimeBasis, orders: int = 3) -> TimeBasis:
+        # plain times are used once: the per-element xi form costs no more there and keeps the boundary exact
+        return times if isinstance(times, TimeBasis) else self._basis(times, orders, fold=False)
 
     # -- initial conditions ---------------------------------------------------------------------------------
-    def _boundary(self, init_time: Tensor | float, like: Tensor) -> tuple[Tensor, Tensor, Tensor]:
-        """Scaled boundary time s_b (...,) and Phi(t_b), dPhi/dt(t_b) (..., B+1) in the dtype of `like`."""
+    def _boundary(self, init_time: Tensor | float, like: Tensor) -> tuple[Tensor | float, Tensor | None]:
+        """Boundary time t_b (...,) in s and [Phi(t_b); dPhi/dt(t_b)] (..., 2, B+1), in the dtype of `like`.
+
+        A boundary at the number 0 (the default) stays a number with Phi = dPhi/dt = 0 (returned as None): the
+        particular solution starts from rest there.
+        """
+        if not isinstance(init_time, Tensor) and float(init_time) == 0.0:
+            return 0.0, None
         t_b = as_tensor("init_time", init_time, like)
         check_within("init_time", t_b, 0.0, self.duration)
-        values = self._evaluate(t_b.to(torch.float64) / self.tau).to(like.dtype)
-        return t_b / self.tau, values[..., 0, :], values[..., 1, :]
+        # in the dtype of the times, as the basis there
+        return t_b, self._evaluate(t_b.to(torch.float64) / self.tau, 2, like.dtype)
 
-    def _xi(self, s: Tensor, s_b: Tensor) -> tuple[Tensor, ...]:
+    def _delta(self, times: Tensor, t_b: Tensor | float) -> Tensor:
+        """Scaled time since the boundary, (t - t_b) / tau (..., T), in the dtype of `times`.
+
+        The difference comes first: t - t_b is exact in float32 where t_b >= t / 2 (Sterbenz) and otherwise
+        off by one rounding of itself, whereas t / tau - t_b / tau would carry the round-off of the absolute
+        times (~1e-5 relative at t ~ 30 s once multiplied by alpha / 2 in the exponent).
+        Times before t_b are refused (value check; a boundary at the number 0 lies before every basis time).
+        """
+        if not isinstance(t_b, Tensor):
+            return times / self.tau
+        check_not_before("times", times, t_b, "init_time", self.duration)
+        return (times - t_b[..., None]) / self.tau
+
+    def _xi(self, delta: Tensor) -> tuple[Tensor, ...]:
         """Homogeneous solutions matched to the boundary, in closed form in Delta = s - s_b (Sec. 3.4 of
         the reference notes): xi_1, xi_2 and their derivatives d/ds, each (..., T)."""
         half = 0.5 * self.alpha
-        delta = s - s_b[..., None]
         e = torch.exp(-half * delta)
         de = delta * e
         xi1, xi2 = e + half * de, de
@@ -237,30 +363,62 @@ class ProDMP(LinearMP):
         conditions broadcast. `acceleration=True` also returns d2y/dt2.
         """
         check_trailing("params", params, (self.num_params,), f"(..., {self.num_params})")
-        tb = self._as_basis(times)
+        orders = 3 if acceleration else 2
+        tb = self._as_basis(times, orders)
+        check_same_dtype(params=params, times=tb.times, init_pos=init_pos, init_vel=init_vel)
         y_b, v_b = self._initial_state(params, init_pos, init_vel, params)
         d, k = self.num_dof, self.num_basis + 1
         w = params[..., params.shape[-1] - d * k:].unflatten(-1, (d, k)) * self.param_scale.to(params.dtype)
         if self.relative_goal:
             w = torch.cat([w[..., :-1], w[..., -1:] + y_b[..., None]], -1)
-        s_b, phi_b, dphi_b = self._boundary(init_time, params)
-        # mismatch of the particular solution with the boundary state, in position and d/ds
-        c1 = y_b - (w * phi_b[..., None, :]).sum(-1)  # (..., D)
-        c2 = self.tau * (v_b - (w * dphi_b[..., None, :]).sum(-1))
-        # xi_1 = e + h d e and xi_2 = d e with e = exp(-h d), d = s - s_b, h = alpha / 2: every derivative of
-        # the homogeneous part is a combination of e and d e, with coefficients (..., D) per derivative order
-        h, tau = 0.5 * self.alpha, self.tau
-        coef_e = [c1, c2 / tau, (-h * h * c1 - 2 * h * c2) / tau**2]
-        coef_de = [h * c1 + c2, (-h * h * c1 - h * c2) / tau, (h**3 * c1 + h * h * c2) / tau**2]
-        orders = 3 if acceleration else 2
-        coef = torch.stack([torch.stack(coef_e[:orders], -1), torch.stack(coef_de[:orders], -1)], -1)
-        delta = tb.times / tau - s_b[..., None]
-        e = torch.exp(-h * delta)
-        homogeneous = torch.stack([e, delta * e], -2)  # (..., 2, T)
-        out = self._combine(w, tb.values[..., :orders, :, :], coef, homogeneous)  # (..., D, orders, T)
+        t_b, at_b = self._boundary(init_time, params)
+        # mismatch of the particular solution with the boundary state: [y_b - w.Phi(t_b), v_b - w.dPhi/dt(t_b)]
+        mismatch = torch.stack(torch.broadcast_tensors(y_b, v_b), -1)  # (..., D, 2)
+        if at_b is not None:
+            mismatch = mismatch - w @ at_b.transpose(-1, -2)
+        if tb.rows is not None:
+            out = self._folded(w, mismatch, t_b, tb.times, tb.rows[..., :orders, :, :])
+        else:
+            # c1 xi_1 + c2 xi_2 with xi_1 = e + h d e and xi_2 = d e, e = exp(-h d), d = s - s_b, h = alpha / 2:
+            # every derivative of it is a combination of e and d e, with coefficients (..., D) per order
+            h, tau = 0.5 * self.alpha, self.tau
+            c1, c2 = mismatch[..., 0], tau * mismatch[..., 1]
+            coef_e = [c1, c2 / tau, (-h * h * c1 - 2 * h * c2) / tau**2]
+            coef_de = [h * c1 + c2, (-h * h * c1 - h * c2) / tau, (h**3 * c1 + h * h * c2) / tau**2]
+            coef = torch.stack([torch.stack(coef_e[:orders], -1), torch.stack(coef_de[:orders], -1)], -1)
+            delta = self._delta(tb.times, t_b)
+            e = torch.exp(-h * delta)
+            homogeneous = torch.stack([e, delta * e], -2)  # (..., 2, T)
+            out = self._combine(w, tb.values[..., :orders, :, :], coef, homogeneous)  # (..., D, orders, T)
         pos, vel, *acc = (y.transpose(-1, -2) for y in out.unbind(-2))
         acc = acc[0] if acceleration else None
         return Trajectory(pos, vel, acc)
+
+    def _folded(self, w: Tensor, mismatch: Tensor, t_b: Tensor | float, times: Tensor, rows: Tensor) -> Tensor:
+        """The trajectory as one product: [w | a_0 | a_1] (..., D, K+2) . rows (..., O, T, K+2) -> (..., D, O, T).
+
+        With h = alpha / 2, Delta = s - s_b, sigma = s_b - s_r and the boundary mismatch c1 (position) and
+        c2 = tau v (v: velocity, `mismatch` (..., D, 2) holds [c1, v]), the homogeneous part c1 xi_1 + c2 xi_2
+        is e^{-h Delta} (c1 + b Delta) with b = h c1 + c2 (Sec. 3.4 of the reference notes); since
+        e^{-h Delta} = e^{h sigma} E(s) and Delta = (s - s_r) - sigma it equals a_0 E + a_1 F with
+        a_0 = e^{h sigma} (c1 - b sigma) and a_1 = e^{h sigma} b: the same function, regrouped, i.e.
+        [a_0, a_1] = [c1, v] M^T with M = e^{h sigma} [[1 - h sigma, -tau sigma], [h, tau]] (per element (..., 2, 2)).
+        """
+        h, tau = 0.5 * self.alpha, self.tau
+        if isinstance(t_b, Tensor):
+            check_not_before("times", times, t_b, "init_time", self.duration)
+            # formed in float64: e^{h sigma} with h sigma up to _FOLD_LIMIT / 2 would lose digits in float32
+            sigma = (t_b.to(torch.float64) / tau - self._fold_ref)[..., None, None]
+            m = (torch.exp(h * sigma) * torch.addcmul(self._fold_m0, sigma, self._fold_m1)).to(w.dtype)
+        else:
+            sigma = float(t_b) / tau - self._fold_ref
+            m = (math.exp(h * sigma) * (self._fold_m0 + sigma * self._fold_m1)).to(w.dtype)
+        a = mismatch @ m.transpose(-1, -2)  # (..., D, 2)
+        lead = torch.broadcast_shapes(w.shape[:-1], a.shape[:-1])
+        coef = torch.cat([w.expand(*lead, w.shape[-1]), a.expand(*lead, 2)], -1)
+        o, t, k = rows.shape[-3:]
+        out = coef @ rows.reshape(*rows.shape[:-3], o * t, k).transpose(-1, -2)  # (..., D, O*T)
+        return out.unflatten(-1, (o, t))
 
     @staticmethod
     def _combine(w: Tensor, basis: Tensor, coef: Tensor, homogeneous: Tensor) -> Tensor:
@@ -284,19 +442,23 @@ class ProDMP(LinearMP):
                  init_vel: Tensor | None = None) -> Features:
         """Feature rows G(t) (..., T, K') with K' = B+1 (+1 for y_b) and offsets (..., T, D) (see LinearMP)."""
         tb = self._as_basis(times)
+        check_same_dtype(times=tb.times, init_pos=init_pos, init_vel=init_vel)
         y_b, v_b = self._initial_state(tb.values, init_pos, init_vel)
         return self._features(tb, init_time, y_b, v_b, with_init_column=self.init_pos_in_params)
 
     def _features(self, tb: TimeBasis, init_time, y_b: Tensor | None, v_b: Tensor,
                   with_init_column: bool) -> Features:
         phi, dphi = tb.values[..., 0, :, :], tb.values[..., 1, :, :]
-        s_b, phi_b, dphi_b = self._boundary(init_time, phi)
-        xi1, xi2, dxi1, dxi2 = self._xi(tb.times / self.tau, s_b)
+        t_b, at_b = self._boundary(init_time, phi)
+        xi1, xi2, dxi1, dxi2 = self._xi(self._delta(tb.times, t_b))
         tau, scale = self.tau, self.param_scale.to(phi.dtype)
         # H = Phi - xi_1 Phi(t_b) - xi_2 tau dPhi/dt(t_b) and its time derivative (xi' are d/ds)
-        row = lambda a, b: a[..., None] * phi_b[..., None, :] + b[..., None] * (tau * dphi_b)[..., None, :]  # noqa: E731
-        h = phi - row(xi1, xi2)
-        dh = dphi - row(dxi1, dxi2) / tau
+        h, dh = phi, dphi
+        if at_b is not None:
+            phi_b, dphi_b = at_b.unbind(-2)
+            row = lambda a, b: a[..., None] * phi_b[..., None, :] + b[..., None] * (tau * dphi_b)[..., None, :]  # noqa: E731
+            h = phi - row(xi1, xi2)
+            dh = dphi - row(dxi1, dxi2) / tau
         # coefficient of y_b: xi_1, plus the goal column when the goal is relative to y_b
         init_coef, dinit_coef = xi1, dxi1 / tau
         if self.relative_goal:
@@ -324,6 +486,7 @@ class ProDMP(LinearMP):
         d = self.num_dof
         check_trailing("trajs", trajs, (None, d), f"(..., T, {d})")
         check_trailing("times", times, (trajs.shape[-2],), f"(..., {trajs.shape[-2]}) matching trajs")
+        check_same_dtype(times=times, trajs=trajs, init_pos=init_pos, init_vel=init_vel)
         if trajs.shape[-2] < 3:
             raise ValueError(f"trajs needs at least 3 time steps to fit, got {trajs.shape[-2]}")
         t_b = times[..., 0] if init_time is None else init_time

@@ -7,7 +7,7 @@ Replanning every k steps starts the next segment at t = steps_so_far dt from the
 (condition_on_desired, the reference setting) or from the measured state.
 
 Spaces of the ProDMP:
-* "joint": the 7 arm joints (rad);
+* "joint": the env's joints `env.q` (rad): the 7 arm joints, or the hopper's 3 (with `HOPPER_JUMP_PD`);
 * "xy": the env's IK frame (rod tip or gripper TCP) in x-y (m), height and orientation held at their start
   values; mink differential IK (`DiffIK.step`) turns each desired point into a joint target and velocity;
 * "xyz_gripper": the IK frame in x-y-z (m) plus the gripper command in [-1, 1] (pick env only);
@@ -80,15 +80,18 @@ def execute_prodmp(env: gym.Env, mp: ProDMP, params: ParamSource, *, obs: np.nda
     """Run ProDMP trajectories in a freshly reset `env` (whose last observation is `obs`) until it ends.
 
     Args:
-        mp: ProDMP with mp.num_dof == SPACE_DOF[space] and mp.duration covering the executed time (s).
+        mp: ProDMP with mp.num_dof == SPACE_DOF[space] (env.q.size for "joint") and mp.duration covering the
+            executed time (s).
         params: a parameter vector (P,) (DoF-major [w_1..w_M, g] per DoF), or a policy
             `params(obs, t) -> (P,)` asked at every (re)planning time t (s) with the latest observation.
         replan_every: plan a new segment every this many control steps (None: one plan for the episode).
         condition_on_desired: start a replanned segment from the last desired state (else the measured one).
         num_steps: control steps to run at most (default: until the env terminates or truncates).
     """
-    if mp.num_dof != SPACE_DOF.get(space, mp.num_dof):
-        raise ValueError(f"mp.num_dof must be {SPACE_DOF[space]} for space {space!r}, got {mp.num_dof}")
+    if space in SPACE_DOF:  # an unknown space is named by execute_plans
+        dof = env.unwrapped.q.size if space == "joint" else SPACE_DOF[space]
+        if mp.num_dof != dof:
+            raise ValueError(f"mp.num_dof must be {dof} for space {space!r}, got {mp.num_dof}")
     limit = env.unwrapped.episode_steps if num_steps is None else int(num_steps)
     if mp.duration < limit * env.unwrapped.dt - 1e-9:
         raise ValueError(f"mp.duration ({mp.duration} s) must cover {limit} steps of {env.unwrapped.dt} s")
@@ -133,16 +136,16 @@ def execute_plans(env: gym.Env, plan: Plan, *, obs: np.ndarray, space: Space = "
     limit = base.episode_steps if num_steps is None else int(num_steps)
     segment = limit if replan_every is None else replan_every
 
-    pos0, _ = frame_state(env)
-    quat0 = frame_quat(env) if orientation is None else np.asarray(orientation, dtype=float)
-    if space not in ("joint", "joint_gripper"):
+    if space not in ("joint", "joint_gripper"):  # task spaces hold the IK frame's start height and orientation
+        pos0, _ = frame_state(env)
+        quat0 = frame_quat(env) if orientation is None else np.asarray(orientation, dtype=float)
         base.ik.reset(base.q)
     record: dict[str, list] = {k: [] for k in ("actions", "rewards", "dpos", "dvel", "dq", "dqd", "infos")}
     observations, qs, qds, plan_steps, starts = [obs], [base.q], [base.qdot], [], []
     desired = None
     terminated = truncated = False
     step = 0
-    dof = SPACE_DOF[space]
+    dof = base.q.size if space == "joint" else SPACE_DOF[space]
     while step < limit and not (terminated or truncated):
         if observe is not None:
             observe(env)
