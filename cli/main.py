@@ -77,6 +77,14 @@ def _name_list(text: str) -> tuple[str, ...]:
     return names
 
 
+def _pair_list(text: str) -> tuple[tuple[str, str], ...]:
+    """argparse type: comma-separated KEY=VALUE pairs, e.g. 'operator/command=action'."""
+    pairs = tuple(tuple(part.split("=", 1)) for part in _name_list(text))
+    if any(len(p) != 2 or not p[0] or not p[1] for p in pairs):
+        raise argparse.ArgumentTypeError(f"expected KEY=VALUE pairs separated by commas, got {text!r}")
+    return pairs  # type: ignore[return-value]
+
+
 # -- handlers: call the library, print where the output went ----------------------------------------------------
 def _workers(args: argparse.Namespace) -> int:
     from mpil.builders.mnist import default_workers
@@ -136,7 +144,8 @@ def _export_lerobot(args: argparse.Namespace) -> int:
     from mpil.data.lerobot_export import export_lerobot
 
     print(export_lerobot(Path(args.dir), Path(args.out), repo_id=args.repo_id, max_episodes=args.max_episodes,
-                         arrays=args.arrays, use_videos=not args.no_video, progress=not args.quiet))
+                         arrays=args.arrays, use_videos=not args.no_video, progress=not args.quiet,
+                         rename=dict(args.rename or ())))
     return 0
 
 
@@ -150,13 +159,14 @@ def _train_il(args: argparse.Namespace) -> int:
 
 
 def _eval_il(args: argparse.Namespace) -> int:
-    from mpil.il.evaluate import evaluate, format_metrics
+    from mpil.il.evaluate import evaluate_runs, format_any
 
-    metrics = evaluate(Path(args.run), Path(args.out) if args.out else None, split=args.split,
-                       num_samples=args.samples, which=args.checkpoint,
-                       replan=list(args.replan) if args.replan else None)
-    print(format_metrics(metrics))
-    print(Path(args.out) if args.out else Path(args.run) / "eval")
+    results = evaluate_runs(list(args.run), Path(args.out) if args.out else None, rollouts=args.rollouts,
+                            workers=args.workers, which=args.checkpoint, progress=not args.quiet,
+                            split=args.split, num_samples=args.samples,
+                            replan=list(args.replan) if args.replan else None)
+    for metrics in results:
+        print(format_any(metrics))
     return 0
 
 
@@ -184,6 +194,26 @@ def _bench_il(args: argparse.Namespace) -> int:
     speed(Path(args.data), Path(args.out), epochs=args.epochs, rounds=args.rounds, threads=args.threads,
           target_px=args.target_px, target_overrides=args.set)
     print(Path(args.out) / "speed.json")
+    return 0
+
+
+def _bench_il_robot(args: argparse.Namespace) -> int:
+    from mpil.bench.il_robot import robot_speed
+
+    robot_speed(Path(args.config), Path(args.out), data=args.data, epochs=args.epochs, rollouts=args.rollouts,
+                workers=tuple(args.workers))
+    print(Path(args.out) / "speed.json")
+    return 0
+
+
+def _eval_lerobot(args: argparse.Namespace) -> int:
+    from mpil.il.closed_loop import format_closed_loop
+    from mpil.il.lerobot_policy import evaluate_lerobot
+
+    metrics = evaluate_lerobot(Path(args.policy), Path(args.data), Path(args.out) if args.out else None,
+                               rollouts=args.rollouts, workers=args.workers or 1, seed=args.seed,
+                               progress=not args.quiet)
+    print(format_closed_loop(metrics))
     return 0
 
 
@@ -300,21 +330,35 @@ COMMANDS: list[tuple] = [
            help="export only the first N items (default: all)"),
       _opt("--arrays", type=_name_list, default=None, metavar="A,B",
            help="store arrays to export (default: all); fewer features export faster"),
+      _opt("--rename", type=_pair_list, default=None, metavar="ARRAY=FEATURE,...",
+           help="LeRobot feature of a per-step array, e.g. operator/command=action"),
       _opt("--no-video", action="store_true", help="per-step cameras as images, not video"), "quiet"]),
     (("train-il",), "Train an imitation-learning model from a config.", _train_il,
      [_opt("--config", required=True, metavar="YAML", help="e.g. configs/il/one_digit.yaml"),
       _opt("--set", action="append", default=[], metavar="KEY=VALUE",
            help="override a config field, e.g. train.epochs=5 (repeatable)"),
       _out(None, "run folder; resumes from its checkpoint (default: runs/il/<config name>)", metavar="RUN_DIR")]),
-    (("eval", "il"), "Test metrics and figures of an imitation-learning run.", _eval_il,
-     [_opt("run", metavar="RUN_DIR", help="a train-il run folder"),
-      _out(None, "output folder (default: RUN_DIR/eval)"),
+    (("eval", "il"), "Test metrics and figures of imitation-learning runs (robot runs: closed loop in MuJoCo).",
+     _eval_il,
+     [_opt("run", metavar="RUN_DIR", nargs="+", help="train-il run folders (several robot runs: also a "
+           "comparison figure)"),
+      _out(None, "output folder (default: RUN_DIR/eval; several runs: OUT/<run name>)"),
+      _opt("--rollouts", type=_positive_int, default=None, metavar="N",
+           help="robot runs: closed-loop starts (default: the config's closed_loop.rollouts)"),
+      "workers", "quiet",
       _opt("--split", default="test", help="dataset split (default: %(default)s)"),
       _opt("--samples", type=_positive_int, default=20, metavar="N",
            help="trajectory samples per input (default: %(default)s)"),
       _opt("--checkpoint", choices=("best", "last"), default="best", help="which checkpoint (default: best)"),
       _opt("--replan", type=_fraction_list, default=None, metavar="F,F",
            help="also execute with replanning at these fractions of the motion, e.g. 0,0.25,0.5")]),
+    (("eval", "lerobot"), "Closed-loop box-push metrics of a lerobot Diffusion Policy checkpoint.", _eval_lerobot,
+     [_opt("policy", metavar="PRETRAINED_DIR", help="lerobot-train output .../checkpoints/<step>/pretrained_model"),
+      _opt("--data", default="datasets/box_push/data", metavar="DIR",
+           help="box-push demo set whose test split (then fresh seeds) gives the starts (default: %(default)s)"),
+      _out(None, "output folder (default: PRETRAINED_DIR/../eval)"),
+      _opt("--rollouts", type=_positive_int, default=100, metavar="N", help="starts (default: %(default)s)"),
+      "workers", "seed", "quiet"]),
     (("finetune",), "Train or fine-tune an episodic ProDMP policy with RL (TCE, BBRL, TOP-ERL).", _finetune,
      [_opt("--algo", required=True, choices=("tce", "bbrl", "top_erl"), help="the algorithm"),
       _opt("--config", required=True, metavar="YAML", help="e.g. configs/rl/box_push_fixed_target_tce_cpu.yaml"),
@@ -375,6 +419,15 @@ COMMANDS: list[tuple] = [
            help="box-pushing episodes per rollout timing (default: %(default)s)"),
       _opt("--repeats", type=_positive_int, default=3, metavar="N",
            help="interleaved repeats, medians reported (default: %(default)s)")]),
+    (("bench", "il-robot"), "Benchmark robot IL: one training epoch and closed-loop rollouts per second.",
+     _bench_il_robot,
+     [_opt("--config", default="configs/il/box_push.yaml", metavar="YAML", help="robot config (default: %(default)s)"),
+      _opt("--data", default=None, metavar="DIR", help="demo set (default: the config's data.path)"),
+      _out("runs/bench/il_robot"),
+      _opt("--epochs", type=_positive_int, default=1, metavar="N", help="epochs timed (default: %(default)s)"),
+      _opt("--rollouts", type=_positive_int, default=10, metavar="N",
+           help="closed-loop rollouts timed per worker count (default: %(default)s)"),
+      _opt("--workers", type=_int_list, default=(1, 2), metavar="W,W", help="worker counts (default: 1,2)")]),
     (("bench", "envs"), "Benchmark the box-pushing env and the demo builds.", _bench_envs,
      [_out("runs/bench/envs.json", "JSON result file", metavar="FILE"),
       _opt("--steps", type=_positive_int, default=20_000, metavar="N",

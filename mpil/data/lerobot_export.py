@@ -31,7 +31,7 @@ import contextlib
 import logging
 import shutil
 import string
-from collections.abc import Iterator, Sequence
+from collections.abc import Iterator, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -68,8 +68,9 @@ class _Plan:
     """Which store array feeds which LeRobot feature, and how an item becomes frames."""
 
     def __init__(self, info: DatasetInfo, episode_attrs: dict[str, Any], use_videos: bool,
-                 arrays: Sequence[str] | None) -> None:
+                 arrays: Sequence[str] | None, rename: Mapping[str, str] | None = None) -> None:
         self.info = info
+        self.rename = dict(rename or {})
         self.episodic = info.layout == "episodes"
         per_item = [s for s in info.arrays if not s.shared]
         if arrays is not None:
@@ -86,16 +87,21 @@ class _Plan:
         roles = {s.role for s in self.per_step}
         if "state" not in roles:
             raise ValueError(f"dataset '{info.builder}' has no per-step array with role 'state' to export")
-        self.derive_action = "action" not in roles
+        numeric = {s.name for s in self.per_step if s.role != "image"}
+        unknown = sorted(set(self.rename) - numeric)
+        if unknown:
+            raise ValueError(f"--rename: {', '.join(map(repr, unknown))} is not an exported per-step array "
+                             f"(exported: {', '.join(sorted(numeric))})")
+        self.derive_action = "action" not in {self.name(s) for s in self.per_step if s.role != "image"}
         self.features: dict[str, dict[str, Any]] = {}
         self.cameras: dict[str, tuple[ArraySpec, int | None]] = {}
         for spec in self.per_step:
             if spec.role == "image":
                 self._camera(spec, video=use_videos)
             else:
-                name = _feature_name(spec)
+                name = self.name(spec)
                 if name in self.features:
-                    other = next(s.name for s in self.per_step if s is not spec and _feature_name(s) == name)
+                    other = next(s.name for s in self.per_step if s is not spec and self.name(s) == name)
                     raise ValueError(f"arrays {other!r} and {spec.name!r} would both be exported as {name!r}")
                 self.features[name] = _numeric(self.frame_shape(spec), spec.dtype, spec.names)
         if self.derive_action:
@@ -115,6 +121,10 @@ class _Plan:
                 self.features[f"episode.{key}"] = _numeric(value.shape, _lerobot_dtype(value.dtype.name))
         self.features["episode.source_index"] = {"dtype": "int64", "shape": (1,), "names": None}
         self.features["episode.split"] = {"dtype": "string", "shape": (1,), "names": None}
+
+    def name(self, spec: ArraySpec) -> str:
+        """The LeRobot feature of a per-step numeric array: its --rename entry, else the role mapping."""
+        return self.rename.get(spec.name) or _feature_name(spec)
 
     def frame_shape(self, spec: ArraySpec) -> tuple[int, ...]:
         """Shape of one frame: a samples-layout per-step array stores (T, ...) per sample."""
@@ -174,7 +184,7 @@ def _items(ds: StoredDataset, plan: _Plan,
 
 def export_lerobot(source: Path | str, out: Path | str, *, repo_id: str | None = None,
                    max_episodes: int | None = None, arrays: Sequence[str] | None = None,
-                   use_videos: bool = True, progress: bool = True) -> Path:
+                   use_videos: bool = True, progress: bool = True, rename: Mapping[str, str] | None = None) -> Path:
     """Export the dataset at `source` to a new LeRobot v3.0 dataset folder `out`; return `out`.
 
     Args:
@@ -184,6 +194,10 @@ def export_lerobot(source: Path | str, out: Path | str, *, repo_id: str | None =
             names are always exported). lerobot's
             writer spends time per frame and feature, so leaving out what a user does not need pays.
         use_videos: per-step camera frames as video (True) or as images in the parquet files (False).
+        rename: store array -> LeRobot feature for per-step numeric arrays, over the role mapping, e.g.
+            {"operator/command": "action", "obs/state": "observation.environment_state"} for a policy that
+            outputs the operator's command and reads the env state (lerobot's Diffusion Policy needs an
+            image or observation.environment_state).
     """
     import datasets
     # lerobot warns at length at import when torchcodec finds no system FFmpeg; it then decodes with PyAV.
@@ -195,14 +209,16 @@ def export_lerobot(source: Path | str, out: Path | str, *, repo_id: str | None =
     try:
         with lock_dir(out, "export lerobot"):
             remove_stale_temporaries(out)  # the folders of killed exports
-            return _export(source, Path(out), repo_id, max_episodes, arrays, use_videos, progress, LeRobotDataset)
+            return _export(source, Path(out), repo_id, max_episodes, arrays, use_videos, progress, LeRobotDataset,
+                           rename)
     finally:
         if bars_were_enabled:
             datasets.enable_progress_bars()
 
 
 def _export(source: Path | str, out: Path, repo_id: str | None, max_episodes: int | None,
-            arrays: Sequence[str] | None, use_videos: bool, progress: bool, LeRobotDataset) -> Path:
+            arrays: Sequence[str] | None, use_videos: bool, progress: bool, LeRobotDataset,
+            rename: Mapping[str, str] | None = None) -> Path:
     from lerobot.datasets.io_utils import write_info
 
     if out.exists():
@@ -217,7 +233,7 @@ def _export(source: Path | str, out: Path, repo_id: str | None, max_episodes: in
             raise ValueError(f"{ds.path}: nothing to export (0 items)")
         order, split_ranges = _split_order(ds, count)
         first_attrs = ds.episode(0, names=())[1] if info.layout == "episodes" else {}
-        plan = _Plan(info, first_attrs, use_videos, arrays)
+        plan = _Plan(info, first_attrs, use_videos, arrays, rename)
         ds.verify([s.name for s in (*plan.per_step, *plan.constant)])  # an edited file fails before any work
         tmp = temporary_sibling(out)
         lr = None
@@ -262,7 +278,7 @@ def _episode_buffer(plan: _Plan, lr, root: Path, index: int, arrays: dict[str, n
 
     for spec in plan.per_step:
         if spec.role != "image":
-            buf[_feature_name(spec)] = arrays[spec.name].reshape(length, -1)
+            buf[plan.name(spec)] = arrays[spec.name].reshape(length, -1)
     if plan.derive_action:
         state = arrays[state_spec.name].reshape(length, -1)
         buf["action"] = np.concatenate([state[1:], state[-1:]])
