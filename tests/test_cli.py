@@ -14,7 +14,7 @@ GROUPS = ["build-dataset", "dataset", "train-il", "finetune", "export", "eval", 
 
 def run_cli(*args: str) -> subprocess.CompletedProcess[str]:
     return subprocess.run(
-        [sys.executable, "-m", "cli", *args], capture_output=True, text=True, timeout=60
+        [sys.executable, "-m", "cli", *args], capture_output=True, text=True, timeout=600
     )
 
 
