@@ -220,6 +220,13 @@ def _bench_rl(args: argparse.Namespace) -> int:
     return 0
 
 
+def _bench_replay(args: argparse.Namespace) -> int:
+    from mpil.bench.replay import format_results, run_replay_benchmark
+
+    print(format_results(run_replay_benchmark(Path(args.data), Path(args.out), demos=args.demos)))
+    return 0
+
+
 # -- the command table ------------------------------------------------------------------------------------------
 Option = tuple[tuple[str, ...], dict[str, Any]]
 
@@ -338,6 +345,12 @@ COMMANDS: list[tuple] = [
            help="box-pushing episodes per rollout timing (default: %(default)s)"),
       _opt("--repeats", type=_positive_int, default=3, metavar="N",
            help="interleaved repeats, medians reported (default: %(default)s)")]),
+    (("bench", "replay"), "Replay box-push demos open loop as fitted joint ProDMPs through the stiff and the "
+     "soft PD (the IL -> RL controller choice).", _bench_replay,
+     [_opt("--data", default="datasets/box_push/data", metavar="DIR", help="box-push dataset (default: %(default)s)"),
+      _out("runs/bench/replay.json", "JSON result file", metavar="FILE"),
+      _opt("--demos", type=_positive_int, default=30, metavar="N",
+           help="the first N demos of the set (default: %(default)s)")]),
     (("bench", "envs"), "Benchmark the box-pushing env and the demo builds.", _bench_envs,
      [_out("runs/bench/envs.json", "JSON result file", metavar="FILE"),
       _opt("--steps", type=_positive_int, default=20_000, metavar="N",
