@@ -202,7 +202,10 @@ def _train(cfg: ILConfig, out: Path) -> Path:
             if value < best["value"]:
                 best = {"epoch": epoch + 1, "value": value}
             run.save({"model": model.state_dict(), "optimizer": opt.state_dict(), "epoch": epoch + 1, "best": best,
-                      "model_config": config_to_dict(cfg.model), "obs_shape": list(obs_shape)},
+                      "model_config": config_to_dict(cfg.model), "obs_shape": list(obs_shape),
+                      # segment observations end in their time stamp (s, relative to t_b): a reader of the
+                      # checkpoint (an RL policy's --init) must supply it
+                      "obs_time_stamp": train_set.is_segments},
                      best=best["epoch"] == epoch + 1)
             if cfg.train.progress:
                 tqdm.write(f"epoch {epoch + 1}: train {row['train_loss']:.4f}  valid {valid['loss']:.4f}  "

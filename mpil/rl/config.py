@@ -36,7 +36,8 @@ class EnvConfig:
     """The task and how episodes are collected.
 
     id: a gymnasium id of `mpil.envs` (e.g. mpil/BoxPushingDense-v0), or "bandit" (the known-answer task of
-    `mpil.rl.rollout.BanditCollector`). pd: the joint PD gains of `mpil.rl.rollout.PD_GAINS`. context: indices
+    `mpil.rl.rollout.BanditCollector`). pd: the joint PD gains of `mpil.rl.rollout.PD_GAINS` (box_pushing,
+    hopper_jump, teleop). context: indices
     of the reset observation the policy sees (empty: all of it). episodes: episodes per iteration. workers:
     rollout processes (0: the largest divisor of `episodes` not above the usable cores; the result does not
     depend on it). eval_episodes: deterministic (mean-policy) episodes of an evaluation, on fixed seeds.

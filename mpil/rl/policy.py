@@ -95,19 +95,25 @@ def build_policy(obs_dim: int, num_params: int, hidden: Sequence[int], activatio
 
 class ILMean(nn.Module):
     """The mean path of an IL `MPModel` as a policy mean: obs (N, F) -> its parameter mean divided by the RL
-    ProDMP's fixed parameter scale (N, P), since the IL head predicts unscaled parameters."""
+    ProDMP's fixed parameter scale (N, P), since the IL head predicts unscaled parameters.
 
-    def __init__(self, model: MPModel, param_scale: Tensor) -> None:
+    time_stamp: the model was trained on episode segments (`mpil.il.data`), whose observations end in their
+    time stamp relative to the replanning time (s); the context is the observation at the episode start, t_b
+    = 0, so its stamp is 0."""
+
+    def __init__(self, model: MPModel, param_scale: Tensor, time_stamp: bool = False) -> None:
         super().__init__()
-        self.model = model
+        self.model, self.time_stamp = model, bool(time_stamp)
         self.register_buffer("inv_scale", 1.0 / param_scale)
 
     def forward(self, obs: Tensor) -> Tensor:
+        if self.time_stamp:
+            obs = torch.cat([obs, obs.new_zeros(*obs.shape[:-1], 1)], -1)
         return self.model(obs[..., None, :]).mean * self.inv_scale
 
 
 def il_mean(model: nn.Module, *, obs_dim: int, num_dof: int, mp_settings: dict[str, float | int | bool],
-            param_scale: Tensor, source: str) -> ILMean:
+            param_scale: Tensor, source: str, time_stamp: bool = False) -> ILMean:
     """Check that an IL model fits the task and wrap its mean (`ILMean`); ValueError naming the mismatch.
 
     Args:
@@ -116,6 +122,7 @@ def il_mean(model: nn.Module, *, obs_dim: int, num_dof: int, mp_settings: dict[s
         mp_settings: the RL ProDMP's num_basis, tau, alpha, alpha_phase, basis_width, relative_goal.
         param_scale: (P,) the RL ProDMP's fixed parameter scale, flat layout.
         source: how to name the model in messages (the --init run).
+        time_stamp: its observations end in a segment time stamp (`ILMean`), one feature more than the context.
     """
     if not isinstance(model, MPModel):
         raise ValueError(f"--init {source}: a {type(model).__name__} has no ProDMP parameter mean; need an MP model")
@@ -123,8 +130,8 @@ def il_mean(model: nn.Module, *, obs_dim: int, num_dof: int, mp_settings: dict[s
     if not isinstance(model.encoder, VectorEncoder):
         raise ValueError(f"--init {source}: the model has an image encoder; the task's context is a vector of "
                          f"{obs_dim} values")
-    checks = [("observation size", model.encoder.in_features, obs_dim), ("mp.kind", spec.kind, "prodmp"),
-              ("mp.init", spec.init, "given"), ("mp.num_dof", spec.num_dof, num_dof)]
+    checks = [("observation size", model.encoder.in_features - int(time_stamp), obs_dim),
+              ("mp.kind", spec.kind, "prodmp"), ("mp.init", spec.init, "given"), ("mp.num_dof", spec.num_dof, num_dof)]
     checks += [(f"mp.{key}", getattr(spec, key), mp_settings[key])
                for key in ("num_basis", "tau", "alpha", "alpha_phase", "basis_width")]
     for name, have, need in checks:
@@ -132,5 +139,5 @@ def il_mean(model: nn.Module, *, obs_dim: int, num_dof: int, mp_settings: dict[s
             raise ValueError(f"--init {source}: the IL model's {name} is {have!r}, the task needs {need!r}")
     if mp_settings["relative_goal"]:
         raise ValueError(f"--init {source}: the IL model predicts absolute goals; set mp.relative_goal=false")
-    return ILMean(model, param_scale)
+    return ILMean(model, param_scale, time_stamp)
 

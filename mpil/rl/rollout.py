@@ -27,12 +27,14 @@ import gymnasium as gym
 import numpy as np
 import torch
 
+from mpil.builders.teleop import TELEOP_PD
 from mpil.envs.control import BOX_PUSHING_PD, HOPPER_JUMP_PD, JointPD
 from mpil.mp import ProDMP
 from mpil.rl.config import MPConfig
 
-PD_GAINS: dict[str, JointPD] = {"box_pushing": BOX_PUSHING_PD, "hopper_jump": HOPPER_JUMP_PD}
-"""Joint PD gains by name (`env.pd` in the configs)."""
+PD_GAINS: dict[str, JointPD] = {"box_pushing": BOX_PUSHING_PD, "hopper_jump": HOPPER_JUMP_PD, "teleop": TELEOP_PD}
+"""Joint PD gains by name (`env.pd` in the configs): the reference's soft box-pushing gains, the hopper's, and the
+box-push operator's stiff gains the demos were recorded with (the IL -> RL configs)."""
 
 Act = Callable[[np.ndarray], np.ndarray]
 """contexts (N, F) -> ProDMP parameters (N, P)."""

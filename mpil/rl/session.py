@@ -78,12 +78,13 @@ def policy_for(cfg: RLConfig, collector: Collector, init: Path | str | None = No
     the IL run `init` (ValueError naming what does not fit)."""
     mean_net = None
     if init is not None:
-        model, _ = load_model(init)
+        model, ckpt = load_model(init)
         settings = {k: getattr(cfg.mp, k) for k in ("num_basis", "tau", "alpha", "alpha_phase", "basis_width",
                                                     "relative_goal")}
         scale = collector.mp.param_scale.repeat(collector.num_dof)
         mean_net = il_mean(model.train(), obs_dim=collector.context_dim, num_dof=collector.num_dof,
-                           mp_settings=settings, param_scale=scale, source=str(init))
+                           mp_settings=settings, param_scale=scale, source=str(init),
+                           time_stamp=bool(ckpt.get("obs_time_stamp", False)))
     pc = cfg.policy
     return build_policy(collector.context_dim, collector.mp.num_params, pc.hidden, pc.activation,
                         min_std=pc.min_std, init_std=pc.init_std, contextual_cov=pc.contextual_cov,
