@@ -3,7 +3,8 @@
 * compensated targets against the PD law itself and a hand computation, and a demo replayed through the soft
   reference PD from them; the demo's own desired joints as a fitted ProDMP through the operator's PD;
 * an episodic IL model, trained by `mpil train-il` on demos, loaded with --init gives the policy mean its own
-  mean parameters for the same context; an --init of the wrong context size or goal convention is refused.
+  mean parameters for the same context; an --init of the wrong context size or goal convention is refused;
+* train.iterations = 0 evaluates and saves the initial policy (the "IL only" row).
 """
 
 from __future__ import annotations
@@ -23,10 +24,11 @@ from mpil.envs.control import BOX_PUSHING_PD, JointPD
 from mpil.il.config import load_il_config
 from mpil.il.train import train
 from mpil.rl.config import load_rl_config
-from mpil.rl.session import make_collector, policy_for
-from mpil.rollout.replay import compensated_target, replay_demo
 from mpil.bench.replay import replay_prodmp
-from mpil.runs import load_model
+from mpil.rl.session import make_collector, policy_for
+from mpil.rl.tce import train as train_tce
+from mpil.rollout.replay import compensated_target, replay_demo
+from mpil.runs import load_checkpoint, load_model
 
 IL_CONFIG = "configs/il/box_push_episodic.yaml"
 RL_CONFIG = "configs/rl/box_push_il_tce_cpu.yaml"
@@ -126,3 +128,11 @@ def test_an_init_that_does_not_fit_the_task_is_refused(il_run: Path) -> None:
                 policy_for(cfg, collector, il_run)
         finally:
             collector.close()
+
+
+def test_zero_iterations_evaluate_and_save_the_initial_policy(tmp_path: Path) -> None:
+    run = train_tce(load_rl_config("configs/rl/bandit.yaml", ["train.iterations=0", "train.progress=false"]),
+                    tmp_path / "run")
+    rows = [json.loads(line) for line in (run / "metrics.jsonl").read_text().splitlines()]
+    assert [r["iteration"] for r in rows] == [0] and rows[0]["eval_success"] is not None
+    assert load_checkpoint(run / "checkpoints" / "last.pt")["iteration"] == 0

@@ -140,7 +140,8 @@ class ProjectionConfig:
 
 @dataclass
 class TrainConfig:
-    """The loop. iterations: collect-update rounds (may grow on resume). lr / weight_decay / epochs: the policy's
+    """The loop. iterations: collect-update rounds (may grow on resume; 0 evaluates and saves the initial
+    policy only, e.g. an --init model as imitation left it). lr / weight_decay / epochs: the policy's
     Adam and full-batch passes per iteration. lr_decay_iterations: the LinearLR horizon (1 -> lr_final_factor;
     the reference leaves it at 10,000). num_points: TCE's time points per episode (num_points - 1 segments).
     gae_lambda: TCE's critic targets (gamma = 1). normalize_advantages: over the batch. device: auto (CUDA when
@@ -163,7 +164,8 @@ class TrainConfig:
     progress: bool = True
 
     def __post_init__(self) -> None:
-        _at_least("train", self, 1, "iterations", "epochs", "lr_decay_iterations")
+        _at_least("train", self, 0, "iterations")  # 0: only evaluate the initial policy (an --init model as it is)
+        _at_least("train", self, 1, "epochs", "lr_decay_iterations")
         _at_least("train", self, 2, "num_points")
         _at_least("train", self, 0, "weight_decay", "threads")
         if not 0.0 < self.lr <= 1.0:
