@@ -263,6 +263,13 @@ def _bench_rl(args: argparse.Namespace) -> int:
     return 0
 
 
+def _bench_replay(args: argparse.Namespace) -> int:
+    from mpil.bench.replay import format_results, run_replay_benchmark
+
+    print(format_results(run_replay_benchmark(Path(args.data), Path(args.out), demos=args.demos)))
+    return 0
+
+
 # -- the command table ------------------------------------------------------------------------------------------
 Option = tuple[tuple[str, ...], dict[str, Any]]
 
@@ -428,6 +435,12 @@ COMMANDS: list[tuple] = [
       _opt("--rollouts", type=_positive_int, default=10, metavar="N",
            help="closed-loop rollouts timed per worker count (default: %(default)s)"),
       _opt("--workers", type=_int_list, default=(1, 2), metavar="W,W", help="worker counts (default: 1,2)")]),
+    (("bench", "replay"), "Replay box-push demos open loop as fitted joint ProDMPs through the stiff and the "
+     "soft PD (the IL -> RL controller choice).", _bench_replay,
+     [_opt("--data", default="datasets/box_push/data", metavar="DIR", help="box-push dataset (default: %(default)s)"),
+      _out("runs/bench/replay.json", "JSON result file", metavar="FILE"),
+      _opt("--demos", type=_positive_int, default=30, metavar="N",
+           help="the first N demos of the set (default: %(default)s)")]),
     (("bench", "envs"), "Benchmark the box-pushing env and the demo builds.", _bench_envs,
      [_out("runs/bench/envs.json", "JSON result file", metavar="FILE"),
       _opt("--steps", type=_positive_int, default=20_000, metavar="N",
