@@ -137,7 +137,7 @@ def test_killed_build_leaves_no_workers_and_its_folder_is_reusable(tmp_path: Pat
     out = tmp_path / "digits"
     env = {**os.environ, "OMP_NUM_THREADS": "1"}
     first = subprocess.Popen([sys.executable, "-m", "cli", "build-dataset", "mnist", "--out", str(out),
-                              "--per-digit", "500", "--workers", "2", "--quiet"], cwd=ROOT, env=env,
+                              "--per-digit", "5000", "--workers", "2", "--quiet"], cwd=ROOT, env=env,
                              stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     try:
         deadline = time.monotonic() + 120
@@ -145,7 +145,7 @@ def test_killed_build_leaves_no_workers_and_its_folder_is_reusable(tmp_path: Pat
                               if "spawn_main" in Path(f"/proc/{p}/cmdline").read_text()]) < 2:
             assert time.monotonic() < deadline and first.poll() is None, "no workers started"
             time.sleep(0.2)
-        time.sleep(3)  # the workers are generating digits
+        time.sleep(3)  # the workers generate 50,000 digits: the build outlasts the test even on an idle machine
         one_error_line(run_cli("build-dataset", "mnist", "--out", str(out), "--per-digit", "6", "--quiet"),
                        f"{out} is in use by build-dataset (pid {first.pid} on ")
         descendants = _children(first.pid)

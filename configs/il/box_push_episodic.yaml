@@ -12,8 +12,8 @@ data:
   path: datasets/box_push/data
   observation_keys: [obs/box_pos, obs/box_quat, obs/joint_pos]
   history_steps: 1
-  target: desired/joint_pos
-  target_vel: desired/joint_vel
+  target: [desired/joint_pos]
+  target_vel: [desired/joint_vel]
   horizon_steps: 149
   segment_stride: 150
 model:
