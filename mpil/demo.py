@@ -10,7 +10,10 @@ Steps, each printing where its output went (all under one folder):
 4. `box_push/`: a few box-pushing teleop demos (scripted operator, mink IK) and their quality plot.
 5. `box_push_lerobot/`: the demos exported to the LeRobot v3.0 format and loaded back with lerobot's own
    `LeRobotDataset`.
-Later stages of the toolkit (robot imitation, RL fine-tuning) add their step here.
+6. `il_box_push/`: deep ProDMP imitation on the demos' segments, run in closed loop in MuJoCo (replanning every
+   0.5 s from the executed command).
+7. `rl_box_push_tce/`: two TCE iterations of episodic RL on box pushing.
+Each stage of the toolkit adds its step here.
 
 Figures are drawn with `matplotlib.figure.Figure` (no pyplot, no global backend state) and written atomically.
 """
@@ -34,6 +37,7 @@ DTYPE = torch.float64
 # A 3 s movement with the usual ProDMP settings (alpha = 25, beta = alpha / 4: critically damped).
 HYPERPARAMS: dict[str, Any] = dict(num_basis=8, tau=3.0, alpha=25.0, alpha_phase=2.0, duration=3.0, basis_width=2.0)
 REPLAN_TIMES = (1.0, 2.0)
+CONFIG_DIR = Path(__file__).resolve().parents[1] / "configs"  # the repository's configs/, beside the package
 STEP = 0.01  # s; both replanning times lie on the grid
 
 
@@ -41,16 +45,20 @@ def run_demo(out_dir: Path | str, *, seed: int = 0, progress: bool = True,
              say: Callable[[str], None] = print) -> dict[str, Path]:
     """Run the pipeline of the module doc into `out_dir`; `say` gets one line per output. Returns the outputs.
 
-    Small defaults: 2,000 digits, 60 epochs of the deep ProDMP model, 8 box-pushing demos.
+    Small defaults: 2,000 digits, 60 epochs of the deep ProDMP model, 8 box-pushing demos, 5 epochs of robot
+    imitation with 4 closed-loop starts, 2 TCE iterations of 8 episodes.
     """
     from mpil.builders.mnist import MnistConfig, build_mnist
     from mpil.builders.quality import demo_quality, plot_quality
     from mpil.builders.robot_demos import build_robot_demos
     from mpil.data.inspect import preview
     from mpil.data.lerobot_export import export_lerobot, load_lerobot
+    from mpil.il.closed_loop import evaluate_run
     from mpil.il.config import load_il_config
     from mpil.il.evaluate import evaluate
     from mpil.il.train import train
+    from mpil.rl import trainer
+    from mpil.rl.config import load_rl_config
 
     out = Path(out_dir)
     done: dict[str, Path] = {}
@@ -78,6 +86,22 @@ def run_demo(out_dir: Path | str, *, seed: int = 0, progress: bool = True,
     loaded = load_lerobot(exported)
     note("lerobot", exported, f"LeRobot v3.0 export, loaded back: {loaded.num_episodes} episodes, "
                               f"{loaded.num_frames} frames")
+
+    # robot imitation: ProDMP from the demos' segments, run in closed loop with replanning every 0.5 s
+    robot_cfg = load_il_config(CONFIG_DIR / "il" / "box_push.yaml",
+                               [f"data.path={demos.parent}", "train.epochs=5", "data.segment_stride=5",
+                                "train.batch_size=128", f"train.seed={seed}", f"train.progress={progress}"])
+    robot_run = train(robot_cfg, out / "il_box_push")
+    closed = evaluate_run(robot_run, rollouts=4, modes=["mean"], progress=progress)
+    note("il_box_push", robot_run, f"box-push ProDMP run (5 epochs on 8 demos), closed loop on 4 starts: "
+                                   f"{100 * closed['modes']['mean']['success_rate']:.0f} % success")
+
+    # RL: two TCE iterations from scratch on the box-pushing task (the CPU preset, 8 episodes each)
+    rl_cfg = load_rl_config(CONFIG_DIR / "rl" / "box_push_fixed_target_tce_cpu.yaml",
+                            ["train.iterations=2", "env.episodes=8", "env.eval_episodes=4", "env.eval_every=1",
+                             f"train.seed={seed}", f"train.progress={progress}"])
+    rl_run = trainer("tce")(rl_cfg, out / "rl_box_push_tce")
+    note("rl_box_push", rl_run, "TCE run (2 iterations); its metrics.jsonl")
     return done
 
 

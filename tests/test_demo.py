@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import os
 import subprocess
 import sys
@@ -39,7 +40,7 @@ def test_cli_demo_runs_the_pipeline_and_prints_every_output(tmp_path: Path) -> N
     assert result.returncode == 0, result.stderr[-3000:]
     lines = result.stdout.splitlines()
     paths = [Path(line.rsplit(": ", 1)[1]) for line in lines]
-    assert len(paths) == 9 and all(p.exists() and out in p.parents for p in paths), lines
+    assert len(paths) == 11 and all(p.exists() and out in p.parents for p in paths), lines
     for name in NAMES:
         check_png(out / "prodmp" / name)
     check_png(out / "il_digits" / "eval" / "samples.png")
@@ -47,3 +48,6 @@ def test_cli_demo_runs_the_pipeline_and_prints_every_output(tmp_path: Path) -> N
     rmse = float(next(line for line in lines if "test RMSE" in line).split("test RMSE ")[1].split(" px")[0])
     assert rmse < 7.0  # learned something: an untrained model is at ~7 px on the digits
     assert "8 episodes, 1200 frames" in result.stdout
+    assert "closed loop on 4 starts" in result.stdout
+    rows = [json.loads(line) for line in (out / "rl_box_push_tce" / "metrics.jsonl").read_text().splitlines()]
+    assert [r["iteration"] for r in rows] == [0, 1, 2]  # the initial policy, then two TCE iterations
