@@ -181,10 +181,16 @@ def _sym_from(params: np.ndarray, n: int) -> np.ndarray:
 
 
 def _scipy_minimise(objective, constraint, x0: np.ndarray) -> np.ndarray:
-    """argmin objective(x) s.t. constraint(x) >= 0, by SLSQP to tight tolerances."""
+    """argmin objective(x) s.t. constraint(x) >= 0, by SLSQP to tight tolerances. SLSQP's line search can stall
+    next to the optimum at this ftol (it did with two BLAS threads), so a stalled run is polished by trust-constr
+    from where it stopped."""
     res = optimize.minimize(objective, x0, method="SLSQP", constraints=[{"type": "ineq", "fun": constraint}],
                             options={"ftol": 1e-12, "maxiter": 1000})
-    assert res.success, res.message
+    if not res.success:
+        res = optimize.minimize(objective, res.x, method="trust-constr",
+                                constraints=[optimize.NonlinearConstraint(constraint, 0.0, np.inf)],
+                                options={"xtol": 1e-14, "gtol": 1e-12, "maxiter": 5000})
+        assert res.status in (1, 2) and constraint(res.x) >= -1e-12, res.message
     return res.x
 
 
