@@ -132,7 +132,7 @@ def train(cfg: ILConfig, out: Path | str) -> Path:
 
 
 def _train(cfg: ILConfig, out: Path) -> Path:
-    with open_dataset(cfg.data.path, verify=True) as ds:  # refuse a changed or corrupted dataset up front
+    with open_dataset(cfg.data.path) as ds:  # the file checksum now; each array load_split reads, at its read
         fingerprint, task = ds.checksum, ds.info.builder
     run = RunFolder(out, config_to_dict(cfg), ignore=BOOKKEEPING, may_grow=("train.epochs",),
                     fingerprints={"data": fingerprint})
