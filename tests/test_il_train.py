@@ -209,7 +209,7 @@ def test_bench_il_times_epochs_interleaved_the_layer_alone_and_the_time_to_targe
     assert ratio["of"] == "nn_dmp / prodmp_mse" and len(ratio["per_round_cpu"]) == 2 and ratio["cpu"]["median"] > 0
     assert json.loads((tmp_path / "speed.json").read_text()) == json.loads(json.dumps(result))
     layer = result["layer_ms"]
-    assert layer["batch"] == 512 and layer["time_steps"] == 301 and layer["prodmp_mse"] > 0 < layer["nn_dmp"]
+    assert layer["batch"] == 128 and layer["time_steps"] == 301 and layer["prodmp_mse"] > 0 < layer["nn_dmp"]
     step = result["step_cpu_ms"]
     assert step["batch"] == 64
     for layout in ("contiguous", "channels_last"):

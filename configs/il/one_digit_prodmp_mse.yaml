@@ -6,4 +6,5 @@ model:
   mp: {kind: prodmp}
   loss: mse
   full_cov: false
-train: {epochs: 150}
+train: {epochs: 50, batch_size: 128, lr: 1.5e-3, warmup_epochs: 1, decay_epochs: 50, final_lr_fraction: 0.01,
+        threads: 1}  # the recipe of one_digit.yaml

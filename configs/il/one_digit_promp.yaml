@@ -4,5 +4,5 @@ data: {path: datasets/mnist/data, observation: images}
 model:
   mp: {kind: promp}
   loss: pairwise_nll
-train: {epochs: 24, batch_size: 128, lr: 1.5e-3, warmup_epochs: 1, decay_epochs: 24, final_lr_fraction: 0.01,
+train: {epochs: 50, batch_size: 128, lr: 1.5e-3, warmup_epochs: 1, decay_epochs: 50, final_lr_fraction: 0.01,
         threads: 1}  # the recipe of one_digit.yaml
