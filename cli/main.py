@@ -174,7 +174,7 @@ def _bench_mp(args: argparse.Namespace) -> int:
     from mpil.bench.mp import run_mp_benchmark
 
     run_mp_benchmark(out=Path(args.out), repeats=args.repeats, rounds=args.rounds, threads=args.threads,
-                     mp_pytorch=False if args.no_mp_pytorch else None)
+                     mp_pytorch=False if args.no_mp_pytorch else None, compiled=args.compile)
     print(args.out)
     return 0
 
@@ -392,7 +392,10 @@ COMMANDS: list[tuple] = [
       _opt("--threads", type=_positive_int, default=1, metavar="N",
            help="torch threads, recorded with the load average (default: %(default)s)"),
       _opt("--no-mp-pytorch", action="store_true",
-           help="skip mp_pytorch 0.1.4 even where the bench extra is installed")]),
+           help="skip mp_pytorch 0.1.4 even where the bench extra is installed"),
+      _opt("--compile", action="store_true",
+           help="also time ProDMP.compile() on the precomputed basis (compiles each pass and batch once, "
+                "~10-50 s each; the first calls are recorded apart)")]),
     (("bench", "data"), "Benchmark the digit dataset build and the LeRobot export.", _bench_data,
      [_out("runs/bench/data.json", "JSON result file", metavar="FILE"),
       _opt("--per-digit", type=_positive_int, default=2000, metavar="N",

@@ -283,3 +283,29 @@ def test_a_boundary_at_the_number_zero_equals_a_zero_tensor(generator):
         tensor = mp.trajectory(params, times, init_time=torch.zeros(4, dtype=torch.float64), init_pos=y_b, init_vel=v_b)
         assert torch.allclose(number.pos, tensor.pos, rtol=0, atol=1e-13)
         assert torch.allclose(number.vel, tensor.vel, rtol=0, atol=1e-12)
+
+
+@pytest.mark.parametrize("dtype", [torch.float32, torch.float64])
+def test_in_place_and_graph_evaluations_agree(dtype):
+    """The many-point basis runs its Horner steps in place unless a graph runs through the times: both give the
+    same numbers, and the graph's gradient with respect to the times is the basis' time derivative."""
+    mp = ProDMP(2, 10, tau=2.0, alpha=25.0, alpha_phase=2.0, duration=2.0)
+    times = torch.linspace(0.01, 1.99, 400, dtype=dtype)
+    plain = mp.basis(times).values
+    tracked = times.clone().requires_grad_()
+    graph = mp.basis(tracked).values
+    assert torch.equal(graph.detach(), plain)
+    (grad,) = torch.autograd.grad(graph[0].sum(), tracked)  # d/dt of sum_k Phi_k(t) = sum_k dPhi_k/dt
+    assert torch.allclose(grad, plain[1].sum(-1), rtol=1e-4 if dtype == torch.float32 else 1e-10)
+
+
+def test_plain_times_batched_grids_match_shared_grid(generator):
+    """Per-element grids (..., T) give the rows of the shared grid (the basis reshaped per element)."""
+    mp = ProDMP(2, 6, tau=1.0, alpha=25.0, alpha_phase=2.0)
+    grid = torch.linspace(0.0, 1.0, 300, dtype=torch.float64)
+    params = torch.randn(3, mp.num_params, generator=generator, dtype=torch.float64)
+    y_b = torch.randn(3, 2, generator=generator, dtype=torch.float64)
+    shared = mp.trajectory(params, grid, init_pos=y_b, acceleration=True)
+    batched = mp.trajectory(params, grid.expand(3, -1), init_pos=y_b, acceleration=True)
+    for a, b in zip(shared, batched):
+        assert torch.allclose(a, b, rtol=0, atol=1e-12 * float(a.abs().max()))

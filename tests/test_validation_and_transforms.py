@@ -178,6 +178,61 @@ def test_torch_compile_matches_eager():
     assert torch.allclose(compiled(*args), fn(*args), atol=1e-6)
 
 
+def _compile_cases(mp: ProDMP):
+    """Trajectory arguments over the compiled signatures: precomputed (folded) basis and plain times (> 256 of
+    them: the many-point evaluation), boundary at the number 0 and per element, with and without acceleration."""
+    gen = torch.Generator().manual_seed(3)
+    grid = torch.linspace(0.5, 1.0, 300)
+    params = torch.randn(4, mp.num_params, generator=gen)
+    kw = dict(init_pos=torch.randn(4, 2, generator=gen), init_vel=torch.randn(4, 2, generator=gen))
+    t_b = torch.rand(4, generator=gen) * 0.5
+    for times in (mp.basis(grid), grid):
+        yield params, times, kw
+        yield params, times, dict(kw, init_time=t_b, acceleration=True)
+
+
+def _check_compiled_equals_eager(backend: str) -> None:
+    eager = ProDMP(2, 5, tau=1.0, alpha=25.0, alpha_phase=2.0, duration=1.0)
+    compiled = ProDMP(2, 5, tau=1.0, alpha=25.0, alpha_phase=2.0, duration=1.0)
+    compiled.compile(backend=backend)
+    for params, times, kw in _compile_cases(eager):
+        p_eager, p_compiled = params.clone().requires_grad_(), params.clone().requires_grad_()
+        want, got = eager.trajectory(p_eager, times, **kw), compiled.trajectory(p_compiled, times, **kw)
+        for a, b in zip(got, want):
+            if b is not None:
+                assert torch.allclose(a, b, rtol=1e-5, atol=1e-5 * float(b.detach().abs().max()))
+        sum(y.sum() for y in want if y is not None).backward()
+        sum(y.sum() for y in got if y is not None).backward()
+        assert torch.allclose(p_compiled.grad, p_eager.grad, rtol=1e-5, atol=1e-5 * float(p_eager.grad.abs().max()))
+
+
+def test_compile_switch_runs_the_same_math():
+    """ProDMP.compile() (here through AOTAutograd without code generation, the fast check) gives the eager
+    values and gradients on every signature; the argument checks stay eager."""
+    _check_compiled_equals_eager("aot_eager")
+    mp = ProDMP(2, 5, tau=1.0, alpha=25.0, alpha_phase=2.0, duration=1.0, compile=True)
+    with pytest.raises(ValueError, match="times"):
+        mp.trajectory(torch.zeros(12), torch.linspace(0, 2, 5), init_pos=torch.zeros(2))
+
+
+@pytest.mark.slow
+def test_compiled_with_inductor_equals_eager():
+    """The default inductor backend (C++ code generation, ~10-50 s per signature): equal to float round-off."""
+    _check_compiled_equals_eager("inductor")
+
+
+def test_nothing_is_compiled_by_default(monkeypatch):
+    def refuse(*args, **kwargs):
+        raise AssertionError("torch.compile was called without being asked for")
+
+    monkeypatch.setattr(torch, "compile", refuse)
+    mp = ProDMP(2, 5, tau=1.0, alpha=25.0, alpha_phase=2.0, duration=1.0)
+    for params, times, kw in _compile_cases(mp):
+        mp.trajectory(params, times, **kw)
+    with pytest.raises(AssertionError, match="without being asked"):
+        mp.compile()
+
+
 def test_bench_writes_json_with_every_method_and_pass(tmp_path):
     from mpil.bench.mp import run_mp_benchmark
 
@@ -190,4 +245,4 @@ def test_bench_writes_json_with_every_method_and_pass(tmp_path):
     assert all(r["median_ms"] > 0 and r["cpu_median_ms"] > 0 and r["samples"] == 1 for r in saved["results"])
     assert saved["machine"]["threads"] == 1 and len(saved["machine"]["load_average_before"]) == 3
     assert set(saved["ratios"]["fp_ic@1"]) >= {"prodmp_basis_over_floor", "prodmp_times_over_floor"}
-    assert payload["config"]["mp_pytorch"] is None
+    assert payload["config"]["mp_pytorch"] is None and payload["compile_first_call"] == {}

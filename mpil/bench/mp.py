@@ -7,13 +7,20 @@ predicted by a 10-128-22 MLP from a random input. Passes, each timed with autogr
 * fp_ic  forward with new initial conditions every call: a random t_b in [0, 6) s, position and velocity per
          batch element (the grid stays [0, 6] s: before t_b the closed form continues backwards, which costs
          the same);
-* bp     forward + backward of an MSE loss to the MLP weights;
+* bp     forward + backward to the MLP weights of fixed upstream gradients dL/dpos, dL/dvel (drawn once per
+         batch size): what a loss hands the trajectory layer, without the loss itself. A loss over the 1.5 M
+         outputs of batch 64 costs the same for every method and, on a memory-bound CPU, more than the layer
+         (an MSE, `square().mean()`, ~10 passes over the outputs: ~6.4 ms of CPU on the 2-core development
+         machine, against ~2.5 ms for ProDMP's own backward); it would only add one constant to every column;
 * bp_ic  the same with new initial conditions.
 
 Methods, all on the same grid and parameters, in one process:
 
 * `prodmp_basis`   mpil.mp.ProDMP with `basis(times)` precomputed once (the initial-condition terms folded in);
 * `prodmp_times`   the same with the plain `times` tensor, the basis evaluated every call;
+* `prodmp_basis_compiled`  the precomputed-basis path after `ProDMP.compile()` (only with `compile=True`:
+                   each pass and batch size compiles once, ~10-50 s; the first call's wall and CPU time, the
+                   compile workers' included, are recorded in `compile_first_call`);
 * `floor`          the MLP and one bare einsum of the same precomputed position and velocity basis with its
                    parameters, into the same output shapes and memory layout (checked against ProDMP from rest,
                    where the initial-condition terms vanish): the least work any method must do;
@@ -32,6 +39,8 @@ average recorded; compare methods by the ratios of their medians within one run.
 from __future__ import annotations
 
 import importlib.util
+import os
+import time
 from collections.abc import Callable
 from pathlib import Path
 
@@ -68,6 +77,9 @@ class _Inputs:
         self.x = torch.randn(batch, 10, generator=generator)
         self.fixed = (torch.zeros(batch), torch.randn(batch, 2, generator=generator),
                       torch.randn(batch, 2, generator=generator))
+        # the upstream gradients of the backward passes, of the scale of an MSE's (2 y / N)
+        scale = 1.0 / (batch * TIME_STEPS * 2)
+        self.grads = tuple(scale * torch.randn(batch, TIME_STEPS, 2, generator=generator) for _ in range(2))
 
     def initial(self, new: bool) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
         if not new:
@@ -77,17 +89,17 @@ class _Inputs:
                 torch.randn(b, 2, generator=g))
 
 
-def _mpil_pipelines(inputs: _Inputs, times: torch.Tensor) -> dict[str, Pipeline]:
+def _mpil_pipelines(inputs: _Inputs, times: torch.Tensor, compiled: bool = False) -> dict[str, Pipeline]:
     prodmp, dmp = ProDMP(**HYPERPARAMS), DMP(**HYPERPARAMS)
     basis = prodmp.basis(times)
     net, x = inputs.net, inputs.x
 
-    def run_prodmp(grid) -> Pipeline:
+    def run_prodmp(grid, mp: ProDMP = prodmp) -> Pipeline:
         def run(new_ic: bool) -> Outputs:
             t_b, y_b, v_b = inputs.initial(new_ic)
             if not new_ic:
                 t_b = 0.0  # the fixed boundary is at the start
-            traj = prodmp.trajectory(net(x), grid, init_time=t_b, init_pos=y_b, init_vel=v_b)
+            traj = mp.trajectory(net(x), grid, init_time=t_b, init_pos=y_b, init_vel=v_b)
             return traj.pos, traj.vel
         return run
 
@@ -109,6 +121,8 @@ def _mpil_pipelines(inputs: _Inputs, times: torch.Tensor) -> dict[str, Pipeline]
     pipelines = {"prodmp_basis": run_prodmp(basis), "prodmp_times": run_prodmp(times),
                  "floor": lambda new_ic: floor(net(x)), "floor_no_mlp": lambda new_ic: floor(fixed_params),
                  "dmp_euler": run_dmp}
+    if compiled:
+        pipelines["prodmp_basis_compiled"] = run_prodmp(basis, ProDMP(**HYPERPARAMS, compile=True))
     with torch.no_grad():
         ref = torch.cat(pipelines["prodmp_basis"](False))
         if not torch.allclose(ref, torch.cat(pipelines["prodmp_times"](False)), rtol=1e-4, atol=1e-5):
@@ -151,24 +165,37 @@ def _mp_pytorch_pipelines(inputs: _Inputs, times: torch.Tensor, reference: Pipel
     return pipelines
 
 
-def _case(run: Pipeline, pass_name: str) -> Callable[[], None]:
+def _case(run: Pipeline, pass_name: str, grads: Outputs) -> Callable[[], None]:
     new_ic, backward = pass_name.endswith("_ic"), pass_name.startswith("bp")
 
     def step() -> None:
         pos, vel = run(new_ic)
         if backward:
-            (pos.square().mean() + vel.square().mean()).backward()
+            torch.autograd.backward([pos, vel], list(grads))
     return step
 
 
+def _first_call(step: Callable[[], None]) -> dict[str, float]:
+    """Wall and CPU seconds of one call, the CPU of this process and of its finished children (compile
+    workers) included."""
+    start, cpu = time.perf_counter(), os.times()
+    step()
+    end = os.times()
+    used = sum(getattr(end, f) - getattr(cpu, f) for f in ("user", "system", "children_user", "children_system"))
+    return {"wall_s": time.perf_counter() - start, "cpu_s": used}
+
+
 def run_mp_benchmark(out: Path, *, repeats: int = 10, rounds: int = 3, batches: tuple[int, ...] = (1, 64),
-                     threads: int = 1, seed: int = 0, mp_pytorch: bool | None = None) -> dict:
+                     threads: int = 1, seed: int = 0, mp_pytorch: bool | None = None, compiled: bool = False) -> dict:
     """Time every method and pass at each batch size; print a table and write JSON to `out`.
 
     Every case runs `repeats` times per round for `rounds` interleaved rounds (cases slower than 0.3 s / repeats
     fewer times per round). `mp_pytorch`: time mp_pytorch 0.1.4 too (default: when it is installed).
+    `compiled`: also time the precomputed-basis path after `ProDMP.compile()`, its first call per pass and batch
+    (the compilation) recorded apart, before the timed rounds.
     Returns the JSON payload: {"results": [{"method", "pass", "batch", "median_ms", "q1_ms", ...}, ...],
-    "ratios": {...}, "machine": {..., "threads", "load_average_before", "load_average_after"}, ...}.
+    "ratios": {...}, "machine": {..., "threads", "load_average_before", "load_average_after"},
+    "compile_first_call": {"fp@1": {"wall_s", "cpu_s"}, ...}, ...}.
     """
     if repeats < 1 or rounds < 1:
         raise ValueError(f"repeats and rounds must be >= 1, got {repeats} and {rounds}")
@@ -180,10 +207,10 @@ def run_mp_benchmark(out: Path, *, repeats: int = 10, rounds: int = 3, batches: 
         torch.manual_seed(seed)
         generator = torch.Generator().manual_seed(seed)
         times = torch.linspace(0.0, HYPERPARAMS["duration"], TIME_STEPS)
-        cases, keys = {}, {}
+        cases, keys, first_calls = {}, {}, {}
         for batch in batches:
             inputs = _Inputs(batch, ProDMP(**HYPERPARAMS).num_params, generator)
-            pipelines = _mpil_pipelines(inputs, times)
+            pipelines = _mpil_pipelines(inputs, times, compiled)
             if use_mp_pytorch:
                 pipelines |= _mp_pytorch_pipelines(inputs, times, pipelines["prodmp_basis"])
             for method, run in pipelines.items():
@@ -191,7 +218,9 @@ def run_mp_benchmark(out: Path, *, repeats: int = 10, rounds: int = 3, batches: 
                     if method in SLOW_BACKWARD and batch > 1 and pass_name.startswith("bp"):
                         continue
                     name = f"{method}/{pass_name}/{batch}"
-                    cases[name], keys[name] = _case(run, pass_name), (method, pass_name, batch)
+                    cases[name], keys[name] = _case(run, pass_name, inputs.grads), (method, pass_name, batch)
+                    if method == "prodmp_basis_compiled":
+                        first_calls[f"{pass_name}@{batch}"] = _first_call(cases[name])
         timings = interleave(cases, rounds=rounds, repeats=repeats, budget_s=0.3)
         info = finish_machine_info(info)
     results = [{"method": m, "pass": p, "batch": b, **timings[name]} for name, (m, p, b) in keys.items()]
@@ -201,14 +230,17 @@ def run_mp_benchmark(out: Path, *, repeats: int = 10, rounds: int = 3, batches: 
         ratios[key] = {f"{p}@{b}": _ratios(ms, p, b) for b in batches for p in PASSES}
     payload = {
         "benchmark": "mp (Table 3.1 workload)",
-        "command": f"mpil bench mp --threads {threads} --repeats {repeats} --rounds {rounds}",
+        "command": f"mpil bench mp --threads {threads} --repeats {repeats} --rounds {rounds}"
+                   + (" --compile" if compiled else ""),
         "config": {**HYPERPARAMS, "time_steps": TIME_STEPS, "mlp": [10, 128, 22], "repeats": repeats,
                    "rounds": rounds, "batches": list(batches), "seed": seed,
+                   "backward": "fixed upstream gradients of pos and vel (no loss)",
                    "mp_pytorch": {"version": "0.1.4", "table_dt": MP_PYTORCH_DT} if use_mp_pytorch else None},
         "machine": info,
         "results": results,
         "ratios": ratios["median_ms"],  # of the wall-clock medians
         "cpu_ratios": ratios["cpu_median_ms"],  # of the thread CPU-time medians
+        "compile_first_call": first_calls,
     }
     write_json_atomic(out, payload)
     print(format_table(payload))
@@ -221,6 +253,8 @@ def _ratios(ms: dict, p: str, b: int) -> dict[str, float]:
     pairs = {"prodmp_basis_over_floor": ("prodmp_basis", "floor"),
              "prodmp_basis_over_floor_no_mlp": ("prodmp_basis", "floor_no_mlp"),
              "prodmp_times_over_floor": ("prodmp_times", "floor"),
+             "prodmp_basis_compiled_over_floor": ("prodmp_basis_compiled", "floor"),
+             "prodmp_basis_over_prodmp_basis_compiled": ("prodmp_basis", "prodmp_basis_compiled"),
              "dmp_euler_over_prodmp_basis": ("dmp_euler", "prodmp_basis"),
              "mp_pytorch_prodmp_over_prodmp_basis": ("mp_pytorch_prodmp", "prodmp_basis"),
              "mp_pytorch_prodmp_over_prodmp_times": ("mp_pytorch_prodmp", "prodmp_times"),
@@ -247,4 +281,8 @@ def format_table(payload: dict) -> str:
     for key, ratios in payload["ratios"].items():
         cpu = payload["cpu_ratios"][key]
         lines.append(f"  {key:>9} " + ", ".join(f"{name} {v:.2f} ({cpu[name]:.2f})" for name, v in ratios.items()))
+    if payload.get("compile_first_call"):
+        calls = payload["compile_first_call"].items()
+        lines.append("first call of prodmp_basis_compiled (compiling), wall s (CPU s with the compile workers): "
+                     + ", ".join(f"{key} {c['wall_s']:.1f} ({c['cpu_s']:.1f})" for key, c in calls))
     return "\n".join(lines)

@@ -102,6 +102,7 @@ class ProDMP(LinearMP):
         relative_goal: the goal is relative to the initial position: g_eff = goal_scale g + y_b.
         init_pos_in_params: the initial position y_b is part of the (random) parameter vector, in front.
         grid_step: step of the internal grid in s = t / tau; default resolves the narrowest RBF and 1/alpha.
+        compile: run `trajectory` compiled (`compile()`); off by default, so that no call waits for a compiler.
 
     `trajectory`, `features`, `sample`, `cov`, `std`, `step_marginals`, `log_prob` and `condition` accept
     `times` as a tensor (..., T) or as the `TimeBasis` returned by `basis(times)`; the pair methods take the
@@ -114,7 +115,7 @@ class ProDMP(LinearMP):
                  alpha_phase: float = 3.0, duration: float | None = None, basis_width: float = 3.0,
                  num_basis_outside: int = 0, weights_scale: float = 1.0, goal_scale: float = 1.0,
                  auto_scale_basis: bool = False, relative_goal: bool = False, init_pos_in_params: bool = False,
-                 grid_step: float | None = None) -> None:
+                 grid_step: float | None = None, compile: bool = False) -> None:
         super().__init__()
         self.num_dof = check_count("num_dof", num_dof)
         self.num_basis = check_count("num_basis", num_basis)
@@ -156,25 +157,54 @@ class ProDMP(LinearMP):
         falling = torch.stack([torch.ones(6, dtype=torch.float64), m, m * (m - 1)])
         chain = (1.0 / (self.grid_step * self.tau)) ** torch.arange(3, dtype=torch.float64)[:, None]
         self.register_buffer("_pow_exponent", exponent, persistent=False)
+        self.register_buffer("_pow_exponent_single", exponent.float(), persistent=False)
         self.register_buffer("_pow_factor", falling * chain, persistent=False)
+        self.register_buffer("_pow_factor_single", (falling * chain).float(), persistent=False)
+        # the per-element IC terms c1 xi_1 + c2 xi_2 and their d/dt are combinations of e = exp(-h Delta) and
+        # Delta e (h = alpha / 2, Delta = s - s_b, c2 = tau v); the coefficients, rows [c1, v] -> columns
+        # (order o, [e, Delta e]), so that one product maps the boundary mismatch (..., D, 2) to (..., D, 3 * 2)
+        h, tau = 0.5 * self.alpha, self.tau
+        ic_map = torch.tensor([[1.0, h, 0.0, -h * h / tau, -h * h / tau**2, h**3 / tau**2],
+                               [0.0, tau, 1.0, -h, -2 * h / tau, h * h / tau]], dtype=torch.float64)
+        self.register_buffer("_ic_map", ic_map, persistent=False)
+        self.register_buffer("_ic_map_single", ic_map.float(), persistent=False)
         # the fold matrix M(sigma) = e^{h sigma} (M0 + sigma M1) of `_folded`
-        h = 0.5 * self.alpha
         self.register_buffer("_fold_m0", torch.tensor([[1.0, 0.0], [h, self.tau]], dtype=torch.float64),
                              persistent=False)
         self.register_buffer("_fold_m1", torch.tensor([[-h, -self.tau], [0.0, 0.0]], dtype=torch.float64),
                              persistent=False)
+        # M at a boundary at the number 0 (sigma = -s_r), the default, formed once
+        start = math.exp(-h * self._fold_ref) * (self._fold_m0 - self._fold_ref * self._fold_m1)
+        self.register_buffer("_fold_start", start, persistent=False)
+        self.register_buffer("_fold_start_single", start.float(), persistent=False)
 
         scale = torch.full((k,), check_positive("weights_scale", weights_scale), dtype=torch.float64)
         scale[-1] = check_positive("goal_scale", goal_scale)
         if auto_scale_basis:
             scale = scale / self._peaks(val, d1, d2)
         self.register_buffer("param_scale", scale, persistent=False)
+        self.register_buffer("param_scale_single", scale.float(), persistent=False)
 
         offset = num_dof if init_pos_in_params else 0
         index = offset + torch.arange(num_dof * k).reshape(num_dof, k)
         if init_pos_in_params:
             index = torch.cat([index, torch.arange(num_dof)[:, None]], 1)
         self.register_buffer("dof_index", index, persistent=False)
+        self._compiled_trajectory = None
+        if compile:
+            self.compile()
+
+    def compile(self, **options) -> None:
+        """Run the math of `trajectory` through `torch.compile` from now on (opt-in: nothing is compiled
+        otherwise). `options` go to torch.compile (default fullgraph=True; the graph has no breaks).
+
+        The argument checks stay eager. Each new input signature (batch shape, dtype, TimeBasis or plain times,
+        number or tensor init_time, acceleration) compiles once more on its first call: on the 2-core
+        development machine ~10-40 s of CPU per signature with inductor (see the guide's performance
+        section for the measured first-call cost and the speed-up per pass); results equal the eager ones
+        to float round-off.
+        """
+        self._compiled_trajectory = torch.compile(ProDMP._trajectory, **{"fullgraph": True, **options})
 
     # -- the basis ------------------------------------------------------------------------------------------
     def _peaks(self, val: Tensor, d1: Tensor, d2: Tensor) -> Tensor:
@@ -235,43 +265,74 @@ class ProDMP(LinearMP):
         rows = [(e, f), (-h / tau * e, (e - h * f) / tau), (h * h / tau**2 * e, (h * h * f - 2 * h * e) / tau**2)]
         return torch.stack([torch.stack(r, -1) for r in rows[:orders]], -3).to(times.dtype)
 
+    def _table(self, name: str, dtype: torch.dtype) -> Tensor:
+        """The float64 buffer `name`, or its float32 copy `name_single` for float32 work, in `dtype`."""
+        table = getattr(self, name)
+        return (table if table.dtype == dtype else getattr(self, name + "_single")).to(dtype)
+
+    def _locate(self, s: Tensor, dtype: torch.dtype) -> tuple[Tensor, Tensor]:
+        """Table cell (long) and offset u in [0, 1] (in `dtype`) of float64 scaled times s (...,).
+
+        Located in float64: a float32 s / h at s ~ 40 loses ~1e-3 of u. u carries the gradient of s.
+        """
+        pos = s.clamp(0.0, self.duration / self.tau) / self.grid_step
+        cell = pos.detach().floor().clamp(max=self._coef.shape[1] - 1)
+        return cell.long(), (pos - cell).to(dtype)
+
     def _evaluate(self, s: Tensor, orders: int, dtype: torch.dtype, stack_dim: int = -2) -> Tensor:
         """Phi and its first `orders` - 1 derivatives d/dt at float64 scaled times s (...,) in `dtype`, stacked
         at `stack_dim`: (..., orders, K) by default, (..., orders, T, K) with -3 for s (..., T).
 
-        The cell and the offset u in it are located in float64 (a float32 s / h at s ~ 40 loses ~1e-3 of u);
-        the polynomial runs in `dtype` from the table of that dtype. The table is float64 and float32 unless
+        The polynomial runs in `dtype` from the table of that dtype. The table is float64 and float32 unless
         the module was cast (e.g. `.float()`), which then only costs accuracy.
         """
-        h = self.grid_step
-        pos = s.clamp(0.0, self.duration / self.tau) / h  # s is float64
-        coef = self._coef if self._coef.dtype == dtype else self._coef_single
-        cell = pos.detach().floor().clamp(max=coef.shape[1] - 1)
+        coef = self._table("_coef", dtype)
+        cell, u = self._locate(s, dtype)
         k = coef.shape[-1]
-        u = pos - cell
-        a = coef.to(dtype).index_select(1, cell.long().reshape(-1))  # (6, n, K)
         if s.numel() <= _FEW_POINTS:
             # a few points (boundary states): [d^j/du^j u^m] (n, orders, 6) times the cell's coefficients, one
             # small matrix product per point, the fewest operations
-            powers = (u.reshape(-1, 1, 1) ** self._pow_exponent[:orders] * self._pow_factor[:orders]).to(dtype)
-            out = (powers @ a.transpose(0, 1)).reshape(*s.shape, orders, k)
+            a = coef.index_select(1, cell.reshape(-1)).transpose(0, 1)  # (n, 6, K)
+            exponent, factor = self._table("_pow_exponent", dtype), self._table("_pow_factor", dtype)
+            powers = u.reshape(-1, 1, 1) ** exponent[:orders] * factor[:orders]
+            out = (powers @ a).reshape(*s.shape, orders, k)
             return out if stack_dim == -2 else out.movedim(-2, stack_dim)
-        # many points: u broadcast to (..., K) once, so that the Horner steps run over contiguous memory
-        u = u.to(dtype)[..., None].expand(*s.shape, k).contiguous()
-        a = a.reshape(6, *s.shape, k)
-        # Horner's rule for p = sum_m a_m u^m with p' and p''/2 alongside; without a graph through the times the
-        # steps run in place (no new (T, K) buffer per step: on CPU each large allocation costs page faults)
-        into = (lambda x: None) if torch.is_grad_enabled() and s.requires_grad else (lambda x: x)  # noqa: E731
-        p, dp, ddp = a[5], None, None
-        for m in range(4, -1, -1):
-            if orders > 2 and dp is not None:
-                ddp = dp.clone() if ddp is None else torch.addcmul(dp, ddp, u, out=into(ddp))
+        # many points: Horner's rule for p = sum_m a_m u^m with p' and p''/2 alongside, u broadcast to (n, K) once
+        # so that every step runs over contiguous memory. Each step gathers its own coefficient a_m (n, K) from
+        # the (N, K) slab of the table, so that the working set (p, p', p'', u, a_m) stays in cache
+        n = s.numel()
+        cell = cell.reshape(-1)
+        u = u.reshape(n, 1).expand(n, k).contiguous()
+        rate = 1.0 / (self.grid_step * self.tau)  # du/dt
+        if torch.is_grad_enabled() and u.requires_grad:  # a graph through the times: out-of-place steps
+            p, dp, ddp = coef[5].index_select(0, cell), None, None
+            for m in range(4, -1, -1):
+                if orders > 2 and dp is not None:
+                    ddp = dp if ddp is None else torch.addcmul(dp, ddp, u)
+                if orders > 1:
+                    dp = p if dp is None else torch.addcmul(p, dp, u)
+                p = torch.addcmul(coef[m].index_select(0, cell), p, u)
+            steps = [p] + ([dp * rate] if orders > 1 else []) + ([ddp * (2 * rate * rate)] if orders > 2 else [])
+            out = torch.stack(steps)
+        else:  # in place, into the output (no new (n, K) buffer per step: each large allocation page-faults)
+            out = torch.empty(orders, n, k, dtype=dtype, device=coef.device)
+            p = torch.index_select(coef[5], 0, cell, out=out[0])
+            for m in range(4, -1, -1):
+                if orders > 2 and m < 3:
+                    torch.addcmul(out[1], out[2], u, out=out[2])
+                elif orders > 2 and m == 3:
+                    out[2].copy_(out[1])
+                if orders > 1 and m < 4:
+                    torch.addcmul(p, out[1], u, out=out[1])
+                elif orders > 1:
+                    out[1].copy_(p)
+                torch.addcmul(coef[m].index_select(0, cell), p, u, out=p)
             if orders > 1:
-                dp = p.clone() if dp is None else torch.addcmul(p, dp, u, out=into(dp))
-            p = torch.addcmul(a[m], p, u, out=into(p) if m < 4 else None)
-        rate = 1.0 / (h * self.tau)  # du/dt
-        out = [p] + ([dp * rate] if orders > 1 else []) + ([ddp * (2 * rate * rate)] if orders > 2 else [])
-        return torch.stack(out, stack_dim)
+                out[1].mul_(rate)
+            if orders > 2:
+                out[2].mul_(2 * rate * rate)
+        out = out.reshape(orders, *s.shape, k).movedim(0, stack_dim)
+        return out if s.dim() == 1 else out.contiguous()
 
     def basis(self, times: Tensor, *, fold: bool = True) -> TimeBasis:
         """Evaluate the basis at `times` (..., T) in s, within [0, duration]; reuse the result across calls.
@@ -282,11 +343,11 @@ class ProDMP(LinearMP):
         fold=False use) to round-off: float64 ~1e-15, float32 ~(1 + alpha duration / (2 tau)) rounding errors
         of the boundary mismatch instead of ~1, the boundary state included.
         """
+        check_times("times", times)
+        check_within("times", times, 0.0, self.duration)
         return self._basis(times, 3, fold and self._fold)
 
     def _basis(self, times: Tensor, orders: int, fold: bool) -> TimeBasis:
-        check_times("times", times)
-        check_within("times", times, 0.0, self.duration)
         values = self._evaluate(times.to(torch.float64) / self.tau, orders, times.dtype, stack_dim=-3)
         if not fold:
             return TimeBasis(times, values)  # (..., orders, T, K)
@@ -294,34 +355,44 @@ class ProDMP(LinearMP):
         return TimeBasis(times, rows[..., :-2], rows)
 
     def _as_basis(self, times: Tensor | TimeBasis, orders: int = 3) -> TimeBasis:
+        """`times` itself if it is a TimeBasis, else the basis at the checked plain times without the fold."""
+        if isinstance(times, TimeBasis):
+            return times
+        check_times("times", times)
+        check_within("times", times, 0.0, self.duration)
         # plain times are used once: the per-element xi form costs no more there and keeps the boundary exact
-        return times if isinstance(times, TimeBasis) else self._basis(times, orders, fold=False)
+        return self._basis(times, orders, fold=False)
 
     # -- initial conditions ---------------------------------------------------------------------------------
-    def _boundary(self, init_time: Tensor | float, like: Tensor) -> tuple[Tensor | float, Tensor | None]:
-        """Boundary time t_b (...,) in s and [Phi(t_b); dPhi/dt(t_b)] (..., 2, B+1), in the dtype of `like`.
-
-        A boundary at the number 0 (the default) stays a number with Phi = dPhi/dt = 0 (returned as None): the
-        particular solution starts from rest there.
-        """
+    def _boundary_time(self, init_time: Tensor | float, like: Tensor) -> Tensor | float:
+        """Boundary time t_b (...,) in s as a tensor in the dtype of `like`, checked to lie in [0, duration];
+        a boundary at the number 0 (the default) stays the number 0.0 (see `_boundary_rows`)."""
         if not isinstance(init_time, Tensor) and float(init_time) == 0.0:
-            return 0.0, None
+            return 0.0
         t_b = as_tensor("init_time", init_time, like)
         check_within("init_time", t_b, 0.0, self.duration)
-        # in the dtype of the times, as the basis there
-        return t_b, self._evaluate(t_b.to(torch.float64) / self.tau, 2, like.dtype)
+        return t_b
+
+    def _boundary_rows(self, s_b: Tensor | None, dtype: torch.dtype) -> Tensor | None:
+        """[Phi(t_b); dPhi/dt(t_b)] (..., 2, B+1) in `dtype`, the dtype of the times (as the basis there), at the
+        float64 scaled boundary time s_b = t_b / tau (...,); None for a boundary at the number 0 (s_b None),
+        where the particular solution starts from rest (Phi = dPhi/dt = 0)."""
+        return None if s_b is None else self._evaluate(s_b, 2, dtype)
+
+    def _scaled_boundary(self, t_b: Tensor | float) -> Tensor | None:
+        """s_b = t_b / tau in float64 (...,), None for a boundary at the number 0."""
+        return t_b.to(torch.float64) / self.tau if isinstance(t_b, Tensor) else None
 
     def _delta(self, times: Tensor, t_b: Tensor | float) -> Tensor:
         """Scaled time since the boundary, (t - t_b) / tau (..., T), in the dtype of `times`.
 
         The difference comes first: t - t_b is exact in float32 where t_b >= t / 2 (Sterbenz) and otherwise
         off by one rounding of itself, whereas t / tau - t_b / tau would carry the round-off of the absolute
-        times (~1e-5 relative at t ~ 30 s once multiplied by alpha / 2 in the exponent).
-        Times before t_b are refused (value check; a boundary at the number 0 lies before every basis time).
+        times (~1e-5 relative at t ~ 30 s once multiplied by alpha / 2 in the exponent). The callers check
+        that no time lies before t_b (`check_not_before`; a boundary at the number 0 lies before every time).
         """
         if not isinstance(t_b, Tensor):
             return times / self.tau
-        check_not_before("times", times, t_b, "init_time", self.duration)
         return (times - t_b[..., None]) / self.tau
 
     def _xi(self, delta: Tensor) -> tuple[Tensor, ...]:
@@ -360,41 +431,53 @@ class ProDMP(LinearMP):
         """Positions and velocities (..., T, D) of parameters `params` (..., P) from the given boundary state.
 
         The boundary state holds exactly at init_time; the batch dims of params, times and the initial
-        conditions broadcast. `acceleration=True` also returns d2y/dt2.
+        conditions broadcast. `acceleration=True` also returns d2y/dt2. After `compile()` the computation runs
+        compiled (the argument checks stay eager).
         """
         check_trailing("params", params, (self.num_params,), f"(..., {self.num_params})")
-        orders = 3 if acceleration else 2
-        tb = self._as_basis(times, orders)
-        check_same_dtype(params=params, times=tb.times, init_pos=init_pos, init_vel=init_vel)
+        grid = times.times if isinstance(times, TimeBasis) else times
+        if not isinstance(times, TimeBasis):
+            check_times("times", times)
+            check_within("times", times, 0.0, self.duration)
+        check_same_dtype(params=params, times=grid, init_pos=init_pos, init_vel=init_vel)
         y_b, v_b = self._initial_state(params, init_pos, init_vel, params)
+        t_b = self._boundary_time(init_time, params)
+        if isinstance(t_b, Tensor):
+            check_not_before("times", grid, t_b, "init_time", self.duration)
+        run = ProDMP._trajectory if self._compiled_trajectory is None else self._compiled_trajectory
+        return run(self, params, times, t_b, y_b, v_b, acceleration)
+
+    def _trajectory(self, params: Tensor, times: Tensor | TimeBasis, t_b: Tensor | float, y_b: Tensor,
+                    v_b: Tensor, acceleration: bool) -> Trajectory:
+        """The math of `trajectory` on checked arguments (what `compile()` compiles)."""
+        orders = 3 if acceleration else 2
         d, k = self.num_dof, self.num_basis + 1
-        w = params[..., params.shape[-1] - d * k:].unflatten(-1, (d, k)) * self.param_scale.to(params.dtype)
+        w = params[..., params.shape[-1] - d * k:].unflatten(-1, (d, k)) * self._table("param_scale", params.dtype)
         if self.relative_goal:
             w = torch.cat([w[..., :-1], w[..., -1:] + y_b[..., None]], -1)
-        t_b, at_b = self._boundary(init_time, params)
+        s_b = self._scaled_boundary(t_b)
+        at_b = self._boundary_rows(s_b, params.dtype)
         # mismatch of the particular solution with the boundary state: [y_b - w.Phi(t_b), v_b - w.dPhi/dt(t_b)]
         mismatch = torch.stack(torch.broadcast_tensors(y_b, v_b), -1)  # (..., D, 2)
         if at_b is not None:
             mismatch = mismatch - w @ at_b.transpose(-1, -2)
-        if tb.rows is not None:
-            out = self._folded(w, mismatch, t_b, tb.times, tb.rows[..., :orders, :, :])
+        if isinstance(times, TimeBasis) and times.rows is not None:
+            out = self._folded(w, mismatch, s_b, times.rows[..., :orders, :, :])
         else:
-            # c1 xi_1 + c2 xi_2 with xi_1 = e + h d e and xi_2 = d e, e = exp(-h d), d = s - s_b, h = alpha / 2:
-            # every derivative of it is a combination of e and d e, with coefficients (..., D) per order
-            h, tau = 0.5 * self.alpha, self.tau
-            c1, c2 = mismatch[..., 0], tau * mismatch[..., 1]
-            coef_e = [c1, c2 / tau, (-h * h * c1 - 2 * h * c2) / tau**2]
-            coef_de = [h * c1 + c2, (-h * h * c1 - h * c2) / tau, (h**3 * c1 + h * h * c2) / tau**2]
-            coef = torch.stack([torch.stack(coef_e[:orders], -1), torch.stack(coef_de[:orders], -1)], -1)
-            delta = self._delta(tb.times, t_b)
-            e = torch.exp(-h * delta)
+            # c1 xi_1 + c2 xi_2 with xi_1 = e + h Delta e and xi_2 = Delta e, e = exp(-h Delta): every derivative
+            # of it is a combination of e and Delta e, with coefficients (..., D, orders, 2) linear in [c1, v]
+            coef = (mismatch @ self._table("_ic_map", params.dtype)[:, : 2 * orders]).unflatten(-1, (orders, 2))
+            grid = times.times if isinstance(times, TimeBasis) else times
+            delta = self._delta(grid, t_b)
+            e = torch.exp(-0.5 * self.alpha * delta)
             homogeneous = torch.stack([e, delta * e], -2)  # (..., 2, T)
-            out = self._combine(w, tb.values[..., :orders, :, :], coef, homogeneous)  # (..., D, orders, T)
+            basis = times if isinstance(times, TimeBasis) else self._basis(times, orders, fold=False)
+            particular = self._product(w, basis.values[..., :orders, :, :])
+            out = self._combine(particular, coef, homogeneous)  # (..., D, orders, T)
         pos, vel, *acc = (y.transpose(-1, -2) for y in out.unbind(-2))
-        acc = acc[0] if acceleration else None
-        return Trajectory(pos, vel, acc)
+        return Trajectory(pos, vel, acc[0] if acceleration else None)
 
-    def _folded(self, w: Tensor, mismatch: Tensor, t_b: Tensor | float, times: Tensor, rows: Tensor) -> Tensor:
+    def _folded(self, w: Tensor, mismatch: Tensor, s_b: Tensor | None, rows: Tensor) -> Tensor:
         """The trajectory as one product: [w | a_0 | a_1] (..., D, K+2) . rows (..., O, T, K+2) -> (..., D, O, T).
 
         With h = alpha / 2, Delta = s - s_b, sigma = s_b - s_r and the boundary mismatch c1 (position) and
@@ -403,34 +486,33 @@ class ProDMP(LinearMP):
         e^{-h Delta} = e^{h sigma} E(s) and Delta = (s - s_r) - sigma it equals a_0 E + a_1 F with
         a_0 = e^{h sigma} (c1 - b sigma) and a_1 = e^{h sigma} b: the same function, regrouped, i.e.
         [a_0, a_1] = [c1, v] M^T with M = e^{h sigma} [[1 - h sigma, -tau sigma], [h, tau]] (per element (..., 2, 2)).
+        s_b: the float64 scaled boundary time t_b / tau (...,), None for the number 0.
         """
-        h, tau = 0.5 * self.alpha, self.tau
-        if isinstance(t_b, Tensor):
-            check_not_before("times", times, t_b, "init_time", self.duration)
+        if s_b is not None:
             # formed in float64: e^{h sigma} with h sigma up to _FOLD_LIMIT / 2 would lose digits in float32
-            sigma = (t_b.to(torch.float64) / tau - self._fold_ref)[..., None, None]
-            m = (torch.exp(h * sigma) * torch.addcmul(self._fold_m0, sigma, self._fold_m1)).to(w.dtype)
-        else:
-            sigma = float(t_b) / tau - self._fold_ref
-            m = (math.exp(h * sigma) * (self._fold_m0 + sigma * self._fold_m1)).to(w.dtype)
+            sigma = (s_b - self._fold_ref)[..., None, None]
+            m = (torch.exp(0.5 * self.alpha * sigma) * torch.addcmul(self._fold_m0, sigma, self._fold_m1)).to(w.dtype)
+        else:  # the number 0
+            m = self._table("_fold_start", w.dtype)
         a = mismatch @ m.transpose(-1, -2)  # (..., D, 2)
         lead = torch.broadcast_shapes(w.shape[:-1], a.shape[:-1])
         coef = torch.cat([w.expand(*lead, w.shape[-1]), a.expand(*lead, 2)], -1)
-        o, t, k = rows.shape[-3:]
-        out = coef @ rows.reshape(*rows.shape[:-3], o * t, k).transpose(-1, -2)  # (..., D, O*T)
-        return out.unflatten(-1, (o, t))
+        return self._product(coef, rows)
 
     @staticmethod
-    def _combine(w: Tensor, basis: Tensor, coef: Tensor, homogeneous: Tensor) -> Tensor:
-        """basis (..., O, T, K) . w (..., D, K) + coef (..., D, O, 2) . homogeneous (..., 2, T) -> (..., D, O, T).
+    def _product(w: Tensor, basis: Tensor) -> Tensor:
+        """w (..., D, K) . basis (..., O, T, K) -> (..., D, O, T), one GEMM in the (D, O, T) memory layout so that
+        every later pass runs along contiguous time."""
+        o, t, k = basis.shape[-3:]
+        return (w @ basis.reshape(*basis.shape[:-3], o * t, k).transpose(-1, -2)).unflatten(-1, (o, t))
 
-        Written as one GEMM for the shared basis and one fused multiply-add for the homogeneous part, in the
-        (D, O, T) memory layout so that every pass runs along contiguous time.
-        """
-        d, (o, t, k) = w.shape[-2], basis.shape[-3:]
-        particular = w @ basis.reshape(*basis.shape[:-3], o * t, k).transpose(-1, -2)  # (..., D, O*T)
-        lead = torch.broadcast_shapes(particular.shape[:-2], coef.shape[:-3], homogeneous.shape[:-2])
-        particular = particular.expand(*lead, d, o * t).reshape(-1, d * o, t)
+    @staticmethod
+    def _combine(particular: Tensor, coef: Tensor, homogeneous: Tensor) -> Tensor:
+        """particular (..., D, O, T) + coef (..., D, O, 2) . homogeneous (..., 2, T) -> (..., D, O, T), as one
+        fused multiply-add (a matrix product with two inner columns)."""
+        d, o, t = particular.shape[-3:]
+        lead = torch.broadcast_shapes(particular.shape[:-3], coef.shape[:-3], homogeneous.shape[:-2])
+        particular = particular.expand(*lead, d, o, t).reshape(-1, d * o, t)
         coef = coef.expand(*lead, d, o, 2).reshape(-1, d * o, 2)
         if homogeneous.dim() == 2:  # shared boundary time and times: one matrix product for the whole batch
             out = torch.addmm(particular.reshape(-1, t), coef.reshape(-1, 2), homogeneous)
@@ -449,9 +531,12 @@ class ProDMP(LinearMP):
     def _features(self, tb: TimeBasis, init_time, y_b: Tensor | None, v_b: Tensor,
                   with_init_column: bool) -> Features:
         phi, dphi = tb.values[..., 0, :, :], tb.values[..., 1, :, :]
-        t_b, at_b = self._boundary(init_time, phi)
+        t_b = self._boundary_time(init_time, phi)
+        if isinstance(t_b, Tensor):
+            check_not_before("times", tb.times, t_b, "init_time", self.duration)
+        at_b = self._boundary_rows(self._scaled_boundary(t_b), phi.dtype)
         xi1, xi2, dxi1, dxi2 = self._xi(self._delta(tb.times, t_b))
-        tau, scale = self.tau, self.param_scale.to(phi.dtype)
+        tau, scale = self.tau, self._table("param_scale", phi.dtype)
         # H = Phi - xi_1 Phi(t_b) - xi_2 tau dPhi/dt(t_b) and its time derivative (xi' are d/ds)
         h, dh = phi, dphi
         if at_b is not None:
