@@ -47,7 +47,7 @@ from pathlib import Path
 import torch
 from torch import nn
 
-from mpil.bench.timing import finish_machine_info, interleave, machine_info, pinned_threads
+from mpil.bench.timing import finish_machine_info, interleave, load_average, machine_info, pinned_threads
 from mpil.bench.timing import median_ms  # noqa: F401  (re-exported: other benchmarks import it from here)
 from mpil.io import write_json_atomic
 from mpil.mp import DMP, ProDMP, validation
@@ -286,3 +286,60 @@ def format_table(payload: dict) -> str:
         lines.append("first call of prodmp_basis_compiled (compiling), wall s (CPU s with the compile workers): "
                      + ", ".join(f"{key} {c['wall_s']:.1f} ({c['cpu_s']:.1f})" for key, c in calls))
     return "\n".join(lines)
+
+
+def profile_backward(batch: int = 64, *, rounds: int = 3, repeats: int = 10, seed: int = 0,
+                     mp_pytorch: bool | None = None) -> dict:
+    """What the backward pass of the workload costs, by part (thread CPU-time medians in ms, one thread).
+
+    Per method (the precomputed-basis ProDMP, the floor, mp_pytorch's ProDMP where installed): `fixed` the `bp`
+    step as `run_mp_benchmark` times it (fixed upstream gradients), `mse` the same step with the loss
+    `pos.square().mean() + vel.square().mean()` backpropagated instead, and `loss_alone` that loss's forward
+    and backward on the method's (detached) outputs. Then torch.profiler's top operators by self CPU time of
+    ProDMP's `fixed` and `mse` steps. Prints the figures and returns them.
+    """
+    from torch.profiler import ProfilerActivity, profile
+
+    use_mp_pytorch = has_mp_pytorch() if mp_pytorch is None else mp_pytorch
+    with pinned_threads(1), validation(False):
+        torch.manual_seed(seed)
+        generator = torch.Generator().manual_seed(seed)
+        times = torch.linspace(0.0, HYPERPARAMS["duration"], TIME_STEPS)
+        inputs = _Inputs(batch, ProDMP(**HYPERPARAMS).num_params, generator)
+        pipelines = _mpil_pipelines(inputs, times)
+        methods = {"prodmp_basis": pipelines["prodmp_basis"], "floor": pipelines["floor"]}
+        if use_mp_pytorch:
+            methods["mp_pytorch_prodmp"] = _mp_pytorch_pipelines(inputs, times, pipelines["prodmp_basis"])[
+                "mp_pytorch_prodmp"]
+
+        def mse_step(run: Pipeline) -> Callable[[], None]:
+            def step() -> None:
+                pos, vel = run(False)
+                (pos.square().mean() + vel.square().mean()).backward()
+            return step
+
+        def loss_alone(run: Pipeline) -> Callable[[], None]:
+            pos, vel = (y.detach().requires_grad_() for y in run(False))
+            return lambda: (pos.square().mean() + vel.square().mean()).backward()
+
+        cases = {}
+        for method, run in methods.items():
+            cases[f"{method}/fixed"] = _case(run, "bp", inputs.grads)
+            cases[f"{method}/mse"] = mse_step(run)
+            cases[f"{method}/loss_alone"] = loss_alone(run)
+        timings = interleave(cases, rounds=rounds, repeats=repeats)
+        load = load_average()
+        tables = {}
+        for name in ("prodmp_basis/fixed", "prodmp_basis/mse"):
+            with profile(activities=[ProfilerActivity.CPU]) as prof:
+                for _ in range(repeats):
+                    cases[name]()
+            tables[name] = prof.key_averages().table(sort_by="self_cpu_time_total", row_limit=10)
+    result = {"batch": batch, "load_average_after": load,
+              "cpu_median_ms": {name: t["cpu_median_ms"] for name, t in timings.items()}}
+    for name, ms in result["cpu_median_ms"].items():
+        print(f"{name:>32} {ms:8.3f} ms CPU")
+    for name, table in tables.items():
+        print(f"torch.profiler, {name} ({repeats} steps; the profiler's own overhead inflates small operators):")
+        print(table)
+    return result
