@@ -395,7 +395,7 @@ COMMANDS: list[tuple] = [
            help="skip mp_pytorch 0.1.4 even where the bench extra is installed"),
       _opt("--compile", action="store_true",
            help="also time ProDMP.compile() on the precomputed basis (compiles each pass and batch once, "
-                "~10-50 s each; the first calls are recorded apart)")]),
+                "~3-60 s each; the first calls are recorded apart)")]),
     (("bench", "data"), "Benchmark the digit dataset build and the LeRobot export.", _bench_data,
      [_out("runs/bench/data.json", "JSON result file", metavar="FILE"),
       _opt("--per-digit", type=_positive_int, default=2000, metavar="N",

@@ -217,7 +217,7 @@ def test_compile_switch_runs_the_same_math():
 
 @pytest.mark.slow
 def test_compiled_with_inductor_equals_eager():
-    """The default inductor backend (C++ code generation, ~10-50 s per signature): equal to float round-off."""
+    """The default inductor backend (C++ code generation, ~3-60 s per signature): equal to float round-off."""
     _check_compiled_equals_eager("inductor")
 
 

@@ -19,8 +19,8 @@ Methods, all on the same grid and parameters, in one process:
 * `prodmp_basis`   mpil.mp.ProDMP with `basis(times)` precomputed once (the initial-condition terms folded in);
 * `prodmp_times`   the same with the plain `times` tensor, the basis evaluated every call;
 * `prodmp_basis_compiled`  the precomputed-basis path after `ProDMP.compile()` (only with `compile=True`:
-                   each pass and batch size compiles once, ~10-50 s; the first call's wall and CPU time, the
-                   compile workers' included, are recorded in `compile_first_call`);
+                   each new signature compiles once, ~3-60 s; the first call's wall and CPU time are
+                   recorded in `compile_first_call`);
 * `floor`          the MLP and one bare einsum of the same precomputed position and velocity basis with its
                    parameters, into the same output shapes and memory layout (checked against ProDMP from rest,
                    where the initial-condition terms vanish): the least work any method must do;
@@ -176,8 +176,8 @@ def _case(run: Pipeline, pass_name: str, grads: Outputs) -> Callable[[], None]:
 
 
 def _first_call(step: Callable[[], None]) -> dict[str, float]:
-    """Wall and CPU seconds of one call, the CPU of this process and of its finished children (compile
-    workers) included."""
+    """Wall and CPU seconds of one call: the CPU of this process and of its finished children (inductor's
+    compile workers stay alive, so their CPU is missed: read the wall time as the cost of compiling)."""
     start, cpu = time.perf_counter(), os.times()
     step()
     end = os.times()
@@ -283,7 +283,7 @@ def format_table(payload: dict) -> str:
         lines.append(f"  {key:>9} " + ", ".join(f"{name} {v:.2f} ({cpu[name]:.2f})" for name, v in ratios.items()))
     if payload.get("compile_first_call"):
         calls = payload["compile_first_call"].items()
-        lines.append("first call of prodmp_basis_compiled (compiling), wall s (CPU s with the compile workers): "
+        lines.append("first call of prodmp_basis_compiled (compiling), wall s (CPU s of this process): "
                      + ", ".join(f"{key} {c['wall_s']:.1f} ({c['cpu_s']:.1f})" for key, c in calls))
     return "\n".join(lines)
 

@@ -199,10 +199,10 @@ class ProDMP(LinearMP):
         otherwise). `options` go to torch.compile (default fullgraph=True; the graph has no breaks).
 
         The argument checks stay eager. Each new input signature (batch shape, dtype, TimeBasis or plain times,
-        number or tensor init_time, acceleration) compiles once more on its first call: on the 2-core
-        development machine ~10-40 s of CPU per signature with inductor (see the guide's performance
-        section for the measured first-call cost and the speed-up per pass); results equal the eager ones
-        to float round-off.
+        number or tensor init_time, acceleration) compiles once more on its first call: with inductor on the
+        2-core development machine ~60 s wall for the first, 3-13 s for each further one (the guide's
+        performance section has the measured first-call costs and the speed-up per pass); results equal the
+        eager ones to float round-off.
         """
         self._compiled_trajectory = torch.compile(ProDMP._trajectory, **{"fullgraph": True, **options})
 
@@ -462,7 +462,7 @@ class ProDMP(LinearMP):
         if at_b is not None:
             mismatch = mismatch - w @ at_b.transpose(-1, -2)
         if isinstance(times, TimeBasis) and times.rows is not None:
-            out = self._folded(w, mismatch, s_b, times.rows[..., :orders, :, :])
+            out = self._folded(w, mismatch, s_b, times.rows, orders)
         else:
             # c1 xi_1 + c2 xi_2 with xi_1 = e + h Delta e and xi_2 = Delta e, e = exp(-h Delta): every derivative
             # of it is a combination of e and Delta e, with coefficients (..., D, orders, 2) linear in [c1, v]
@@ -471,14 +471,19 @@ class ProDMP(LinearMP):
             delta = self._delta(grid, t_b)
             e = torch.exp(-0.5 * self.alpha * delta)
             homogeneous = torch.stack([e, delta * e], -2)  # (..., 2, T)
-            basis = times if isinstance(times, TimeBasis) else self._basis(times, orders, fold=False)
-            particular = self._product(w, basis.values[..., :orders, :, :])
-            out = self._combine(particular, coef, homogeneous)  # (..., D, orders, T)
-        pos, vel, *acc = (y.transpose(-1, -2) for y in out.unbind(-2))
+            values = (times if isinstance(times, TimeBasis) else self._basis(times, orders, fold=False)).values
+            t = values.shape[-2]
+            # one GEMM over all orders, (..., D, orders * T): w . Phi(t) rounds as w . Phi(t_b) in the mismatch
+            # does, so that the boundary state holds exactly at t = t_b
+            particular = self._product(w, values[..., :orders, :, :].flatten(-3, -2)).unflatten(-1, (orders, t))
+            out = self._combine(particular.flatten(-3, -2), coef.flatten(-3, -2), homogeneous)
+            out = out.unflatten(-2, (d, orders)).unbind(-2)
+        pos, vel, *acc = (y.transpose(-1, -2) for y in out)
         return Trajectory(pos, vel, acc[0] if acceleration else None)
 
-    def _folded(self, w: Tensor, mismatch: Tensor, s_b: Tensor | None, rows: Tensor) -> Tensor:
-        """The trajectory as one product: [w | a_0 | a_1] (..., D, K+2) . rows (..., O, T, K+2) -> (..., D, O, T).
+    def _folded(self, w: Tensor, mismatch: Tensor, s_b: Tensor | None, rows: Tensor, orders: int) -> list[Tensor]:
+        """The trajectory as one product per order: [w | a_0 | a_1] (..., D, K+2) . rows[o] (..., T, K+2) ->
+        (..., D, T) for o < orders, rows (..., 3, T, K+2).
 
         With h = alpha / 2, Delta = s - s_b, sigma = s_b - s_r and the boundary mismatch c1 (position) and
         c2 = tau v (v: velocity, `mismatch` (..., D, 2) holds [c1, v]), the homogeneous part c1 xi_1 + c2 xi_2
@@ -497,28 +502,29 @@ class ProDMP(LinearMP):
         a = mismatch @ m.transpose(-1, -2)  # (..., D, 2)
         lead = torch.broadcast_shapes(w.shape[:-1], a.shape[:-1])
         coef = torch.cat([w.expand(*lead, w.shape[-1]), a.expand(*lead, 2)], -1)
-        return self._product(coef, rows)
+        return [self._product(coef, rows[..., o, :, :]) for o in range(orders)]
 
     @staticmethod
     def _product(w: Tensor, basis: Tensor) -> Tensor:
-        """w (..., D, K) . basis (..., O, T, K) -> (..., D, O, T), one GEMM in the (D, O, T) memory layout so that
-        every later pass runs along contiguous time."""
-        o, t, k = basis.shape[-3:]
-        return (w @ basis.reshape(*basis.shape[:-3], o * t, k).transpose(-1, -2)).unflatten(-1, (o, t))
+        """w (..., D, K) . basis (..., T, K) -> (..., D, T), one GEMM into contiguous time. The folded path
+        runs one per order, each into its own tensor, so that the backward takes the gradient of each output as
+        it comes (one (..., D, orders, T) output first stacks the position and velocity gradients: a third of
+        the batch-64 backward)."""
+        return w @ basis.transpose(-1, -2)
 
     @staticmethod
     def _combine(particular: Tensor, coef: Tensor, homogeneous: Tensor) -> Tensor:
-        """particular (..., D, O, T) + coef (..., D, O, 2) . homogeneous (..., 2, T) -> (..., D, O, T), as one
-        fused multiply-add (a matrix product with two inner columns)."""
-        d, o, t = particular.shape[-3:]
-        lead = torch.broadcast_shapes(particular.shape[:-3], coef.shape[:-3], homogeneous.shape[:-2])
-        particular = particular.expand(*lead, d, o, t).reshape(-1, d * o, t)
-        coef = coef.expand(*lead, d, o, 2).reshape(-1, d * o, 2)
+        """particular (..., R, T) + coef (..., R, 2) . homogeneous (..., 2, T) -> (..., R, T), as one fused
+        multiply-add (a matrix product with two inner columns)."""
+        d, t = particular.shape[-2:]
+        lead = torch.broadcast_shapes(particular.shape[:-2], coef.shape[:-2], homogeneous.shape[:-2])
+        particular = particular.expand(*lead, d, t).reshape(-1, d, t)
+        coef = coef.expand(*lead, d, 2).reshape(-1, d, 2)
         if homogeneous.dim() == 2:  # shared boundary time and times: one matrix product for the whole batch
             out = torch.addmm(particular.reshape(-1, t), coef.reshape(-1, 2), homogeneous)
         else:
             out = torch.baddbmm(particular, coef, homogeneous.expand(*lead, 2, t).reshape(-1, 2, t))
-        return out.reshape(*lead, d, o, t)
+        return out.reshape(*lead, d, t)
 
     def features(self, times: Tensor | TimeBasis, init_time: Tensor | float = 0.0, init_pos: Tensor | None = None,
                  init_vel: Tensor | None = None) -> Features:
