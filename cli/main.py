@@ -145,7 +145,7 @@ def _export_lerobot(args: argparse.Namespace) -> int:
 
     print(export_lerobot(Path(args.dir), Path(args.out), repo_id=args.repo_id, max_episodes=args.max_episodes,
                          arrays=args.arrays, use_videos=not args.no_video, progress=not args.quiet,
-                         rename=dict(args.rename or ())))
+                         rename=dict(args.rename or ()), workers=args.workers))
     return 0
 
 
@@ -184,6 +184,16 @@ def _bench_data(args: argparse.Namespace) -> int:
 
     run_data_benchmark(Path(args.out), per_digit=args.per_digit, workers=args.workers,
                        export_episodes=args.export_episodes, rounds=args.rounds, threads=args.threads)
+    print(args.out)
+    return 0
+
+
+def _bench_export(args: argparse.Namespace) -> int:
+    from mpil.bench.export import run_export_benchmark
+
+    run_export_benchmark(Path(args.out), box_push=Path(args.box_push), digits=Path(args.digits),
+                         episodes=args.episodes, workers=args.workers, full=args.full, full_digits=args.full_digits,
+                         rounds=args.rounds, threads=args.threads)
     print(args.out)
     return 0
 
@@ -339,7 +349,10 @@ COMMANDS: list[tuple] = [
            help="store arrays to export (default: all); fewer features export faster"),
       _opt("--rename", type=_pair_list, default=None, metavar="ARRAY=FEATURE,...",
            help="LeRobot feature of a per-step array, e.g. operator/command=action"),
-      _opt("--no-video", action="store_true", help="per-step cameras as images, not video"), "quiet"]),
+      _opt("--no-video", action="store_true", help="per-step cameras as images, not video"),
+      _opt("--workers", type=_positive_int, default=1, metavar="W",
+           help="processes, each exporting a range of the episodes, merged by lerobot's aggregate_datasets "
+                "(default: %(default)s; the frames do not depend on it)"), "quiet"]),
     (("train-il",), "Train an imitation-learning model from a config.", _train_il,
      [_opt("--config", required=True, metavar="YAML", help="e.g. configs/il/one_digit.yaml"),
       _opt("--set", action="append", default=[], metavar="KEY=VALUE",
@@ -403,6 +416,22 @@ COMMANDS: list[tuple] = [
            help="digits exported to LeRobot for the export timing (default: %(default)s)"),
       _opt("--rounds", type=_positive_int, default=1, metavar="N",
            help="rounds over the worker counts, medians reported (default: %(default)s)"),
+      _opt("--threads", type=_positive_int, default=1, metavar="N",
+           help="torch threads, recorded with the load average (default: %(default)s)")]),
+    (("bench", "export"), "Benchmark the LeRobot export against lerobot's own per-frame writer.", _bench_export,
+     [_out("runs/bench/export.json", "JSON result file", metavar="FILE"),
+      _opt("--box-push", default="datasets/box_push/data", metavar="DIR",
+           help="box-push demo set (default: %(default)s)"),
+      _opt("--digits", default="datasets/mnist/data", metavar="DIR", help="digit dataset (default: %(default)s)"),
+      _opt("--episodes", type=_positive_int, default=20, metavar="N",
+           help="items of each set for the baseline comparison (default: %(default)s)"),
+      _opt("--workers", type=_int_list, default=(1, 2), metavar="W,W",
+           help="worker counts of the fast writer (default: 1,2)"),
+      _opt("--full", action="store_true", help="also export the whole sets with the fast writer (minutes)"),
+      _opt("--full-digits", type=_positive_int, default=None, metavar="N",
+           help="with --full: only the first N digits (default: all)"),
+      _opt("--rounds", type=_positive_int, default=1, metavar="N",
+           help="rounds over the cases, medians reported (default: %(default)s)"),
       _opt("--threads", type=_positive_int, default=1, metavar="N",
            help="torch threads, recorded with the load average (default: %(default)s)")]),
     (("bench", "il"), "Benchmark IL training: time to 1 px; ProDMP vs NN-DMP, both MSE.", _bench_il,

@@ -63,6 +63,18 @@ def test_digits_round_trip_frame_for_frame(tmp_path: Path) -> None:
                 assert int(item["episode.source_index"]) == episode
     assert not (tmp_path / "lerobot" / "images").exists()
     assert lr.meta.stats["observation.state"]["mean"].shape == (2,)
+    # the per-episode statistics of the digit image against numpy in float64
+    import pandas as pd
+
+    rows = pd.concat(pd.read_parquet(f) for f in sorted((out / "meta" / "episodes").glob("*/*.parquet")))
+    with open_dataset(src) as ds:
+        for _, row in rows.iterrows():
+            image = ds.read("images", sources[int(row["episode_index"])])
+            pixels = image.astype(np.float64).reshape(-1) / 255
+            for stat, value in (("mean", pixels.mean()), ("std", pixels.std()), ("min", pixels.min()),
+                                ("max", pixels.max())):
+                np.testing.assert_allclose(numbers(row[f"stats/observation.images.digit/{stat}"]).reshape(3),
+                                           value, rtol=1e-5, atol=1e-7, err_msg=stat)
 
 
 def test_selected_arrays_only(tmp_path: Path) -> None:
@@ -204,3 +216,123 @@ def test_rename_puts_a_chosen_array_in_a_lerobot_feature(tmp_path: Path) -> None
         export_lerobot(tmp_path / "robot", tmp_path / "lr2", rename={"obs/box_pos": "action"}, progress=False)
     with pytest.raises(ValueError, match="'obs/nothing' is not an exported per-step array"):
         export_lerobot(tmp_path / "robot", tmp_path / "lr3", rename={"obs/nothing": "action"}, progress=False)
+
+
+def stored(root: Path) -> dict:
+    """What a LeRobot dataset folder holds, file boundaries aside: the data rows (Arrow, with the schema and
+    its metadata), the episodes table (pandas), the tasks, info.json and stats.json."""
+    import pandas as pd
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    def rows(pattern: str) -> pa.Table:
+        return pa.concat_tables([pq.read_table(f) for f in sorted(root.glob(pattern))])
+
+    return {"data": rows("data/*/*.parquet"), "episodes": rows("meta/episodes/*/*.parquet").to_pandas(),
+            "tasks": pd.read_parquet(root / "meta" / "tasks.parquet"),
+            "info": json.loads((root / "meta" / "info.json").read_text()),
+            "stats": json.loads((root / "meta" / "stats.json").read_text())}
+
+
+def features_metadata(table) -> dict:
+    """The `datasets` features in an Arrow schema's metadata, without the writer's random cache fingerprint."""
+    metadata = json.loads(table.schema.metadata[b"huggingface"])
+    metadata.pop("fingerprint", None)
+    return metadata
+
+
+def assert_close_tree(a, b, rtol: float, path: str = "") -> None:
+    """Nested dicts of numbers (stats.json) equal to `rtol`."""
+    if isinstance(a, dict):
+        assert set(a) == set(b), path
+        for k in a:
+            assert_close_tree(a[k], b[k], rtol, f"{path}/{k}")
+    else:
+        np.testing.assert_allclose(np.asarray(a, dtype=float), np.asarray(b, dtype=float), rtol=rtol, atol=1e-9,
+                                   err_msg=path)
+
+
+def numbers(value) -> np.ndarray:
+    """A cell of the episodes table (a number, or nested arrays of them as pandas reads lists) as floats."""
+    array = np.asarray(value)
+    return np.stack([numbers(v) for v in array]) if array.dtype == object else array.astype(float)
+
+
+def assert_same_export(a: dict, b: dict, *, same_files: bool, stats_rtol: float) -> None:
+    """Two exports hold the same rows, tasks and episodes; per-episode and dataset statistics agree to
+    `stats_rtol` (lerobot's statistics are float32: aggregated in another grouping, by episode, at once or by
+    shard, they round differently; for an image on every frame lerobot's writer sums 100 copies in float32,
+    off by up to 7e-5 in the std, where the table writer's is checked against float64).
+
+    With `same_files` the rows also sit in the same files with the same parquet schema (lerobot's writer's);
+    else `b` may have been merged by lerobot's `aggregate_datasets`, which rewrites the rows of a set without
+    images through pandas (variable-length lists): they are compared as `LeRobotDataset` reads them, cast to
+    the features."""
+    if same_files:
+        assert features_metadata(a["data"]) == features_metadata(b["data"])
+    assert a["data"].equals(b["data"] if same_files else b["data"].cast(a["data"].schema))
+    assert a["tasks"].equals(b["tasks"])
+    ea, eb = a["episodes"], b["episodes"]
+    assert list(ea.columns) == list(eb.columns)
+    for column in ea.columns:
+        if not same_files and column.startswith(("data/", "meta/episodes/", "videos/")):
+            continue
+        for x, y in zip(ea[column], eb[column], strict=True):
+            if column.startswith("stats/") or column.endswith("_timestamp"):
+                np.testing.assert_allclose(numbers(x), numbers(y), rtol=stats_rtol, atol=1e-9, err_msg=column)
+            else:
+                np.testing.assert_array_equal(np.asarray(x), np.asarray(y), err_msg=column)
+    assert_close_tree(a["stats"], b["stats"], stats_rtol)
+    assert a["info"] == b["info"]
+
+
+def assert_same_items(root_a: Path, root_b: Path) -> None:
+    """Every item loaded by `LeRobotDataset` (video frames decoded) is the same in both exports."""
+    import torch
+
+    a, b = load(root_a), load(root_b)
+    assert len(a) == len(b) and a.num_episodes == b.num_episodes
+    for t in range(len(a)):
+        x, y = a[t], b[t]
+        assert set(x) == set(y)
+        for key in x:
+            if isinstance(x[key], torch.Tensor):
+                assert torch.equal(x[key], y[key]), (t, key)
+            else:
+                assert x[key] == y[key], (t, key)
+
+
+def test_table_writer_writes_what_lerobots_own_save_episode_writes(tmp_path: Path) -> None:
+    """The fast writer against lerobot's own per-frame writer on the same items: the same rows bit for bit
+    (numbers, the digit's PNG images, per-step PNG frames), tasks, episodes and per-episode statistics; the
+    dataset statistics to float rounding (lerobot aggregates them episode by episode)."""
+    digits = build_mnist(tmp_path / "mnist", MnistConfig(per_digit=6, seed=3), progress=False)
+    info, eps = robot_episodes()
+    write_episodes(tmp_path / "robot", info, eps, {"train": [0, 2], "test": [1]})
+    for name, source, options in (("digits", digits, {"max_episodes": 5}), ("robot", tmp_path / "robot", {}),
+                                  ("robot-images", tmp_path / "robot", {"use_videos": False})):
+        fast = export_lerobot(source, tmp_path / f"{name}-tables", progress=False, **options)
+        reference = export_lerobot(source, tmp_path / f"{name}-save_episode", writer="save_episode",
+                                   progress=False, **options)
+        assert_same_export(stored(fast), stored(reference), same_files=True, stats_rtol=2e-4)
+        if name != "robot":  # lossy video: each writer encodes the frames itself (compared with the source above)
+            assert_same_items(fast, reference)
+    with pytest.raises(ValueError, match="writer must be one of tables, save_episode"):
+        export_lerobot(digits, tmp_path / "x", writer="frames", progress=False)
+
+
+def test_two_workers_export_what_one_writes(tmp_path: Path) -> None:
+    """Two worker processes, each writing a contiguous range of the episodes, merged by lerobot's
+    `aggregate_datasets`: the same rows, tasks, episodes and decoded frames (video included) as one process,
+    the statistics to float rounding."""
+    digits = build_mnist(tmp_path / "mnist", MnistConfig(per_digit=6, seed=3), progress=False)
+    info, eps = robot_episodes()
+    write_episodes(tmp_path / "robot", info, eps, {"train": [0, 2], "test": [1]})
+    for name, source, options in (("digits", digits, {"max_episodes": 7}), ("robot", tmp_path / "robot", {})):
+        one = export_lerobot(source, tmp_path / f"{name}-1", progress=False, **options)
+        two = export_lerobot(source, tmp_path / f"{name}-2", workers=2, progress=False, **options)
+        assert_same_export(stored(one), stored(two), same_files=False, stats_rtol=1e-6)
+        assert_same_items(one, two)
+    assert not [p for p in tmp_path.iterdir() if p.name.startswith(".")]  # no shards or temporaries left
+    with pytest.raises(ValueError, match="workers must be an integer >= 1"):
+        export_lerobot(digits, tmp_path / "x", workers=0, progress=False)

@@ -30,7 +30,7 @@ import numpy as np
 from tqdm import tqdm
 
 from mpil.builders.digits import IMAGE_SIZE, SPLITS, MnistConfig, make_chunk, split_sizes
-from mpil.builders.workers import worker_pool
+from mpil.workers import worker_pool
 from mpil.data.schema import ArraySpec, DatasetInfo
 from mpil.data.store import dataset_output, write_samples
 from mpil.io import package_version

@@ -21,7 +21,7 @@ from typing import Any
 import numpy as np
 from tqdm import tqdm
 
-from mpil.builders.workers import worker_pool
+from mpil.workers import worker_pool
 from mpil.data.schema import ArraySpec, DatasetInfo
 from mpil.data.store import dataset_output, write_episodes
 from mpil.io import package_version

@@ -28,21 +28,24 @@ folders of killed ones. The exported arrays are verified against their digests b
 from __future__ import annotations
 
 import contextlib
+import io
 import logging
+import queue
 import shutil
 import string
-from collections.abc import Iterator, Mapping, Sequence
+import time
+from collections.abc import Callable, Iterator, Mapping, Sequence
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 from tqdm import tqdm
 
+from mpil.data.lerobot_writers import WRITERS, Episode, Frames
 from mpil.data.schema import ArraySpec, DatasetInfo
 from mpil.data.store import StoredDataset, open_dataset
 from mpil.io import lock_dir, remove_stale_temporaries, temporary_sibling
-
-IMAGE_PATH = "images/{key}/episode-{episode:06d}/frame-{frame:06d}.png"  # lerobot's DEFAULT_IMAGE_PATH
 
 
 def _feature_name(spec: ArraySpec, index: int | None = None) -> str:
@@ -155,9 +158,10 @@ def _scalar(value: Any) -> Any:
     return value.item() if value.size == 1 else value.tolist()
 
 
-def _rgb(image: np.ndarray) -> np.ndarray:
-    image = np.asarray(image)
-    return np.repeat(image[..., None], 3, -1) if image.ndim == 2 else image
+def _rgb(images: np.ndarray, per_step: bool) -> np.ndarray:
+    """Grey images (H, W), or (L, H, W) per step, as 3-channel ones (lerobot's image writer needs 3)."""
+    images = np.asarray(images)
+    return np.repeat(images[..., None], 3, -1) if images.ndim == (3 if per_step else 2) else images
 
 
 def _split_order(ds: StoredDataset, count: int) -> tuple[list[int], dict[str, str]]:
@@ -172,55 +176,86 @@ def _split_order(ds: StoredDataset, count: int) -> tuple[list[int], dict[str, st
     return order + [i for i in range(count) if i not in placed], ranges
 
 
+_BLOCK = 1000  # samples layout: items read per block (one HDF5 slice per array and block)
+
+
 def _items(ds: StoredDataset, plan: _Plan,
            order: Sequence[int]) -> Iterator[tuple[int, dict[str, np.ndarray], dict[str, Any]]]:
+    """(source index, arrays, attributes) of the items `order`, in that order."""
     names = [s.name for s in (*plan.per_step, *plan.constant)]
-    for i in order:
-        if ds.info.layout == "episodes":
+    if ds.info.layout == "episodes":
+        for i in order:
             yield i, *ds.episode(i, names)
-        else:
-            yield i, {k: ds.read(k, i) for k in names}, {}
+        return
+    for begin in range(0, len(order), _BLOCK):  # a slice per array and block, not one read per item
+        block = np.asarray(order[begin:begin + _BLOCK])
+        low, high = int(block.min()), int(block.max()) + 1
+        arrays = {k: ds.read(k, slice(low, high)) for k in names}
+        for i in block.tolist():
+            yield i, {k: v[i - low] for k, v in arrays.items()}, {}
+
+
+@dataclass(frozen=True)
+class _Job:
+    """What one writer process exports: the items `order` (source indices, in episode order) of `source` into a
+    new LeRobot dataset at `root`, with the export's options."""
+
+    source: str
+    root: str
+    repo_id: str | None
+    order: tuple[int, ...]
+    split_of: Mapping[int, str]
+    arrays: tuple[str, ...] | None
+    use_videos: bool
+    rename: Mapping[str, str]
+    writer: str
 
 
 def export_lerobot(source: Path | str, out: Path | str, *, repo_id: str | None = None,
                    max_episodes: int | None = None, arrays: Sequence[str] | None = None,
-                   use_videos: bool = True, progress: bool = True, rename: Mapping[str, str] | None = None) -> Path:
+                   use_videos: bool = True, progress: bool = True, rename: Mapping[str, str] | None = None,
+                   workers: int = 1, writer: str = "tables") -> Path:
     """Export the dataset at `source` to a new LeRobot v3.0 dataset folder `out`; return `out`.
 
     Args:
         repo_id: the dataset's name in LeRobot (default ``local/<builder>``).
         max_episodes: export only the items with source index below this (all by default).
         arrays: the store arrays to export (default all; the state array and the arrays the task string
-            names are always exported). lerobot's
-            writer spends time per frame and feature, so leaving out what a user does not need pays.
+            names are always exported). Fewer features export faster.
         use_videos: per-step camera frames as video (True) or as images in the parquet files (False).
         rename: store array -> LeRobot feature for per-step numeric arrays, over the role mapping, e.g.
             {"operator/command": "action", "obs/state": "observation.environment_state"} for a policy that
             outputs the operator's command and reads the env state (lerobot's Diffusion Policy needs an
             image or observation.environment_state).
+        workers: processes; with more than one, each writes a LeRobot dataset of a contiguous range of the
+            episodes and lerobot's `aggregate_datasets` merges them. The frames, tasks and episodes do not
+            depend on it (the statistics agree to float rounding).
+        writer: "tables" (whole-episode Arrow tables, the default) or "save_episode" (lerobot's own
+            per-frame `save_episode` for every episode: the slow reference); `mpil.data.lerobot_writers`.
     """
     import datasets
     # lerobot warns at length at import when torchcodec finds no system FFmpeg; it then decodes with PyAV.
     logging.getLogger("lerobot.utils.import_utils").setLevel(logging.ERROR)
-    from lerobot.datasets import LeRobotDataset
 
+    if writer not in WRITERS:
+        raise ValueError(f"writer must be one of {', '.join(WRITERS)}, got {writer!r}")
+    if isinstance(workers, bool) or int(workers) != workers or workers < 1:
+        raise ValueError(f"workers must be an integer >= 1, got {workers!r}")
     bars_were_enabled = datasets.is_progress_bar_enabled()
     datasets.disable_progress_bars()  # lerobot maps every episode through `datasets`: one bar per episode
     try:
         with lock_dir(out, "export lerobot"):
             remove_stale_temporaries(out)  # the folders of killed exports
-            return _export(source, Path(out), repo_id, max_episodes, arrays, use_videos, progress, LeRobotDataset,
-                           rename)
+            return _export(source, Path(out), repo_id, max_episodes, arrays, use_videos, progress, rename,
+                           int(workers), writer)
     finally:
         if bars_were_enabled:
             datasets.enable_progress_bars()
 
 
 def _export(source: Path | str, out: Path, repo_id: str | None, max_episodes: int | None,
-            arrays: Sequence[str] | None, use_videos: bool, progress: bool, LeRobotDataset,
-            rename: Mapping[str, str] | None = None) -> Path:
-    from lerobot.datasets.io_utils import write_info
-
+            arrays: Sequence[str] | None, use_videos: bool, progress: bool, rename: Mapping[str, str] | None,
+            workers: int, writer: str) -> Path:
     if out.exists():
         raise ValueError(f"--out {out} exists; LeRobot export needs a new folder")
     with open_dataset(source) as ds:
@@ -235,42 +270,131 @@ def _export(source: Path | str, out: Path, repo_id: str | None, max_episodes: in
         first_attrs = ds.episode(0, names=())[1] if info.layout == "episodes" else {}
         plan = _Plan(info, first_attrs, use_videos, arrays, rename)
         ds.verify([s.name for s in (*plan.per_step, *plan.constant)])  # an edited file fails before any work
-        tmp = temporary_sibling(out)
-        lr = None
-        try:
-            lr = LeRobotDataset.create(repo_id or f"local/{info.builder}", fps=int(info.fps),
-                                       features=plan.features, root=tmp, use_videos=use_videos)
-            bar = tqdm(total=count, desc="lerobot episodes", unit="episode", disable=not progress)
-            for i, item, attrs in _items(ds, plan, order):
-                lr.save_episode(episode_data=_episode_buffer(plan, lr, tmp, i, item, attrs, split_of.get(i, "")))
-                shutil.rmtree(tmp / "images", ignore_errors=True)
-                bar.update()
-            bar.close()
-            lr.finalize()
-            # lerobot's writer records {"train": "0:N"} after every episode; the real ranges replace it
-            lr.meta.info.splits = split_ranges
-            write_info(lr.meta.info, tmp)
-            shutil.rmtree(tmp / "images", ignore_errors=True)
-            tmp.rename(out)
-        except BaseException:
-            if lr is not None:  # close lerobot's writers first, or they write into the folder again later
-                with contextlib.suppress(Exception):
-                    lr.finalize()
-            shutil.rmtree(tmp, ignore_errors=True)
-            raise
+    repo_id = repo_id or f"local/{info.builder}"
+    tmp = temporary_sibling(out)  # everything is built in here; its dataset/ is renamed onto `out` at the end
+    workers = min(workers, count)
+    parts = [part.tolist() for part in np.array_split(np.asarray(order), workers)]
+    roots = [tmp / "dataset"] if workers == 1 else [tmp / "shards" / f"{k:03d}" for k in range(workers)]
+    jobs = [_Job(str(source), str(root), repo_id, tuple(part), {i: split_of.get(i, "") for i in part},
+                 None if arrays is None else tuple(arrays), use_videos, dict(rename or {}), writer)
+            for root, part in zip(roots, parts)]
+    try:
+        bar = tqdm(total=count, desc="lerobot episodes", unit="episode", disable=not progress)
+        if workers == 1:
+            _write_job(jobs[0], bar.update)
+        else:
+            _run_jobs(jobs, bar.update)
+            _aggregate(roots, tmp / "dataset", repo_id, progress)
+        bar.close()
+        _finish(tmp / "dataset", split_ranges, writer)
+        (tmp / "dataset").rename(out)
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
     return out
 
 
-def _episode_buffer(plan: _Plan, lr, root: Path, index: int, arrays: dict[str, np.ndarray],
-                    attrs: dict[str, Any], split: str) -> dict[str, Any]:
-    """The frames of one item in the form `LeRobotDataset.save_episode(episode_data=...)` takes."""
+def _write_job(job: _Job, done: Callable[[int], object]) -> None:
+    """Export the job's items into its new LeRobot dataset, calling `done(1)` after each episode."""
+    with open_dataset(job.source) as ds:
+        first_attrs = ds.episode(0, names=())[1] if ds.info.layout == "episodes" else {}
+        plan = _Plan(ds.info, first_attrs, job.use_videos, job.arrays, job.rename)
+        videos = any(f["dtype"] == "video" for f in plan.features.values())  # info.json's video_path, or None
+        writer = WRITERS[job.writer](Path(job.root), job.repo_id, int(ds.info.fps), plan.features, videos)
+        try:
+            for i, item, attrs in _items(ds, plan, job.order):
+                writer.add(_episode(plan, i, item, attrs, job.split_of[i]))
+                done(1)
+        finally:  # close lerobot's writers also on failure, or they write into the folder again later
+            writer.close()
+
+
+def _run_jobs(jobs: Sequence[_Job], done: Callable[[int], object]) -> None:
+    """Run each job in a worker process of its own; `done(n)` as the workers report finished episodes."""
+    from multiprocessing import get_context
+
+    from mpil.workers import worker_pool
+
+    with get_context("spawn").Manager() as manager, worker_pool(len(jobs)) as pool:
+        reports = manager.Queue()
+        futures = [pool.submit(_worker_job, job, reports) for job in jobs]
+        while not all(f.done() for f in futures):
+            with contextlib.suppress(queue.Empty):
+                done(reports.get(timeout=0.2))
+        while not reports.empty():
+            done(reports.get())
+        for future in futures:
+            future.result()  # a worker's error, raised here
+
+
+def _worker_job(job: _Job, reports) -> None:
+    """A worker's job: `_write_job`, reporting finished episodes to the queue `reports` about twice a second."""
+    logging.getLogger("lerobot.utils.import_utils").setLevel(logging.ERROR)
+    import datasets
+
+    datasets.disable_progress_bars()
+    pending, last = 0, time.monotonic()
+
+    def done(n: int) -> None:
+        nonlocal pending, last
+        pending += n
+        if time.monotonic() - last > 0.5:
+            reports.put(pending)
+            pending, last = 0, time.monotonic()
+
+    _write_job(job, done)
+    reports.put(pending)
+
+
+def _aggregate(roots: Sequence[Path], out: Path, repo_id: str, progress: bool) -> None:
+    """Merge the shard datasets `roots` (in episode order) into a new dataset `out` with lerobot's own
+    `aggregate_datasets`."""
+    from lerobot.datasets.aggregate import aggregate_datasets
+
+    # aggregate_datasets draws a tqdm bar of its own; --quiet means none
+    with contextlib.nullcontext() if progress else contextlib.redirect_stderr(io.StringIO()):
+        aggregate_datasets([repo_id] * len(roots), repo_id, roots=list(roots), aggr_root=out)
+
+
+def _finish(root: Path, split_ranges: dict[str, str], writer: str) -> None:
+    """The dataset-level metadata that lerobot's writers get wrong for an export: the splits (lerobot records
+    {"train": "0:N"}) and, for the table writer, the statistics, aggregated once from the per-episode
+    statistics in episode order (lerobot's `aggregate_stats`), so they do not depend on the worker count
+    (lerobot's shard merge would also keep each shard's own "index" range)."""
+    from lerobot.datasets.compute_stats import aggregate_stats
+    from lerobot.datasets.io_utils import load_info, write_info, write_stats
+
+    info = load_info(root)
+    info.splits = split_ranges
+    write_info(info, root)
+    if writer == "tables":
+        write_stats(aggregate_stats(_episode_stats(root)), root)
+
+
+def _episode_stats(root: Path) -> list[dict[str, dict[str, np.ndarray]]]:
+    """The per-episode statistics of the dataset at `root` (its episodes table's stats/<feature>/<stat>
+    columns), in episode order."""
+    import pyarrow.parquet as pq
+
+    import pyarrow as pa
+
+    files = sorted((root / "meta" / "episodes").glob("*/*.parquet"))
+    table = pa.concat_tables([pq.read_table(f) for f in files]).sort_by("episode_index")
+    columns: dict[str, dict[str, np.ndarray]] = {}
+    for name in table.column_names:
+        if name.startswith("stats/"):
+            feature, _, stat = name[len("stats/"):].rpartition("/")
+            columns.setdefault(feature, {})[stat] = np.array(table.column(name).to_pylist())
+    return [{feature: {stat: values[e] for stat, values in stats.items()} for feature, stats in columns.items()}
+            for e in range(table.num_rows)]
+
+
+def _episode(plan: _Plan, index: int, arrays: dict[str, np.ndarray], attrs: dict[str, Any],
+             split: str) -> Episode:
+    """Item `index` of the store (its `arrays` and `attrs`) as the whole-episode columns of one episode."""
     state_spec = next(s for s in plan.per_step if s.role == "state")
     length = len(arrays[state_spec.name])
-    episode = lr.meta.total_episodes
-    buf: dict[str, Any] = {"size": length, "episode_index": episode, "index": [], "task_index": [],
-                           "frame_index": np.arange(length), "timestamp": np.arange(length) / plan.info.fps}
+    columns: dict[str, Any] = {"frame_index": np.arange(length), "timestamp": np.arange(length) / plan.info.fps}
     scalars = {**{s.name: arrays[s.name] for s in plan.constant}, **attrs}
-    buf["task"] = [plan.task(scalars)] * length
 
     def constant(value: Any, dtype: str) -> np.ndarray:
         row = np.asarray(value).reshape(-1).astype(dtype)
@@ -278,49 +402,35 @@ def _episode_buffer(plan: _Plan, lr, root: Path, index: int, arrays: dict[str, n
 
     for spec in plan.per_step:
         if spec.role != "image":
-            buf[plan.name(spec)] = arrays[spec.name].reshape(length, -1)
+            columns[plan.name(spec)] = arrays[spec.name].reshape(length, -1)
     if plan.derive_action:
         state = arrays[state_spec.name].reshape(length, -1)
-        buf["action"] = np.concatenate([state[1:], state[-1:]])
+        columns["action"] = np.concatenate([state[1:], state[-1:]])
     for name, (spec, view) in plan.cameras.items():
-        frames = arrays[spec.name] if view is None else arrays[spec.name][view]
-        paths = []
-        if spec in plan.per_step:  # one image per frame
-            for t in range(length):
-                paths.append(_write_png(root, name, episode, t, _rgb(frames[t])))
-        else:  # one image for the whole episode, referenced by every frame
-            paths = [_write_png(root, name, episode, 0, _rgb(frames))] * length
-        buf[name] = paths
+        images = arrays[spec.name] if view is None else arrays[spec.name][view]
+        per_step = spec in plan.per_step
+        columns[name] = Frames(_rgb(images, per_step), per_step)
     for spec in plan.constant:
         if spec.role != "image":
             key = f"episode.{spec.name.replace('/', '.')}"
-            buf[key] = constant(arrays[spec.name], plan.features[key]["dtype"])
+            columns[key] = constant(arrays[spec.name], plan.features[key]["dtype"])
     for key, value in attrs.items():
         feature = plan.features.get(f"episode.{key}")
         if feature is None:
             raise ValueError(f"episode {index} has attribute {key!r} that episode 0 lacks")
         if feature["dtype"] == "string":
             text = value.decode() if isinstance(value, bytes) else str(value)
-            buf[f"episode.{key}"] = [text] * length
+            columns[f"episode.{key}"] = [text] * length
         else:
-            buf[f"episode.{key}"] = constant(value, feature["dtype"])
-    buf["episode.source_index"] = np.full((length, 1), index, np.int64)
-    buf["episode.split"] = [split] * length
+            columns[f"episode.{key}"] = constant(value, feature["dtype"])
+    columns["episode.source_index"] = np.full((length, 1), index, np.int64)
+    columns["episode.split"] = [split] * length
     for key, feature in plan.features.items():  # lerobot stores shape-(1,) features as scalars
         if feature["dtype"] not in ("image", "video", "string") and tuple(feature["shape"]) == (1,):
-            buf[key] = np.asarray(buf[key]).reshape(length)
-        elif feature["dtype"] == "string":
-            buf[key] = list(buf[key])
-    return buf
-
-
-def _write_png(root: Path, key: str, episode: int, frame: int, image: np.ndarray) -> str:
-    from PIL import Image  # Pillow comes with lerobot; imported here so the module loads without it
-
-    path = root / IMAGE_PATH.format(key=key, episode=episode, frame=frame)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    Image.fromarray(np.ascontiguousarray(image)).save(path, compress_level=1)
-    return str(path)
+            columns[key] = np.ascontiguousarray(columns[key]).reshape(length)
+        elif feature["dtype"] not in ("image", "video", "string"):
+            columns[key] = np.ascontiguousarray(columns[key])  # lerobot np.stack()s every column
+    return Episode(length, plan.task(scalars), columns)
 
 
 def load_lerobot(root: Path | str, repo_id: str | None = None):

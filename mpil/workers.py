@@ -1,7 +1,8 @@
-"""Worker processes of the dataset builders: spawned clean, and dying with the builder however it ends.
+"""Worker processes of the dataset builders and the LeRobot export: spawned clean, and dying with their parent
+however it ends.
 
-A killed builder (kill -9, or SIGTERM, which ends Python without cleanup) cannot shut its pool down, and
-its workers (hundreds of MB each) would live on, re-parented to init. Two guards end them: the kernel's
+A killed builder or export (kill -9, or SIGTERM, which ends Python without cleanup) cannot shut its pool down,
+and its workers (hundreds of MB each) would live on, re-parented to init. Two guards end them: the kernel's
 parent-death signal (Linux ``prctl(PR_SET_PDEATHSIG)``), and a watchdog thread in each worker that exits
 when its parent pid changes (for other systems, and for a parent that died before the signal was set).
 Stdlib only, so a worker starts without importing torch.
