@@ -183,7 +183,7 @@ def _bench_data(args: argparse.Namespace) -> int:
     from mpil.bench.data import run_data_benchmark
 
     run_data_benchmark(Path(args.out), per_digit=args.per_digit, workers=args.workers,
-                       export_episodes=args.export_episodes, rounds=args.rounds, threads=args.threads)
+                       rounds=args.rounds, threads=args.threads)
     print(args.out)
     return 0
 
@@ -406,14 +406,12 @@ COMMANDS: list[tuple] = [
            help="torch threads, recorded with the load average (default: %(default)s)"),
       _opt("--no-mp-pytorch", action="store_true",
            help="skip mp_pytorch 0.1.4 even where the bench extra is installed")]),
-    (("bench", "data"), "Benchmark the digit dataset build and the LeRobot export.", _bench_data,
+    (("bench", "data"), "Benchmark the digit dataset build.", _bench_data,
      [_out("runs/bench/data.json", "JSON result file", metavar="FILE"),
       _opt("--per-digit", type=_positive_int, default=2000, metavar="N",
            help="samples per digit (default: %(default)s)"),
       _opt("--workers", type=_int_list, default=(1, 2), metavar="W,W",
            help="worker counts to time; the first is the baseline (default: 1,2)"),
-      _opt("--export-episodes", type=_positive_int, default=20, metavar="N",
-           help="digits exported to LeRobot for the export timing (default: %(default)s)"),
       _opt("--rounds", type=_positive_int, default=1, metavar="N",
            help="rounds over the worker counts, medians reported (default: %(default)s)"),
       _opt("--threads", type=_positive_int, default=1, metavar="N",

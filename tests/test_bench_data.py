@@ -1,4 +1,4 @@
-"""`mpil bench data` on a tiny build: JSON with one row per worker count and both export timings."""
+"""`mpil bench data` on a tiny build: JSON with one row per worker count."""
 
 from __future__ import annotations
 
@@ -8,15 +8,11 @@ from pathlib import Path
 from mpil.bench.data import run_data_benchmark
 
 
-def test_data_benchmark_writes_json(tmp_path: Path, monkeypatch, capsys) -> None:
-    monkeypatch.setenv("HF_HUB_OFFLINE", "1")
-    monkeypatch.setenv("HF_LEROBOT_HOME", str(tmp_path / "home"))
+def test_data_benchmark_writes_json(tmp_path: Path, capsys) -> None:
     out = tmp_path / "data.json"
-    run_data_benchmark(out, per_digit=6, workers=(1, 2), export_episodes=2)
+    run_data_benchmark(out, per_digit=6, workers=(1, 2))
     payload = json.loads(out.read_text())
     assert [b["workers"] for b in payload["builds"]] == [1, 2]
     assert len({b["sha256"] for b in payload["builds"]}) == 1  # the builds are identical
     assert payload["builds"][0]["speedup_vs_first"] == 1.0
-    assert [e["episodes"] for e in payload["exports"]] == [2, 2]
-    assert all(e["seconds"] > 0 for e in payload["exports"])
     assert "mnist build, 60 samples" in capsys.readouterr().out

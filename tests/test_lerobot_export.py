@@ -324,15 +324,17 @@ def test_table_writer_writes_what_lerobots_own_save_episode_writes(tmp_path: Pat
 def test_two_workers_export_what_one_writes(tmp_path: Path) -> None:
     """Two worker processes, each writing a contiguous range of the episodes, merged by lerobot's
     `aggregate_datasets`: the same rows, tasks, episodes and decoded frames (video included) as one process,
-    the statistics to float rounding."""
-    digits = build_mnist(tmp_path / "mnist", MnistConfig(per_digit=6, seed=3), progress=False)
+    the statistics to float rounding. Image features are refused (lerobot's merge rewrites them frame by
+    frame, slower than one process exports them)."""
     info, eps = robot_episodes()
     write_episodes(tmp_path / "robot", info, eps, {"train": [0, 2], "test": [1]})
-    for name, source, options in (("digits", digits, {"max_episodes": 7}), ("robot", tmp_path / "robot", {})):
-        one = export_lerobot(source, tmp_path / f"{name}-1", progress=False, **options)
-        two = export_lerobot(source, tmp_path / f"{name}-2", workers=2, progress=False, **options)
-        assert_same_export(stored(one), stored(two), same_files=False, stats_rtol=1e-6)
-        assert_same_items(one, two)
-    assert not [p for p in tmp_path.iterdir() if p.name.startswith(".")]  # no shards or temporaries left
+    one = export_lerobot(tmp_path / "robot", tmp_path / "one", progress=False)
+    two = export_lerobot(tmp_path / "robot", tmp_path / "two", workers=2, progress=False)
+    assert_same_export(stored(one), stored(two), same_files=False, stats_rtol=1e-6)
+    assert_same_items(one, two)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["one", "robot", "two"]  # no parts or temporaries left
+    with pytest.raises(ValueError, match=r"--workers 2: .* image features \(observation.images.front\)"):
+        export_lerobot(tmp_path / "robot", tmp_path / "x", workers=2, use_videos=False, progress=False)
     with pytest.raises(ValueError, match="workers must be an integer >= 1"):
-        export_lerobot(digits, tmp_path / "x", workers=0, progress=False)
+        export_lerobot(tmp_path / "robot", tmp_path / "x", workers=0, progress=False)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["one", "robot", "two"]

@@ -1,11 +1,10 @@
-"""`mpil bench data`: build time of the digit dataset per worker count, its size and fit error, export speed.
+"""`mpil bench data`: build time of the digit dataset per worker count, its size and fit error.
 
 Each worker count builds the same dataset (same seed and parameters) into a temporary folder, the worker
 counts in turn for `rounds` rounds (the shared rules of `mpil.bench.timing`: pinned torch threads, the load
 average recorded, medians and spread); the first worker count is the baseline of the run. The content
 checksums of all builds must agree (the build is independent of the worker count), which the benchmark checks
-before it reports. The LeRobot export is timed on the first `export_episodes` digits, with all arrays and with
-the image and label only.
+before it reports. The LeRobot export has a benchmark of its own, `mpil bench export` (`mpil.bench.export`).
 """
 
 from __future__ import annotations
@@ -22,17 +21,13 @@ from mpil.io import write_json_atomic
 
 
 def run_data_benchmark(out: Path, *, per_digit: int = 2000, workers: tuple[int, ...] = (1, 2), seed: int = 0,
-                       export_episodes: int = 20, rounds: int = 1, threads: int = 1) -> dict:
-    """Build, time and export; print a table and write JSON to `out` (see the module docstring)."""
-    from mpil.data.lerobot_export import export_lerobot
-
+                       rounds: int = 1, threads: int = 1) -> dict:
+    """Build and time; print a table and write JSON to `out` (see the module docstring)."""
     if rounds < 1:
         raise ValueError(f"rounds must be >= 1, got {rounds}")
     cfg = MnistConfig(per_digit=per_digit, seed=seed)
     seconds: dict[int, list[float]] = {w: [] for w in workers}
-    export_seconds: dict[str, list[float]] = {"all arrays": [], "image + label": []}
     builds = {}
-    episodes = min(export_episodes, cfg.num_samples)
     with pinned_threads(threads), tempfile.TemporaryDirectory(prefix="mpil-bench-data-") as tmp:
         info = machine_info()  # timings mean little on a busy machine: record how busy it was
         for r in range(rounds):
@@ -44,28 +39,16 @@ def run_data_benchmark(out: Path, *, per_digit: int = 2000, workers: tuple[int, 
                     rmse = ds.read("fit_rmse")
                     builds[w, r] = {"workers": w, "file_mib": path.stat().st_size / 2**20, "sha256": ds.checksum,
                                     "fit_rmse_mean_px": float(rmse.mean()), "fit_rmse_max_px": float(rmse.max())}
-            for label, arrays in (("all arrays", None), ("image + label", ["images", "labels"])):
-                start = time.perf_counter()
-                export_lerobot(Path(tmp) / f"r{r}-w{workers[0]}", Path(tmp) / f"lerobot-{r}-{len(arrays or [])}",
-                               max_episodes=episodes, arrays=arrays, progress=False)
-                export_seconds[label].append(time.perf_counter() - start)
         info = finish_machine_info(info)
     if len({b["sha256"] for b in builds.values()}) != 1:
         raise RuntimeError(f"builds with workers {workers} differ: {[b['sha256'][:12] for b in builds.values()]}")
     median = {w: statistics.median(s) for w, s in seconds.items()}
-    exports = []
-    for label, runs in export_seconds.items():
-        s = statistics.median(runs)
-        exports.append({"arrays": label, "episodes": episodes, "seconds": s, "seconds_rounds": runs,
-                        "seconds_per_episode": s / episodes,
-                        "projected_full_hours": s / episodes * cfg.num_samples / 3600})
     base = median[workers[0]]
     payload = {
         "benchmark": "data", "samples": cfg.num_samples, "seed": seed, "rounds": rounds,
         "machine": info,
         "builds": [{**builds[w, 0], "seconds": median[w], "seconds_rounds": seconds[w],
                     "speedup_vs_first": base / median[w]} for w in workers],
-        "exports": exports,
     }
     write_json_atomic(out, payload)
     print(_table(payload))
@@ -81,9 +64,4 @@ def _table(payload: dict) -> str:
     for b in payload["builds"]:
         lines.append(f"{b['workers']:>8} {b['seconds']:>9.1f} {b['speedup_vs_first']:>8.2f} {b['file_mib']:>7.1f} "
                      f"{b['fit_rmse_mean_px']:>11.3f} / {b['fit_rmse_max_px']:.3f}")
-    lines.append("LeRobot export")
-    for e in payload["exports"]:
-        lines.append(f"  {e['arrays']:<14} {e['episodes']} episodes {e['seconds']:.1f} s "
-                     f"({e['seconds_per_episode']:.2f} s/episode; all {payload['samples']}: "
-                     f"~{e['projected_full_hours']:.1f} h)")
     return "\n".join(lines)

@@ -14,6 +14,7 @@ label and the state (``arrays=("images", "labels")``). The cases run in a new ra
 rounds (the shared rules of `mpil.bench.timing`: torch threads pinned, the load average recorded, medians);
 one export of one item per set runs first, untimed, so that no case pays for importing lerobot. Each case
 records wall time and CPU time (this process, all threads, plus its finished child processes: the workers).
+A case the export refuses (several workers for the digits' image features) is recorded as refused.
 """
 
 from __future__ import annotations
@@ -70,6 +71,7 @@ def run_export_benchmark(out: Path | str, *, box_push: Path | str = "datasets/bo
             cases += [(name, "tables", w, whole, options) for w in workers]
     samples: dict[int, dict[str, list[float]]] = {i: {"wall_s": [], "cpu_s": []} for i in range(len(cases))}
     checks: dict[int, dict] = {}
+    refused: dict[int, str] = {}
     rng = random.Random(seed)
     with pinned_threads(threads), tempfile.TemporaryDirectory(prefix="mpil-bench-export-") as tmp:
         info = machine_info()
@@ -80,9 +82,15 @@ def run_export_benchmark(out: Path | str, *, box_push: Path | str = "datasets/bo
             rng.shuffle(order)
             for i in order:
                 name, writer, w, count, options = cases[i]
+                if i in refused:
+                    continue
                 target = Path(tmp) / f"r{r}-case{i}"
-                wall, cpu = _timed_export(sets[name][0], target, max_episodes=count, writer=writer, workers=w,
-                                          **options)
+                try:
+                    wall, cpu = _timed_export(sets[name][0], target, max_episodes=count, writer=writer, workers=w,
+                                              **options)
+                except ValueError as exc:  # e.g. several workers for image features
+                    refused[i] = str(exc)
+                    continue
                 samples[i]["wall_s"].append(wall)
                 samples[i]["cpu_s"].append(cpu)
                 if i not in checks:  # the export must load, with every episode and frame
@@ -91,13 +99,17 @@ def run_export_benchmark(out: Path | str, *, box_push: Path | str = "datasets/bo
         info = finish_machine_info(info)
     results = []
     for i, (name, writer, w, count, _) in enumerate(cases):
+        if i in refused:
+            results.append({"set": name, "writer": writer, "workers": w, "episodes": count, "refused": refused[i]})
+            continue
         wall, cpu = statistics.median(samples[i]["wall_s"]), statistics.median(samples[i]["cpu_s"])
         results.append({"set": name, "writer": writer, "workers": w, "episodes": count,
                         "frames": checks[i]["frames"], "wall_s": wall, "cpu_s": cpu,
                         "wall_s_rounds": samples[i]["wall_s"], "cpu_s_rounds": samples[i]["cpu_s"],
                         "episodes_per_s": count / wall, "loaded": checks[i]})
-    for r in results:  # speed-ups against the baseline of the same set and size
-        base = next((b for b in results if b["set"] == r["set"] and b["writer"] == "save_episode"
+    timed = [r for r in results if "refused" not in r]
+    for r in timed:  # speed-ups against the baseline of the same set and size
+        base = next((b for b in timed if b["set"] == r["set"] and b["writer"] == "save_episode"
                      and b["episodes"] == r["episodes"]), None)
         r["speedup_wall"] = base["wall_s"] / r["wall_s"] if base else None
         r["speedup_cpu"] = base["cpu_s"] / r["cpu_s"] if base else None
@@ -133,6 +145,10 @@ def format_table(payload: dict) -> str:
              f"{'set':<9} {'writer':<13} {'workers':>7} {'episodes':>8} {'frames':>9} {'wall s':>8} {'CPU s':>8} "
              f"{'episodes/s':>10} {'x wall':>7} {'x CPU':>7}"]
     for r in payload["results"]:
+        if "refused" in r:
+            lines.append(f"{r['set']:<9} {r['writer']:<13} {r['workers']:>7} {r['episodes']:>8}  refused: "
+                         f"{r['refused'].split(':')[0]} (image features)")
+            continue
         speed = (f"{r['speedup_wall']:>7.1f} {r['speedup_cpu']:>7.1f}" if r["speedup_wall"] is not None
                  else f"{'':>7} {'':>7}")
         lines.append(f"{r['set']:<9} {r['writer']:<13} {r['workers']:>7} {r['episodes']:>8} {r['frames']:>9} "

@@ -229,7 +229,8 @@ def export_lerobot(source: Path | str, out: Path | str, *, repo_id: str | None =
             image or observation.environment_state).
         workers: processes; with more than one, each writes a LeRobot dataset of a contiguous range of the
             episodes and lerobot's `aggregate_datasets` merges them. The frames, tasks and episodes do not
-            depend on it (the statistics agree to float rounding).
+            depend on it (the statistics agree to float rounding). Refused for exports with image features
+            (lerobot's merge rewrites those frame by frame). On 2 cores it does not pay (docs/datasets.md).
         writer: "tables" (whole-episode Arrow tables, the default) or "save_episode" (lerobot's own
             per-frame `save_episode` for every episode: the slow reference); `mpil.data.lerobot_writers`.
     """
@@ -270,6 +271,11 @@ def _export(source: Path | str, out: Path, repo_id: str | None, max_episodes: in
         first_attrs = ds.episode(0, names=())[1] if info.layout == "episodes" else {}
         plan = _Plan(info, first_attrs, use_videos, arrays, rename)
         ds.verify([s.name for s in (*plan.per_step, *plan.constant)])  # an edited file fails before any work
+    images = [name for name, f in plan.features.items() if f["dtype"] == "image"]
+    if workers > 1 and images:
+        raise ValueError(f"--workers {workers}: lerobot's aggregate_datasets, which merges the workers' parts, "
+                         f"rewrites image features ({', '.join(images)}) frame by frame in Python, slower than "
+                         f"one process exports them; use --workers 1")
     repo_id = repo_id or f"local/{info.builder}"
     tmp = temporary_sibling(out)  # everything is built in here; its dataset/ is renamed onto `out` at the end
     workers = min(workers, count)
