@@ -319,6 +319,8 @@ def test_table_writer_writes_what_lerobots_own_save_episode_writes(tmp_path: Pat
             assert_same_items(fast, reference)
     with pytest.raises(ValueError, match="writer must be one of tables, save_episode"):
         export_lerobot(digits, tmp_path / "x", writer="frames", progress=False)
+    with pytest.raises(ValueError, match="writer 'save_episode' .* runs in one process"):
+        export_lerobot(digits, tmp_path / "x", writer="save_episode", workers=2, progress=False)
 
 
 def test_two_workers_export_what_one_writes(tmp_path: Path) -> None:

@@ -1,4 +1,4 @@
-"""`mpil export lerobot`: any dataset of the store in the LeRobot v3.0 format, through lerobot's own writer.
+"""`mpil export lerobot`: any dataset of the store in the LeRobot v3.0 format, through lerobot's own classes.
 
 Mapping (the roles of the `ArraySpec`s decide it, so it works for every builder):
 
@@ -23,6 +23,11 @@ The export is written to a hidden folder beside `out`, unique to the process, an
 complete, so a killed export leaves nothing under the final name; `out` is locked meanwhile
 (`mpil.io.lock_dir`), so a second export to it fails at once, and the next export to it removes the hidden
 folders of killed ones. The exported arrays are verified against their digests before anything is written.
+
+Each item becomes one `lerobot_writers.Episode` of whole-episode columns, which a writer of
+`mpil.data.lerobot_writers` stores: the table writer (default) or lerobot's own per-frame `save_episode`
+(the reference). With `workers` > 1, spawned processes each export a contiguous range of the episodes into a
+LeRobot dataset inside the hidden folder, and lerobot's `aggregate_datasets` merges them in episode order.
 """
 
 from __future__ import annotations
@@ -202,7 +207,7 @@ class _Job:
 
     source: str
     root: str
-    repo_id: str | None
+    repo_id: str
     order: tuple[int, ...]
     split_of: Mapping[int, str]
     arrays: tuple[str, ...] | None
@@ -232,7 +237,8 @@ def export_lerobot(source: Path | str, out: Path | str, *, repo_id: str | None =
             depend on it (the statistics agree to float rounding). Refused for exports with image features
             (lerobot's merge rewrites those frame by frame). On 2 cores it does not pay (docs/datasets.md).
         writer: "tables" (whole-episode Arrow tables, the default) or "save_episode" (lerobot's own
-            per-frame `save_episode` for every episode: the slow reference); `mpil.data.lerobot_writers`.
+            per-frame `save_episode` for every episode: the slow reference, one process only);
+            `mpil.data.lerobot_writers`.
     """
     import datasets
     # lerobot warns at length at import when torchcodec finds no system FFmpeg; it then decodes with PyAV.
@@ -242,6 +248,9 @@ def export_lerobot(source: Path | str, out: Path | str, *, repo_id: str | None =
         raise ValueError(f"writer must be one of {', '.join(WRITERS)}, got {writer!r}")
     if isinstance(workers, bool) or int(workers) != workers or workers < 1:
         raise ValueError(f"workers must be an integer >= 1, got {workers!r}")
+    if writer == "save_episode" and workers > 1:
+        raise ValueError("writer 'save_episode' (lerobot's own per-frame writer, the reference) runs in one "
+                         "process; use workers=1")
     bars_were_enabled = datasets.is_progress_bar_enabled()
     datasets.disable_progress_bars()  # lerobot maps every episode through `datasets`: one bar per episode
     try:
@@ -310,8 +319,11 @@ def _write_job(job: _Job, done: Callable[[int], object]) -> None:
             for i, item, attrs in _items(ds, plan, job.order):
                 writer.add(_episode(plan, i, item, attrs, job.split_of[i]))
                 done(1)
-        finally:  # close lerobot's writers also on failure, or they write into the folder again later
-            writer.close()
+        except BaseException:  # close lerobot's writers first, or they write into the folder again later
+            with contextlib.suppress(Exception):
+                writer.close()
+            raise
+        writer.close()
 
 
 def _run_jobs(jobs: Sequence[_Job], done: Callable[[int], object]) -> None:
