@@ -280,50 +280,50 @@ def _export(source: Path | str, out: Path, repo_id: str | None, max_episodes: in
         first_attrs = ds.episode(0, names=())[1] if info.layout == "episodes" else {}
         plan = _Plan(info, first_attrs, use_videos, arrays, rename)
         ds.verify([s.name for s in (*plan.per_step, *plan.constant)])  # an edited file fails before any work
-    images = [name for name, f in plan.features.items() if f["dtype"] == "image"]
-    if workers > 1 and images:
-        raise ValueError(f"--workers {workers}: lerobot's aggregate_datasets, which merges the workers' parts, "
-                         f"rewrites image features ({', '.join(images)}) frame by frame in Python, slower than "
-                         f"one process exports them; use --workers 1")
-    repo_id = repo_id or f"local/{info.builder}"
-    tmp = temporary_sibling(out)  # everything is built in here; its dataset/ is renamed onto `out` at the end
-    workers = min(workers, count)
-    parts = [part.tolist() for part in np.array_split(np.asarray(order), workers)]
-    roots = [tmp / "dataset"] if workers == 1 else [tmp / "shards" / f"{k:03d}" for k in range(workers)]
-    jobs = [_Job(str(source), str(root), repo_id, tuple(part), {i: split_of.get(i, "") for i in part},
-                 None if arrays is None else tuple(arrays), use_videos, dict(rename or {}), writer)
-            for root, part in zip(roots, parts)]
-    try:
-        bar = tqdm(total=count, desc="lerobot episodes", unit="episode", disable=not progress)
-        if workers == 1:
-            _write_job(jobs[0], bar.update)
-        else:
-            _run_jobs(jobs, bar.update)
-            _aggregate(roots, tmp / "dataset", repo_id, progress)
-        bar.close()
-        _finish(tmp / "dataset", split_ranges, writer)
-        (tmp / "dataset").rename(out)
-    finally:
-        shutil.rmtree(tmp, ignore_errors=True)
+        images = [name for name, f in plan.features.items() if f["dtype"] == "image"]
+        if workers > 1 and images:
+            raise ValueError(f"--workers {workers}: lerobot's aggregate_datasets, which merges the workers' "
+                             f"parts, rewrites image features ({', '.join(images)}) frame by frame in Python, "
+                             f"slower than one process exports them; use --workers 1")
+        repo_id = repo_id or f"local/{info.builder}"
+        tmp = temporary_sibling(out)  # everything is built in here; its dataset/ is renamed onto `out` at the end
+        workers = min(workers, count)
+        parts = [part.tolist() for part in np.array_split(np.asarray(order), workers)]
+        roots = [tmp / "dataset"] if workers == 1 else [tmp / "shards" / f"{k:03d}" for k in range(workers)]
+        jobs = [_Job(str(source), str(root), repo_id, tuple(part), {i: split_of.get(i, "") for i in part},
+                     None if arrays is None else tuple(arrays), use_videos, dict(rename or {}), writer)
+                for root, part in zip(roots, parts)]
+        try:
+            bar = tqdm(total=count, desc="lerobot episodes", unit="episode", disable=not progress)
+            if workers == 1:
+                _write_job(ds, jobs[0], bar.update)  # the verified file: its arrays are not hashed again
+            else:
+                _run_jobs(jobs, bar.update)
+                _aggregate(roots, tmp / "dataset", repo_id, progress)
+            bar.close()
+            _finish(tmp / "dataset", split_ranges, writer)
+            (tmp / "dataset").rename(out)
+        finally:
+            shutil.rmtree(tmp, ignore_errors=True)
     return out
 
 
-def _write_job(job: _Job, done: Callable[[int], object]) -> None:
-    """Export the job's items into its new LeRobot dataset, calling `done(1)` after each episode."""
-    with open_dataset(job.source) as ds:
-        first_attrs = ds.episode(0, names=())[1] if ds.info.layout == "episodes" else {}
-        plan = _Plan(ds.info, first_attrs, job.use_videos, job.arrays, job.rename)
-        videos = any(f["dtype"] == "video" for f in plan.features.values())  # info.json's video_path, or None
-        writer = WRITERS[job.writer](Path(job.root), job.repo_id, int(ds.info.fps), plan.features, videos)
-        try:
-            for i, item, attrs in _items(ds, plan, job.order):
-                writer.add(_episode(plan, i, item, attrs, job.split_of[i]))
-                done(1)
-        except BaseException:  # close lerobot's writers first, or they write into the folder again later
-            with contextlib.suppress(Exception):
-                writer.close()
-            raise
-        writer.close()
+def _write_job(ds: StoredDataset, job: _Job, done: Callable[[int], object]) -> None:
+    """Export the job's items of the open dataset `ds` into the job's new LeRobot dataset, calling `done(1)`
+    after each episode."""
+    first_attrs = ds.episode(0, names=())[1] if ds.info.layout == "episodes" else {}
+    plan = _Plan(ds.info, first_attrs, job.use_videos, job.arrays, job.rename)
+    videos = any(f["dtype"] == "video" for f in plan.features.values())  # info.json's video_path, or None
+    writer = WRITERS[job.writer](Path(job.root), job.repo_id, int(ds.info.fps), plan.features, videos)
+    try:
+        for i, item, attrs in _items(ds, plan, job.order):
+            writer.add(_episode(plan, i, item, attrs, job.split_of[i]))
+            done(1)
+    except BaseException:  # close lerobot's writers first, or they write into the folder again later
+        with contextlib.suppress(Exception):
+            writer.close()
+        raise
+    writer.close()
 
 
 def _run_jobs(jobs: Sequence[_Job], done: Callable[[int], object]) -> None:
@@ -359,7 +359,8 @@ def _worker_job(job: _Job, reports) -> None:
             reports.put(pending)
             pending, last = 0, time.monotonic()
 
-    _write_job(job, done)
+    with open_dataset(job.source) as ds:
+        _write_job(ds, job, done)
     reports.put(pending)
 
 
