@@ -11,8 +11,9 @@
   `LeRobotDataset.save_episode` for every episode, which validates, encodes, embeds and takes statistics
   frame by frame in Python, with every image written to a PNG file first.
 
-Both write the same frames (bit for bit for numbers and images; videos are lossy either way), the same tasks,
-episode rows and per-episode statistics (`tests/test_lerobot_export.py` compares them).
+Both write the same rows (bit for bit: numbers and embedded PNG images; videos are lossy either way, each
+writer encodes its own), the same tasks and episode rows, and the statistics to lerobot's float32 rounding
+(`tests/test_lerobot_export.py` compares them).
 """
 
 from __future__ import annotations
