@@ -13,10 +13,12 @@ import torch
 from cli.main import main
 from mpil.builders.robot_demos import build_robot_demos
 from mpil.data import open_dataset
+from mpil.envs.pick import GRASP_XY, GRASP_Z
 from mpil.il.config import load_il_config
 from mpil.il import closed_loop
 from mpil.il.data import load_split
 from mpil.il.train import load_run, train
+from mpil.rollout.sim import execute_plans
 
 
 @pytest.fixture(scope="module")
@@ -118,6 +120,33 @@ def test_replaying_the_operators_commands_reproduces_the_stored_demos(push_set, 
     for steps, attrs, result, history in _replayed(pick_set, "pick", "joint_gripper", joints):
         assert result["success"] and result["shift_cm"] == pytest.approx(100 * attrs["shift_size"], abs=1e-9)
         np.testing.assert_allclose(history["obs/object_pos"], steps["obs/object_pos"], atol=1e-12)
+        assert result["final_dist_cm"] == pytest.approx(100 * np.linalg.norm(
+            steps["next_obs/ee_pos"][-1] - steps["next_obs/object_pos"][-1]), abs=1e-9)
+
+
+def test_the_demos_arm_with_the_scripted_gripper_picks_and_closes_only_at_the_cube(pick_set):
+    """The 7-DoF joint-space route (Sec. 3.5.4): the demo's joint targets, the env's gripper rule."""
+    for steps, _, result, history in _replayed(pick_set, "pick", "joint", lambda s: (s["desired/joint_pos"],
+                                                                                     s["desired/joint_vel"])):
+        assert result["success"]
+        fingers = history["obs/state"][:, 14:16].sum(1)  # m, the opening of both fingers before each step
+        grip = np.asarray(steps["operator/command"][:, 3])  # the operator's own command, -1 closed
+        closed_at = int(np.argmax(fingers < 0.07))  # the rule's first closing (the fingers start at 0.08)
+        # the rule closes near where the operator did (within 0.3 s), not during the approach
+        assert abs(closed_at - int(np.argmax(grip < 0.0))) <= 15
+        tcp, cube = history["obs/ee_pos"][closed_at - 1], history["obs/object_pos"][closed_at - 1]
+        assert np.linalg.norm(tcp[:2] - cube[:2]) <= GRASP_XY and abs(tcp[2] - cube[2]) <= GRASP_Z
+
+
+def test_the_joint_space_on_the_pick_needs_a_gripper_rule():
+    env = closed_loop.make_env("pick", {})
+    obs, _ = env.reset(seed=0)
+    hold = lambda step, o, y0, v0, times: (np.repeat(y0[None], len(times), 0), np.zeros((len(times), 7)))  # noqa: E731
+    with pytest.raises(ValueError, match="needs gripper= \\(the gripper rule\\)"):
+        execute_plans(env, hold, obs=obs, space="joint", pd=closed_loop.TASK_PD["pick"], replan_every=50)
+    ro = execute_plans(env, hold, obs=obs, space="joint", pd=closed_loop.TASK_PD["pick"], replan_every=50,
+                       num_steps=5, gripper=closed_loop.scripted_grip)
+    assert np.all(ro.actions[:, 7] == 1.0)  # the cube is far from the start pose: open
 
 
 def test_prodmp_replans_continuously_and_promp_jumps(push_set, push_runs):
@@ -169,8 +198,21 @@ def test_a_dataset_without_the_arrays_of_a_config_is_named(pick_set):
         load_il_config("configs/il/pick.yaml", ['data.target=[desired/joint_pos, "operator/command[3]"]'])
 
 
-def test_pick_segments_join_joint_targets_and_the_gripper_with_differenced_velocities(pick_set):
+def test_pick_segments_are_the_joint_targets_with_their_velocities(pick_set):
     cfg = load_il_config("configs/il/pick.yaml", [f"data.path={pick_set}", "data.segment_stride=50"])
+    segments = load_split(cfg.data, "train")
+    with open_dataset(pick_set) as ds:
+        steps, _ = ds.episode(int(ds.split("train")[0]), None)
+    assert segments.arrays["trajectories"].shape[1:] == (201, 7)  # the arm only: the gripper is scripted
+    np.testing.assert_allclose(segments.arrays["state_vel"][1], steps["desired/joint_vel"][49], rtol=1e-6, atol=1e-7)
+    np.testing.assert_allclose(segments.arrays["trajectories"][1, 1:51], steps["desired/joint_pos"][50:100],
+                               rtol=1e-6, atol=1e-7)
+
+
+def test_pick_segments_join_joint_targets_and_the_gripper_with_differenced_velocities(pick_set):
+    cfg = load_il_config("configs/il/pick.yaml", [f"data.path={pick_set}", "data.segment_stride=50",
+                                                  'data.target=[desired/joint_pos, "operator/command[3:4]"]',
+                                                  "data.target_vel=[]", "model.mp.num_dof=8"])
     segments = load_split(cfg.data, "train")
     with open_dataset(pick_set) as ds:
         e = int(ds.split("train")[0])

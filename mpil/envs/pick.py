@@ -10,9 +10,10 @@ and lifted at least LIFT_HEIGHT above its resting height.
 Action (8,) in [-1, 1]: normalised joint torques (7, the box-pushing path of `mpil.envs.base`) and the
 gripper command g: each finger's position servo targets FINGER_MAX (g + 1) / 2 m (-1 closed, 1 open).
 Observation (23,): q (7, rad), qdot (7, rad/s), finger positions (2, m), cube position (3, m), quaternion
-(4, wxyz). The shaped reward (ours; the reference has no Panda picking task) is
--clip(|tcp - cube|, 0.01, inf) + 2 held min(lift / LIFT_HEIGHT, 1) - 5e-4 sum(a^2) per step; a step whose
-simulation fails ends the episode with reward -50, as in box pushing.
+(4, wxyz). `scripted_grip` is the gripper of policies that plan the arm only (the dissertation's 7-DoF
+joint-space ProDMP): closed while the cube is between the open fingers or held. The shaped reward (ours; the
+reference has no Panda picking task) is -clip(|tcp - cube|, 0.01, inf) + 2 held min(lift / LIFT_HEIGHT, 1)
+- 5e-4 sum(a^2) per step; a step whose simulation fails ends the episode with reward -50, as in box pushing.
 """
 
 from __future__ import annotations
@@ -35,6 +36,11 @@ SHIFT_SIZE_RANGE = (0.1, 0.35)  # m; every point of OBJECT_RANGE has room for 0.
 SHIFT_TIME_RANGE = (0.4, 1.4)  # s, while the hand is still on its way to the cube
 LIFT_HEIGHT = 0.05  # m
 TCP_START = np.array([0.45, 0.0, 0.3])  # m, the gripper starts above the table, pointing down, open
+# `scripted_grip` closes while the TCP is this close to the cube centre: within 1 cm in x-y (the cube's half side
+# minus a pad's half width, so both 2-cm pads land on the cube's faces; wider, a closing pad strikes its edge and
+# knocks it away) and within 1 cm in height (the pads reach 9 mm below the TCP: at 1 cm above the centre they
+# still hold the cube's upper half)
+GRASP_XY, GRASP_Z = 0.01, 0.01  # m
 _OBJECT_Z = TABLE_TOP_Z + OBJECT_HALF
 
 
@@ -96,6 +102,14 @@ class PickShiftEnv(PandaTorqueEnv):
             if self._obj_geom in pair:
                 touching |= pair & set(self._pads)
         return len(touching) == 2
+
+    def scripted_grip(self) -> float:
+        """The scripted gripper command in [-1, 1]: closed (-1) while the cube is held or the TCP is within
+        GRASP_XY (x-y) and GRASP_Z (height) of its centre, open (1) otherwise; stateless, so it reopens when
+        the cube jumps away from an empty grasp."""
+        offset = self.tcp - self.object_pos
+        near = np.linalg.norm(offset[:2]) <= GRASP_XY and abs(offset[2]) <= GRASP_Z
+        return -1.0 if near or self.held() else 1.0
 
     def _obs(self) -> np.ndarray:
         d = self.data

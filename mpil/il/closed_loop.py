@@ -4,7 +4,9 @@ One harness for every model: a `Policy` maps what the robot has observed so far 
 to a command trajectory for the next segment; `rollout` executes it through the operator's own path (the
 task's IK + the operator's stiff joint PD, `TASK_PD`, `mpil.rollout.sim.execute_plans`), replanning every
 `replan_every` control steps from the last executed command (position and velocity) with the latest
-observations. Policies:
+observations. A pick policy in the 7-DoF joint space (Sec. 3.5.4) plans the arm only: the gripper follows the
+env's scripted rule (`PickShiftEnv.scripted_grip`: closed while the cube is between the fingers or held).
+Policies:
 
 * `ModelPolicy`: any `mpil.models` model (ProDMP, ProMP, CNMP, per-step BC), executing the mean or one sample
   of each prediction;
@@ -17,7 +19,8 @@ env, so `evaluate` gives identical results for any number of worker processes.
 
 Per rollout (`rollout`): box pushing: final |x|, |y| errors (mm), |yaw| error (deg), success (box within
 5 cm and 0.5 rad), ASA of the executed command (`mpil.metrics.smoothness`, the dataset quality report's
-measure; m^2/s^4); picking: success, shift distance (cm), the ASA of the command (rad^2/s^4). Both: the
+measure; m^2/s^4); picking: success, shift distance (cm), the TCP's final and closest distance to the cube
+(cm), the ASA of the arm's command (rad^2/s^4). Both: the
 largest position and velocity jump of the command at the replanning instants.
 """
 
@@ -121,6 +124,11 @@ def observe(env: gym.Env) -> dict[str, np.ndarray]:
     else:
         out.update({"obs/object_pos": base.object_pos, "obs/object_quat": base.object_quat})
     return out
+
+
+def scripted_grip(env: gym.Env) -> float:
+    """The pick env's scripted gripper command (`PickShiftEnv.scripted_grip`), for plans of the arm only."""
+    return env.unwrapped.scripted_grip()
 
 
 # -- policies -----------------------------------------------------------------------------------------------
@@ -254,7 +262,8 @@ def rollout(policy: Policy, task: str, start: Start, *, space: Space, replan_eve
 
     obs, _ = env.reset(seed=start.seed)
     ro = execute_plans(env, plan, obs=obs, space=space, pd=TASK_PD[task], replan_every=replan_every,
-                       orientation=ROD_DOWN_QUAT, observe=lambda e: history.append(observe(e)))
+                       orientation=ROD_DOWN_QUAT, observe=lambda e: history.append(observe(e)),
+                       gripper=scripted_grip if task == "pick" and space == "joint" else None)
     base, info = env.unwrapped, ro.infos[-1]
     env.close()
     prev = np.asarray(ro.plan_steps[1:], dtype=int) - 1
@@ -269,7 +278,9 @@ def rollout(policy: Policy, task: str, start: Start, *, space: Space, replan_eve
         result.update(x_mm=1e3 * info["box_goal_x_err"], y_mm=1e3 * info["box_goal_y_err"],
                       yaw_deg=float(np.rad2deg(info["box_goal_yaw_err"])))
     else:
-        result.update(shift_cm=100 * float(np.linalg.norm(base.shift)), shift_time_s=float(base.shift_time))
+        dist = np.array([i["tcp_object_dist"] for i in ro.infos])
+        result.update(shift_cm=100 * float(np.linalg.norm(base.shift)), shift_time_s=float(base.shift_time),
+                      final_dist_cm=100 * float(dist[-1]), closest_cm=100 * float(dist.min()))
     if keep:
         result.update(command=ro.desired_pos, plan_steps=list(ro.plan_steps), plans=plans, dt=base.dt,
                       observed={k: np.stack([h[k] for h in history]) for k in history[0]})
@@ -328,7 +339,8 @@ def evaluate(factory: PolicyFactory, task: str, start_list: Sequence[Start], *, 
 def summarize(results: Sequence[dict[str, Any]]) -> dict[str, Any]:
     """Mean and std over rollouts of every numeric metric, and the success rate."""
     out: dict[str, Any] = {"rollouts": len(results), "success_rate": float(np.mean([r["success"] for r in results]))}
-    for key in ("x_mm", "y_mm", "yaw_deg", "asa", "shift_cm", "max_pos_jump", "max_vel_jump"):
+    for key in ("x_mm", "y_mm", "yaw_deg", "asa", "shift_cm", "final_dist_cm", "closest_cm", "max_pos_jump",
+                "max_vel_jump"):
         if key in results[0]:
             values = np.array([r[key] for r in results], dtype=float)
             out[key] = [float(values.mean()), float(values.std())]
@@ -425,7 +437,7 @@ def format_closed_loop(metrics: dict[str, Any]) -> str:
     """`evaluate_run`'s metrics as a table (Table 3.2 or 3.3 layout), one row per mode."""
     box = metrics["task"] == "box_push"
     cols = ([("x_mm", "x mm"), ("y_mm", "y mm"), ("yaw_deg", "yaw deg"), ("asa", "ASA")] if box
-            else [("shift_cm", "shift cm"), ("asa", "ASA")])
+            else [("shift_cm", "shift cm"), ("final_dist_cm", "final TCP-cube cm"), ("asa", "ASA")])
     source = f"{metrics['run']} ({metrics['checkpoint']} checkpoint, epoch {metrics['epoch']})" if "run" in metrics \
         else metrics.get("policy", metrics["name"])
     lines = [f"{source}: {metrics['task']}, "

@@ -7,7 +7,8 @@ Replanning every k steps starts the next segment at t = steps_so_far dt from the
 (condition_on_desired, the reference setting) or from the measured state.
 
 Spaces of the ProDMP:
-* "joint": the env's joints `env.q` (rad): the 7 arm joints, or the hopper's 3 (with `HOPPER_JUMP_PD`);
+* "joint": the env's joints `env.q` (rad): the 7 arm joints, or the hopper's 3 (with `HOPPER_JUMP_PD`); on the
+  pick env the gripper then comes from a `gripper` rule (e.g. `PickShiftEnv.scripted_grip`), not the plan;
 * "xy": the env's IK frame (rod tip or gripper TCP) in x-y (m), height and orientation held at their start
   values; mink differential IK (`DiffIK.step`) turns each desired point into a joint target and velocity;
 * "xyz_gripper": the IK frame in x-y-z (m) plus the gripper command in [-1, 1] (pick env only);
@@ -112,7 +113,8 @@ def execute_prodmp(env: gym.Env, mp: ProDMP, params: ParamSource, *, obs: np.nda
 def execute_plans(env: gym.Env, plan: Plan, *, obs: np.ndarray, space: Space = "joint",
                   pd: JointPD = BOX_PUSHING_PD, replan_every: int | None = None, condition_on_desired: bool = True,
                   num_steps: int | None = None, orientation: np.ndarray | None = None,
-                  observe: Callable[[gym.Env], None] | None = None) -> Rollout:
+                  observe: Callable[[gym.Env], None] | None = None,
+                  gripper: Callable[[gym.Env], float] | None = None) -> Rollout:
     """Run the plans of `plan` (any trajectory source: a ProDMP, a network, recorded commands) in a freshly
     reset `env` (whose last observation is `obs`) until it ends; see `Plan` for what it is asked.
 
@@ -122,14 +124,23 @@ def execute_plans(env: gym.Env, plan: Plan, *, obs: np.ndarray, space: Space = "
         orientation: wxyz orientation the IK holds the frame at in the task spaces (default: its start one).
         observe: called with the env before every control step (before the step's plan), e.g. to record
             the observations a policy reads.
+        gripper: the gripper command in [-1, 1] of each step, called with the env before the step: needed in
+            space "joint" on an env with a gripper action (8 entries), whose plans command the arm only.
     Returns the `Rollout`, with each plan's initial point in plan_start_pos / plan_start_vel (K, D), so the
     jumps at the replanning instants are plan_start_pos[k] - desired_pos[plan_steps[k] - 1] (k >= 1).
     """
     base = env.unwrapped
     if space not in SPACE_DOF:
         raise ValueError(f"space must be one of {tuple(SPACE_DOF)}, got {space!r}")
-    if space in ("xyz_gripper", "joint_gripper") and base.action_space.shape[0] < 8:
+    has_gripper = base.action_space.shape[0] == 8
+    if space in ("xyz_gripper", "joint_gripper") and not has_gripper:
         raise ValueError(f"space {space!r} needs an env with a gripper action (8 entries)")
+    if gripper is not None and space != "joint":
+        raise ValueError(f"gripper= is for plans of the arm only (space 'joint'); space {space!r} plans the gripper")
+    if space == "joint" and has_gripper and gripper is None:
+        raise ValueError("space 'joint' on an env with a gripper action needs gripper= (the gripper rule)")
+    if gripper is not None and not has_gripper:
+        raise ValueError("gripper= needs an env with a gripper action (8 entries)")
     if replan_every is not None and replan_every < 1:
         raise ValueError(f"replan_every must be >= 1 or None, got {replan_every}")
     dt = base.dt
@@ -170,6 +181,8 @@ def execute_plans(env: gym.Env, plan: Plan, *, obs: np.ndarray, space: Space = "
             action = pd.action(q_des, qd_des, base.q, base.qdot)
             if space in ("xyz_gripper", "joint_gripper"):
                 action = np.append(action, np.clip(y[-1], -1.0, 1.0))
+            elif gripper is not None:
+                action = np.append(action, np.clip(gripper(env), -1.0, 1.0))
             o, r, terminated, truncated, info = env.step(action)
             for key, val in zip(record, (action, r, y, v, q_des, qd_des, info)):
                 record[key].append(val)
