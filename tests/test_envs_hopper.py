@@ -131,6 +131,23 @@ def test_contact_latch_sets_the_landing_distance_once():
     assert seen[-1] == (True, True, True, 6.0)  # latched
 
 
+def test_take_off_step_is_the_first_step_off_the_floor_after_touching_it():
+    """Against the foot-floor contacts seen after each step: first touch, then the first step without it."""
+    env = HopperJumpEnv("sparse")
+    for seed, thrust in ((0, None), (1, (40, 60))):
+        env.reset(seed=seed)
+        contacts, infos = [], []
+        for t in range(250):
+            push = thrust is not None and thrust[0] < t < thrust[1]
+            infos.append(env.step(np.full(3, 1.0 if push else (0.0 if thrust is None else -0.5)))[4])
+            contacts.append(env.foot_floor_contact())
+        first_touch = contacts.index(True)
+        expected = contacts.index(False, first_touch) + 1  # 1-based control step
+        assert infos[-1]["take_off_step"] == expected
+        assert [i["has_left_floor"] for i in infos].index(True) == expected - 1
+        assert all(i["take_off_step"] == 0 for i in infos[:expected - 1])
+
+
 @pytest.mark.parametrize("env_id", ["mpil/HopperJump-v0", "mpil/HopperJumpSparse-v0"])
 def test_never_terminates_and_truncates_at_250_steps(env_id):
     env = gym.make(env_id)

@@ -18,7 +18,8 @@ from mpil.rl import trainer
 from mpil.rl.config import load_rl_config
 from mpil.rl.rollout import BanditCollector
 from mpil.rl.session import Session
-from mpil.rl.tce import PAIR_JITTER, gae_returns, pair_log_prob, segment_advantages, time_points
+from mpil.rl.tce import (PAIR_JITTER, episode_rewards, event_rewards, gae_returns, pair_log_prob,
+                         segment_advantages, time_points)
 from mpil.runs import DivergedError, load_checkpoint, save_checkpoint
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -89,6 +90,38 @@ def test_segment_advantages_and_gae_against_loops() -> None:
         for t in range(12):
             expected = sum(lam ** (j - t) * (rewards[i, j] + v[j + 1] - v[j]) for j in range(t, 12)) + v[t]
             assert returns[i, t].item() == pytest.approx(float(expected), abs=1e-9)
+
+
+def test_event_rewards_move_what_follows_the_event_onto_its_step() -> None:
+    # the reference's own example: event from index 4 on, rewards 1 1 1 1 2 2 2 2 2 -> 1 1 1 1 10 0 0 0 0
+    example = [1.0, 1, 1, 1, 2, 2, 2, 2, 2]
+    rewards = torch.tensor([example, example, [0.0, 0, 0, 0, 0, 0, 0, 0, 7]])
+    got = event_rewards(rewards, torch.tensor([5, 0, 1]))
+    assert got[0].tolist() == [1, 1, 1, 1, 10, 0, 0, 0, 0]
+    assert got[1].tolist() == rewards[1].tolist()  # no event: unchanged
+    assert got[2].tolist() == [7, 0, 0, 0, 0, 0, 0, 0, 0]  # event at the first step
+    g = torch.Generator().manual_seed(3)
+    rewards = torch.randn(6, 30, generator=g, dtype=torch.float64)
+    steps = torch.tensor([0, 1, 7, 15, 29, 30])
+    got = event_rewards(rewards, steps)
+    for i, e in enumerate(steps.tolist()):  # a direct loop
+        expected = rewards[i].clone()
+        if e:
+            expected[e - 1] = rewards[i, e - 1:].sum()
+            expected[e:] = 0.0
+        assert torch.allclose(got[i], expected)
+    assert torch.allclose(got.sum(-1), rewards.sum(-1))  # the returns do not change
+    with pytest.raises(ValueError, match="event steps"):
+        event_rewards(rewards, torch.tensor([0, 1, 2, 3, 4, 31]))
+
+
+def test_reward_event_must_be_in_the_last_step_info() -> None:
+    collector = BanditCollector(bandit_config().mp)
+    batch = collector.collect([1, 2], lambda c: c * collector.optimum_direction.numpy())
+    rewards = torch.as_tensor(batch.rewards)
+    assert episode_rewards(batch, rewards, "") is rewards
+    with pytest.raises(ValueError, match=r"train.reward_event .take_off_step. is not .*\(it has: rms_error\)"):
+        episode_rewards(batch, rewards, "take_off_step")
 
 
 # -- the known-answer bandit ----------------------------------------------------------------------------------

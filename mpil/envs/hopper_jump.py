@@ -22,6 +22,9 @@ healthy = w_h if z > 0.5 m and every entry of qpos[2:] and qvel lies in (-100, 1
 max_height is the running maximum of the torso's centre-of-mass height after each step, from 0 at reset (so it
 includes the initial drop height of ~1.5 m). contact_dist is goal_dist at the first foot-floor contact after
 the foot has touched the floor and then left it (three latched flags, checked until the last one is set).
+take_off_step (info) is the control step (1-based) at which the foot first left the floor after touching it
+(0 before): the event at which the TCE reference moves the sparse reward (`make_mdp_reward`, key
+`has_left_floor`; `train.reward_event` in `mpil.rl`).
 
 | reward_type | w_h | w_c | w_z | w_d |
 |---|---|---|---|---|
@@ -142,6 +145,7 @@ class HopperJumpEnv(MujocoTaskEnv):
         self.max_height = 0.0
         self.init_floor_contact = self.has_left_floor = self.contact_with_floor = False
         self.contact_dist: float | None = None
+        self.take_off_step = 0  # control step (1-based) at which has_left_floor latched; 0: not yet
 
     # -- state -----------------------------------------------------------------------------------------------
     @property
@@ -210,6 +214,8 @@ class HopperJumpEnv(MujocoTaskEnv):
             self.init_floor_contact = contact
         if self.init_floor_contact and not self.has_left_floor:
             self.has_left_floor = not contact
+            if self.has_left_floor:
+                self.take_off_step = self.steps
         if self.has_left_floor:
             self.contact_with_floor = contact
         if self.contact_with_floor:
@@ -228,7 +234,8 @@ class HopperJumpEnv(MujocoTaskEnv):
     def _info(self, goal_dist: float) -> dict[str, Any]:
         return {"height": self.torso_height, "x_pos": self.foot_pos, "max_height": self.max_height,
                 "goal": self.goal[:1].copy(), "goal_dist": goal_dist, "healthy": self.is_healthy(),
-                "contact_dist": self.contact_dist or 0.0, "num_steps": self.steps}
+                "contact_dist": self.contact_dist or 0.0, "has_left_floor": self.has_left_floor,
+                "take_off_step": self.take_off_step, "num_steps": self.steps}
 
     def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict]:
         a = np.clip(self.check_action(action), -1.0, 1.0)

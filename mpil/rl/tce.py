@@ -9,7 +9,8 @@ positions at its two boundary times (the pair likelihood, Eq. 4.4 / Sec. 5.2).
 An iteration, in the reference's order (Sec. 5.5):
     1. collect     N episodes from the behaviour policy; keep (mu_old, L_old)
     2. advantages  A_k = sum_{t=a_k}^{a_{k+1}-1} r_t + V(s_{a_{k+1}}) - V(s_{a_k})  (gamma = 1, V before its
-                   update), normalised over the batch
+                   update), normalised over the batch; with train.reward_event the rewards after an event are
+                   first moved onto its step (`event_rewards`)
     3. critic      V regressed onto GAE(lambda) returns, no bootstrap at the horizon
     4. policy      `epochs` full-batch steps on -mean[exp(log pi~ - log pi_old) A] + L_TR, pi~ the projection
                    of the network's output around the behaviour policy (no ratio clipping)
@@ -22,6 +23,7 @@ import copy
 import time
 from pathlib import Path
 
+import numpy as np
 import torch
 from torch import Tensor
 
@@ -31,7 +33,7 @@ from mpil.mp.linear import take_times
 from mpil.rl.config import RLConfig
 from mpil.rl.critic import fit_value
 from mpil.rl.projections import trust_region_loss
-from mpil.rl.rollout import Collector
+from mpil.rl.rollout import Collector, EpisodeBatch
 from mpil.rl.session import Session, iteration_generator
 
 PAIR_JITTER = 1e-4
@@ -75,6 +77,37 @@ def segment_advantages(rewards: Tensor, values: Tensor, points: Tensor) -> Tenso
     return cumulative[:, end] - cumulative[:, start] + values[:, end] - values[:, start]
 
 
+def event_rewards(rewards: Tensor, event_step: Tensor) -> Tensor:
+    """The reference's `make_mdp_reward`: each episode's rewards from its event's step on, summed onto that step.
+
+    rewards (N, T); event_step (N,) the 1-based control step of the event (reward index event_step - 1), 0 where
+    it did not happen (that episode is unchanged) -> (N, T) with zeros after the event and the same returns.
+    E.g. the sparse hopper reward, paid at the last step from the jump's max height, moves to the take-off step,
+    where the state (and so V) can predict it (episodic-rl.md Sec. 5.1).
+    """
+    num_steps = rewards.shape[-1]
+    if event_step.shape != rewards.shape[:1] or bool(((event_step < 0) | (event_step > num_steps)).any()):
+        raise ValueError(f"event steps must be ({rewards.shape[0]},) values in [0, {num_steps}], "
+                         f"got shape {tuple(event_step.shape)}, range [{event_step.min()}, {event_step.max()}]")
+    index = event_step.long() - 1
+    happened = index >= 0
+    from_event = torch.arange(num_steps, device=rewards.device) >= index[:, None]
+    moved = (rewards * from_event).sum(-1)
+    out = torch.where(happened[:, None] & from_event, torch.zeros_like(rewards), rewards)
+    out[happened, index[happened]] = moved[happened]
+    return out
+
+
+def episode_rewards(batch: EpisodeBatch, rewards: Tensor, key: str) -> Tensor:
+    """The rewards TCE learns from: as paid, or with `key` (train.reward_event) moved by `event_rewards`."""
+    if not key:
+        return rewards
+    if key not in batch.final or not np.isfinite(batch.final[key]).all():
+        raise ValueError(f"train.reward_event {key!r} is not a numeric entry of every episode's last-step info "
+                         f"(it has: {', '.join(sorted(batch.final)) or 'nothing'})")
+    return event_rewards(rewards, torch.as_tensor(batch.final[key], device=rewards.device))
+
+
 def gae_returns(rewards: Tensor, values: Tensor, lam: float) -> Tensor:
     """GAE(lambda) returns with gamma = 1 and nothing bootstrapped after the last step: rewards (N, T), values
     (N, T+1) (the last column is ignored) -> (N, T)."""
@@ -109,16 +142,17 @@ def train(cfg: RLConfig, out: Path | str, *, init: Path | str | None = None,
                 old_logp = pair_log_prob(mp, b["desired_pos"], old.mean, old.chol, times, pairs, **init)
 
             # 2. segment advantages from V before its update
+            rewards = episode_rewards(batch, b["rewards"], tc.reward_event)
             s.critic.norm.update(b["states"])
             with torch.no_grad():
                 values = s.critic(b["states"])
             values[:, -1] = 0.0  # no bootstrap at the horizon: the last state is terminal
-            adv = segment_advantages(b["rewards"], values, points)
+            adv = segment_advantages(rewards, values, points)
             if tc.normalize_advantages:
                 adv = (adv - adv.mean()) / (adv.std() + 1e-8)
 
             # 3. critic on GAE(lambda) returns
-            returns = gae_returns(b["rewards"], values, tc.gae_lambda)
+            returns = gae_returns(rewards, values, tc.gae_lambda)
             critic_loss = fit_value(s.critic, s.critic_opt, b["states"][:, :-1].flatten(0, 1), returns.flatten(),
                                     epochs=cfg.critic.epochs, minibatches=cfg.critic.minibatches, generator=gen)
             s.check("critic loss", critic_loss, it)
