@@ -1,11 +1,11 @@
 # CPU preset (2 cores, minutes): BBRL on box pushing with a random box start and the fixed target
-# (mpil/BoxPushingFixedTarget-v0, dense reward, 150 steps = 3 s). Differences from the paper config
-# (box_push_dense_bbrl.yaml) and why: 32 episodes per iteration instead of 152 (CPU time); a 64x2 critic with
-# 20 epochs instead of 256x2 with 50 (episodic-rl.md Sec. 11's CPU estimate); the policy sees only the box pose
-# (the target is fixed, the arm's start follows from the box by IK); a goal relative to the start
-# configuration, so the initial policy (mean ~ 0) stays at the box instead of driving every joint to 0 rad;
-# tau = the 3 s episode. BBRL's own settings (Sec. 4): KL bounds 0.05 / 0.001, trust-region coefficient 10,
-# set_variance, 20 policy / 10 critic epochs, lr 3e-4 for both, no entropy schedule.
+# (mpil/BoxPushingFixedTarget-v0, dense reward, 150 steps = 3 s), side by side with
+# box_push_fixed_target_tce_cpu.yaml: the same task, budget (32 episodes x 100 iterations), ProDMP, context,
+# initial parameter std (0.5) and KL bounds (0.2 / 0.005, chosen for TCE in 40-iteration probes, docs/rl.md;
+# the reference's BBRL box bounds are 0.05 / 0.001); BBRL's own update (Sec. 4): the episode as one datum,
+# trust-region coefficient 10, set_variance, 20 policy / 10 critic epochs, lr 3e-4 for both, no entropy schedule.
+# Differences from the paper config (box_push_dense_bbrl.yaml) otherwise as in the TCE preset: 32 episodes
+# instead of 152, a 64x2 critic, the box pose as the context, a goal relative to the start configuration.
 name: box_push_fixed_target_bbrl_cpu
 env:
   id: mpil/BoxPushingFixedTarget-v0
@@ -19,17 +19,19 @@ mp:
   relative_goal: true
 policy:
   hidden: [128, 128]
+  init_std: 0.5
 critic:
   hidden: [64, 64]
   epochs: 10
   lr: 3.0e-4
 projection:
-  cov_bound: 0.001
+  mean_bound: 0.2
+  cov_bound: 0.005
   trust_region_coeff: 10.0
   entropy: none
   set_variance: true
 train:
-  iterations: 200
+  iterations: 100
   epochs: 20
   lr: 3.0e-4
   device: cpu

@@ -1,5 +1,5 @@
 # CPU preset: BBRL on hopper jump, sparse reward, on the TCE preset's budget, bounds and initial std (32
-# episodes, 60 iterations, KL 0.1 / 0.02, std 3) for a side-by-side comparison; BBRL's own update: the episode as one datum, the
+# episodes, 40 iterations, KL 0.1 / 0.02, std 3) for a side-by-side comparison; BBRL's own update: the episode as one datum, the
 # reference's context mask (the 3 joint angles and the goal x), trust-region coefficient 10, set_variance,
 # 20 policy / 10 critic epochs. (Table B.4's BBRL hopper bounds 0.005 / 0.00005 are for 64 episodes over
 # thousands of iterations.)
@@ -29,7 +29,7 @@ projection:
   entropy: none
   set_variance: true
 train:
-  iterations: 60
+  iterations: 40
   lr: 3.0e-4
   epochs: 20
   device: cpu
