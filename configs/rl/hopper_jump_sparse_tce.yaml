@@ -1,7 +1,7 @@
 # Paper config: TCE on hopper jump, sparse reward (mpil/HopperJumpSparse-v0, 250 steps of 8 ms), metric: the
 # episode's max height (episodic-rl.md Sec. 5.6 and 11). For a GPU (device auto): ~8-12 s per iteration on
-# 2 CPU cores, 3,000 iterations. The reference's make_mdp_reward (moving the post-landing reward to the landing
-# step) is not applied: the sparse env pays at the last step.
+# 2 CPU cores, 3,000 iterations. The reference's make_mdp_reward: the rewards from the take-off on are moved onto
+# the take-off step (train.reward_event), since the sparse env pays at the last step, which no TCE segment holds.
 name: hopper_jump_sparse_tce
 env:
   id: mpil/HopperJumpSparse-v0
@@ -41,5 +41,6 @@ train:
   lr_decay_iterations: 10000
   num_points: 25
   gae_lambda: 0.95
+  reward_event: take_off_step
   device: auto
   dtype: float64

@@ -5,7 +5,7 @@
 # 3 instead of 1: with std 1 none of 32 sampled episodes rises above the 1.5 m drop height, so the sparse
 # reward's max-height term (10 x max_height) is flat for the whole batch (docs/rl.md); the reference's
 # make_mdp_reward (train.reward_event: the sparse reward moved to the take-off step, where the state predicts
-# it; the paper config hopper_jump_sparse_tce.yaml is left as it was); 40 iterations (CPU time).
+# it; as in the paper config); 40 iterations (CPU time).
 name: hopper_jump_sparse_tce_cpu
 env:
   id: mpil/HopperJumpSparse-v0
