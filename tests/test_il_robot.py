@@ -225,3 +225,19 @@ def test_pick_segments_join_joint_targets_and_the_gripper_with_differenced_veloc
         np.testing.assert_allclose(segments.arrays["state_pos"][j], target[max(b - 1, 0)], rtol=1e-6, atol=1e-7)
         np.testing.assert_allclose(segments.arrays["state_vel"][j], vel[b - 1] if b else 0.0, rtol=1e-5, atol=1e-5)
         np.testing.assert_allclose(segments.arrays["trajectories"][j, -1], target[-1], rtol=1e-6)  # held at the end
+
+
+def test_the_closed_loop_observes_what_training_saw_with_the_episode_time(pick_set):
+    cfg = load_il_config("configs/il/pick.yaml", [f"data.path={pick_set}", "data.segment_stride=50",
+                                                  "data.history_steps=2", "data.episode_time=true"])
+    segments = load_split(cfg.data, "train")
+    with open_dataset(pick_set) as ds:
+        e = int(ds.split("train")[0])
+        steps, _ = ds.episode(e, list(cfg.data.observation_keys))
+    history = [{k: steps[k][i] for k in cfg.data.observation_keys} for i in range(len(steps["obs/joint_pos"]))]
+    rows = torch.nonzero(segments.arrays["episode"] == e).flatten().tolist()
+    for j, b in zip(rows, (0, 50, 100, 150)):
+        obs, mask = closed_loop.observation_window(cfg.data, history[:b + 1], 0.02)
+        np.testing.assert_array_equal(mask, segments.arrays["mask"][j].numpy())
+        np.testing.assert_allclose(obs[mask], segments.arrays["obs"][j][mask].numpy(), rtol=1e-6, atol=1e-7)
+        assert obs[-1, -2] == pytest.approx(b * 0.02) and obs[-1, -1] == 0.0  # t_b, then the relative stamp

@@ -48,6 +48,7 @@ from mpil.envs.control import SPACE_DOF, Space, frame_quat, frame_state
 from mpil.envs.geometry import ROD_DOWN_QUAT
 from mpil.envs.pick import PickShiftEnv
 from mpil.il.config import DataConfig
+from mpil.il.data import observation_time_features
 from mpil.io import save_figure, write_atomic, write_json_atomic
 from mpil.metrics import smoothness
 from mpil.models import BoundaryState, MPModel, TrajectoryModel
@@ -179,6 +180,17 @@ class ReplayPolicy:
         return pos, np.concatenate([v0[None], self.vel[rows]])
 
 
+def observation_window(data: DataConfig, history: History, dt: float) -> tuple[np.ndarray, np.ndarray]:
+    """The observations (M, F + 1) a model trained on `mpil.il.data` segments sees at the current step b =
+    len(history) - 1 (the arrays data.observation_keys of the last M = data.history_steps steps, their time
+    stamps relative to t_b, s) and their mask (M,) (False before the episode start): as in training."""
+    m, b = data.history_steps, len(history) - 1
+    rows = np.arange(b - m + 1, b + 1)
+    vecs = [np.concatenate([np.ravel(history[max(r, 0)][k]) for k in data.observation_keys]) for r in rows]
+    obs = np.concatenate([np.stack(vecs), *observation_time_features(data, b * dt, m), ((rows - b) * dt)[:, None]], -1)
+    return obs, rows >= 0
+
+
 class ModelPolicy:
     """An `mpil.models` model trained on episode segments (`mpil.il.data`), in float64.
 
@@ -203,19 +215,11 @@ class ModelPolicy:
     def reset(self, rng: np.random.Generator) -> None:
         self.generator.manual_seed(int(rng.integers(2**62)))
 
-    def observations(self, history: History, dt: float) -> tuple[torch.Tensor, torch.Tensor]:
-        """(1, M, F + 1) observations with relative time stamps and their (1, M) mask, as in training."""
-        m, b = self.data.history_steps, len(history) - 1
-        rows = np.arange(b - m + 1, b + 1)
-        vecs = [np.concatenate([np.ravel(history[max(r, 0)][k]) for k in self.data.observation_keys]) for r in rows]
-        obs = np.concatenate([np.stack(vecs), ((rows - b) * dt)[:, None]], -1)
-        return torch.from_numpy(obs)[None], torch.from_numpy(rows >= 0)[None]
-
     @torch.no_grad()
     def plan(self, history: History, y0: np.ndarray, v0: np.ndarray,
              times: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         model, dt = self.model, float(times[1] - times[0])
-        obs, mask = self.observations(history, dt)
+        obs, mask = (torch.from_numpy(x)[None] for x in observation_window(self.data, history, dt))
         pred = model(obs, mask)
         local = torch.from_numpy(times - times[0])
         state = BoundaryState(torch.zeros(1, dtype=torch.float64), torch.from_numpy(y0)[None],

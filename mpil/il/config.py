@@ -35,7 +35,9 @@ class DataConfig:
     target: the arrays whose future the model predicts, their columns concatenated; an entry "name[a:b]" takes
     columns a..b-1 of an array (e.g. [desired/joint_pos, "operator/command[3:4]"] for the pick's joints and
     gripper); target_vel: their velocity arrays, one per target entry (empty = finite differences);
-    horizon_steps: predicted steps after the replanning time.
+    horizon_steps: predicted steps after the replanning time. episode_time: also give every observation the
+    replanning time t_b (s since the episode start) as a feature, in front of its time stamp, so that a model
+    predicting "to the end" knows how much of the episode is left.
     A split is read into memory once (the digits: ~120 MB for 14,000 samples with noisy views).
     """
 
@@ -51,6 +53,7 @@ class DataConfig:
     target_vel: list[str] = field(default_factory=list)
     horizon_steps: int = 25
     segment_stride: int = 1
+    episode_time: bool = False
 
     def __post_init__(self) -> None:
         if not self.obs_counts or any(m < 1 for m in self.obs_counts):

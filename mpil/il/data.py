@@ -7,7 +7,8 @@ trajectories live on.
   an episode (t_b = b dt), as the closed loop (`mpil.il.closed_loop`) meets it: before the action of step b it
   has seen the observations up to step b and executed the commands up to step b - 1.
   obs (N, M, F + 1): the observation vectors of the last M steps up to b, each with its time stamp relative
-  to t_b (s, <= 0) as the last feature, one observation each for the Bayesian aggregation; mask (N, M): False
+  to t_b (s, <= 0) as the last feature (with data.episode_time, t_b itself before it), one observation each
+  for the Bayesian aggregation; mask (N, M): False
   for steps before the episode start; state_pos / state_vel (N, D): the last executed command c_{b-1} and its
   velocity (the boundary state the prediction starts from; before the first step, c_0 at rest);
   trajectories (N, H + 1, D): c_{b-1}, c_b, ..., c_{b-1+H} on the segment's local time grid 0, dt, ..., H dt
@@ -78,6 +79,12 @@ def _samples(ds: StoredDataset, data: DataConfig, split: str) -> TrainingSet:
     return TrainingSet(arrays, times)
 
 
+def observation_time_features(data: DataConfig, t_b: float, count: int) -> list[np.ndarray]:
+    """The extra features (count, 1) every observation of a segment at replanning time t_b (s) carries besides
+    its relative time stamp: [t_b] with data.episode_time, none otherwise (shared by training and closed loop)."""
+    return [np.full((count, 1), t_b)] if data.episode_time else []
+
+
 def _segments(ds: StoredDataset, data: DataConfig, split: str) -> TrainingSet:
     if not data.observation_keys:
         raise ValueError(f"{ds.path} holds episodes: set data.observation_keys to the per-step arrays that form "
@@ -115,7 +122,8 @@ def _segments(ds: StoredDataset, data: DataConfig, split: str) -> TrainingSet:
         for b in range(0, n - 1, data.segment_stride):
             rows = np.arange(b - m + 1, b + 1)
             stamps = (rows - b) * dt
-            columns["obs"].append(np.concatenate([obs[rows.clip(0)], stamps[:, None]], -1))
+            extra = observation_time_features(data, b * dt, m)
+            columns["obs"].append(np.concatenate([obs[rows.clip(0)], *extra, stamps[:, None]], -1))
             columns["mask"].append(rows >= 0)
             columns["state_pos"].append(padded[b])
             columns["state_vel"].append(padded_vel[b])
