@@ -229,12 +229,16 @@ def test_pick_segments_join_joint_targets_and_the_gripper_with_differenced_veloc
 
 def test_the_closed_loop_observes_what_training_saw_with_the_episode_time(pick_set):
     cfg = load_il_config("configs/il/pick.yaml", [f"data.path={pick_set}", "data.segment_stride=50",
-                                                  "data.history_steps=2", "data.episode_time=true"])
+                                                  "data.history_steps=2", "data.episode_time=true",
+                                                  "data.observation_keys=[obs/ee_pos, 'obs/state[14:16]']"])
     segments = load_split(cfg.data, "train")
+    assert segments.arrays["obs"].shape[-1] == 3 + 2 + 2  # TCP, the two finger joints, t_b, the stamp
     with open_dataset(pick_set) as ds:
         e = int(ds.split("train")[0])
-        steps, _ = ds.episode(e, list(cfg.data.observation_keys))
-    history = [{k: steps[k][i] for k in cfg.data.observation_keys} for i in range(len(steps["obs/joint_pos"]))]
+        steps, _ = ds.episode(e, ["obs/ee_pos", "obs/state"])
+    history = [{k: steps[k][i] for k in ("obs/ee_pos", "obs/state")} for i in range(len(steps["obs/ee_pos"]))]
+    np.testing.assert_allclose(segments.arrays["obs"][torch.nonzero(segments.arrays["episode"] == e)[0, 0], -1, 3:5],
+                               steps["obs/state"][0, 14:16], rtol=1e-6)
     rows = torch.nonzero(segments.arrays["episode"] == e).flatten().tolist()
     for j, b in zip(rows, (0, 50, 100, 150)):
         obs, mask = closed_loop.observation_window(cfg.data, history[:b + 1], 0.02)

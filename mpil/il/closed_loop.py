@@ -47,7 +47,7 @@ from mpil.envs.box_pushing import BoxPushingEnv
 from mpil.envs.control import SPACE_DOF, Space, frame_quat, frame_state
 from mpil.envs.geometry import ROD_DOWN_QUAT
 from mpil.envs.pick import PickShiftEnv
-from mpil.il.config import DataConfig
+from mpil.il.config import DataConfig, array_columns
 from mpil.il.data import observation_time_features
 from mpil.io import save_figure, write_atomic, write_json_atomic
 from mpil.metrics import smoothness
@@ -186,7 +186,8 @@ def observation_window(data: DataConfig, history: History, dt: float) -> tuple[n
     stamps relative to t_b, s) and their mask (M,) (False before the episode start): as in training."""
     m, b = data.history_steps, len(history) - 1
     rows = np.arange(b - m + 1, b + 1)
-    vecs = [np.concatenate([np.ravel(history[max(r, 0)][k]) for k in data.observation_keys]) for r in rows]
+    picks = [array_columns(k) for k in data.observation_keys]
+    vecs = [np.concatenate([np.ravel(history[max(r, 0)][name])[cols] for name, cols in picks]) for r in rows]
     obs = np.concatenate([np.stack(vecs), *observation_time_features(data, b * dt, m), ((rows - b) * dt)[:, None]], -1)
     return obs, rows >= 0
 
@@ -395,7 +396,7 @@ def evaluate_run(run: Path | str, out: Path | str | None = None, *, rollouts: in
 def check_observed(task: str, keys: Sequence[str], what: str) -> None:
     """ValueError unless the closed loop observes every array of `keys` on `task`."""
     known = set(observe(make_env(task, {})))
-    missing = [k for k in keys if k not in known]
+    missing = [k for k in keys if array_columns(k)[0] not in known]
     if missing:
         raise ValueError(f"{what}: the closed loop does not observe {', '.join(missing)} on {task} "
                          f"(it observes {', '.join(sorted(known))})")

@@ -30,7 +30,8 @@ class DataConfig:
     (three-step writing, Table A.3); empty = all start at t = 0. labels: keep only these digits (empty = all).
     normalization_samples: training trajectories fitted to set the parameter normalisation.
     Episodes layout (robot demos, segments cut at every `segment_stride`-th step; see `mpil.il.data`):
-    observation_keys: per-step arrays concatenated into one observation vector; history_steps: observations
+    observation_keys: per-step arrays concatenated into one observation vector (an entry "name[a:b]" takes
+    columns a..b-1, as for target); history_steps: observations
     of the last this many steps up to the replanning time, each one observation of the aggregation;
     target: the arrays whose future the model predicts, their columns concatenated; an entry "name[a:b]" takes
     columns a..b-1 of an array (e.g. [desired/joint_pos, "operator/command[3:4]"] for the pick's joints and
@@ -68,7 +69,7 @@ class DataConfig:
                 raise ValueError(f"data.{name} must be >= 1, got {getattr(self, name)}")
         if not self.target:
             raise ValueError("data.target must name at least one array")
-        for key in (*self.target, *self.target_vel):
+        for key in (*self.observation_keys, *self.target, *self.target_vel):
             array_columns(key)  # raises on a malformed column range
         if self.target_vel and len(self.target_vel) != len(self.target):
             raise ValueError(f"data.target_vel must be empty or name one array per data.target entry "

@@ -90,9 +90,10 @@ def _segments(ds: StoredDataset, data: DataConfig, split: str) -> TrainingSet:
         raise ValueError(f"{ds.path} holds episodes: set data.observation_keys to the per-step arrays that form "
                          "an observation (e.g. obs/box_pos, obs/ee_pos)")
     known = {spec.name for spec in ds.info.arrays}
+    observed = [array_columns(k) for k in data.observation_keys]
     targets = [array_columns(k) for k in data.target]
     target_vels = [array_columns(k) for k in data.target_vel]
-    names = list(dict.fromkeys([*data.observation_keys, *(n for n, _ in targets + target_vels)]))
+    names = list(dict.fromkeys(n for n, _ in observed + targets + target_vels))
     for key in names:
         if key not in known:
             raise ValueError(f"data: {key!r} is not an array of {ds.path} (it has {', '.join(sorted(known))})")
@@ -106,7 +107,7 @@ def _segments(ds: StoredDataset, data: DataConfig, split: str) -> TrainingSet:
         steps, _ = ds.episode(int(e), names)
         columns_of = lambda picks: np.concatenate([steps[n].reshape(len(steps[n]), -1)[:, c]  # noqa: E731
                                                    for n, c in picks], -1)
-        obs = np.concatenate([steps[k].reshape(len(steps[k]), -1) for k in data.observation_keys], -1)
+        obs = columns_of(observed)
         target = columns_of(targets)
         if target_vels:
             vel = columns_of(target_vels)
