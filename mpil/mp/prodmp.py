@@ -268,7 +268,9 @@ class ProDMP(LinearMP):
     def _table(self, name: str, dtype: torch.dtype) -> Tensor:
         """The float64 buffer `name`, or its float32 copy `name_single` for float32 work, in `dtype`."""
         table = getattr(self, name)
-        return (table if table.dtype == dtype else getattr(self, name + "_single")).to(dtype)
+        if table.dtype != dtype:
+            table = getattr(self, name + "_single")
+        return table if table.dtype == dtype else table.to(dtype)
 
     def _locate(self, s: Tensor, dtype: torch.dtype) -> tuple[Tensor, Tensor]:
         """Table cell (long) and offset u in [0, 1] (in `dtype`) of float64 scaled times s (...,).
@@ -276,8 +278,8 @@ class ProDMP(LinearMP):
         Located in float64: a float32 s / h at s ~ 40 loses ~1e-3 of u. u carries the gradient of s.
         """
         pos = s.clamp(0.0, self.duration / self.tau) / self.grid_step
-        cell = pos.detach().floor().clamp(max=self._coef.shape[1] - 1)
-        return cell.long(), (pos - cell).to(dtype)
+        cell = pos.detach().long().clamp_(max=self._coef.shape[1] - 1)  # pos >= 0: truncation is the floor
+        return cell, (pos - cell).to(dtype)
 
     def _evaluate(self, s: Tensor, orders: int, dtype: torch.dtype, stack_dim: int = -2) -> Tensor:
         """Phi and its first `orders` - 1 derivatives d/dt at float64 scaled times s (...,) in `dtype`, stacked
@@ -500,8 +502,10 @@ class ProDMP(LinearMP):
         else:  # the number 0
             m = self._table("_fold_start", w.dtype)
         a = mismatch @ m.transpose(-1, -2)  # (..., D, 2)
-        lead = torch.broadcast_shapes(w.shape[:-1], a.shape[:-1])
-        coef = torch.cat([w.expand(*lead, w.shape[-1]), a.expand(*lead, 2)], -1)
+        if w.shape[:-1] != a.shape[:-1]:
+            lead = torch.broadcast_shapes(w.shape[:-1], a.shape[:-1])
+            w, a = w.expand(*lead, w.shape[-1]), a.expand(*lead, 2)
+        coef = torch.cat([w, a], -1)
         return [self._product(coef, rows[..., o, :, :]) for o in range(orders)]
 
     @staticmethod
@@ -517,13 +521,18 @@ class ProDMP(LinearMP):
         """particular (..., R, T) + coef (..., R, 2) . homogeneous (..., 2, T) -> (..., R, T), as one fused
         multiply-add (a matrix product with two inner columns)."""
         d, t = particular.shape[-2:]
-        lead = torch.broadcast_shapes(particular.shape[:-2], coef.shape[:-2], homogeneous.shape[:-2])
-        particular = particular.expand(*lead, d, t).reshape(-1, d, t)
-        coef = coef.expand(*lead, d, 2).reshape(-1, d, 2)
+        lead = particular.shape[:-2]
+        if coef.shape[:-2] != lead or (homogeneous.dim() > 2 and homogeneous.shape[:-2] != lead):
+            # (torch.broadcast_shapes costs more than the rest of this function at batch 1)
+            lead = torch.broadcast_shapes(lead, coef.shape[:-2], homogeneous.shape[:-2])
+            particular, coef = particular.expand(*lead, d, t), coef.expand(*lead, d, 2)
+        particular, coef = particular.reshape(-1, d, t), coef.reshape(-1, d, 2)
         if homogeneous.dim() == 2:  # shared boundary time and times: one matrix product for the whole batch
             out = torch.addmm(particular.reshape(-1, t), coef.reshape(-1, 2), homogeneous)
         else:
-            out = torch.baddbmm(particular, coef, homogeneous.expand(*lead, 2, t).reshape(-1, 2, t))
+            if homogeneous.shape[:-2] != lead:
+                homogeneous = homogeneous.expand(*lead, 2, t)
+            out = torch.baddbmm(particular, coef, homogeneous.reshape(-1, 2, t))
         return out.reshape(*lead, d, t)
 
     def features(self, times: Tensor | TimeBasis, init_time: Tensor | float = 0.0, init_pos: Tensor | None = None,
