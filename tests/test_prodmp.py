@@ -309,3 +309,46 @@ def test_plain_times_batched_grids_match_shared_grid(generator):
     batched = mp.trajectory(params, grid.expand(3, -1), init_pos=y_b, acceleration=True)
     for a, b in zip(shared, batched):
         assert torch.allclose(a, b, rtol=0, atol=1e-12 * float(a.abs().max()))
+
+
+@pytest.mark.parametrize("setting", [(25.0, 2.0, 6.0, 6.0, 10, 2.0), SETTINGS[0], SETTINGS[1]])
+def test_float32_cubic_is_as_accurate_as_the_quintic(setting, generator):
+    """float32 positions and velocities at many points come from the cubic on the 5x finer grid: its own error
+    (measured when the module is built) is below float32's round-off / 16, and its float32 evaluation lies as
+    close to the float64 quintic as the float32 quintic does (a few eps of each column's peak)."""
+    from mpil.mp.prodmp import _CUBIC_TOLERANCE, _cubic_from_quintic
+
+    alpha, alpha_phase, tau, duration, b, width = setting
+    mp = ProDMP(2, b, tau=tau, alpha=alpha, alpha_phase=alpha_phase, duration=duration, basis_width=width)
+    assert mp._cubic_single is not None
+    assert _cubic_from_quintic(mp._coef, 5)[1] <= _CUBIC_TOLERANCE
+    times = torch.sort(torch.rand(3001, generator=generator) * duration).values
+    s = times.double() / tau
+    ref = mp._evaluate(s, 2, torch.float64, stack_dim=-3)
+    cubic = mp._evaluate(s, 2, torch.float32, stack_dim=-3).double()
+    table, mp._cubic_single = mp._cubic_single, None  # the float32 quintic, for comparison
+    quintic = mp._evaluate(s, 2, torch.float32, stack_dim=-3).double()
+    mp._cubic_single = table
+    peak = ref.abs().amax(-2, keepdim=True)
+    eps = torch.finfo(torch.float32).eps
+    assert ((cubic - ref).abs() <= 4 * eps * peak).all()
+    assert ((quintic - ref).abs() <= 4 * eps * peak).all()
+    assert not torch.equal(cubic, quintic)  # the cubic was used
+    # the float32 trajectory from plain times against the float64 one
+    params = _random_params(mp, generator)
+    y_b, v_b = torch.randn(2, dtype=torch.float64), torch.randn(2, dtype=torch.float64)
+    t_b = 0.3 * duration
+    grid = torch.linspace(t_b, duration, 2001, dtype=torch.float64)
+    want = mp.trajectory(params, grid, init_time=torch.tensor(t_b, dtype=torch.float64), init_pos=y_b, init_vel=v_b)
+    got = mp.trajectory(params.float(), grid.float(), init_time=torch.tensor(t_b), init_pos=y_b.float(),
+                        init_vel=v_b.float())
+    for a, ref_ in zip(got[:2], want[:2]):
+        assert (a.double() - ref_).abs().max() <= 1e-6 * ref_.abs().max()
+
+
+def test_cubic_is_off_where_it_would_not_be_accurate_enough():
+    """A coarse grid (h alpha = 0.1) gives the cubic ~1e-7 relative error: float32 keeps the quintic there."""
+    mp = ProDMP(2, 10, tau=1.0, alpha=25.0, alpha_phase=2.0, grid_step=4e-3)
+    assert mp._cubic_single is None
+    times = torch.linspace(0, 1, 1001)
+    assert torch.equal(mp.basis(times).values[:2], mp._basis(times, 2, fold=False).values)

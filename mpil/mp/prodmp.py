@@ -16,7 +16,10 @@ solutions matched to the boundary state. Numerics (see shared/reference/movement
 * Second derivatives come from the ODE itself; between grid nodes the basis is a quintic Hermite interpolant of
   (Phi, Phi', Phi''), accurate to ~1e-13 relative, with continuous derivatives for autograd. It is evaluated by
   Horner's rule in the dtype of the times (cell and offset located in float64), from a table kept in float64 and
-  float32.
+  float32. float32 positions and velocities at many times with no graph through the times (plain `times` in
+  `trajectory`) use a cubic Hermite interpolant of the quintic's (Phi, Phi') on a 5x finer grid instead (4
+  coefficients per cell, not 6), kept where its error, measured against the quintic when the module is built,
+  is below 1/16 of float32's round-off (~2e-9 of each column's peak at the default grid step, alpha = 25).
 * With a precomputed basis the initial-condition terms fold into the basis contraction (`_FOLD_LIMIT`): with
   h = alpha / 2 and a fixed reference s_r, c_1 xi_1 + c_2 xi_2 = e^{-h (s - s_r)} (a_0 + a_1 (s - s_r)) with
   per-element coefficients a_0, a_1, so [Phi | E | F], E = e^{-h (s - s_r)}, F = (s - s_r) E (closed form), is
@@ -56,6 +59,14 @@ _MAX_TABLE_ENTRIES = 1 << 23
 _FOLD_LIMIT = 16.0
 # up to this many points (boundary states) the basis is evaluated as one small matrix product per point
 _FEW_POINTS = 256
+# float32 positions and velocities at many points use a cubic Hermite interpolant of (Phi, dPhi/ds) on a grid
+# _CUBIC_REFINE times finer (4 coefficients per cell instead of 6: 4 gathers and 5 multiply-adds instead of 6
+# and 9), where its error, measured against the quintic when the module is built, is below _CUBIC_TOLERANCE
+# relative to each column's peak (value and slope): 1/16 of float32's round-off. Up to _CUBIC_MAX_ENTRIES
+# table entries (refined cells x columns, 16 bytes each)
+_CUBIC_REFINE = 5
+_CUBIC_TOLERANCE = 2.0**-23 / 16
+_CUBIC_MAX_ENTRIES = 1 << 20
 
 
 class TimeBasis(NamedTuple):
@@ -81,6 +92,40 @@ def _hermite_coefficients(val: Tensor, d1: Tensor, d2: Tensor, h: float) -> Tens
     a4 = -15 * df + 8 * g0 + 7 * g1 + 1.5 * c0 - c1
     a5 = 6 * df - 3 * g0 - 3 * g1 - 0.5 * c0 + 0.5 * c1
     return torch.stack([f0, g0, 0.5 * c0, a3, a4, a5])  # (6, N, K): one coefficient per contiguous slab
+
+
+def _cubic_from_quintic(coef: Tensor, refine: int) -> tuple[Tensor, float]:
+    """Cubic Hermite coefficients c_0..c_3 (4, refine N, K) in float64 on the grid `refine` times finer than the
+    quintic's (6, N, K), in the local coordinate v in [0, 1] of a fine cell: interpolating the quintic's value
+    and slope at the fine nodes. Also its largest error relative to each column's peak, value or slope, measured
+    against the quintic where the cubic's error peaks, v = 1/2 (value) and v = 1/2 +- 1/sqrt(12) (slope)."""
+    m = torch.arange(6, dtype=coef.dtype)
+
+    def quintic(u: Tensor) -> tuple[Tensor, Tensor]:  # value and d/du at offsets u (J,) in every cell: (N, J, K)
+        powers = u[:, None] ** m
+        slope = torch.cat([torch.zeros_like(u)[:, None], m[1:] * u[:, None] ** m[:-1]], 1)
+        return torch.einsum("jm,mnk->njk", powers, coef), torch.einsum("jm,mnk->njk", slope, coef)
+
+    n, k = coef.shape[1:]
+    offsets = torch.arange(refine, dtype=coef.dtype) / refine
+    val, der = quintic(offsets)
+    last_val, last_der = quintic(torch.ones(1, dtype=coef.dtype))
+    f = torch.cat([val.reshape(n * refine, k), last_val[-1]])  # at the refine N + 1 fine nodes
+    g = torch.cat([der.reshape(n * refine, k), last_der[-1]]) / refine  # d/dv = (d/du) / refine
+    df = f[1:] - f[:-1]
+    cubic = torch.stack([f[:-1], g[:-1], 3 * df - 2 * g[:-1] - g[1:], -2 * df + g[:-1] + g[1:]])
+    # the error at the fine cells' probe points, against the quintic there
+    probe = torch.tensor([0.5 - 12**-0.5, 0.5, 0.5 + 12**-0.5], dtype=coef.dtype)
+    want_val, want_der = quintic((offsets[:, None] + probe / refine).reshape(-1))  # (N, refine * 3, K)
+    v = probe[:, None] ** torch.arange(4, dtype=coef.dtype)  # (3, 4)
+    dv = torch.stack([torch.zeros_like(probe), torch.ones_like(probe), 2 * probe, 3 * probe**2], 1)
+    fine = cubic.reshape(4, n, refine, k)
+    got_val = torch.einsum("jm,mnrk->nrjk", v, fine).reshape(n, refine * 3, k)
+    got_der = torch.einsum("jm,mnrk->nrjk", dv, fine).reshape(n, refine * 3, k) * refine
+    peak_val, peak_der = f.abs().amax(0).clamp(min=1e-300), (g * refine).abs().amax(0).clamp(min=1e-300)
+    error = max(float(((got_val - want_val).abs().amax((0, 1)) / peak_val).max()),
+                float(((got_der - want_der).abs().amax((0, 1)) / peak_der).max()))
+    return cubic, error
 
 
 class ProDMP(LinearMP):
@@ -151,6 +196,12 @@ class ProDMP(LinearMP):
         # evaluated at float32 speed (module casts such as `.float()` cast both)
         self.register_buffer("_coef", coef, persistent=False)
         self.register_buffer("_coef_single", coef.float(), persistent=False)
+        # float32 positions and velocities at many points: the cubic on the finer grid, where accurate enough
+        cubic = None
+        if cells * _CUBIC_REFINE * k <= _CUBIC_MAX_ENTRIES:
+            cubic, error = _cubic_from_quintic(coef, _CUBIC_REFINE)
+            cubic = cubic.float() if error <= _CUBIC_TOLERANCE else None
+        self.register_buffer("_cubic_single", cubic, persistent=False)
         # d^j/du^j u^m = m! / (m - j)! u^(m - j) for j = 0, 1, 2, times (du/dt)^j = (1 / (h tau))^j: (3, 6)
         m = torch.arange(6, dtype=torch.float64)
         exponent = (m - torch.arange(3, dtype=torch.float64)[:, None]).clamp(min=0)
@@ -272,13 +323,14 @@ class ProDMP(LinearMP):
             table = getattr(self, name + "_single")
         return table if table.dtype == dtype else table.to(dtype)
 
-    def _locate(self, s: Tensor, dtype: torch.dtype) -> tuple[Tensor, Tensor]:
-        """Table cell (long) and offset u in [0, 1] (in `dtype`) of float64 scaled times s (...,).
+    def _locate(self, s: Tensor, dtype: torch.dtype, step: float, cells: int) -> tuple[Tensor, Tensor]:
+        """Table cell (long) and offset u in [0, 1] (in `dtype`) of float64 scaled times s (...,), on the grid of
+        `cells` cells of width `step` (in s).
 
         Located in float64: a float32 s / h at s ~ 40 loses ~1e-3 of u. u carries the gradient of s.
         """
-        pos = s.clamp(0.0, self.duration / self.tau) / self.grid_step
-        cell = pos.detach().long().clamp_(max=self._coef.shape[1] - 1)  # pos >= 0: truncation is the floor
+        pos = s.clamp(0.0, self.duration / self.tau) / step
+        cell = pos.detach().long().clamp_(max=cells - 1)  # pos >= 0: truncation is the floor
         return cell, (pos - cell).to(dtype)
 
     def _evaluate(self, s: Tensor, orders: int, dtype: torch.dtype, stack_dim: int = -2) -> Tensor:
@@ -286,12 +338,21 @@ class ProDMP(LinearMP):
         at `stack_dim`: (..., orders, K) by default, (..., orders, T, K) with -3 for s (..., T).
 
         The polynomial runs in `dtype` from the table of that dtype. The table is float64 and float32 unless
-        the module was cast (e.g. `.float()`), which then only costs accuracy.
+        the module was cast (e.g. `.float()`), which then only costs accuracy. float32 positions and velocities
+        at many points without a graph through the times come from the cubic table (`_CUBIC_REFINE`), all
+        else from the quintic.
         """
-        coef = self._table("_coef", dtype)
-        cell, u = self._locate(s, dtype)
+        graph = torch.is_grad_enabled() and s.requires_grad
+        few = s.numel() <= _FEW_POINTS
+        cubic = self._cubic_single
+        if (few or graph or orders > 2 or dtype != torch.float32 or cubic is None
+                or cubic.dtype != torch.float32):
+            coef, step = self._table("_coef", dtype), self.grid_step
+        else:
+            coef, step = cubic, self.grid_step / _CUBIC_REFINE
+        cell, u = self._locate(s, dtype, step, coef.shape[1])
         k = coef.shape[-1]
-        if s.numel() <= _FEW_POINTS:
+        if few:
             # a few points (boundary states): [d^j/du^j u^m] (n, orders, 6) times the cell's coefficients, one
             # small matrix product per point, the fewest operations
             a = coef.index_select(1, cell.reshape(-1)).transpose(0, 1)  # (n, 6, K)
@@ -302,11 +363,11 @@ class ProDMP(LinearMP):
         # many points: Horner's rule for p = sum_m a_m u^m with p' and p''/2 alongside, u broadcast to (n, K) once
         # so that every step runs over contiguous memory. Each step gathers its own coefficient a_m (n, K) from
         # the (N, K) slab of the table, so that the working set (p, p', p'', u, a_m) stays in cache
-        n = s.numel()
+        n, degree = s.numel(), coef.shape[0] - 1
         cell = cell.reshape(-1)
         u = u.reshape(n, 1).expand(n, k).contiguous()
-        rate = 1.0 / (self.grid_step * self.tau)  # du/dt
-        if torch.is_grad_enabled() and u.requires_grad:  # a graph through the times: out-of-place steps
+        rate = 1.0 / (step * self.tau)  # du/dt
+        if graph:  # a graph through the times: out-of-place steps (always the quintic)
             p, dp, ddp = coef[5].index_select(0, cell), None, None
             for m in range(4, -1, -1):
                 if orders > 2 and dp is not None:
@@ -318,13 +379,13 @@ class ProDMP(LinearMP):
             out = torch.stack(steps)
         else:  # in place, into the output (no new (n, K) buffer per step: each large allocation page-faults)
             out = torch.empty(orders, n, k, dtype=dtype, device=coef.device)
-            p = torch.index_select(coef[5], 0, cell, out=out[0])
-            for m in range(4, -1, -1):
-                if orders > 2 and m < 3:
+            p = torch.index_select(coef[degree], 0, cell, out=out[0])
+            for m in range(degree - 1, -1, -1):
+                if orders > 2 and m < degree - 2:
                     torch.addcmul(out[1], out[2], u, out=out[2])
-                elif orders > 2 and m == 3:
+                elif orders > 2 and m == degree - 2:
                     out[2].copy_(out[1])
-                if orders > 1 and m < 4:
+                if orders > 1 and m < degree - 1:
                     torch.addcmul(p, out[1], u, out=out[1])
                 elif orders > 1:
                     out[1].copy_(p)
