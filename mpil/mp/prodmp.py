@@ -378,18 +378,16 @@ class ProDMP(LinearMP):
             steps = [p] + ([dp * rate] if orders > 1 else []) + ([ddp * (2 * rate * rate)] if orders > 2 else [])
             out = torch.stack(steps)
         else:  # in place, into the output (no new (n, K) buffer per step: each large allocation page-faults)
+            # level j (p, p', p''/2) starts from a_degree and is first updated at step m = degree - 1 - j, the
+            # highest level last: until then every level is a_degree, held once in the top level's buffer, and
+            # each level's first update writes into its own (no copies)
             out = torch.empty(orders, n, k, dtype=dtype, device=coef.device)
-            p = torch.index_select(coef[degree], 0, cell, out=out[0])
+            level = [torch.index_select(coef[degree], 0, cell, out=out[orders - 1])] * orders
             for m in range(degree - 1, -1, -1):
-                if orders > 2 and m < degree - 2:
-                    torch.addcmul(out[1], out[2], u, out=out[2])
-                elif orders > 2 and m == degree - 2:
-                    out[2].copy_(out[1])
-                if orders > 1 and m < degree - 1:
-                    torch.addcmul(p, out[1], u, out=out[1])
-                elif orders > 1:
-                    out[1].copy_(p)
-                torch.addcmul(coef[m].index_select(0, cell), p, u, out=p)
+                for j in range(orders - 1, 0, -1):  # the higher levels first, from the lower ones of step m + 1
+                    if m < degree - j:
+                        level[j] = torch.addcmul(level[j - 1], level[j], u, out=out[j])
+                level[0] = torch.addcmul(coef[m].index_select(0, cell), level[0], u, out=out[0])
             if orders > 1:
                 out[1].mul_(rate)
             if orders > 2:
