@@ -89,8 +89,9 @@ class _Inputs:
                 torch.randn(b, 2, generator=g))
 
 
-def _mpil_pipelines(inputs: _Inputs, times: torch.Tensor, compiled: bool = False) -> dict[str, Pipeline]:
-    prodmp, dmp = ProDMP(**HYPERPARAMS), DMP(**HYPERPARAMS)
+def _mpil_pipelines(inputs: _Inputs, times: torch.Tensor, compiled: bool = False,
+                    prodmp_class: type = ProDMP) -> dict[str, Pipeline]:
+    prodmp, dmp = prodmp_class(**HYPERPARAMS), DMP(**HYPERPARAMS)
     basis = prodmp.basis(times)
     net, x = inputs.net, inputs.x
 
@@ -343,3 +344,64 @@ def profile_backward(batch: int = 64, *, rounds: int = 3, repeats: int = 10, see
         print(f"torch.profiler, {name} ({repeats} steps; the profiler's own overhead inflates small operators):")
         print(table)
     return result
+
+
+def compare_prodmp(before: Path, *, rounds: int = 10, repeats: int = 10, seed: int = 0,
+                   mp_pytorch: bool | None = None) -> dict:
+    """Before/after of the ProDMP layer in one process, so that both see the same machine.
+
+    `before` is another version's mpil/mp/prodmp.py (e.g. `git show REV:mpil/mp/prodmp.py > before.py`),
+    loaded as a module. Its ProDMP and this one run the workload's precomputed-basis (batch 1 and 64) and
+    plain-`times` (batch 1) paths in every pass, interleaved in shuffled rounds with the floor and, where
+    installed, mp_pytorch's ProDMP, on one thread. Prints the thread CPU-time medians (ms) side by side with the
+    targets' ratios and returns {"cpu_median_ms": {"before/prodmp_times/bp_ic/1": ..., ...}, "load_average": [
+    before, after]}.
+    """
+    spec = importlib.util.spec_from_file_location("prodmp_before", before)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    use_mp_pytorch = has_mp_pytorch() if mp_pytorch is None else mp_pytorch
+    with pinned_threads(1), validation(False):
+        load = [load_average()]
+        torch.manual_seed(seed)
+        generator = torch.Generator().manual_seed(seed)
+        times = torch.linspace(0.0, HYPERPARAMS["duration"], TIME_STEPS)
+        cases = {}
+        for batch in (1, 64):
+            inputs = _Inputs(batch, ProDMP(**HYPERPARAMS).num_params, generator)
+            after = _mpil_pipelines(inputs, times)
+            runs = {"floor": after["floor"]}
+            for tag, pipelines in (("before", _mpil_pipelines(inputs, times, prodmp_class=module.ProDMP)),
+                                   ("after", after)):
+                runs[f"{tag}/prodmp_basis"] = pipelines["prodmp_basis"]
+                if batch == 1:
+                    runs[f"{tag}/prodmp_times"] = pipelines["prodmp_times"]
+            if use_mp_pytorch:
+                runs["mp_pytorch_prodmp"] = _mp_pytorch_pipelines(inputs, times, after["prodmp_basis"])[
+                    "mp_pytorch_prodmp"]
+            for name, run in runs.items():
+                for pass_name in PASSES:
+                    cases[f"{name}/{pass_name}/{batch}"] = _case(run, pass_name, inputs.grads)
+        timings = interleave(cases, rounds=rounds, repeats=repeats, budget_s=0.3)
+        load.append(load_average())
+    cpu = {name: t["cpu_median_ms"] for name, t in timings.items()}
+    print(f"thread CPU medians, ms, {rounds} interleaved rounds; load average {load[0]} before, {load[1]} after")
+    for name in cpu:
+        if name.startswith("before/"):
+            rest = name[len("before/"):]
+            print(f"  {rest:>24} before {cpu[name]:8.3f}  after {cpu['after/' + rest]:8.3f}  "
+                  f"after/before {cpu['after/' + rest] / cpu[name]:.3f}")
+    for tag in ("before", "after"):
+        get = lambda method, p, b: cpu[f"{method}/{p}/{b}"]  # noqa: E731
+        basis, plain = get(f"{tag}/prodmp_basis", "fp", 1), get(f"{tag}/prodmp_times", "fp", 1)
+        gap = get(f"{tag}/prodmp_basis", "fp_ic", 64) / get("floor", "fp_ic", 64)
+        line = f"  {tag}: fp_ic@64 precomputed / floor {gap:.3f}, (plain - precomputed) / precomputed at fp@1 " \
+               f"{(plain - basis) / basis:.2f}"
+        if use_mp_pytorch:
+            line += ", mp_pytorch / plain at batch 1: " + ", ".join(
+                f"{p} {get('mp_pytorch_prodmp', p, 1) / get(f'{tag}/prodmp_times', p, 1):.2f}" for p in PASSES)
+            line += ", mp_pytorch / precomputed at batch 64: " + ", ".join(
+                f"{p} {get('mp_pytorch_prodmp', p, 64) / get(f'{tag}/prodmp_basis', p, 64):.1f}"
+                for p in ("bp", "bp_ic"))
+        print(line)
+    return {"cpu_median_ms": cpu, "load_average": load}
