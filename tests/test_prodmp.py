@@ -352,3 +352,22 @@ def test_cubic_is_off_where_it_would_not_be_accurate_enough():
     assert mp._cubic_single is None
     times = torch.linspace(0, 1, 1001)
     assert torch.equal(mp.basis(times).values[:2], mp._basis(times, 2, fold=False).values)
+
+
+@pytest.mark.parametrize("dtype", [torch.float32, torch.float64])
+def test_shared_boundary_with_plain_times_holds_to_the_last_rounding(dtype, generator):
+    """Plain times (T,) and one boundary time: t_b is evaluated with the grid (one more column of the same
+    polynomial and GEMM), so at t = t_b the state is w.Phi + (y_b - w.Phi), off y_b by its last rounding only."""
+    mp = ProDMP(2, 10, tau=6.0, alpha=25.0, alpha_phase=2.0, duration=6.0, basis_width=2.0)
+    eps = torch.finfo(dtype).eps
+    for _ in range(5):
+        params = (_random_params(mp, generator) * 0.2).to(dtype).expand(3, -1)
+        t_b = (torch.rand((), generator=generator, dtype=torch.float64) * 5).to(dtype)
+        times = torch.cat([t_b[None], torch.linspace(float(t_b), 6.0, 500, dtype=dtype)[1:]])
+        y_b = torch.randn(3, 2, generator=generator, dtype=torch.float64).to(dtype)
+        v_b = torch.randn(3, 2, generator=generator, dtype=torch.float64).to(dtype)
+        traj = mp.trajectory(params, times, init_time=t_b, init_pos=y_b, init_vel=v_b)
+        ref = mp.trajectory(params, mp.basis(times, fold=False), init_time=t_b, init_pos=y_b, init_vel=v_b)
+        for got, want, state in ((traj.pos, ref.pos, y_b), (traj.vel, ref.vel, v_b)):
+            assert (got[:, 0] - state).abs().max() <= 2 * eps * got.abs().max()
+            assert (got - want).abs().max() <= 8 * eps * want.abs().max()

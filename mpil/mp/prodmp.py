@@ -517,26 +517,38 @@ class ProDMP(LinearMP):
         if self.relative_goal:
             w = torch.cat([w[..., :-1], w[..., -1:] + y_b[..., None]], -1)
         s_b = self._scaled_boundary(t_b)
-        at_b = self._boundary_rows(s_b, params.dtype)
         # mismatch of the particular solution with the boundary state: [y_b - w.Phi(t_b), v_b - w.dPhi/dt(t_b)]
         mismatch = torch.stack(torch.broadcast_tensors(y_b, v_b), -1)  # (..., D, 2)
-        if at_b is not None:
+        # plain times (T,) and one boundary time: t_b is evaluated as one more time of the grid, so that w.Phi(t_b)
+        # comes out of the same polynomial and GEMM as w.Phi(t) and the boundary state holds exactly at t = t_b
+        # (and no separate boundary evaluation runs); without a graph through t_b, which would take every time
+        # of the grid off the in-place evaluation
+        joint = (s_b is not None and not isinstance(times, TimeBasis) and times.dim() == 1 and s_b.numel() == 1
+                 and not (torch.is_grad_enabled() and s_b.requires_grad))
+        if s_b is not None and not joint:
+            at_b = self._boundary_rows(s_b, params.dtype)
             mismatch = mismatch - w @ at_b.transpose(-1, -2)
         if isinstance(times, TimeBasis) and times.rows is not None:
             out = self._folded(w, mismatch, s_b, times.rows, orders)
         else:
+            grid = times.times if isinstance(times, TimeBasis) else times
+            if joint:  # (orders, 1 + T, K): the boundary time first
+                s = torch.cat([s_b.reshape(1), times.to(torch.float64) / self.tau])
+                values = self._evaluate(s, orders, times.dtype, stack_dim=-3)
+            else:
+                values = (times if isinstance(times, TimeBasis) else self._basis(times, orders, fold=False)).values
+            t = values.shape[-2]
+            # one GEMM over all orders, (..., D, orders, T)
+            particular = self._product(w, values[..., :orders, :, :].flatten(-3, -2)).unflatten(-1, (orders, t))
+            if joint:
+                mismatch = mismatch - particular[..., :2, 0]
+                particular = particular[..., 1:]
             # c1 xi_1 + c2 xi_2 with xi_1 = e + h Delta e and xi_2 = Delta e, e = exp(-h Delta): every derivative
             # of it is a combination of e and Delta e, with coefficients (..., D, orders, 2) linear in [c1, v]
             coef = (mismatch @ self._table("_ic_map", params.dtype)[:, : 2 * orders]).unflatten(-1, (orders, 2))
-            grid = times.times if isinstance(times, TimeBasis) else times
             delta = self._delta(grid, t_b)
             e = torch.exp(-0.5 * self.alpha * delta)
             homogeneous = torch.stack([e, delta * e], -2)  # (..., 2, T)
-            values = (times if isinstance(times, TimeBasis) else self._basis(times, orders, fold=False)).values
-            t = values.shape[-2]
-            # one GEMM over all orders, (..., D, orders * T): w . Phi(t) rounds as w . Phi(t_b) in the mismatch
-            # does, so that the boundary state holds exactly at t = t_b
-            particular = self._product(w, values[..., :orders, :, :].flatten(-3, -2)).unflatten(-1, (orders, t))
             out = self._combine(particular.flatten(-3, -2), coef.flatten(-3, -2), homogeneous)
             out = out.unflatten(-2, (d, orders)).unbind(-2)
         pos, vel, *acc = (y.transpose(-1, -2) for y in out)
