@@ -518,7 +518,8 @@ class ProDMP(LinearMP):
             w = torch.cat([w[..., :-1], w[..., -1:] + y_b[..., None]], -1)
         s_b = self._scaled_boundary(t_b)
         # mismatch of the particular solution with the boundary state: [y_b - w.Phi(t_b), v_b - w.dPhi/dt(t_b)]
-        mismatch = torch.stack(torch.broadcast_tensors(y_b, v_b), -1)  # (..., D, 2)
+        yv = (y_b, v_b) if y_b.shape == v_b.shape else torch.broadcast_tensors(y_b, v_b)
+        mismatch = torch.stack(yv, -1)  # (..., D, 2)
         # plain times (T,) and one boundary time: t_b is evaluated as one more time of the grid, so that w.Phi(t_b)
         # comes out of the same polynomial and GEMM as w.Phi(t) and the boundary state holds exactly at t = t_b
         # (and no separate boundary evaluation runs); without a graph through t_b, which would take every time
