@@ -222,7 +222,9 @@ def run_mp_benchmark(out: Path, *, repeats: int = 10, rounds: int = 3, batches: 
                     cases[name], keys[name] = _case(run, pass_name, inputs.grads), (method, pass_name, batch)
                     if method == "prodmp_basis_compiled":
                         first_calls[f"{pass_name}@{batch}"] = _first_call(cases[name])
-        timings = interleave(cases, rounds=rounds, repeats=repeats, budget_s=0.3)
+        # the repeats per round from each case's second call: the first pays one-time costs (torch's first
+        # backward with given gradients imports sympy, 0.3-0.6 s), which left a case one repeat per round
+        timings = interleave(cases, rounds=rounds, repeats=repeats, budget_s=0.3, warmup=2)
         info = finish_machine_info(info)
     results = [{"method": m, "pass": p, "batch": b, **timings[name]} for name, (m, p, b) in keys.items()]
     ratios = {}
@@ -382,7 +384,7 @@ def compare_prodmp(before: Path, *, rounds: int = 10, repeats: int = 10, seed: i
             for name, run in runs.items():
                 for pass_name in PASSES:
                     cases[f"{name}/{pass_name}/{batch}"] = _case(run, pass_name, inputs.grads)
-        timings = interleave(cases, rounds=rounds, repeats=repeats, budget_s=0.3)
+        timings = interleave(cases, rounds=rounds, repeats=repeats, budget_s=0.3, warmup=2)
         load.append(load_average())
     cpu = {name: t["cpu_median_ms"] for name, t in timings.items()}
     print(f"thread CPU medians, ms, {rounds} interleaved rounds; load average {load[0]} before, {load[1]} after")

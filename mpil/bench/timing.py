@@ -100,18 +100,20 @@ def interleave(cases: Mapping[str, Callable[[], object]], *, rounds: int = 3, re
     (so that no case always follows the same one), for `rounds` rounds.
 
     Each case is called `warmup` times first (lazy initialisation, caches), and once more untimed at the start
-    of each round when it has several repeats. With `budget_s`, a case whose warm-up call took longer than
+    of each round when it has several repeats. With `budget_s`, a case whose last warm-up call took longer than
     budget_s / repeats gets fewer repeats per round (at least one), so that cases taking seconds per call do
-    not dominate the run. Returns {name: spread(...)} with the repeats per round each case got.
+    not dominate the run (with warmup >= 2 a one-time cost of the first call, such as a lazy import, does not
+    count). Returns {name: spread(...)} with the repeats per round each case got.
     """
     if rounds < 1 or repeats < 1:
         raise ValueError(f"rounds and repeats must be >= 1, got {rounds} and {repeats}")
     plan = {}
     for name, fn in cases.items():
-        start = time.perf_counter()
+        took = 0.0
         for _ in range(warmup):
+            start = time.perf_counter()
             fn()
-        took = (time.perf_counter() - start) / max(warmup, 1)
+            took = time.perf_counter() - start
         plan[name] = (fn, repeats if budget_s is None else max(1, min(repeats, int(budget_s / max(took, 1e-9)))))
     wall: dict[str, list[list[float]]] = {name: [] for name in plan}
     cpu: dict[str, list[list[float]]] = {name: [] for name in plan}
