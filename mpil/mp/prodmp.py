@@ -521,9 +521,10 @@ class ProDMP(LinearMP):
         yv = (y_b, v_b) if y_b.shape == v_b.shape else torch.broadcast_tensors(y_b, v_b)
         mismatch = torch.stack(yv, -1)  # (..., D, 2)
         # plain times (T,) and one boundary time: t_b is evaluated as one more time of the grid, so that w.Phi(t_b)
-        # comes out of the same polynomial and GEMM as w.Phi(t) and the boundary state holds exactly at t = t_b
-        # (and no separate boundary evaluation runs); without a graph through t_b, which would take every time
-        # of the grid off the in-place evaluation
+        # comes out of the same polynomial and GEMM as w.Phi(t) and the state at t = t_b, w.Phi + (y_b - w.Phi),
+        # is off the boundary state by its last rounding only (and no separate boundary evaluation runs); not
+        # with a graph through t_b, which would take every time of the grid off the in-place evaluation.
+        # Otherwise the boundary rows are the quintic's, the grid's in float32 the cubic's: they agree to ~1e-9
         joint = (s_b is not None and not isinstance(times, TimeBasis) and times.dim() == 1 and s_b.numel() == 1
                  and not (torch.is_grad_enabled() and s_b.requires_grad))
         if s_b is not None and not joint:
