@@ -494,12 +494,15 @@ def plot_pick_std(kept: Path | str, out: Path | str, rollout: int = 0) -> Path:
     std, steps, dt = data["std"][rollout], data["plan_steps"][rollout], float(data["dt"])
     shift, end = float(data["shift_time"][rollout]), len(data["command"][rollout])
     fig, ax = plt.subplots(figsize=(5.5, 3.2))
+    labelled = set()
     for plan_std, step in zip(std, steps):
         plan_std = plan_std[:end - step + 1]  # up to the episode's end
         t = (step + np.arange(len(plan_std))) * dt
         after = step * dt > shift
+        label = "plans after the shift" if after else "plans before the shift"
         ax.plot(t, plan_std[:, :7].mean(-1), color="tab:blue" if after else "tab:orange", lw=1.4,
-                label=f"plan at {step * dt:.0f} s ({'after' if after else 'before'} the shift)")
+                label=None if label in labelled else label)
+        labelled.add(label)
     ax.axvline(shift, color="k", ls=":", lw=1, label=f"shift at {shift:.2f} s")
     ax.set_xlabel("time (s)")
     ax.set_ylabel("predicted std, mean over joints (rad)")
