@@ -1,0 +1,42 @@
+# Picking with a shift, the variant that picks (docs/il.md, run H): the dissertation's 7-DoF joint-space ProDMP
+# (configs/il/pick.yaml) planning only the next 1 s instead of "to the end", replanned every 0.2 s, on 500 demos
+# (`mpil build-dataset pick --out datasets/pick500/data --num-demos 500`). The observation adds the TCP
+# position and the two finger joints (whether the cube is held) and leaves out the joint velocities (with them
+# a slow arm reads as "closing" and stays slow). Plans "to the end" average the late phases of the demos (the
+# lift) and never reach the cube: 0 % with these observations too.
+name: pick_prodmp_1s
+data:
+  path: datasets/pick500/data
+  observation_keys: [obs/joint_pos, obs/ee_pos, obs/object_pos, "obs/state[14:16]"]
+  history_steps: 1
+  target: [desired/joint_pos]
+  target_vel: [desired/joint_vel]
+  horizon_steps: 50
+  segment_stride: 5
+model:
+  type: mp
+  encoder: vector
+  mp: {kind: prodmp, num_dof: 7, num_basis: 10, tau: 1.0, alpha: 25.0, alpha_phase: 2.0, basis_width: 2.0,
+       init: given}
+  aggregator: bayesian
+  loss: pairwise_nll
+  full_cov: true
+  latent_dim: 128
+  encoder_hidden: [128, 128, 128]
+  mean_hidden: [128, 128, 128]
+  chol_hidden: [256, 256, 256]
+  dropout: 0.0
+  noise_var: 1.0e-6  # (rad^2)
+train:
+  epochs: 40
+  batch_size: 256
+  lr: 1.0e-3
+  warmup_epochs: 1
+  decay_epochs: 40
+  final_lr_fraction: 0.01
+  seed: 1234
+closed_loop:
+  space: joint
+  replan_every: 10
+  modes: [mean, sample]
+  rollouts: 100
