@@ -188,8 +188,7 @@ def observation_window(data: DataConfig, history: History, dt: float) -> tuple[n
     rows = np.arange(b - m + 1, b + 1)
     picks = [array_columns(k) for k in data.observation_keys]
     vecs = [np.concatenate([np.ravel(history[max(r, 0)][name])[cols] for name, cols in picks]) for r in rows]
-    obs = np.concatenate([np.stack(vecs), *observation_time_features(data, b * dt, m), ((rows - b) * dt)[:, None]], -1)
-    return obs, rows >= 0
+    return np.concatenate([np.stack(vecs), *observation_time_features(data, rows, b, dt)], -1), rows >= 0
 
 
 class ModelPolicy:

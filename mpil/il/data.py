@@ -79,10 +79,12 @@ def _samples(ds: StoredDataset, data: DataConfig, split: str) -> TrainingSet:
     return TrainingSet(arrays, times)
 
 
-def observation_time_features(data: DataConfig, t_b: float, count: int) -> list[np.ndarray]:
-    """The extra features (count, 1) every observation of a segment at replanning time t_b (s) carries besides
-    its relative time stamp: [t_b] with data.episode_time, none otherwise (shared by training and closed loop)."""
-    return [np.full((count, 1), t_b)] if data.episode_time else []
+def observation_time_features(data: DataConfig, rows: np.ndarray, b: int, dt: float) -> list[np.ndarray]:
+    """The time features (M, 1) that follow the observation vectors of a window's steps `rows` (b - M + 1..b)
+    at replanning step b: with data.episode_time t_b = b dt (s since the episode start), then each step's time
+    stamp relative to t_b (s, <= 0). One place for training and the closed loop (`mpil.il.closed_loop`)."""
+    stamps = ((rows - b) * dt)[:, None]
+    return [np.full_like(stamps, b * dt), stamps] if data.episode_time else [stamps]
 
 
 def _segments(ds: StoredDataset, data: DataConfig, split: str) -> TrainingSet:
@@ -122,9 +124,8 @@ def _segments(ds: StoredDataset, data: DataConfig, split: str) -> TrainingSet:
         padded_vel = np.concatenate([np.zeros_like(vel[:1]), vel])
         for b in range(0, n - 1, data.segment_stride):
             rows = np.arange(b - m + 1, b + 1)
-            stamps = (rows - b) * dt
-            extra = observation_time_features(data, b * dt, m)
-            columns["obs"].append(np.concatenate([obs[rows.clip(0)], *extra, stamps[:, None]], -1))
+            columns["obs"].append(np.concatenate([obs[rows.clip(0)], *observation_time_features(data, rows, b, dt)],
+                                                 -1))
             columns["mask"].append(rows >= 0)
             columns["state_pos"].append(padded[b])
             columns["state_vel"].append(padded_vel[b])
