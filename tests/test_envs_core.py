@@ -237,3 +237,15 @@ def test_simulation_failure_ends_the_episode_with_minus_50(env_id, tmp_path, mon
     obs, reward, terminated, truncated, info = env.step(np.zeros(env.action_space.shape[0]))
     assert reward == -50.0 and terminated and not truncated and info["simulation_failed"]
     assert np.all(np.isfinite(obs)) and not info.get("is_success", False)
+
+
+def test_pick_flags_a_flung_cube_as_a_failed_simulation():
+    # a contact blow-up can launch the cube without any MuJoCo warning: its speed gives it away
+    env = gym.make("mpil/PickShift-v0")
+    env.reset(seed=0)
+    base = env.unwrapped
+    _, _, terminated, _, info = env.step(np.zeros(8))
+    assert not terminated and not info["simulation_failed"]
+    base.data.qvel[base._obj_dof:base._obj_dof + 3] = [8.0, 0.0, 3.0]  # m/s, from a blow-up
+    _, reward, terminated, truncated, info = env.step(np.zeros(8))
+    assert reward == -50.0 and terminated and not truncated and info["simulation_failed"]

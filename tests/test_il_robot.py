@@ -109,7 +109,7 @@ def test_replaying_the_operators_commands_reproduces_the_stored_demos(push_set, 
         assert result["x_mm"] == pytest.approx(1e3 * attrs["final_x_err"], abs=1e-9)
         assert result["y_mm"] == pytest.approx(1e3 * attrs["final_y_err"], abs=1e-9)
         assert result["yaw_deg"] == pytest.approx(np.rad2deg(attrs["final_yaw_err"]), abs=1e-9)
-        assert result["success"]  # the set keeps successful demos only
+        assert result["success"] and not result["simulation_failed"]  # the set keeps successful demos only
         for key in ("obs/box_pos", "obs/box_quat", "obs/ee_pos", "obs/ee_vel", "obs/state"):  # what policies see
             np.testing.assert_allclose(history[key], steps[key], atol=1e-12)
 
@@ -178,6 +178,7 @@ def test_mpil_eval_il_runs_a_robot_run_in_closed_loop(push_runs, tmp_path, capsy
     assert "box_push, replanning every 25 steps, 1 test-split and 0 fresh starts" in text
     metrics = json.loads((tmp_path / push_runs["prodmp"].name / "closed_loop.json").read_text())
     assert set(metrics["modes"]) == {"mean", "sample"} and metrics["modes"]["mean"]["rollouts"] == 1
+    assert metrics["modes"]["mean"]["simulation_failures"] == 0
     assert (tmp_path / "commands.png").exists()
 
 

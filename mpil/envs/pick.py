@@ -14,6 +14,8 @@ Observation (23,): q (7, rad), qdot (7, rad/s), finger positions (2, m), cube po
 joint-space ProDMP): closed while the cube is between the open fingers or held. The shaped reward (ours; the
 reference has no Panda picking task) is -clip(|tcp - cube|, 0.01, inf) + 2 held min(lift / LIFT_HEIGHT, 1)
 - 5e-4 sum(a^2) per step; a step whose simulation fails ends the episode with reward -50, as in box pushing.
+Besides MuJoCo's instability warnings, a cube faster than OBJECT_SPEED_LIMIT counts as a failed simulation: a
+contact blow-up under a wild command can fling it metres away without any warning.
 """
 
 from __future__ import annotations
@@ -41,6 +43,9 @@ TCP_START = np.array([0.45, 0.0, 0.3])  # m, the gripper starts above the table,
 # knocks it away) and within 1 cm in height (the pads reach 9 mm below the TCP: at 1 cm above the centre they
 # still hold the cube's upper half)
 GRASP_XY, GRASP_Z = 0.01, 0.01  # m
+# m/s: the arm moves the cube at well under 2 m/s (the TCP's top speed); a faster cube is a contact blow-up (seen:
+# sampled commands that flung it 13-16 m within an episode without a MuJoCo warning)
+OBJECT_SPEED_LIMIT = 5.0
 _OBJECT_Z = TABLE_TOP_Z + OBJECT_HALF
 
 
@@ -161,6 +166,7 @@ class PickShiftEnv(PandaTorqueEnv):
         self.data.ctrl[7:9] = FINGER_MAX * (np.clip(action[7], -1.0, 1.0) + 1.0) / 2
         torque, ok = self._simulate(action[:7])
         self.steps += 1
+        ok = ok and float(np.linalg.norm(self.data.qvel[self._obj_dof:self._obj_dof + 3])) <= OBJECT_SPEED_LIMIT
         if not ok:  # as box pushing: the failed step ends the episode with the reference's -50
             return self._obs(), SIMULATION_FAILURE_REWARD, True, False, {**self._info(True), "is_success": False,
                                                                           "simulation_failed": True}

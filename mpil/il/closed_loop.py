@@ -276,6 +276,8 @@ def rollout(policy: Policy, task: str, start: Start, *, space: Space, replan_eve
     command = ro.desired_pos if space == "xy" else ro.desired_pos[:, :7]
     result: dict[str, Any] = {
         "index": index, "seed": start.seed, "source": start.source, "demo": start.demo, "success": ro.success,
+        # a failed simulation ends the episode (the env's flag): counted apart from the policy's own failures
+        "simulation_failed": bool(info.get("simulation_failed", False)),
         "asa": smoothness(command, base.dt)[0],
         "max_pos_jump": float(pos_jumps.max(initial=0.0)), "max_vel_jump": float(vel_jumps.max(initial=0.0))}
     if task == "box_push":
@@ -341,8 +343,10 @@ def evaluate(factory: PolicyFactory, task: str, start_list: Sequence[Start], *, 
 
 
 def summarize(results: Sequence[dict[str, Any]]) -> dict[str, Any]:
-    """Mean and std over rollouts of every numeric metric, and the success rate."""
-    out: dict[str, Any] = {"rollouts": len(results), "success_rate": float(np.mean([r["success"] for r in results]))}
+    """Mean and std over rollouts of every numeric metric, the success rate and the number of rollouts whose
+    simulation failed (they count as failures in the success rate)."""
+    out: dict[str, Any] = {"rollouts": len(results), "success_rate": float(np.mean([r["success"] for r in results])),
+                           "simulation_failures": int(sum(r["simulation_failed"] for r in results))}
     for key in ("x_mm", "y_mm", "yaw_deg", "asa", "shift_cm", "final_dist_cm", "closest_cm", "max_pos_jump",
                 "max_vel_jump"):
         if key in results[0]:
@@ -448,11 +452,11 @@ def format_closed_loop(metrics: dict[str, Any]) -> str:
              f"replanning every {metrics['replan_every']} steps, {metrics['starts']['test']} test-split and "
              f"{metrics['starts']['fresh']} fresh starts",
              f"{'mode':<7}" + "".join(f"{title:>18}" for _, title in cols) + f"{'success':>9}{'jump mm':>9}"
-             + f"{'wall s':>8}"]
+             + f"{'sim fail':>9}{'wall s':>8}"]
     for mode, row in metrics["modes"].items():
         cells = "".join(f"{row[k][0]:>10.3g} +- {row[k][1]:<4.2g}" for k, _ in cols)
         lines.append(f"{mode:<7}{cells}{100 * row['success_rate']:>8.0f}%{1e3 * row['max_pos_jump'][0]:>9.3g}"
-                     f"{row['wall_s']:>8.0f}")
+                     f"{row.get('simulation_failures', '-'):>9}{row['wall_s']:>8.0f}")
     return "\n".join(lines)
 
 
