@@ -16,10 +16,9 @@ from mpil.models.heads import MPSpec
 from mpil.mp import ProDMP
 from mpil.rl import trainer
 from mpil.rl.config import load_rl_config
-from mpil.rl.rollout import BanditCollector
+from mpil.rl.rollout import BanditCollector, episode_rewards, event_rewards
 from mpil.rl.session import Session
-from mpil.rl.tce import (PAIR_JITTER, episode_rewards, event_rewards, gae_returns, pair_log_prob,
-                         segment_advantages, time_points)
+from mpil.rl.tce import PAIR_JITTER, gae_returns, pair_log_prob, segment_advantages, time_points
 from mpil.runs import DivergedError, load_checkpoint, save_checkpoint
 
 ROOT = Path(__file__).resolve().parents[1]

@@ -149,6 +149,19 @@ def test_the_buffer_stores_the_segment_initial_conditions_and_actions() -> None:
     assert all(torch.equal(restored.data[k], d[k]) for k in d) and restored.next == buffer.next
 
 
+def test_the_buffer_stores_the_rewards_moved_onto_the_event_step() -> None:
+    collector = BanditCollector(bandit_config().mp)
+    batch = collector.collect([1, 2], lambda c: np.tile([[0.3, -0.2, 0.5, 0.1, 0.4]], (len(c), 1)))
+    batch.final["take_off_step"] = np.array([3.0, 0.0])  # 1-based; the second episode had no event
+    buffer = ReplayBuffer(2, collector.steps, context_dim=1, state_dim=2, num_dof=1, dtype=torch.float64)
+    buffer.add(batch, "take_off_step")
+    paid, stored = torch.as_tensor(batch.rewards), buffer.data["rewards"]
+    assert stored[0, 2] == pytest.approx(float(paid[0, 2:].sum())) and stored[0, 3:].eq(0).all()
+    assert torch.equal(stored[0, :2], paid[0, :2]) and torch.equal(stored[1], paid[1])
+    with pytest.raises(ValueError, match="train.reward_event 'height'"):
+        buffer.add(batch, "height")
+
+
 # -- the critic ---------------------------------------------------------------------------------------------------
 @pytest.mark.parametrize("layer_norm", [True, False])
 def test_changing_a_later_action_leaves_earlier_outputs_unchanged(layer_norm: bool) -> None:

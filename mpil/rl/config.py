@@ -144,11 +144,12 @@ class TrainConfig:
     policy only, e.g. an --init model as imitation left it). lr / weight_decay / epochs: the policy's
     Adam and full-batch passes per iteration. lr_decay_iterations: the LinearLR horizon (1 -> lr_final_factor;
     the reference leaves it at 10,000). num_points: TCE's time points per episode (num_points - 1 segments).
-    gae_lambda: TCE's critic targets (gamma = 1). reward_event: TCE only: a numeric key of the env's last-step
-    info holding the 1-based control step of an event (0: it did not happen; the hopper's take_off_step); each
-    episode's rewards from that step on are summed onto it before the advantages and critic targets (the
-    reference's make_mdp_reward, which makes a reward decided by the past predictable from the state; the
-    returns are unchanged); empty: the rewards as paid. normalize_advantages: over the batch. device: auto (CUDA when
+    gae_lambda: TCE's critic targets (gamma = 1). reward_event (TCE and TOP-ERL; BBRL learns from the returns,
+    which it does not change): a numeric key of the env's last-step info holding the 1-based control step of an
+    event (0: it did not happen; the hopper's take_off_step); each episode's rewards from that step on are summed
+    onto it before the advantages and critic targets, or before TOP-ERL stores the episode (the reference's
+    make_mdp_reward, which makes a reward decided by the past predictable from the state; the returns are
+    unchanged); empty: the rewards as paid. normalize_advantages: over the batch. device: auto (CUDA when
     present), cpu or cuda. dtype: float64 (the reference's box and hopper) or float32. threads: torch CPU
     threads (0: torch's default)."""
 

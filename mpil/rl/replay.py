@@ -17,7 +17,7 @@ from __future__ import annotations
 import torch
 from torch import Tensor
 
-from mpil.rl.rollout import EpisodeBatch
+from mpil.rl.rollout import EpisodeBatch, episode_rewards
 
 FIELDS = ("contexts", "states", "cond_pos", "cond_vel", "actions", "rewards", "dones")
 
@@ -40,10 +40,12 @@ class ReplayBuffer:
     def __len__(self) -> int:
         return self.size
 
-    def add(self, batch: EpisodeBatch) -> None:
-        """Store the episodes of `batch` (oldest overwritten first)."""
+    def add(self, batch: EpisodeBatch, reward_event: str = "") -> None:
+        """Store the episodes of `batch` (oldest overwritten first), their rewards moved onto the step of
+        `reward_event` where one is named (train.reward_event, `episode_rewards`)."""
         some = self.data["states"]
         b = batch.tensors(some.dtype, some.device)
+        b["rewards"] = episode_rewards(batch, b["rewards"], reward_event)
         n, t = b["rewards"].shape
         if t != self.steps:
             raise ValueError(f"episodes of {t} steps do not fit a buffer of {self.steps}-step episodes")

@@ -26,6 +26,7 @@ from typing import Any, Protocol
 import gymnasium as gym
 import numpy as np
 import torch
+from torch import Tensor
 
 from mpil.builders.teleop import TELEOP_PD
 from mpil.envs.control import BOX_PUSHING_PD, HOPPER_JUMP_PD, JointPD
@@ -85,6 +86,37 @@ class EpisodeBatch:
             if isinstance(value, np.ndarray):
                 out[f.name] = torch.as_tensor(value, device=device, dtype=torch.bool if f.name == "success" else dtype)
         return out
+
+
+def event_rewards(rewards: Tensor, event_step: Tensor) -> Tensor:
+    """The reference's `make_mdp_reward`: each episode's rewards from its event's step on, summed onto that step.
+
+    rewards (N, T); event_step (N,) the 1-based control step of the event (reward index event_step - 1), 0 where
+    it did not happen (that episode is unchanged) -> (N, T) with zeros after the event and the same returns.
+    E.g. the sparse hopper reward, paid at the last step from the jump's max height, moves to the take-off step,
+    where the state (and so V) can predict it (episodic-rl.md Sec. 5.1).
+    """
+    num_steps = rewards.shape[-1]
+    if event_step.shape != rewards.shape[:1] or bool(((event_step < 0) | (event_step > num_steps)).any()):
+        raise ValueError(f"event steps must be ({rewards.shape[0]},) values in [0, {num_steps}], "
+                         f"got shape {tuple(event_step.shape)}, range [{event_step.min()}, {event_step.max()}]")
+    index = event_step.long() - 1
+    happened = index >= 0
+    from_event = torch.arange(num_steps, device=rewards.device) >= index[:, None]
+    moved = (rewards * from_event).sum(-1)
+    out = torch.where(happened[:, None] & from_event, torch.zeros_like(rewards), rewards)
+    out[happened, index[happened]] = moved[happened]
+    return out
+
+
+def episode_rewards(batch: EpisodeBatch, rewards: Tensor, key: str) -> Tensor:
+    """The rewards TCE and TOP-ERL learn from: as paid, or with `key` (train.reward_event) moved by `event_rewards`."""
+    if not key:
+        return rewards
+    if key not in batch.final or not np.isfinite(batch.final[key]).all():
+        raise ValueError(f"train.reward_event {key!r} is not a numeric entry of every episode's last-step info "
+                         f"(it has: {', '.join(sorted(batch.final)) or 'nothing'})")
+    return event_rewards(rewards, torch.as_tensor(batch.final[key], device=rewards.device))
 
 
 class Collector(Protocol):

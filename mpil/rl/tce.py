@@ -23,7 +23,6 @@ import copy
 import time
 from pathlib import Path
 
-import numpy as np
 import torch
 from torch import Tensor
 
@@ -33,7 +32,7 @@ from mpil.mp.linear import take_times
 from mpil.rl.config import RLConfig
 from mpil.rl.critic import fit_value
 from mpil.rl.projections import trust_region_loss
-from mpil.rl.rollout import Collector, EpisodeBatch
+from mpil.rl.rollout import Collector, episode_rewards
 from mpil.rl.session import Session, iteration_generator
 
 PAIR_JITTER = 1e-4
@@ -75,37 +74,6 @@ def segment_advantages(rewards: Tensor, values: Tensor, points: Tensor) -> Tenso
     cumulative = torch.cat([rewards.new_zeros(rewards.shape[0], 1), rewards.cumsum(-1)], -1)
     start, end = points[:-1], points[1:]
     return cumulative[:, end] - cumulative[:, start] + values[:, end] - values[:, start]
-
-
-def event_rewards(rewards: Tensor, event_step: Tensor) -> Tensor:
-    """The reference's `make_mdp_reward`: each episode's rewards from its event's step on, summed onto that step.
-
-    rewards (N, T); event_step (N,) the 1-based control step of the event (reward index event_step - 1), 0 where
-    it did not happen (that episode is unchanged) -> (N, T) with zeros after the event and the same returns.
-    E.g. the sparse hopper reward, paid at the last step from the jump's max height, moves to the take-off step,
-    where the state (and so V) can predict it (episodic-rl.md Sec. 5.1).
-    """
-    num_steps = rewards.shape[-1]
-    if event_step.shape != rewards.shape[:1] or bool(((event_step < 0) | (event_step > num_steps)).any()):
-        raise ValueError(f"event steps must be ({rewards.shape[0]},) values in [0, {num_steps}], "
-                         f"got shape {tuple(event_step.shape)}, range [{event_step.min()}, {event_step.max()}]")
-    index = event_step.long() - 1
-    happened = index >= 0
-    from_event = torch.arange(num_steps, device=rewards.device) >= index[:, None]
-    moved = (rewards * from_event).sum(-1)
-    out = torch.where(happened[:, None] & from_event, torch.zeros_like(rewards), rewards)
-    out[happened, index[happened]] = moved[happened]
-    return out
-
-
-def episode_rewards(batch: EpisodeBatch, rewards: Tensor, key: str) -> Tensor:
-    """The rewards TCE learns from: as paid, or with `key` (train.reward_event) moved by `event_rewards`."""
-    if not key:
-        return rewards
-    if key not in batch.final or not np.isfinite(batch.final[key]).all():
-        raise ValueError(f"train.reward_event {key!r} is not a numeric entry of every episode's last-step info "
-                         f"(it has: {', '.join(sorted(batch.final)) or 'nothing'})")
-    return event_rewards(rewards, torch.as_tensor(batch.final[key], device=rewards.device))
 
 
 def gae_returns(rewards: Tensor, values: Tensor, lam: float) -> Tensor:

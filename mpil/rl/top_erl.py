@@ -217,7 +217,7 @@ def train(cfg: RLConfig, out: Path | str, *, init: Path | str | None = None,
             gen = iteration_generator(cfg.train.seed, it)
             # 1. collect and store
             batch, _ = s.sample(it, gen)
-            buffer.add(batch)
+            buffer.add(batch, cfg.train.reward_event)
             t0 = time.perf_counter()
             stats: dict[str, float | None] = {"buffer_episodes": len(buffer)}
             ready = len(buffer) >= tc.batch_size
