@@ -39,13 +39,17 @@ def robot_speed(config: Path | str, out: Path | str, *, data: str | None = None,
     start_list = starts(cfg.data.path, rollouts, cfg.closed_loop.seed)
     for w in workers:
         clock = time.perf_counter()
-        evaluate(functools.partial(model_policy, str(run), "last", "mean"), task, start_list,
-                 space=cfg.closed_loop.space, replan_every=cfg.closed_loop.replan_every, workers=w, progress=False)
+        results = evaluate(functools.partial(model_policy, str(run), "last", "mean"), task, start_list,
+                           space=cfg.closed_loop.space, replan_every=cfg.closed_loop.replan_every, workers=w,
+                           progress=False)
         wall = time.perf_counter() - clock
+        # a failed simulation ends its rollout early: counted, since it makes the rollouts cheaper than real ones
         result["by_workers"][str(w)] = {"wall_s": wall, "rollouts_per_s": rollouts / wall,
-                                        "hundred_rollouts_s": 100 * wall / rollouts}
+                                        "hundred_rollouts_s": 100 * wall / rollouts,
+                                        "simulation_failures": sum(r["simulation_failed"] for r in results)}
     write_json_atomic(out / "speed.json", result)
     print(f"{cfg.name}: epoch {epoch_s:.1f} s -> a {full}-epoch seed ~{epoch_s * full / 60:.1f} min; closed loop "
           + ", ".join(f"{w} worker{'s' if w != '1' else ''}: {r['rollouts_per_s']:.2f} rollouts/s "
-                      f"(100 in {r['hundred_rollouts_s']:.0f} s)" for w, r in result["by_workers"].items()))
+                      f"(100 in {r['hundred_rollouts_s']:.0f} s; {r['simulation_failures']} failed simulations)"
+                      for w, r in result["by_workers"].items()))
     return result
