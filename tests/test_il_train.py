@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 import math
 import shutil
+from pathlib import Path
 
 import pytest
 import torch
@@ -230,3 +231,11 @@ def test_a_second_run_into_a_locked_folder_is_refused(dataset, tmp_path):
         with pytest.raises(FolderLockedError, match=r"run is in use by train-il \(pid \d+"):
             train(_cfg(dataset, "train.epochs=1"), tmp_path / "run")
     assert not (tmp_path / "run").exists()
+
+
+IL_CONFIGS = sorted((Path(__file__).resolve().parents[1] / "configs" / "il").glob("*.yaml"))
+
+
+@pytest.mark.parametrize("path", IL_CONFIGS, ids=lambda p: p.stem)
+def test_every_shipped_il_config_loads(path: Path) -> None:
+    load_il_config(path)  # unknown keys and bad values raise, naming the key

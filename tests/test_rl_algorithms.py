@@ -269,3 +269,11 @@ def test_a_second_run_into_a_busy_folder_is_refused(tmp_path: Path) -> None:
     finally:
         s.close()
     Session.open(bandit_config(), "tce", tmp_path / "run").close()  # released by close
+
+
+@pytest.mark.parametrize("path", sorted((ROOT / "configs" / "rl").glob("*.yaml")), ids=lambda p: p.stem)
+def test_every_shipped_rl_config_loads(path: Path) -> None:
+    cfg = load_rl_config(path)  # unknown keys and bad values raise, naming the key
+    assert cfg.name == path.stem
+    if path.stem.endswith("_cpu"):
+        assert cfg.train.device == "cpu"
