@@ -319,9 +319,11 @@ def test_trust_region_loss_is_the_kl_to_the_fixed_projection(generator: torch.Ge
     mean_only = trust_region_loss("kl", mean, chol, proj_mean, proj_chol, mean_only=True)
     np.testing.assert_allclose(mean_only.item(), np.mean([p[0] for p in parts]), rtol=1e-10)
     # the projection is held fixed: the gradient is that of the KL in its first argument only, and it vanishes on
-    # the rows inside both bounds (odd rows, projection = input)
+    # the rows inside both bounds (odd rows, projection = input), to round-off (MKL on an AMD EPYC leaves 1e-16
+    # where the Xeon gave exact zeros), against gradients of order 1e-2 on the projected rows
     grad_mean, grad_chol = torch.autograd.grad(loss, (mean, chol))
-    assert grad_mean[1::2].abs().max() == 0 and grad_chol[1::2].tril().abs().max() == 0
+    for grad in (grad_mean, grad_chol.tril()):
+        assert grad[1::2].abs().max() <= 1e-12 * grad[::2].abs().max()
     assert grad_mean[::2].abs().min() > 0
 
 
