@@ -14,7 +14,7 @@ import time
 from pathlib import Path
 from typing import Any
 
-from mpil.il.closed_loop import dataset_task, evaluate, model_policy, starts
+from mpil.il.closed_loop import dataset_task, evaluate, model_policy, starts, summarize
 from mpil.il.config import load_il_config
 from mpil.il.train import train
 from mpil.io import write_json_atomic
@@ -46,7 +46,7 @@ def robot_speed(config: Path | str, out: Path | str, *, data: str | None = None,
         # a failed simulation ends its rollout early: counted, since it makes the rollouts cheaper than real ones
         result["by_workers"][str(w)] = {"wall_s": wall, "rollouts_per_s": rollouts / wall,
                                         "hundred_rollouts_s": 100 * wall / rollouts,
-                                        "simulation_failures": sum(r["simulation_failed"] for r in results)}
+                                        "simulation_failures": summarize(results)["simulation_failures"]}
     write_json_atomic(out / "speed.json", result)
     print(f"{cfg.name}: epoch {epoch_s:.1f} s -> a {full}-epoch seed ~{epoch_s * full / 60:.1f} min; closed loop "
           + ", ".join(f"{w} worker{'s' if w != '1' else ''}: {r['rollouts_per_s']:.2f} rollouts/s "
