@@ -124,10 +124,12 @@ def test_replaying_the_operators_commands_reproduces_the_stored_demos(push_set, 
             steps["next_obs/ee_pos"][-1] - steps["next_obs/object_pos"][-1]), abs=1e-9)
 
 
-def test_the_demos_arm_with_the_scripted_gripper_picks_and_closes_only_at_the_cube(pick_set):
-    """The 7-DoF joint-space route (Sec. 3.5.4): the demo's joint targets, the env's gripper rule."""
-    for steps, _, result, history in _replayed(pick_set, "pick", "joint", lambda s: (s["desired/joint_pos"],
-                                                                                     s["desired/joint_vel"])):
+@pytest.mark.parametrize("space, columns", [
+    ("joint", lambda s: (s["desired/joint_pos"], s["desired/joint_vel"])),  # Sec. 3.5.4's 7-DoF route
+    ("xyz", lambda s: (s["operator/command"][:, :3], s["operator/command_vel"]))])  # the TCP through the IK
+def test_the_demos_arm_with_the_scripted_gripper_picks_and_closes_only_at_the_cube(pick_set, space, columns):
+    """The arm-only routes: the demo's joint targets or TCP commands, the env's gripper rule."""
+    for steps, _, result, history in _replayed(pick_set, "pick", space, columns):
         assert result["success"]
         fingers = history["obs/state"][:, 14:16].sum(1)  # m, the opening of both fingers before each step
         grip = np.asarray(steps["operator/command"][:, 3])  # the operator's own command, -1 closed
@@ -138,13 +140,14 @@ def test_the_demos_arm_with_the_scripted_gripper_picks_and_closes_only_at_the_cu
         assert np.linalg.norm(tcp[:2] - cube[:2]) <= GRASP_XY and abs(tcp[2] - cube[2]) <= GRASP_Z
 
 
-def test_the_joint_space_on_the_pick_needs_a_gripper_rule():
+@pytest.mark.parametrize("space", ["joint", "xyz"])
+def test_the_arm_only_spaces_on_the_pick_need_a_gripper_rule(space):
     env = closed_loop.make_env("pick", {})
     obs, _ = env.reset(seed=0)
-    hold = lambda step, o, y0, v0, times: (np.repeat(y0[None], len(times), 0), np.zeros((len(times), 7)))  # noqa: E731
-    with pytest.raises(ValueError, match="needs gripper= \\(the gripper rule\\)"):
-        execute_plans(env, hold, obs=obs, space="joint", pd=closed_loop.TASK_PD["pick"], replan_every=50)
-    ro = execute_plans(env, hold, obs=obs, space="joint", pd=closed_loop.TASK_PD["pick"], replan_every=50,
+    hold = lambda step, o, y0, v0, times: (np.repeat(y0[None], len(times), 0), np.zeros((len(times), len(y0))))  # noqa: E731
+    with pytest.raises(ValueError, match=f"space '{space}' on an env with a gripper action needs gripper="):
+        execute_plans(env, hold, obs=obs, space=space, pd=closed_loop.TASK_PD["pick"], replan_every=50)
+    ro = execute_plans(env, hold, obs=obs, space=space, pd=closed_loop.TASK_PD["pick"], replan_every=50,
                        num_steps=5, gripper=closed_loop.scripted_grip)
     assert np.all(ro.actions[:, 7] == 1.0)  # the cube is far from the start pose: open
 

@@ -18,8 +18,8 @@ from mpil.envs.base import TORQUE_SCALE
 from mpil.envs.hopper_jump import GEAR, PD_KD, PD_KP
 from mpil.envs.scene import FINGER_MAX
 
-Space = Literal["joint", "xy", "xyz_gripper", "joint_gripper"]
-SPACE_DOF = {"joint": 7, "xy": 2, "xyz_gripper": 4, "joint_gripper": 8}
+Space = Literal["joint", "xy", "xyz", "xyz_gripper", "joint_gripper"]
+SPACE_DOF = {"joint": 7, "xy": 2, "xyz": 3, "xyz_gripper": 4, "joint_gripper": 8}
 
 
 @dataclass(frozen=True)
@@ -72,4 +72,6 @@ def measured_state(env: gym.Env, space: Space) -> tuple[np.ndarray, np.ndarray]:
     pos, vel = frame_state(env)
     if space == "xy":
         return pos[:2], vel[:2]
+    if space == "xyz":
+        return pos, vel
     return np.append(pos, grip), np.append(vel, 0.0)

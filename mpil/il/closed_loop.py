@@ -267,7 +267,7 @@ def rollout(policy: Policy, task: str, start: Start, *, space: Space, replan_eve
     obs, _ = env.reset(seed=start.seed)
     ro = execute_plans(env, plan, obs=obs, space=space, pd=TASK_PD[task], replan_every=replan_every,
                        orientation=ROD_DOWN_QUAT, observe=lambda e: history.append(observe(e)),
-                       gripper=scripted_grip if task == "pick" and space == "joint" else None)
+                       gripper=scripted_grip if task == "pick" and space in ("joint", "xyz") else None)
     base, info = env.unwrapped, ro.infos[-1]
     env.close()
     prev = np.asarray(ro.plan_steps[1:], dtype=int) - 1

@@ -93,14 +93,15 @@ class ClosedLoopConfig:
     """How `mpil eval il` runs a robot run in closed loop (Sec. 3.5.3-3.5.4; `mpil.il.closed_loop`).
 
     space: the command space the target lives in ("xy": rod-tip x-y through IK; "joint": the 7 arm joints, on the
-    pick with the env's scripted gripper; "joint_gripper": 7 joints and the gripper; `mpil.rollout.sim`).
+    pick with the env's scripted gripper; "xyz": the TCP's x-y-z through IK, on the pick with the scripted
+    gripper; "joint_gripper": 7 joints and the gripper; `mpil.rollout.sim`).
     replan_every: control steps between plans (25 = 0.5 s at 50 Hz; 150 = one plan for a 3 s episode; 1 =
     per-step behaviour cloning). modes: "mean" and/or "sample" execution.
     rollouts: starts evaluated (the test split's demo seeds first, then fresh seeds). seed: of the fresh
     starts and the samples.
     """
 
-    space: Literal["xy", "joint", "joint_gripper"] = "xy"
+    space: Literal["xy", "xyz", "joint", "joint_gripper"] = "xy"
     replan_every: int = 25
     modes: list[Literal["mean", "sample"]] = field(default_factory=lambda: ["mean", "sample"])
     rollouts: int = 100

@@ -11,6 +11,8 @@ Spaces of the ProDMP:
   pick env the gripper then comes from a `gripper` rule (e.g. `PickShiftEnv.scripted_grip`), not the plan;
 * "xy": the env's IK frame (rod tip or gripper TCP) in x-y (m), height and orientation held at their start
   values; mink differential IK (`DiffIK.step`) turns each desired point into a joint target and velocity;
+* "xyz": the IK frame in x-y-z (m), orientation held, through the same IK; on the pick env the gripper comes
+  from a `gripper` rule as in "joint";
 * "xyz_gripper": the IK frame in x-y-z (m) plus the gripper command in [-1, 1] (pick env only);
 * "joint_gripper": the 7 arm joints (rad) plus the gripper command in [-1, 1] (pick env only).
 
@@ -135,10 +137,11 @@ def execute_plans(env: gym.Env, plan: Plan, *, obs: np.ndarray, space: Space = "
     has_gripper = base.action_space.shape[0] == 8
     if space in ("xyz_gripper", "joint_gripper") and not has_gripper:
         raise ValueError(f"space {space!r} needs an env with a gripper action (8 entries)")
-    if gripper is not None and space != "joint":
-        raise ValueError(f"gripper= is for plans of the arm only (space 'joint'); space {space!r} plans the gripper")
-    if space == "joint" and has_gripper and gripper is None:
-        raise ValueError("space 'joint' on an env with a gripper action needs gripper= (the gripper rule)")
+    if gripper is not None and space not in ("joint", "xyz"):
+        raise ValueError(f"gripper= is for plans of the arm only (space 'joint' or 'xyz'); space {space!r} plans "
+                         "the gripper")
+    if space in ("joint", "xyz") and has_gripper and gripper is None:
+        raise ValueError(f"space {space!r} on an env with a gripper action needs gripper= (the gripper rule)")
     if gripper is not None and not has_gripper:
         raise ValueError("gripper= needs an env with a gripper action (8 entries)")
     if replan_every is not None and replan_every < 1:
