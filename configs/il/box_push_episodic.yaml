@@ -33,4 +33,8 @@ train:
   batch_size: 32
   lr: 1.0e-3
   select_by: rmse
+  # No weight decay: the MSE here is ~1e-3 rad^2, so its gradients are far below Adam's coupled L2 term and the
+  # decay, not the data, drives the weights (with 5e-5 the nets shrank ~5x, train = valid loss at 0.0022, IL
+  # only 0.40; without it 0.0001 / 0.0013 and 0.93; with 3 x 256 hidden layers every weight reached 0)
+  weight_decay: 0.0
   seed: 1234
