@@ -19,6 +19,7 @@ from mpil.il import closed_loop
 from mpil.il.data import load_split
 from mpil.il.train import load_run, train
 from mpil.rollout.sim import execute_plans
+from mpil.runs import DivergedError
 
 
 @pytest.fixture(scope="module")
@@ -67,6 +68,21 @@ def test_a_short_run_on_demo_segments_lowers_the_validation_loss(push_set, tmp_p
     assert rows[-1]["valid_rmse"] < rows[0]["valid_rmse"]
     cfg, model, ckpt = load_run(run, "last")
     assert ckpt["obs_shape"] == [3 + 4 + 3 + 3 + 1] and model.needs_state  # box pose, tip pos and vel, stamp
+
+
+def test_a_run_whose_weights_collapsed_is_stopped(push_set, tmp_path):
+    """The state an MSE run with Adam's coupled weight decay reached (box_push_episodic with 3 x 256 layers and
+    weight_decay 5e-5): the hidden weights at exactly 0, the same prediction for every observation."""
+    one_view = ["data.history_steps=1", "data.segment_stride=3"]  # one observation each: no mask to tell apart
+    run = train(_cfg(push_set, "train.epochs=1", *one_view), tmp_path / "run")
+    last = run / "checkpoints" / "last.pt"
+    state = torch.load(last, weights_only=False)
+    for name, value in state["model"].items():
+        if name.startswith(("encoder.", "decoder.")) and name.endswith("weight"):
+            value.zero_()
+    torch.save(state, last)
+    with pytest.raises(DivergedError, match="epoch 2: the network gives every validation sample the same output"):
+        train(_cfg(push_set, "train.epochs=3", *one_view), run)
 
 
 def test_config_keys_missing_from_the_dataset_are_named(push_set):

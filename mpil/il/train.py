@@ -28,7 +28,7 @@ from mpil.il.config import DataConfig, ILConfig, load_il_config
 from mpil.il.data import TrainingSet, load_split
 from mpil.il.schedule import learning_rate
 from mpil.io import lock_dir
-from mpil.models import BoundaryState, TrajectoryModel, losses
+from mpil.models import BoundaryState, ParamGaussian, TrajectoryModel, losses
 from mpil.models.config import build_model
 from mpil.mp import finite_difference_velocity
 from mpil.runs import DivergedError, DivergenceGuard, RunFolder, load_model
@@ -88,26 +88,38 @@ def shuffle_views(obs: Tensor, generator: torch.Generator) -> Tensor:
 def validate(model: TrajectoryModel, data_set: TrainingSet, data: DataConfig, batch_size: int,
              seed: int) -> dict[str, float]:
     """Validation loss (fixed time pairs, same every epoch) and RMSE (units of the trajectory) of the mean
-    prediction: for digits that of the last aggregation step, for segments over the predicted horizon."""
+    prediction: for digits that of the last aggregation step, for segments over the predicted horizon.
+
+    Also "input_spread" and "output_spread": the largest difference of any sample's observations and of its
+    predicted mean (parameters, or the network's output) from the first sample's. A network whose weights
+    collapsed to zero gives every sample the same output (0.0) whatever it observes."""
     model.eval()
     generator = torch.Generator().manual_seed(seed)
     times = data_set.times
     fraction = (data.replan_fractions or [0.0])[-1]
     loss_sum, sq_sum, count = 0.0, 0.0, 0
+    first_obs = first_out = None
+    spread = {"input_spread": 0.0, "output_spread": 0.0}
     for start in range(0, len(data_set), batch_size):
         batch = data_set.take(slice(start, start + batch_size))
         obs, traj = batch["obs"], batch["trajectories"]
         loss_sum += float(batch_loss(model, batch, times, data, generator)) * obs.shape[0]
         if data_set.is_segments:
-            mean = model.mean_trajectory(model(obs, batch["mask"]), times, segment_state(batch))
+            pred = model(obs, batch["mask"])
+            mean = model.mean_trajectory(pred, times, segment_state(batch))
         else:
             views = torch.arange(obs.shape[1]) < data.obs_counts[-1]
             pred = model(obs, views.expand(obs.shape[0], -1))
             state, k = boundary(model, traj, times, fraction)
             mean, traj = model.mean_trajectory(pred, times[k:], state), traj[:, k:]
+        out = pred.mean if isinstance(pred, ParamGaussian) else pred
+        if first_out is None:
+            first_obs, first_out = obs[0].float(), out[0]
+        spread["input_spread"] = max(spread["input_spread"], float((obs.float() - first_obs).abs().max()))
+        spread["output_spread"] = max(spread["output_spread"], float((out - first_out).abs().max()))
         sq_sum += float(losses.mean_squared_distance(mean, traj).sum())
         count += obs.shape[0]
-    return {"loss": loss_sum / count, "rmse": math.sqrt(sq_sum / count)}
+    return {"loss": loss_sum / count, "rmse": math.sqrt(sq_sum / count), **spread}
 
 
 def load_run(run: Path | str, which: str = "best") -> tuple[ILConfig, TrajectoryModel, dict[str, Any]]:
@@ -203,6 +215,10 @@ def _train(cfg: ILConfig, out: Path) -> Path:
             total_cpu = time.process_time() - cpu0  # training and validation
             guard.check("valid loss", valid["loss"], f"epoch {epoch + 1}")
             guard.check("valid rmse", valid["rmse"], f"epoch {epoch + 1}")
+            if valid["output_spread"] == 0.0 and valid["input_spread"] > 0.0:
+                raise DivergedError(f"epoch {epoch + 1}: the network gives every validation sample the same output "
+                                    "whatever it observes (its weights collapsed); stopped, the last good checkpoint "
+                                    "is kept (lower train.weight_decay or the learning rate)")
 
             row = {"epoch": epoch + 1, "train_loss": loss_sum / n_train, "valid_loss": valid["loss"],
                    "valid_rmse": valid["rmse"], "lr": opt.param_groups[0]["lr"], "epoch_time_s": epoch_time,
