@@ -3,6 +3,8 @@
 # joint targets. The closed loop sends each planned point through the operator's own IK (mink) and joint PD, and
 # the gripper follows the env's scripted rule as in joint space. The dissertation plans in joint space; in joint
 # space the mean plans stop ~1.3 cm above the cube, just outside the gripper rule's 1 cm gate (docs/il.md).
+# Wider, longer than H: 3 x 256 hidden layers for the encoder and the mean decoder, 80 epochs (with H's 128s and 40
+# epochs 58-68 % / 56-66 %; docs/il.md has the steps between).
 name: pick_prodmp_1s_xyz
 data:
   path: datasets/pick500/data
@@ -21,17 +23,17 @@ model:
   loss: pairwise_nll
   full_cov: true
   latent_dim: 128
-  encoder_hidden: [128, 128, 128]
-  mean_hidden: [128, 128, 128]
+  encoder_hidden: [256, 256, 256]
+  mean_hidden: [256, 256, 256]
   chol_hidden: [256, 256, 256]
   dropout: 0.0
   noise_var: 1.0e-6  # (m^2): 1 mm, the targets are TCP positions
 train:
-  epochs: 40
+  epochs: 80
   batch_size: 256
   lr: 1.0e-3
   warmup_epochs: 1
-  decay_epochs: 40
+  decay_epochs: 80
   final_lr_fraction: 0.01
   seed: 1234
 closed_loop:

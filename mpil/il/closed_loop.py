@@ -437,7 +437,7 @@ def evaluate_policy(name: str, factories: dict[str, PolicyFactory], task: str, s
     write_atomic(out / "rollouts.jsonl", lambda f: f.write(("\n".join(lines) + "\n").encode()))
     plot_commands({name: out}, out / "commands.png", mode=next(iter(factories)))
     if task == "pick" and "std" in np.load(out / f"kept_{next(iter(factories))}.npz"):
-        plot_pick_std(out / f"kept_{next(iter(factories))}.npz", out / "pick_std.png")
+        plot_pick_std(out / f"kept_{next(iter(factories))}.npz", out / "pick_std.png", space=space)
     return metrics
 
 
@@ -485,9 +485,9 @@ def plot_commands(evals: dict[str, Path], out: Path | str, *, mode: str = "mean"
     return save_figure(fig, out)
 
 
-def plot_pick_std(kept: Path | str, out: Path | str, rollout: int = 0) -> Path:
-    """Fig. 3.11b: the predicted std of each replanned distribution (mean over the joints, rad) over time,
-    plans before the cube's shift in orange, after it in blue."""
+def plot_pick_std(kept: Path | str, out: Path | str, rollout: int = 0, space: Space = "joint") -> Path:
+    """Fig. 3.11b: the predicted std of each replanned distribution over time (mean over the arm's joints, rad,
+    or in space "xyz" over the TCP's x, y, z, m), plans before the cube's shift in orange, after it in blue."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -508,7 +508,7 @@ def plot_pick_std(kept: Path | str, out: Path | str, rollout: int = 0) -> Path:
         labelled.add(label)
     ax.axvline(shift, color="k", ls=":", lw=1, label=f"shift at {shift:.2f} s")
     ax.set_xlabel("time (s)")
-    ax.set_ylabel("predicted std, mean over joints (rad)")
+    ax.set_ylabel("predicted std, mean over x, y, z (m)" if space == "xyz" else "predicted std, mean over joints (rad)")
     ax.legend(fontsize=7)
     fig.tight_layout()
     return save_figure(fig, out)
