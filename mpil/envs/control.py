@@ -20,6 +20,7 @@ from mpil.envs.scene import FINGER_MAX
 
 Space = Literal["joint", "xy", "xyz", "xyz_gripper", "joint_gripper"]
 SPACE_DOF = {"joint": 7, "xy": 2, "xyz": 3, "xyz_gripper": 4, "joint_gripper": 8}
+ARM_ONLY_SPACES = ("joint", "xyz")  # plans of the arm alone: on an env with a gripper, a rule commands it
 
 
 @dataclass(frozen=True)

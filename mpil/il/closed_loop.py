@@ -44,7 +44,7 @@ from tqdm import tqdm
 from mpil.builders.teleop import PICK_PD, TELEOP_PD
 from mpil.data import open_dataset
 from mpil.envs.box_pushing import BoxPushingEnv
-from mpil.envs.control import SPACE_DOF, Space, frame_quat, frame_state
+from mpil.envs.control import ARM_ONLY_SPACES, SPACE_DOF, Space, frame_quat, frame_state
 from mpil.envs.geometry import ROD_DOWN_QUAT
 from mpil.envs.pick import PickShiftEnv
 from mpil.il.config import DataConfig, array_columns
@@ -267,7 +267,7 @@ def rollout(policy: Policy, task: str, start: Start, *, space: Space, replan_eve
     obs, _ = env.reset(seed=start.seed)
     ro = execute_plans(env, plan, obs=obs, space=space, pd=TASK_PD[task], replan_every=replan_every,
                        orientation=ROD_DOWN_QUAT, observe=lambda e: history.append(observe(e)),
-                       gripper=scripted_grip if task == "pick" and space in ("joint", "xyz") else None)
+                       gripper=scripted_grip if task == "pick" and space in ARM_ONLY_SPACES else None)
     base, info = env.unwrapped, ro.infos[-1]
     env.close()
     prev = np.asarray(ro.plan_steps[1:], dtype=int) - 1

@@ -30,7 +30,8 @@ import gymnasium as gym
 import numpy as np
 import torch
 
-from mpil.envs.control import BOX_PUSHING_PD, SPACE_DOF, JointPD, Space, frame_quat, frame_state, measured_state
+from mpil.envs.control import (ARM_ONLY_SPACES, BOX_PUSHING_PD, SPACE_DOF, JointPD, Space, frame_quat, frame_state,
+                               measured_state)
 from mpil.mp import ProDMP
 
 
@@ -137,10 +138,10 @@ def execute_plans(env: gym.Env, plan: Plan, *, obs: np.ndarray, space: Space = "
     has_gripper = base.action_space.shape[0] == 8
     if space in ("xyz_gripper", "joint_gripper") and not has_gripper:
         raise ValueError(f"space {space!r} needs an env with a gripper action (8 entries)")
-    if gripper is not None and space not in ("joint", "xyz"):
+    if gripper is not None and space not in ARM_ONLY_SPACES:
         raise ValueError(f"gripper= is for plans of the arm only (space 'joint' or 'xyz'); space {space!r} plans "
                          "the gripper")
-    if space in ("joint", "xyz") and has_gripper and gripper is None:
+    if space in ARM_ONLY_SPACES and has_gripper and gripper is None:
         raise ValueError(f"space {space!r} on an env with a gripper action needs gripper= (the gripper rule)")
     if gripper is not None and not has_gripper:
         raise ValueError("gripper= needs an env with a gripper action (8 entries)")
