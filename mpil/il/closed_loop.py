@@ -435,9 +435,11 @@ def evaluate_policy(name: str, factories: dict[str, PolicyFactory], task: str, s
         lines += [json.dumps({"mode": mode, **{k: v for k, v in r.items() if k not in ARRAYS}}) for r in results]
     write_json_atomic(out / "closed_loop.json", metrics)
     write_atomic(out / "rollouts.jsonl", lambda f: f.write(("\n".join(lines) + "\n").encode()))
-    plot_commands({name: out}, out / "commands.png", mode=next(iter(factories)))
-    if task == "pick" and "std" in np.load(out / f"kept_{next(iter(factories))}.npz"):
-        plot_pick_std(out / f"kept_{next(iter(factories))}.npz", out / "pick_std.png", space=space)
+    first_mode = next(iter(factories))
+    plot_commands({name: out}, out / "commands.png", mode=first_mode)
+    kept = out / f"kept_{first_mode}.npz"
+    if task == "pick" and "std" in np.load(kept):
+        plot_pick_std(kept, out / "pick_std.png", space=space)
     return metrics
 
 
