@@ -168,6 +168,11 @@ class RunFolder:
             self._writer = None
 
 
+def read_metrics(run: Path | str) -> list[dict[str, Any]]:
+    """The rows of a run's metrics.jsonl, one per epoch/iteration (what `write_metrics` wrote)."""
+    return [json.loads(line) for line in (Path(run) / "metrics.jsonl").read_text().splitlines() if line.strip()]
+
+
 def write_metrics(run: Path, history: list[dict[str, Any]]) -> None:
     """metrics.jsonl and metrics.csv, rewritten whole from the checkpointed history (consistent on resume)."""
     write_atomic(run / "metrics.jsonl", lambda f: f.write("".join(json.dumps(r) + "\n" for r in history).encode()))

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 
 import numpy as np
@@ -19,7 +18,7 @@ from mpil.rl.config import load_rl_config
 from mpil.rl.rollout import BanditCollector, episode_rewards, event_rewards
 from mpil.rl.session import Session
 from mpil.rl.tce import PAIR_JITTER, gae_returns, pair_log_prob, segment_advantages, time_points
-from mpil.runs import DivergedError, load_checkpoint, save_checkpoint
+from mpil.runs import DivergedError, load_checkpoint, read_metrics, save_checkpoint
 
 ROOT = Path(__file__).resolve().parents[1]
 BANDIT = ROOT / "configs" / "rl" / "bandit.yaml"
@@ -27,10 +26,6 @@ BANDIT = ROOT / "configs" / "rl" / "bandit.yaml"
 
 def bandit_config(*overrides: str):
     return load_rl_config(BANDIT, ["train.progress=false", *overrides])
-
-
-def history(run: Path) -> list[dict]:
-    return [json.loads(line) for line in (run / "metrics.jsonl").read_text().splitlines()]
 
 
 # -- TCE's pieces against direct computations ---------------------------------------------------------------------
@@ -128,7 +123,7 @@ def test_reward_event_must_be_in_the_last_step_info() -> None:
 def test_bandit_is_solved_in_thirty_iterations(algo: str, tmp_path: Path) -> None:
     """c ~ U(-1, 1), reward -(y_t - c f_t)^2: the mean policy must track c f to 4 % of its scale (from 29 %)."""
     run = trainer(algo)(bandit_config(), tmp_path / algo)
-    rows = history(run)
+    rows = read_metrics(run)
     first, last = rows[0], rows[-1]
     assert last["iteration"] == 30
     assert first["eval_rms_error"] > 0.2 and first["eval_success"] < 0.3  # the initial policy is far off
@@ -167,7 +162,7 @@ def test_a_killed_run_resumes_exactly(algo: str, tmp_path: Path) -> None:
     resumed = trainer(algo)(cfg, tmp_path / "resumed")
     drop = ("time_s", "sample_time_s", "update_time_s")
     strip = lambda rows: [{k: v for k, v in r.items() if k not in drop} for r in rows]  # noqa: E731
-    assert strip(history(resumed)) == strip(history(straight))
+    assert strip(read_metrics(resumed)) == strip(read_metrics(straight))
     a = load_checkpoint(straight / "checkpoints" / "last.pt")["model"]
     b = load_checkpoint(resumed / "checkpoints" / "last.pt")["model"]
     assert all(torch.equal(a[k], b[k]) for k in a)

@@ -3,7 +3,6 @@ a known-answer bandit and exact resume."""
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 
 import numpy as np
@@ -24,7 +23,7 @@ from mpil.rl.top_erl import (
     valid_tokens,
 )
 from mpil.rl.transformer_critic import TransformerCritic, polyak, target_copy
-from mpil.runs import load_checkpoint
+from mpil.runs import load_checkpoint, read_metrics
 
 ROOT = Path(__file__).resolve().parents[1]
 BANDIT = ROOT / "configs" / "rl" / "bandit_top_erl.yaml"
@@ -32,10 +31,6 @@ BANDIT = ROOT / "configs" / "rl" / "bandit_top_erl.yaml"
 
 def bandit_config(*overrides: str):
     return load_rl_config(BANDIT, ["train.progress=false", *overrides])
-
-
-def history(run: Path) -> list[dict]:
-    return [json.loads(line) for line in (run / "metrics.jsonl").read_text().splitlines()]
 
 
 # -- segmentation and N-step targets --------------------------------------------------------------------------------
@@ -194,7 +189,7 @@ def test_polyak_moves_the_target_by_the_rate() -> None:
 def test_bandit_is_solved_in_a_fixed_budget(tmp_path: Path) -> None:
     """c ~ U(-1, 1), reward -(y_t - c f_t)^2: the mean policy must track c f (from an RMS error of 29 %)."""
     run = trainer("top_erl")(bandit_config(), tmp_path / "run")
-    rows = history(run)
+    rows = read_metrics(run)
     first, last = rows[0], rows[-1]
     assert first["eval_rms_error"] > 0.2 and first["eval_success"] < 0.3
     assert last["eval_rms_error"] < 0.05 and last["eval_success"] >= 0.5
@@ -227,7 +222,7 @@ def test_a_killed_run_resumes_exactly_with_its_replay_buffer(tmp_path: Path) -> 
     resumed = trainer("top_erl")(cfg, tmp_path / "resumed")
     drop = ("time_s", "sample_time_s", "update_time_s", "critic_time_s", "policy_time_s")
     strip = lambda rows: [{k: v for k, v in r.items() if k not in drop} for r in rows]  # noqa: E731
-    assert strip(history(resumed)) == strip(history(straight))
+    assert strip(read_metrics(resumed)) == strip(read_metrics(straight))
     a = load_checkpoint(straight / "checkpoints" / "last.pt")
     b = load_checkpoint(resumed / "checkpoints" / "last.pt")
     for key in ("model", "critic"):

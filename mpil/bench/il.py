@@ -20,7 +20,6 @@ slower) and the load average is recorded, since wall times on a loaded machine a
 
 from __future__ import annotations
 
-import json
 import math
 import os
 import statistics
@@ -42,6 +41,7 @@ from mpil.models.config import build_model
 from mpil.models.decoders import ParamGaussian
 from mpil.models.heads import MPHead
 from mpil.models.nets import LatentGaussian
+from mpil.runs import read_metrics
 
 # the repository's configs/ (beside the package), so the benchmark runs from any working directory
 CONFIG_DIR = Path(__file__).resolve().parents[2] / "configs" / "il"
@@ -126,10 +126,6 @@ def _spread(values: Sequence[float]) -> dict[str, float]:
     return {"median": statistics.median(values), "min": min(values), "max": max(values)}
 
 
-def _rows(run: Path) -> list[dict[str, Any]]:
-    return [json.loads(line) for line in (run / "metrics.jsonl").read_text().splitlines()]
-
-
 def epoch_times(cfgs: dict[str, ILConfig], out: Path, *, rounds: int) -> dict[str, Any]:
     """Wall and CPU epoch times of each config, trained from scratch once per round in temporary run folders
     under `out`; the order alternates between rounds, so a change in load hits both pipelines alike."""
@@ -140,7 +136,7 @@ def epoch_times(cfgs: dict[str, ILConfig], out: Path, *, rounds: int) -> dict[st
         medians = {}
         for name in (first, second) if r % 2 == 0 else (second, first):
             with tempfile.TemporaryDirectory(dir=out, prefix=f".{name}-") as tmp:
-                rows = _rows(train(cfgs[name], Path(tmp) / name))
+                rows = read_metrics(train(cfgs[name], Path(tmp) / name))
             samples[name]["wall"] += [row["epoch_time_s"] for row in rows]
             samples[name]["cpu"] += [row["epoch_cpu_s"] for row in rows]
             medians[name] = {k: statistics.median(row[f"epoch_{c}_s"] for row in rows)
@@ -160,7 +156,7 @@ def time_to_target(cfg: ILConfig, out: Path, *, target_px: float) -> dict[str, A
     reached `target_px`: epoch, iteration, training wall and CPU time up to then (CPU including validation),
     the load average; and the test RMSE of the best checkpoint."""
     run = train(cfg, out / cfg.name)
-    rows = _rows(run)
+    rows = read_metrics(run)
     hit = next((row for row in rows if row["valid_rmse"] <= target_px), None)
     steps = math.ceil(len(load_split(cfg.data, "train")) / cfg.train.batch_size)
     run_cfg, model, ckpt = load_run(run)

@@ -9,7 +9,6 @@ closed-loop rollouts in <= 2 min; `seed_estimate_s` and `hundred_rollouts_s` are
 from __future__ import annotations
 
 import functools
-import json
 import time
 from pathlib import Path
 from typing import Any
@@ -18,6 +17,7 @@ from mpil.il.closed_loop import dataset_task, evaluate, model_policy, starts, su
 from mpil.il.config import load_il_config
 from mpil.il.train import train
 from mpil.io import write_json_atomic
+from mpil.runs import read_metrics
 
 
 def robot_speed(config: Path | str, out: Path | str, *, data: str | None = None, epochs: int = 1,
@@ -29,7 +29,7 @@ def robot_speed(config: Path | str, out: Path | str, *, data: str | None = None,
     cfg = load_il_config(config, overrides + ([f"data.path={data}"] if data else []))
     full = load_il_config(config).train.epochs
     run = train(cfg, out / "run")
-    rows = [json.loads(line) for line in (run / "metrics.jsonl").read_text().splitlines()]
+    rows = read_metrics(run)
     epoch_s = min(r["epoch_time_s"] for r in rows)
     result: dict[str, Any] = {"config": str(config), "data": cfg.data.path,
                               "epoch_time_s": [r["epoch_time_s"] for r in rows], "config_epochs": full,

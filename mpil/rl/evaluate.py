@@ -25,7 +25,7 @@ from mpil.io import save_figure, write_json_atomic
 from mpil.metrics import iqm, jerk_metrics, stratified_bootstrap_ci
 from mpil.rl.config import RLConfig
 from mpil.rl.session import EVAL_SEED, make_collector, policy_for
-from mpil.runs import load_checkpoint
+from mpil.runs import load_checkpoint, read_metrics
 
 CURVES = ("eval_success", "eval_return", "eval_max_height", "eval_box_goal_pos_dist")
 SKIP = ("episode_end", "is_success", "num_steps", "simulation_failed")  # bookkeeping entries of the env's info
@@ -37,10 +37,6 @@ def _run_config(run: Path) -> tuple[RLConfig, dict[str, Any]]:
     raw = yaml.safe_load((run / "config.yaml").read_text())
     extra = {k: raw.pop(k) for k in ("algo", "init")}
     return convert(RLConfig, raw, ""), extra
-
-
-def _history(run: Path) -> list[dict[str, Any]]:
-    return [json.loads(line) for line in (run / "metrics.jsonl").read_text().splitlines() if line.strip()]
 
 
 def curves(histories: list[list[dict[str, Any]]], key: str, repetitions: int = 2000) -> dict[str, list]:
@@ -93,7 +89,7 @@ def evaluate_runs(runs: list[Path], out: Path | None = None, *, episodes: int = 
     if not runs:
         raise ValueError("eval rl needs at least one run folder")
     out = Path(out) if out is not None else runs[0] / "eval"
-    histories = [_history(r) for r in runs]
+    histories = [read_metrics(r) for r in runs]
     summary: dict[str, Any] = {"runs": [str(r) for r in runs], "curves": {}, "final": {}}
     for key in CURVES:
         if any(row.get(key) is not None for row in histories[0]):
