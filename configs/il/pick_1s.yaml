@@ -1,9 +1,12 @@
-# Picking with a shift, the variant that picks (docs/il.md, run H): the dissertation's 7-DoF joint-space ProDMP
-# (configs/il/pick.yaml) planning only the next 1 s instead of "to the end", replanned every 0.2 s, on 500 demos
+# Picking with a shift in the dissertation's 7-DoF joint space (docs/il.md): a ProDMP over the IK's 7 joint
+# targets planning the next 1 s (not "to the end" as configs/il/pick.yaml), replanned every 0.2 s, on 500 demos
 # (`mpil build-dataset pick --out datasets/pick500/data --num-demos 500`). The observation adds the TCP
 # position and the two finger joints (whether the cube is held) and leaves out the joint velocities (with them
 # a slow arm reads as "closing" and stays slow). Plans "to the end" average the late phases of the demos (the
 # lift) and never reach the cube: 0 % with these observations too.
+# 3 x 512 hidden layers for the encoder and the mean decoder and 80 epochs: run H of docs/il.md had 3 x 128 and
+# 40 epochs (44 % / 63 %), 3 x 256 gave 72 % mean over 3 seeds; the plans must put the TCP within 1 cm of the
+# cube centre through seven learned joint angles.
 name: pick_prodmp_1s
 data:
   path: datasets/pick500/data
@@ -22,17 +25,17 @@ model:
   loss: pairwise_nll
   full_cov: true
   latent_dim: 128
-  encoder_hidden: [128, 128, 128]
-  mean_hidden: [128, 128, 128]
+  encoder_hidden: [512, 512, 512]
+  mean_hidden: [512, 512, 512]
   chol_hidden: [256, 256, 256]
   dropout: 0.0
   noise_var: 1.0e-6  # (rad^2)
 train:
-  epochs: 40
+  epochs: 80
   batch_size: 256
   lr: 1.0e-3
   warmup_epochs: 1
-  decay_epochs: 40
+  decay_epochs: 80
   final_lr_fraction: 0.01
   seed: 1234
 closed_loop:
