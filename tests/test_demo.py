@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import json
 import os
 import subprocess
 import sys
@@ -12,6 +11,7 @@ import pytest
 from matplotlib.image import imread
 
 from mpil.demo import prodmp_demo
+from mpil.runs import read_metrics
 
 NAMES = ["basis.png", "replanning.png"]
 
@@ -49,5 +49,5 @@ def test_cli_demo_runs_the_pipeline_and_prints_every_output(tmp_path: Path) -> N
     assert rmse < 7.0  # learned something: an untrained model is at ~7 px on the digits
     assert "8 episodes, 1200 frames" in result.stdout
     assert "closed loop on 4 starts" in result.stdout
-    rows = [json.loads(line) for line in (out / "rl_box_push_tce" / "metrics.jsonl").read_text().splitlines()]
+    rows = read_metrics(out / "rl_box_push_tce")
     assert [r["iteration"] for r in rows] == [0, 1, 2]  # the initial policy, then two TCE iterations

@@ -19,7 +19,7 @@ from mpil.il import closed_loop
 from mpil.il.data import load_split
 from mpil.il.train import load_run, train
 from mpil.rollout.sim import execute_plans
-from mpil.runs import DivergedError
+from mpil.runs import DivergedError, read_metrics
 
 
 @pytest.fixture(scope="module")
@@ -63,7 +63,7 @@ def test_segments_are_cut_from_the_stored_episodes(push_set):
 
 def test_a_short_run_on_demo_segments_lowers_the_validation_loss(push_set, tmp_path):
     run = train(_cfg(push_set, "train.epochs=6", "data.segment_stride=2"), tmp_path / "run")
-    rows = [json.loads(line) for line in (run / "metrics.jsonl").read_text().splitlines()]
+    rows = read_metrics(run)
     assert rows[-1]["valid_loss"] < rows[0]["valid_loss"] - 1.0
     assert rows[-1]["valid_rmse"] < rows[0]["valid_rmse"]
     cfg, model, ckpt = load_run(run, "last")

@@ -14,7 +14,7 @@ from mpil.il.config import load_il_config
 from mpil.il.data import load_split
 from mpil.il.schedule import learning_rate
 from mpil.il.train import load_run, train
-from mpil.runs import DivergedError
+from mpil.runs import DivergedError, read_metrics
 
 mnist = pytest.importorskip("mpil.builders.mnist")
 digits = pytest.importorskip("mpil.builders.digits")
@@ -34,13 +34,9 @@ def _cfg(dataset, *extra):
                                                     "train.progress=false", *extra])
 
 
-def _rows(run):
-    return [json.loads(line) for line in (run / "metrics.jsonl").read_text().splitlines()]
-
-
 def test_validation_loss_falls_and_run_folder_is_complete(dataset, tmp_path):
     run = train(_cfg(dataset, "train.epochs=12"), tmp_path / "run")
-    rows = _rows(run)
+    rows = read_metrics(run)
     assert [r["epoch"] for r in rows] == list(range(1, 13))
     assert rows[-1]["valid_loss"] < rows[0]["valid_loss"] - 0.5
     assert rows[-1]["valid_rmse"] < rows[0]["valid_rmse"]
@@ -59,7 +55,7 @@ def test_resume_after_kill_continues_exactly(dataset, tmp_path):
     part = train(_cfg(dataset, "train.epochs=2", *promp), tmp_path / "part")
     (part / "config.yaml").write_text((full / "config.yaml").read_text())  # same run, stopped after epoch 2
     resumed = train(_cfg(dataset, "train.epochs=4", *promp), part)
-    a, b = _rows(full), _rows(resumed)
+    a, b = read_metrics(full), read_metrics(resumed)
     assert [r["epoch"] for r in b] == [1, 2, 3, 4]
     for ra, rb in zip(a, b):
         assert rb["valid_loss"] == pytest.approx(ra["valid_loss"], rel=1e-5)
@@ -76,7 +72,7 @@ def test_resume_after_kill_continues_exactly(dataset, tmp_path):
     assert a[-1]["lr"] == pytest.approx(1e-4) and a[-1]["cpu_time_s"] > a[0]["cpu_time_s"] > 0
     # a finished run can be extended; bookkeeping and an equivalent path spelling do not count as changes
     extended = train(_cfg(dataset, "train.epochs=5", *promp, "train.threads=1", f"data.path={dataset}/"), part)
-    assert [r["epoch"] for r in _rows(extended)] == [1, 2, 3, 4, 5]
+    assert [r["epoch"] for r in read_metrics(extended)] == [1, 2, 3, 4, 5]
     with pytest.raises(ValueError, match=r"different config: train\.lr \(0\.001 -> 0\.002\)"):
         train(_cfg(dataset, "train.epochs=5", *promp, "train.lr=2e-3"), part)
 
@@ -133,7 +129,7 @@ def test_replanning_and_noisy_configs_train(dataset, tmp_path):
     for name in ("three_step_digit", "three_step_digit_cnmp", "noisy_digit", "one_digit_cnmp", "one_digit_nn_dmp"):
         cfg = load_il_config(f"configs/il/{name}.yaml", [f"data.path={dataset}", "train.epochs=1",
                                                      "train.batch_size=64", "train.progress=false"])
-        rows = _rows(train(cfg, tmp_path / name))
+        rows = read_metrics(train(cfg, tmp_path / name))
         assert len(rows) == 1 and all(map(lambda v: v == v, rows[0].values())), name  # finite, no NaN
 
 

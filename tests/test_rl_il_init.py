@@ -28,7 +28,7 @@ from mpil.bench.replay import replay_prodmp
 from mpil.rl.session import make_collector, policy_for
 from mpil.rl.tce import train as train_tce
 from mpil.rollout.replay import compensated_target, replay_demo
-from mpil.runs import load_checkpoint, load_model
+from mpil.runs import load_checkpoint, load_model, read_metrics
 
 IL_CONFIG = "configs/il/box_push_episodic.yaml"
 RL_CONFIG = "configs/rl/box_push_il_tce_cpu.yaml"
@@ -133,6 +133,6 @@ def test_an_init_that_does_not_fit_the_task_is_refused(il_run: Path) -> None:
 def test_zero_iterations_evaluate_and_save_the_initial_policy(tmp_path: Path) -> None:
     run = train_tce(load_rl_config("configs/rl/bandit.yaml", ["train.iterations=0", "train.progress=false"]),
                     tmp_path / "run")
-    rows = [json.loads(line) for line in (run / "metrics.jsonl").read_text().splitlines()]
+    rows = read_metrics(run)
     assert [r["iteration"] for r in rows] == [0] and rows[0]["eval_success"] is not None
     assert load_checkpoint(run / "checkpoints" / "last.pt")["iteration"] == 0
