@@ -261,6 +261,43 @@ def test_folded_trajectory_gradients():
         assert torch.autograd.gradcheck(traj, args)
 
 
+def test_time_major_product_for_many_rows():
+    """From _MANY_ROWS parameter rows on, the folded trajectory is computed time-major with its own backward:
+    gradcheck through the parameters, the initial conditions and (via the basis) the times; the values and
+    gradients equal those of the same elements computed one at a time (the row-major product), whatever the
+    layout of the upstream gradient."""
+    from mpil.mp.prodmp import _MANY_ROWS
+
+    mp = ProDMP(2, 4, tau=1.0, alpha=25.0, alpha_phase=2.0, auto_scale_basis=True)
+    n = _MANY_ROWS // 2
+    gen = torch.Generator().manual_seed(0)
+    times = torch.linspace(0.2, 0.9, 7, dtype=torch.float64, requires_grad=True)
+    args = [torch.randn(n, mp.num_params, dtype=torch.float64, generator=gen, requires_grad=True),
+            torch.randn(n, 2, dtype=torch.float64, generator=gen, requires_grad=True),
+            torch.randn(n, 2, dtype=torch.float64, generator=gen, requires_grad=True),
+            (0.1 + 0.1 * torch.rand(n, dtype=torch.float64, generator=gen)).requires_grad_()]
+
+    def traj(p, y, v, t_b, grid):
+        out = mp.trajectory(p, mp.basis(grid), init_time=t_b, init_pos=y, init_vel=v)
+        return out.pos, out.vel
+
+    with validation(False):  # the finite differences move times[0] = 0.2 past t_b by eps
+        assert torch.autograd.gradcheck(traj, (*args, times))
+    basis = mp.basis(torch.linspace(0.2, 1.0, 501, dtype=torch.float64))
+    many = mp.trajectory(args[0], basis, init_time=args[3], init_pos=args[1], init_vel=args[2])
+    assert many.pos.stride()[-2:] == (2 * n, 1)  # time-major: (T, rows) in memory
+    upstream = [torch.randn(n, 501, 2, dtype=torch.float64, generator=gen) for _ in range(2)]
+    for layout in (lambda g, out: g, lambda g, out: torch.empty_like(out).copy_(g)):
+        grads = torch.autograd.grad([many.pos, many.vel], args, [layout(g, o) for g, o in zip(upstream, many[:2])],
+                                    retain_graph=True)
+        for i in range(n):
+            one = mp.trajectory(args[0][i], basis, init_time=args[3][i], init_pos=args[1][i], init_vel=args[2][i])
+            assert torch.allclose(one.pos, many.pos[i], rtol=0, atol=1e-12 * float(one.pos.detach().abs().max()))
+            want = torch.autograd.grad([one.pos, one.vel], args, [upstream[0][i], upstream[1][i]], allow_unused=True)
+            for got, ref in zip(grads, want):
+                assert torch.allclose(got[i], ref[i], rtol=1e-10, atol=1e-12)
+
+
 @pytest.mark.parametrize("dtype", [torch.float32, torch.float64])
 def test_many_and_few_point_evaluations_agree(dtype):
     """The basis at many times (Horner's rule over the whole grid) equals the basis at a few of them (one small
@@ -344,6 +381,62 @@ def test_float32_cubic_is_as_accurate_as_the_quintic(setting, generator):
                         init_vel=v_b.float())
     for a, ref_ in zip(got[:2], want[:2]):
         assert (a.double() - ref_).abs().max() <= 1e-6 * ref_.abs().max()
+
+
+@pytest.mark.parametrize("setting", [(25.0, 2.0, 6.0, 6.0, 10, 2.0), SETTINGS[0], SETTINGS[1]])
+def test_contracted_float32_plain_times_match_scipy_dop853(setting, generator):
+    """float32 plain times at a batch of one or two contract the cubic's table with the parameters first (from a
+    boundary at the number 0 with the IC columns E_0, F_0 in the same contraction): positions and velocities
+    against DOP853 as close as the basis route's (the same elements in a batch of 64), the boundary state to its
+    last rounding, the gradient against the float64 path's."""
+    alpha, alpha_phase, tau, duration, b, width = setting
+    mp = ProDMP(2, b, tau=tau, alpha=alpha, alpha_phase=alpha_phase, duration=duration, basis_width=width)
+    s = torch.linspace(0, duration, 3001, dtype=torch.float64) / tau
+    assert mp._contracts(4, s, 2, torch.float32) and not mp._contracts(128, s, 2, torch.float32)
+    eps = torch.finfo(torch.float32).eps
+    for t_b, batch in ((0.0, ()), (0.0, (2,)), (0.3 * duration, ()), (0.3 * duration, (2,))):
+        rows = batch[0] if batch else 1
+        params = torch.stack([_random_params(mp, generator) for _ in range(rows)]).reshape(*batch, mp.num_params)
+        y_b = torch.randn(*batch, 2, generator=generator, dtype=torch.float64)
+        v_b = 3 * torch.randn(*batch, 2, generator=generator, dtype=torch.float64)
+        grid = torch.linspace(t_b, duration, 3001, dtype=torch.float64)
+        init_time = t_b if t_b == 0.0 else torch.tensor(t_b, dtype=torch.float32)
+        leaf = params.float().requires_grad_()
+        got = mp.trajectory(leaf, grid.float(), init_time=init_time, init_pos=y_b.float(), init_vel=v_b.float())
+        many = lambda x: x.float().reshape(rows, -1).repeat(64 // rows, 1)  # noqa: E731
+        base = mp.trajectory(many(params), grid.float(), init_time=init_time, init_pos=many(y_b),
+                             init_vel=many(v_b))
+        for i in range(rows):
+            ref_pos, ref_vel = dmp_ode_reference(mp, params.reshape(rows, -1)[i], t_b, y_b.reshape(rows, 2)[i],
+                                                 v_b.reshape(rows, 2)[i], grid)
+            for a, b_, ref in ((got.pos, base.pos, ref_pos), (got.vel, base.vel, ref_vel)):
+                err = np.abs(a.detach().double().reshape(rows, 3001, 2)[i].numpy() - ref).max() / np.abs(ref).max()
+                err_base = np.abs(b_[i].double().numpy() - ref).max() / np.abs(ref).max()
+                assert err <= 3e-6 and err <= 1.5 * err_base + 1e-7, (setting, t_b, batch, err, err_base)
+        for a, state in ((got.pos, y_b), (got.vel, v_b)):
+            assert (a[..., 0, :].double() - state).abs().max() <= 2 * eps * a.abs().max()
+        weights = torch.randn(2, *got.pos.shape, generator=generator)
+        (grad,) = torch.autograd.grad((got.pos * weights[0] + got.vel * weights[1]).sum(), leaf)
+        leaf64 = params.clone().requires_grad_()
+        init_time64 = t_b if t_b == 0.0 else torch.tensor(t_b, dtype=torch.float64)
+        want = mp.trajectory(leaf64, grid, init_time=init_time64, init_pos=y_b, init_vel=v_b)
+        (grad64,) = torch.autograd.grad((want.pos * weights[0] + want.vel * weights[1]).sum(), leaf64)
+        assert (grad.double() - grad64).abs().max() <= 1e-5 * grad64.abs().max()
+
+
+def test_contracted_and_basis_routes_agree_for_broadcast_batches(generator):
+    """One parameter vector and three initial states (the contraction broadcasts [w | a]) and a batch of 64 (too
+    many rows to contract: the basis and its product) give the float64 result to float32 accuracy."""
+    mp = ProDMP(2, 10, tau=6.0, alpha=25.0, alpha_phase=2.0, duration=6.0, basis_width=2.0)
+    grid = torch.linspace(0, 6, 6001, dtype=torch.float64)
+    for params, y_b in ((_random_params(mp, generator), torch.randn(3, 2, dtype=torch.float64)),
+                        (torch.stack([_random_params(mp, generator) for _ in range(64)]),
+                         torch.randn(64, 2, dtype=torch.float64))):
+        want = mp.trajectory(params, grid, init_pos=y_b)
+        got = mp.trajectory(params.float(), grid.float(), init_pos=y_b.float())
+        assert got.pos.shape == want.pos.shape == (y_b.shape[0], 6001, 2)
+        for a, ref in zip(got[:2], want[:2]):
+            assert (a.double() - ref).abs().max() <= 1e-6 * ref.abs().max()
 
 
 def test_cubic_is_off_where_it_would_not_be_accurate_enough():

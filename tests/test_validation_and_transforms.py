@@ -180,7 +180,8 @@ def test_torch_compile_matches_eager():
 
 def _compile_cases(mp: ProDMP):
     """Trajectory arguments over the compiled signatures: precomputed (folded) basis and plain times (> 256 of
-    them: the many-point evaluation), boundary at the number 0 and per element, with and without acceleration."""
+    them: the many-point evaluation), boundary at the number 0 and per element, with and without acceleration;
+    then one element on 2001 plain times (the table contracted first) and 16 on the basis (time-major)."""
     gen = torch.Generator().manual_seed(3)
     grid = torch.linspace(0.5, 1.0, 300)
     params = torch.randn(4, mp.num_params, generator=gen)
@@ -189,6 +190,10 @@ def _compile_cases(mp: ProDMP):
     for times in (mp.basis(grid), grid):
         yield params, times, kw
         yield params, times, dict(kw, init_time=t_b, acceleration=True)
+    one = dict(init_pos=kw["init_pos"][0], init_vel=kw["init_vel"][0])
+    yield params[0], torch.linspace(0.0, 1.0, 2001), one
+    yield params[0], torch.linspace(0.5, 1.0, 2001), dict(one, init_time=t_b[0])
+    yield params.repeat(4, 1), mp.basis(grid), dict(init_pos=kw["init_pos"].repeat(4, 1), init_time=t_b.repeat(4))
 
 
 def _check_compiled_equals_eager(backend: str) -> None:

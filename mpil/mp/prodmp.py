@@ -20,6 +20,12 @@ solutions matched to the boundary state. Numerics (see shared/reference/movement
   `trajectory`) use a cubic Hermite interpolant of the quintic's (Phi, Phi') on a 5x finer grid instead (4
   coefficients per cell, not 6), kept where its error, measured against the quintic when the module is built,
   is below 1/16 of float32's round-off (~2e-9 of each column's peak at the default grid step, alpha = 25).
+* float32 plain times (T,) for a few parameter rows (batch x DoF, `_contracts`) contract the cubic's table with
+  the parameters first and gather each point's 4 coefficients of the result (`_contracted`): no (T, K) basis is
+  formed; from a boundary at the number 0 the IC terms ride along as the table's columns E_0 = e^{-h s},
+  F_0 = s E_0 (h = alpha / 2), so the whole trajectory is one contraction, one gather and Horner's rule.
+* Many rows on a precomputed basis compute the product time-major (`_TimeMajorProduct`), the orientation MKL
+  is fast at, with the backward written out.
 * With a precomputed basis the initial-condition terms fold into the basis contraction (`_FOLD_LIMIT`): with
   h = alpha / 2 and a fixed reference s_r, c_1 xi_1 + c_2 xi_2 = e^{-h (s - s_r)} (a_0 + a_1 (s - s_r)) with
   per-element coefficients a_0, a_1, so [Phi | E | F], E = e^{-h (s - s_r)}, F = (s - s_r) E (closed form), is
@@ -59,6 +65,9 @@ _MAX_TABLE_ENTRIES = 1 << 23
 _FOLD_LIMIT = 16.0
 # up to this many points (boundary states) the basis is evaluated as one small matrix product per point
 _FEW_POINTS = 256
+# from this many parameter rows (batch x DoF) on, a precomputed basis' trajectory is computed time-major
+# (`_TimeMajorProduct`): below it the (rows, T) product is faster (2 rows: 79 against 196 us; 16: 93 against 85)
+_MANY_ROWS = 16
 # float32 positions and velocities at many points use a cubic Hermite interpolant of (Phi, dPhi/ds) on a grid
 # _CUBIC_REFINE times finer (4 coefficients per cell instead of 6: 4 gathers and 5 multiply-adds instead of 6
 # and 9), where its error, measured against the quintic when the module is built, is below _CUBIC_TOLERANCE
@@ -126,6 +135,34 @@ def _cubic_from_quintic(coef: Tensor, refine: int) -> tuple[Tensor, float]:
     error = max(float(((got_val - want_val).abs().amax((0, 1)) / peak_val).max()),
                 float(((got_der - want_der).abs().amax((0, 1)) / peak_der).max()))
     return cubic, error
+
+
+class _TimeMajorProduct(torch.autograd.Function):
+    """coef (..., R', K) . basis (T, K)^T -> (..., R', T) for many rows (`_MANY_ROWS`), the result laid out
+    time-major, (T, rows) in memory, with the backward written out.
+
+    MKL runs these skinny products 1.4-2x faster as (T, K) . (K, rows) than as (rows, K) . (K, T) (AMD EPYC;
+    on an Intel Xeon 510 against 770 us at batch 64), and the gradient 2x faster as (K, T) . (T, rows) than as
+    (rows, T) . (T, K), the orientation autograd would take (AMD EPYC). A gradient in the result's own layout
+    (an elementwise loss's) needs no copy, any other one is copied once to (rows, T). Old-style (ctx in
+    forward): the setup_context form costs ~40 us more per call. `_folded` takes the plain product under
+    functorch transforms and torch.compile.
+    """
+
+    @staticmethod
+    def forward(ctx, coef: Tensor, basis: Tensor) -> Tensor:
+        ctx.save_for_backward(coef, basis)
+        k = coef.shape[-1]
+        return (basis @ coef.reshape(-1, k).T).T.reshape(*coef.shape[:-1], basis.shape[0])
+
+    @staticmethod
+    def backward(ctx, grad: Tensor) -> tuple[Tensor | None, Tensor | None]:
+        coef, basis = ctx.saved_tensors
+        k = coef.shape[-1]
+        grad = grad.reshape(-1, basis.shape[0])  # a view for the time-major layout, else one copy
+        grad_coef = (basis.T @ grad.T).T.reshape(coef.shape) if ctx.needs_input_grad[0] else None
+        grad_basis = grad.T @ coef.reshape(-1, k) if ctx.needs_input_grad[1] else None
+        return grad_coef, grad_basis
 
 
 class ProDMP(LinearMP):
@@ -197,11 +234,22 @@ class ProDMP(LinearMP):
         self.register_buffer("_coef", coef, persistent=False)
         self.register_buffer("_coef_single", coef.float(), persistent=False)
         # float32 positions and velocities at many points: the cubic on the finer grid, where accurate enough
-        cubic = None
-        if cells * _CUBIC_REFINE * k <= _CUBIC_MAX_ENTRIES:
-            cubic, error = _cubic_from_quintic(coef, _CUBIC_REFINE)
-            cubic = cubic.float() if error <= _CUBIC_TOLERANCE else None
+        # (the cubic also covers the IC columns of a boundary at the number 0, E_0 = e^{-h s}, F_0 = s E_0,
+        # h = alpha / 2, in `_cubic_rows_single` only: `_contracted`)
+        cubic = rows = None
+        if cells * _CUBIC_REFINE * (k + 2) <= _CUBIC_MAX_ENTRIES:
+            rest = _hermite_coefficients(*self._rest_columns(cells + 1), self.grid_step)
+            cubic, error = _cubic_from_quintic(torch.cat([coef, rest], -1), _CUBIC_REFINE)
+            if error <= _CUBIC_TOLERANCE:
+                cubic = cubic.float()
+                # column-major, (K + 2, 4 refined cells): a few parameter rows contract the whole table in one
+                # GEMM before the gather (`_contracted`)
+                rows = cubic.permute(2, 0, 1).reshape(k + 2, -1).contiguous()
+                cubic = cubic[..., :k].contiguous()
+            else:
+                cubic = None
         self.register_buffer("_cubic_single", cubic, persistent=False)
+        self.register_buffer("_cubic_rows_single", rows, persistent=False)
         # d^j/du^j u^m = m! / (m - j)! u^(m - j) for j = 0, 1, 2, times (du/dt)^j = (1 / (h tau))^j: (3, 6)
         m = torch.arange(6, dtype=torch.float64)
         exponent = (m - torch.arange(3, dtype=torch.float64)[:, None]).clamp(min=0)
@@ -228,6 +276,8 @@ class ProDMP(LinearMP):
         start = math.exp(-h * self._fold_ref) * (self._fold_m0 - self._fold_ref * self._fold_m1)
         self.register_buffer("_fold_start", start, persistent=False)
         self.register_buffer("_fold_start_single", start.float(), persistent=False)
+        # from a boundary at the number 0 the IC terms are c1 E_0 + (h c1 + tau v) F_0: [c1, v] -> their coefficients
+        self.register_buffer("_rest_map_single", self._fold_m0.T.float(), persistent=False)
 
         scale = torch.full((k,), check_positive("weights_scale", weights_scale), dtype=torch.float64)
         scale[-1] = check_positive("goal_scale", goal_scale)
@@ -306,6 +356,16 @@ class ProDMP(LinearMP):
         cat = lambda w, g: torch.cat([w, g[:, None]], 1)  # noqa: E731
         return cat(phi_w, phi_g), cat(dphi_w, dphi_g), cat(ddphi_w, ddphi_g)
 
+    def _rest_columns(self, nodes: int) -> tuple[Tensor, Tensor, Tensor]:
+        """E_0 = e^{-h s}, F_0 = s E_0 (h = alpha / 2) and their first two derivatives d/ds on the grid nodes
+        s_n = n grid_step, n < nodes, each (nodes, 2), float64."""
+        h = 0.5 * self.alpha
+        s = self.grid_step * torch.arange(nodes, dtype=torch.float64)
+        e = torch.exp(-h * s)
+        f = s * e
+        pair = lambda a, b: torch.stack([a, b], -1)  # noqa: E731
+        return pair(e, f), pair(-h * e, e - h * f), pair(h * h * e, h * h * f - 2 * h * e)
+
     def _ic_rows(self, times: Tensor, orders: int) -> Tensor:
         """The shared IC columns E, F (module docstring) and their d/dt at `times` (..., T), in closed form:
         (..., orders, T, 2)."""
@@ -330,7 +390,7 @@ class ProDMP(LinearMP):
         Located in float64: a float32 s / h at s ~ 40 loses ~1e-3 of u. u carries the gradient of s.
         """
         pos = s.clamp(0.0, self.duration / self.tau) / step
-        cell = pos.detach().long().clamp_(max=cells - 1)  # pos >= 0: truncation is the floor
+        cell = pos.detach().long().clamp(max=cells - 1)  # pos >= 0: truncation is the floor (out of place: vmap)
         return cell, (pos - cell).to(dtype)
 
     def _evaluate(self, s: Tensor, orders: int, dtype: torch.dtype, stack_dim: int = -2) -> Tensor:
@@ -344,12 +404,10 @@ class ProDMP(LinearMP):
         """
         graph = torch.is_grad_enabled() and s.requires_grad
         few = s.numel() <= _FEW_POINTS
-        cubic = self._cubic_single
-        if (few or graph or orders > 2 or dtype != torch.float32 or cubic is None
-                or cubic.dtype != torch.float32):
-            coef, step = self._table("_coef", dtype), self.grid_step
+        if self._uses_cubic(s, orders, dtype):
+            coef, step = self._cubic_single, self.grid_step / _CUBIC_REFINE
         else:
-            coef, step = cubic, self.grid_step / _CUBIC_REFINE
+            coef, step = self._table("_coef", dtype), self.grid_step
         cell, u = self._locate(s, dtype, step, coef.shape[1])
         k = coef.shape[-1]
         if few:
@@ -394,6 +452,53 @@ class ProDMP(LinearMP):
                 out[2].mul_(2 * rate * rate)
         out = out.reshape(orders, *s.shape, k).movedim(0, stack_dim)
         return out if s.dim() == 1 else out.contiguous()
+
+    def _uses_cubic(self, s: Tensor, orders: int, dtype: torch.dtype) -> bool:
+        """Whether the basis at float64 scaled times s comes from the cubic table (`_CUBIC_REFINE`): float32
+        positions and velocities at many points, with no graph through the times, where the cubic is accurate."""
+        cubic = self._cubic_single
+        return (s.numel() > _FEW_POINTS and not (torch.is_grad_enabled() and s.requires_grad) and orders <= 2
+                and dtype == torch.float32 and cubic is not None and cubic.dtype == torch.float32)
+
+    def _contracts(self, rows: int, s: Tensor, orders: int, dtype: torch.dtype) -> bool:
+        """Whether `rows` parameter rows at float64 scaled times s (T,) take `_contracted`: the cubic applies and
+        the table has at most T K / rows cells (batch 1 on the workload: 5,000 against 33,000)."""
+        table = self._cubic_rows_single
+        return (self._uses_cubic(s, orders, dtype)
+                and rows * table.shape[1] <= 4 * (self.num_basis + 1) * s.numel())
+
+    def _contracted(self, coef: Tensor, s: Tensor) -> Tensor:
+        """coef (..., D, K') . [Phi | E_0 | F_0][:K'] and its d/dt at float64 scaled times s (T,) from the cubic:
+        (..., D, 2, T).
+
+        The table is contracted first, C = coef . table (rows, 4 cells), then each point's 4 coefficients of C
+        are gathered and Horner's rule runs on (rows, T): no (T, K) basis is formed. Where the table has fewer
+        cells than T K / rows (`_contracts`) that is less work than the basis and its product, and the product
+        runs in the orientation MKL is fast at, (rows, K) . (K, cells): 2-3x faster at 2 rows than
+        (rows, K) . (T, K)^T on the AMD EPYC development machine.
+        """
+        k = coef.shape[-1]
+        table = self._cubic_rows_single[:k]
+        rows, cells, step = coef.numel() // k, table.shape[1] // 4, self.grid_step / _CUBIC_REFINE
+        cell, u = self._locate(s, table.dtype, step, cells)
+        contracted = (coef.reshape(rows, k) @ table).reshape(rows * 4, cells)
+        # unbind, not four selects: the backward of a select zero-fills the whole (rows, 4, T) gradient
+        x0, x1, x2, x3 = contracted.index_select(1, cell).reshape(rows, 4, s.numel()).unbind(1)
+        pos = torch.addcmul(x2, x3, u)
+        vel = torch.addcmul(pos, x3, u)  # dp/du = x1 + 2 x2 u + 3 x3 u^2, alongside
+        pos = torch.addcmul(x1, pos, u)
+        vel = torch.addcmul(pos, vel, u)
+        pos = torch.addcmul(x0, pos, u)
+        return torch.stack([pos, vel * (1.0 / (step * self.tau))], 1).reshape(*coef.shape[:-1], 2, s.numel())
+
+    def _particular(self, w: Tensor, s: Tensor, orders: int, dtype: torch.dtype) -> Tensor:
+        """The particular solution w . Phi and its first `orders` - 1 derivatives d/dt at float64 scaled times
+        s (T,): w (..., D, K) -> (..., D, orders, T) in `dtype`; `_contracted` where it is less work, else the
+        basis at s and one product."""
+        if self._contracts(w.numel() // w.shape[-1], s, orders, dtype):
+            return self._contracted(w, s)
+        values = self._evaluate(s, orders, dtype, stack_dim=-3)
+        return self._product(w, values.flatten(-3, -2)).unflatten(-1, (orders, s.numel()))
 
     def basis(self, times: Tensor, *, fold: bool = True) -> TimeBasis:
         """Evaluate the basis at `times` (..., T) in s, within [0, duration]; reuse the result across calls.
@@ -530,18 +635,29 @@ class ProDMP(LinearMP):
         if s_b is not None and not joint:
             at_b = self._boundary_rows(s_b, params.dtype)
             mismatch = mismatch - w @ at_b.transpose(-1, -2)
+        plain = not isinstance(times, TimeBasis) and times.dim() == 1
+        s = times.to(torch.float64) / self.tau if plain else None
         if isinstance(times, TimeBasis) and times.rows is not None:
             out = self._folded(w, mismatch, s_b, times.rows, orders)
+        elif plain and s_b is None and self._contracts(max(w.numel() // k, mismatch.numel() // 2), s, orders,
+                                                        times.dtype):
+            # from a boundary at the number 0 the IC terms c1 E_0 + (h c1 + tau v) F_0 are two more columns of
+            # the contraction
+            coef = self._with_columns(w, mismatch @ self._rest_map_single)
+            out = self._contracted(coef, s).unbind(-2)
         else:
             grid = times.times if isinstance(times, TimeBasis) else times
-            if joint:  # (orders, 1 + T, K): the boundary time first
-                s = torch.cat([s_b.reshape(1), times.to(torch.float64) / self.tau])
-                values = self._evaluate(s, orders, times.dtype, stack_dim=-3)
+            if isinstance(times, TimeBasis):  # one GEMM over all orders, (..., D, orders, T)
+                t = times.values.shape[-2]
+                particular = self._product(w, times.values[..., :orders, :, :].flatten(-3, -2))
+                particular = particular.unflatten(-1, (orders, t))
+            elif plain:  # (..., D, orders, T), with joint the boundary time first
+                particular = self._particular(w, torch.cat([s_b.reshape(1), s]) if joint else s, orders,
+                                              times.dtype)
             else:
-                values = (times if isinstance(times, TimeBasis) else self._basis(times, orders, fold=False)).values
-            t = values.shape[-2]
-            # one GEMM over all orders, (..., D, orders, T)
-            particular = self._product(w, values[..., :orders, :, :].flatten(-3, -2)).unflatten(-1, (orders, t))
+                values = self._basis(times, orders, fold=False).values
+                t = values.shape[-2]
+                particular = self._product(w, values.flatten(-3, -2)).unflatten(-1, (orders, t))
             if joint:
                 mismatch = mismatch - particular[..., :2, 0]
                 particular = particular[..., 1:]
@@ -574,12 +690,19 @@ class ProDMP(LinearMP):
             m = (torch.exp(0.5 * self.alpha * sigma) * torch.addcmul(self._fold_m0, sigma, self._fold_m1)).to(w.dtype)
         else:  # the number 0
             m = self._table("_fold_start", w.dtype)
-        a = mismatch @ m.transpose(-1, -2)  # (..., D, 2)
+        coef = self._with_columns(w, mismatch @ m.transpose(-1, -2))
+        if (rows.dim() == 3 and coef.numel() >= _MANY_ROWS * coef.shape[-1] and not torch.compiler.is_compiling()
+                and not torch._C._functorch.is_functorch_wrapped_tensor(coef)):
+            return [_TimeMajorProduct.apply(coef, rows[o]) for o in range(orders)]
+        return [self._product(coef, rows[..., o, :, :]) for o in range(orders)]
+
+    @staticmethod
+    def _with_columns(w: Tensor, a: Tensor) -> Tensor:
+        """[w | a]: w (..., D, K) and the IC coefficients a (..., D, 2), batch dims broadcast -> (..., D, K+2)."""
         if w.shape[:-1] != a.shape[:-1]:
             lead = torch.broadcast_shapes(w.shape[:-1], a.shape[:-1])
             w, a = w.expand(*lead, w.shape[-1]), a.expand(*lead, 2)
-        coef = torch.cat([w, a], -1)
-        return [self._product(coef, rows[..., o, :, :]) for o in range(orders)]
+        return torch.cat([w, a], -1)
 
     @staticmethod
     def _product(w: Tensor, basis: Tensor) -> Tensor:
