@@ -388,20 +388,21 @@ def test_contracted_float32_plain_times_match_scipy_dop853(setting, generator):
     """float32 plain times at a batch of one or two contract the cubic's table with the parameters first (from a
     boundary at the number 0 with the IC columns E_0, F_0 in the same contraction): positions and velocities
     against DOP853 as close as the basis route's (the same elements in a batch of 64), the boundary state to its
-    last rounding, the gradient against the float64 path's."""
+    last rounding, the gradient (a batch of one: with a graph only 1 contracts) against the float64 path's."""
     alpha, alpha_phase, tau, duration, b, width = setting
     mp = ProDMP(2, b, tau=tau, alpha=alpha, alpha_phase=alpha_phase, duration=duration, basis_width=width)
-    s = torch.linspace(0, duration, 3001, dtype=torch.float64) / tau
-    assert mp._contracts(4, s, 2, torch.float32) and not mp._contracts(128, s, 2, torch.float32)
+    s = torch.linspace(0, duration, 6001, dtype=torch.float64) / tau
+    assert mp._contracts(4, s, 2, torch.float32, False) and not mp._contracts(128, s, 2, torch.float32, False)
+    assert mp._contracts(2, s, 2, torch.float32, True) and not mp._contracts(8, s, 2, torch.float32, True)
     eps = torch.finfo(torch.float32).eps
     for t_b, batch in ((0.0, ()), (0.0, (2,)), (0.3 * duration, ()), (0.3 * duration, (2,))):
         rows = batch[0] if batch else 1
         params = torch.stack([_random_params(mp, generator) for _ in range(rows)]).reshape(*batch, mp.num_params)
         y_b = torch.randn(*batch, 2, generator=generator, dtype=torch.float64)
         v_b = 3 * torch.randn(*batch, 2, generator=generator, dtype=torch.float64)
-        grid = torch.linspace(t_b, duration, 3001, dtype=torch.float64)
+        grid = torch.linspace(t_b, duration, 6001, dtype=torch.float64)
         init_time = t_b if t_b == 0.0 else torch.tensor(t_b, dtype=torch.float32)
-        leaf = params.float().requires_grad_()
+        leaf = params.float().requires_grad_(not batch)
         got = mp.trajectory(leaf, grid.float(), init_time=init_time, init_pos=y_b.float(), init_vel=v_b.float())
         many = lambda x: x.float().reshape(rows, -1).repeat(64 // rows, 1)  # noqa: E731
         base = mp.trajectory(many(params), grid.float(), init_time=init_time, init_pos=many(y_b),
@@ -410,11 +411,13 @@ def test_contracted_float32_plain_times_match_scipy_dop853(setting, generator):
             ref_pos, ref_vel = dmp_ode_reference(mp, params.reshape(rows, -1)[i], t_b, y_b.reshape(rows, 2)[i],
                                                  v_b.reshape(rows, 2)[i], grid)
             for a, b_, ref in ((got.pos, base.pos, ref_pos), (got.vel, base.vel, ref_vel)):
-                err = np.abs(a.detach().double().reshape(rows, 3001, 2)[i].numpy() - ref).max() / np.abs(ref).max()
+                err = np.abs(a.detach().double().reshape(rows, 6001, 2)[i].numpy() - ref).max() / np.abs(ref).max()
                 err_base = np.abs(b_[i].double().numpy() - ref).max() / np.abs(ref).max()
                 assert err <= 3e-6 and err <= 1.5 * err_base + 1e-7, (setting, t_b, batch, err, err_base)
         for a, state in ((got.pos, y_b), (got.vel, v_b)):
             assert (a[..., 0, :].double() - state).abs().max() <= 2 * eps * a.abs().max()
+        if batch:
+            continue
         weights = torch.randn(2, *got.pos.shape, generator=generator)
         (grad,) = torch.autograd.grad((got.pos * weights[0] + got.vel * weights[1]).sum(), leaf)
         leaf64 = params.clone().requires_grad_()
