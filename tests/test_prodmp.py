@@ -440,6 +440,15 @@ def test_contracted_and_basis_routes_agree_for_broadcast_batches(generator):
         assert got.pos.shape == want.pos.shape == (y_b.shape[0], 6001, 2)
         for a, ref in zip(got[:2], want[:2]):
             assert (a.double() - ref).abs().max() <= 1e-6 * ref.abs().max()
+    # the parameter conventions are applied before the contraction: auto-scaled basis, relative goal, y_b in params
+    mp = ProDMP(2, 10, tau=6.0, alpha=25.0, alpha_phase=2.0, duration=6.0, basis_width=2.0, auto_scale_basis=True,
+                relative_goal=True, init_pos_in_params=True)
+    params = torch.randn(mp.num_params, generator=generator, dtype=torch.float64)
+    v_b = torch.randn(2, generator=generator, dtype=torch.float64)
+    want = mp.trajectory(params, grid, init_vel=v_b)
+    got = mp.trajectory(params.float(), grid.float(), init_vel=v_b.float())
+    for a, ref in zip(got[:2], want[:2]):
+        assert (a.double() - ref).abs().max() <= 1e-6 * ref.abs().max()
 
 
 def test_cubic_is_off_where_it_would_not_be_accurate_enough():
