@@ -17,7 +17,8 @@ predicted by a 10-128-22 MLP from a random input. Passes, each timed with autogr
 Methods, all on the same grid and parameters, in one process:
 
 * `prodmp_basis`   mpil.mp.ProDMP with `basis(times)` precomputed once (the initial-condition terms folded in);
-* `prodmp_times`   the same with the plain `times` tensor, the basis evaluated every call;
+* `prodmp_times`   the same with the plain `times` tensor, evaluated every call (at batch 1 from the table
+                   contracted with the parameters, at batch 64 the basis and its product);
 * `prodmp_basis_compiled`  the precomputed-basis path after `ProDMP.compile()` (only with `compile=True`:
                    each new signature compiles once, ~3-60 s; the first call's wall and CPU time are
                    recorded in `compile_first_call`);
