@@ -238,7 +238,9 @@ class ProDMP(LinearMP):
         # h = alpha / 2, in `_cubic_rows_single` only: `_contracted`)
         cubic = rows = None
         if cells * _CUBIC_REFINE * (k + 2) <= _CUBIC_MAX_ENTRIES:
-            rest = _hermite_coefficients(*self._rest_columns(cells + 1), self.grid_step)
+            nodes = self.tau * self.grid_step * torch.arange(cells + 1, dtype=torch.float64)
+            chain = (self.tau ** torch.arange(3, dtype=torch.float64))[:, None, None]  # d/dt -> d/ds
+            rest = _hermite_coefficients(*(self._ic_rows(nodes, 3, ref=0.0) * chain), self.grid_step)
             cubic, error = _cubic_from_quintic(torch.cat([coef, rest], -1), _CUBIC_REFINE)
             if error <= _CUBIC_TOLERANCE:
                 cubic = cubic.float()
@@ -356,21 +358,11 @@ class ProDMP(LinearMP):
         cat = lambda w, g: torch.cat([w, g[:, None]], 1)  # noqa: E731
         return cat(phi_w, phi_g), cat(dphi_w, dphi_g), cat(ddphi_w, ddphi_g)
 
-    def _rest_columns(self, nodes: int) -> tuple[Tensor, Tensor, Tensor]:
-        """E_0 = e^{-h s}, F_0 = s E_0 (h = alpha / 2) and their first two derivatives d/ds on the grid nodes
-        s_n = n grid_step, n < nodes, each (nodes, 2), float64."""
-        h = 0.5 * self.alpha
-        s = self.grid_step * torch.arange(nodes, dtype=torch.float64)
-        e = torch.exp(-h * s)
-        f = s * e
-        pair = lambda a, b: torch.stack([a, b], -1)  # noqa: E731
-        return pair(e, f), pair(-h * e, e - h * f), pair(h * h * e, h * h * f - 2 * h * e)
-
-    def _ic_rows(self, times: Tensor, orders: int) -> Tensor:
+    def _ic_rows(self, times: Tensor, orders: int, ref: float | None = None) -> Tensor:
         """The shared IC columns E, F (module docstring) and their d/dt at `times` (..., T), in closed form:
-        (..., orders, T, 2)."""
+        (..., orders, T, 2). `ref`: the reference s_r, default the fold's (0 gives E_0, F_0 of `_contracted`)."""
         h, tau = 0.5 * self.alpha, self.tau
-        d = times.to(torch.float64) / tau - self._fold_ref
+        d = times.to(torch.float64) / tau - (self._fold_ref if ref is None else ref)
         e = torch.exp(-h * d)
         f = d * e
         rows = [(e, f), (-h / tau * e, (e - h * f) / tau), (h * h / tau**2 * e, (h * h * f - 2 * h * e) / tau**2)]
