@@ -392,8 +392,9 @@ def test_contracted_float32_plain_times_match_scipy_dop853(setting, generator):
     alpha, alpha_phase, tau, duration, b, width = setting
     mp = ProDMP(2, b, tau=tau, alpha=alpha, alpha_phase=alpha_phase, duration=duration, basis_width=width)
     s = torch.linspace(0, duration, 6001, dtype=torch.float64) / tau
-    assert mp._contracts(4, s, 2, torch.float32, False) and not mp._contracts(128, s, 2, torch.float32, False)
-    assert mp._contracts(2, s, 2, torch.float32, True) and not mp._contracts(8, s, 2, torch.float32, True)
+    assert mp._contracts(4, s, 2, torch.float32) and not mp._contracts(128, s, 2, torch.float32)
+    tracked = torch.zeros(1, requires_grad=True)
+    assert mp._contracts(2, s, 2, torch.float32, tracked) and not mp._contracts(8, s, 2, torch.float32, tracked)
     eps = torch.finfo(torch.float32).eps
     for t_b, batch in ((0.0, ()), (0.0, (2,)), (0.3 * duration, ()), (0.3 * duration, (2,))):
         rows = batch[0] if batch else 1

@@ -452,12 +452,13 @@ class ProDMP(LinearMP):
         return (s.numel() > _FEW_POINTS and not (torch.is_grad_enabled() and s.requires_grad) and orders <= 2
                 and dtype == torch.float32 and cubic is not None and cubic.dtype == torch.float32)
 
-    def _contracts(self, rows: int, s: Tensor, orders: int, dtype: torch.dtype, tracked: bool) -> bool:
+    def _contracts(self, rows: int, s: Tensor, orders: int, dtype: torch.dtype, *inputs: Tensor) -> bool:
         """Whether `rows` parameter rows at float64 scaled times s (T,) take `_contracted`: the cubic applies and
-        the table has at most T K / rows cells, a quarter of that where a graph runs through the parameters
-        (`tracked`), whose backward scatters into the whole table per row. On the workload (T = 6001, 5,000
+        the table has at most T K / rows cells, a quarter of that where a graph runs through the contracted
+        `inputs`, whose backward scatters into the whole table per row. On the workload (T = 6001, 5,000
         cells, K = 11), forward alone, batch 4: 751 against 913 us, batch 8: 1071 against 1038; forward and
         backward, batch 1: 1073 against 1213 us, batch 2: 1386 against 1262."""
+        tracked = torch.is_grad_enabled() and any(x.requires_grad for x in inputs)
         budget = 4 * (self.num_basis + 1) * s.numel() // (4 if tracked else 1)
         return self._uses_cubic(s, orders, dtype) and rows * self._cubic_rows_single.shape[1] <= budget
 
@@ -489,7 +490,7 @@ class ProDMP(LinearMP):
         """The particular solution w . Phi and its first `orders` - 1 derivatives d/dt at float64 scaled times
         s (T,): w (..., D, K) -> (..., D, orders, T) in `dtype`; `_contracted` where it is less work, else the
         basis at s and one product."""
-        if self._contracts(w.numel() // w.shape[-1], s, orders, dtype, torch.is_grad_enabled() and w.requires_grad):
+        if self._contracts(w.numel() // w.shape[-1], s, orders, dtype, w):
             return self._contracted(w, s)
         values = self._evaluate(s, orders, dtype, stack_dim=-3)
         return self._product(w, values.flatten(-3, -2)).unflatten(-1, (orders, s.numel()))
@@ -633,9 +634,8 @@ class ProDMP(LinearMP):
         s = times.to(torch.float64) / self.tau if plain else None
         if isinstance(times, TimeBasis) and times.rows is not None:
             out = self._folded(w, mismatch, s_b, times.rows, orders)
-        elif plain and s_b is None and self._contracts(
-                max(w.numel() // k, mismatch.numel() // 2), s, orders, times.dtype,
-                torch.is_grad_enabled() and (w.requires_grad or mismatch.requires_grad)):
+        elif plain and s_b is None and self._contracts(max(w.numel() // k, mismatch.numel() // 2), s, orders,
+                                                        times.dtype, w, mismatch):
             # from a boundary at the number 0 the IC terms c1 E_0 + (h c1 + tau v) F_0 are two more columns of
             # the contraction
             coef = self._with_columns(w, mismatch @ self._rest_map_single)
