@@ -492,8 +492,7 @@ class ProDMP(LinearMP):
         basis at s and one product."""
         if self._contracts(w.numel() // w.shape[-1], s, orders, dtype, w):
             return self._contracted(w, s)
-        values = self._evaluate(s, orders, dtype, stack_dim=-3)
-        return self._product(w, values.flatten(-3, -2)).unflatten(-1, (orders, s.numel()))
+        return self._orders_product(w, self._evaluate(s, orders, dtype, stack_dim=-3))
 
     def basis(self, times: Tensor, *, fold: bool = True) -> TimeBasis:
         """Evaluate the basis at `times` (..., T) in s, within [0, duration]; reuse the result across calls.
@@ -642,17 +641,12 @@ class ProDMP(LinearMP):
             out = self._contracted(coef, s).unbind(-2)
         else:
             grid = times.times if isinstance(times, TimeBasis) else times
-            if isinstance(times, TimeBasis):  # one GEMM over all orders, (..., D, orders, T)
-                t = times.values.shape[-2]
-                particular = self._product(w, times.values[..., :orders, :, :].flatten(-3, -2))
-                particular = particular.unflatten(-1, (orders, t))
-            elif plain:  # (..., D, orders, T), with joint the boundary time first
+            if plain:  # (..., D, orders, T), with joint the boundary time first
                 particular = self._particular(w, torch.cat([s_b.reshape(1), s]) if joint else s, orders,
                                               times.dtype)
             else:
-                values = self._basis(times, orders, fold=False).values
-                t = values.shape[-2]
-                particular = self._product(w, values.flatten(-3, -2)).unflatten(-1, (orders, t))
+                basis = times if isinstance(times, TimeBasis) else self._basis(times, orders, fold=False)
+                particular = self._orders_product(w, basis.values[..., :orders, :, :])
             if joint:
                 mismatch = mismatch - particular[..., :2, 0]
                 particular = particular[..., 1:]
@@ -706,6 +700,11 @@ class ProDMP(LinearMP):
         it comes (one (..., D, orders, T) output first stacks the position and velocity gradients: a third of
         the batch-64 backward)."""
         return w @ basis.transpose(-1, -2)
+
+    @staticmethod
+    def _orders_product(w: Tensor, values: Tensor) -> Tensor:
+        """w (..., D, K) . values (..., orders, T, K) -> (..., D, orders, T): one GEMM over all orders."""
+        return ProDMP._product(w, values.flatten(-3, -2)).unflatten(-1, values.shape[-3:-1])
 
     @staticmethod
     def _combine(particular: Tensor, coef: Tensor, homogeneous: Tensor) -> Tensor:
