@@ -3,6 +3,11 @@
 A config is a tree of dataclasses whose fields carry type hints (int, float, str, bool, Literal, lists, unions,
 nested dataclasses); `load_config` checks every value against its hint and names the offending key. Each
 dataclass validates its own ranges in `__post_init__`. IL (`mpil.il.config`) and RL (`mpil.rl`) configs use it.
+
+A file may inherit with `base: other.yaml` (or a list), so a variant states only its difference:
+
+    base: box_push.yaml
+    model: {kind: cnmp}
 """
 
 from __future__ import annotations
@@ -30,7 +35,8 @@ def convert(tp: Any, value: Any, where: str) -> Any:
         names = {f.name for f in dataclasses.fields(tp)}
         unknown = sorted(set(value) - names)
         if unknown:
-            raise ValueError(f"{where}: unknown key(s) {', '.join(unknown)}; known: {', '.join(sorted(names))}")
+            raise ValueError(f"unknown key(s) {', '.join(unknown)} in {where or 'the top level'}; known: "
+                             f"{', '.join(sorted(names))}")
         return tp(**{k: convert(hints[k], v, f"{where}.{k}".lstrip(".")) for k, v in value.items()})
     if origin is Literal:
         if value not in typing.get_args(tp):
@@ -70,29 +76,129 @@ def _set(tree: dict, dotted: str, value: Any) -> None:
     tree[leaf] = value
 
 
+def _check_key(schema: type, dotted: str, item: str) -> None:
+    """ValueError naming the override `item` when `dotted` is not a key of `schema` (checked as deep as the
+    schema's nested dataclasses go), so a typo names the `--set` and its section, not an empty path."""
+    tp: Any = schema
+    where = []
+    for key in dotted.split("."):
+        if not dataclasses.is_dataclass(tp):
+            return  # below a non-dataclass field (a union, a mapping): `convert` checks the value
+        hints = typing.get_type_hints(tp)
+        if key not in hints or key not in {f.name for f in dataclasses.fields(tp)}:
+            section = ".".join(where) or "the top level"
+            known = ", ".join(sorted(f.name for f in dataclasses.fields(tp)))
+            raise ValueError(f"--set {item}: {key!r} is not a key of {section} (known: {known})")
+        tp, where = hints[key], [*where, key]
+
+
+def _merge(base: dict, child: dict) -> dict:
+    """`child` over `base`: mappings merge key by key, anything else (lists included) is replaced."""
+    merged = dict(base)
+    for key, value in child.items():
+        if isinstance(value, dict) and isinstance(merged.get(key), dict):
+            merged[key] = _merge(merged[key], value)
+        else:
+            merged[key] = value
+    return merged
+
+
+def read_config_tree(path: Path | str, _chain: tuple[Path, ...] = ()) -> dict:
+    """The plain tree of a YAML config file with its `base:` files resolved.
+
+    `base:` names one file or a list of files, relative to the file that names them. Bases are resolved
+    depth-first and merged in order, then the file's own keys go on top (mappings merge key by key, other
+    values replace). `name` is never inherited (two configs would share a run folder). A missing base, a
+    cycle, or a file that is not a mapping is one ValueError naming the files.
+    """
+    path = Path(path)
+    chain = (*_chain, path.resolve())
+    if not path.is_file():
+        via = f" (named as base by {_chain[-1]})" if _chain else ""
+        raise ValueError(f"{path}: no such config file{via}")
+    tree = read_yaml(path)
+    if tree is None:
+        tree = {}
+    if not isinstance(tree, dict):
+        raise ValueError(f"{path}: the config must be a YAML mapping")
+    bases = tree.pop("base", [])
+    if isinstance(bases, str):
+        bases = [bases]
+    if not isinstance(bases, list) or not all(isinstance(b, str) and b for b in bases):
+        raise ValueError(f"{path}: base must be a file name or a list of file names, got {bases!r}")
+    merged: dict = {}
+    for name in bases:
+        base = path.parent / name
+        if base.resolve() in chain:
+            cycle = " -> ".join(str(p) for p in (*chain, base.resolve()))
+            raise ValueError(f"{path}: base {name} makes a cycle ({cycle})")
+        inherited = read_config_tree(base, chain)
+        inherited.pop("name", None)
+        merged = _merge(merged, inherited)
+    return _merge(merged, tree)
+
+
 def load_config(schema: type[T], path: Path | str | None = None, overrides: list[str] | tuple[str, ...] = ()) -> T:
     """Read a YAML config (or the defaults of `schema`, a dataclass) and apply overrides "key.sub=value"
-    (values parsed as YAML); returns the validated `schema` instance."""
+    (values parsed as YAML); returns the validated `schema` instance.
+
+    The file's `base:` files are resolved first (`read_config_tree`); a file's `name` defaults to its stem
+    when `schema` has a `name` field. Errors name the file, or the `--set` for an unknown override key."""
     tree: dict = {}
     if path is not None:
-        path = Path(path)
-        if not path.is_file():
-            raise ValueError(f"{path}: no such config file")
-        tree = _parse_yaml(path.read_text(), str(path)) or {}
-        if not isinstance(tree, dict):
-            raise ValueError(f"{path}: the config must be a YAML mapping")
+        tree = read_config_tree(path)
+        if "name" in {f.name for f in dataclasses.fields(schema)}:  # type: ignore[arg-type]
+            tree.setdefault("name", Path(path).stem)
     for item in overrides:
         key, sep, raw = item.partition("=")
+        key = key.strip()
         if not sep or not key:
             raise ValueError(f"--set expects key=value, got {item!r}")
-        _set(tree, key.strip(), _parse_yaml(raw, f"--set {item}"))
-    return convert(schema, tree, "")
+        _check_key(schema, key, item)
+        _set(tree, key, _parse_yaml(raw, f"--set {item}"))
+    try:
+        return convert(schema, tree, "")
+    except ValueError as e:
+        if path is None:
+            raise
+        raise ValueError(f"{path}: {e}") from None
+
+
+class _UniqueKeyLoader(yaml.SafeLoader):
+    """PyYAML's safe loader, except that a key repeated in one mapping is an error: by default the second
+    silently replaces the first, and a repeated section would drop every field it does not repeat."""
+
+    def construct_mapping(self, node: yaml.MappingNode, deep: bool = False) -> dict:
+        seen: dict[Any, int] = {}
+        for key_node, _ in node.value:
+            key = self.construct_object(key_node, deep=deep)
+            try:
+                first = seen.get(key)
+            except TypeError:  # an unhashable key: SafeLoader's own error follows
+                continue
+            if first is not None:
+                raise yaml.constructor.ConstructorError(
+                    None, None, f"duplicate key {key!r} (first on line {first + 1})", key_node.start_mark)
+            seen[key] = key_node.start_mark.line
+        return super().construct_mapping(node, deep=deep)
+
+
+def read_yaml(path: Path | str) -> Any:
+    """The YAML document in `path`; one ValueError naming the file (and the line) for a syntax error or a
+    repeated key, or an unreadable file."""
+    path = Path(path)
+    try:
+        text = path.read_text()
+    except (OSError, UnicodeDecodeError) as e:
+        raise ValueError(f"{path}: cannot read it ({e})") from None
+    return _parse_yaml(text, str(path))
 
 
 def _parse_yaml(text: str, where: str) -> Any:
-    """YAML -> Python, with a syntax error (a tab indent, an unclosed bracket) as one ValueError naming `where`."""
+    """YAML -> Python, with a syntax error (a tab indent, an unclosed bracket, a repeated key) as one
+    ValueError naming `where`."""
     try:
-        return yaml.safe_load(text)
+        return yaml.load(text, Loader=_UniqueKeyLoader)
     except yaml.YAMLError as e:
         mark = getattr(e, "problem_mark", None)
         at = f" (line {mark.line + 1}, column {mark.column + 1})" if mark is not None else ""

@@ -24,7 +24,7 @@ from typing import Any
 import torch
 import yaml
 
-from mpil.config import convert
+from mpil.config import convert, read_yaml
 from mpil.io import write_atomic
 from mpil.models.config import ModelConfig, build_model
 from mpil.models.models import TrajectoryModel
@@ -120,9 +120,16 @@ class RunFolder:
 
         Raises ValueError naming the differing config fields or inputs for an incompatible one."""
         if not self.last.exists():
+            self._check_fresh()
             return None
-        old = yaml.safe_load((self.path / "config.yaml").read_text()) if (self.path / "config.yaml").exists() else {}
-        diffs = config_differences(old or {}, self.config, ignore=self.ignore, may_grow=self.may_grow)
+        old = self._recorded_config()
+        if not old:
+            raise ValueError(f"{self.path} holds checkpoints/{self.last.name} but no config.yaml: not a run this "
+                             "command can resume; choose another --out or delete it")
+        if set(old) != set(self.config):
+            raise ValueError(f"{self.path} holds a run of another kind (its config.yaml has the sections "
+                             f"{', '.join(sorted(old)) or 'none'}); choose another --out or delete it")
+        diffs = config_differences(old, self.config, ignore=self.ignore, may_grow=self.may_grow)
         if diffs:
             shown = ", ".join(f"{k} ({_flatten(old or {}).get(k)!r} -> {_flatten(self.config).get(k)!r})"
                               for k in diffs[:5])
@@ -136,6 +143,38 @@ class RunFolder:
                                  f"{value[:12]}...); choose another --out or delete it")
         self.history = list(state.get("history", []))
         return state
+
+    def _recorded_config(self) -> dict[str, Any]:
+        """The config.yaml of the folder as a mapping ({} if there is none); ValueError naming a broken one."""
+        path = self.path / "config.yaml"
+        if not path.exists():
+            return {}
+        old = read_yaml(path)
+        if not isinstance(old, dict):
+            raise ValueError(f"{path}: not a run config (a YAML mapping)")
+        return old
+
+    def _check_fresh(self) -> None:
+        """Refuse a folder without last.pt unless it is empty or holds only what `start` writes before the
+        first checkpoint of this same config (a run stopped during its first epoch or iteration): anything
+        else is a user's folder or a run whose results a fresh start would overwrite."""
+        if not self.path.exists():
+            return
+        if not self.path.is_dir():
+            raise ValueError(f"{self.path} is a file, not a run folder; choose another --out")
+        entries = {p.name for p in self.path.iterdir()}
+        results = sorted(entries & {"metrics.jsonl", "metrics.csv", "checkpoints"})
+        if results:
+            raise ValueError(f"{self.path} holds results of a run ({', '.join(results)}) but no "
+                             f"checkpoints/{self.last.name} to resume from; choose another --out or delete it")
+        others = sorted(entries - {"config.yaml", "git.txt", "tb"})
+        if others:
+            raise ValueError(f"{self.path} is not empty and is not a run folder (it holds {', '.join(others[:5])}); "
+                             "choose another --out or delete it")
+        old = self._recorded_config()
+        if old and config_differences(old, self.config, ignore=self.ignore):
+            raise ValueError(f"{self.path} holds the start of a run of a different config; choose another --out "
+                             "or delete it")
 
     def start(self) -> None:
         """Write config.yaml and git.txt and open TensorBoard (after `resume_state` accepted the folder)."""
@@ -169,8 +208,23 @@ class RunFolder:
 
 
 def read_metrics(run: Path | str) -> list[dict[str, Any]]:
-    """The rows of a run's metrics.jsonl, one per epoch/iteration (what `write_metrics` wrote)."""
-    return [json.loads(line) for line in (Path(run) / "metrics.jsonl").read_text().splitlines() if line.strip()]
+    """The rows of a run's metrics.jsonl, one per epoch/iteration (what `write_metrics` wrote); ValueError
+    naming the file (and the line) when it is missing, or a row is not a JSON object."""
+    path = Path(run) / "metrics.jsonl"
+    if not path.is_file():
+        raise ValueError(f"{path}: no such file (is {run} a run folder?)")
+    rows = []
+    for number, line in enumerate(path.read_text().splitlines(), 1):
+        if not line.strip():
+            continue
+        try:
+            row = json.loads(line)
+        except json.JSONDecodeError as e:
+            raise ValueError(f"{path}, line {number}: not a JSON row ({e.msg}); the file is damaged") from None
+        if not isinstance(row, dict):
+            raise ValueError(f"{path}, line {number}: not a metrics row (a JSON object)")
+        rows.append(row)
+    return rows
 
 
 def write_metrics(run: Path, history: list[dict[str, Any]]) -> None:

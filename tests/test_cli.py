@@ -48,7 +48,7 @@ def test_finetune_with_a_bad_config_value_prints_one_line(tmp_path) -> None:
                      "--set", "train.iterationz=2")
     assert result.returncode == 1
     assert len(result.stderr.splitlines()) == 1
-    assert result.stderr.startswith("mpil: error: train: unknown key(s) iterationz")
+    assert result.stderr.startswith("mpil: error: --set train.iterationz=2: 'iterationz' is not a key of train")
 
 
 @pytest.mark.parametrize(
