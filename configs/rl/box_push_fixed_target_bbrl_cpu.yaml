@@ -6,32 +6,14 @@
 # trust-region coefficient 10, set_variance, 20 policy / 10 critic epochs, lr 3e-4 for both, no entropy schedule.
 # Differences from the paper config (box_push_dense_bbrl.yaml) otherwise as in the TCE preset: 32 episodes
 # instead of 152, a 64x2 critic, the box pose as the context, a goal relative to the start configuration.
+base: box_push_fixed_target_tce_cpu.yaml
 name: box_push_fixed_target_bbrl_cpu
-env:
-  id: mpil/BoxPushingFixedTarget-v0
-  context: [14, 15, 16, 17, 18, 19, 20]
-  episodes: 32
-  eval_episodes: 32
-  eval_every: 10
-mp:
-  num_basis: 8
-  tau: 3.0
-  relative_goal: true
-policy:
-  hidden: [128, 128]
-  init_std: 0.5
 critic:
-  hidden: [64, 64]
+  lr: 0.0003
   epochs: 10
-  lr: 3.0e-4
 projection:
-  mean_bound: 0.2
-  cov_bound: 0.005
   trust_region_coeff: 10.0
   entropy: none
   set_variance: true
 train:
-  iterations: 100
   epochs: 20
-  lr: 3.0e-4
-  device: cpu

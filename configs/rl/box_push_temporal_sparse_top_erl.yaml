@@ -5,58 +5,11 @@
 # trajectories; critic from iteration 300, policy from 2,000. For a GPU (device auto); on 2 CPU cores one
 # update takes minutes (mpil bench rl). No learning-rate decay (lr_final_factor 1); the reference's mixed
 # precision is not used (float32 throughout).
+base: box_push_dense_top_erl.yaml
 name: box_push_temporal_sparse_top_erl
 env:
   id: mpil/BoxPushingTemporalSparse-v0
-  episodes: 4
-  eval_episodes: 152
-  eval_every: 100
-mp:
-  num_basis: 8
-  tau: 2.0
-  alpha: 10.0
-  alpha_phase: 3.0
-  basis_width: 3.0
-  weights_scale: 0.3
-  goal_scale: 0.3
-  auto_scale_basis: true
-  relative_goal: false
-policy:
-  hidden: [256, 256]
-  activation: leaky_relu
-  min_std: 1.0e-5
-critic:
-  lr: 5.0e-5
-  weight_decay: 1.0e-5
 projection:
-  kind: kl
   mean_bound: 0.005
-  cov_bound: 5.0e-4
-  trust_region_coeff: 1.0
-  entropy: linear
-  entropy_target: 0.0
 top_erl:
   buffer_size: 7000
-  batch_size: 512
-  critic_steps: 30
-  policy_steps: 15
-  critic_start: 300
-  policy_start: 2000
-  max_segments: 25
-  n_layer: 2
-  n_head: 8
-  n_embd: 128
-  dropout: 0.0
-  layer_norm: true
-  target_rate: 0.005
-  target_update: step
-  old_policy_rate: 0.005
-  policy_loss: sum
-  gamma: 1.0
-train:
-  iterations: 35000
-  lr: 3.0e-4
-  weight_decay: 1.0e-5
-  lr_final_factor: 1.0
-  device: auto
-  dtype: float32
