@@ -17,6 +17,10 @@ from typing import Literal
 from mpil.config import load_config
 
 ALGOS = ("tce", "bbrl", "top_erl")
+MAX_INIT_STD = 100.0
+"""Upper bound of policy.init_std (parameter units): a std of 100 already samples ProDMP weights and goals
+(x mp.weights_scale / mp.goal_scale, O(0.1-1)) tens of rad from the mean, and from ~710 on the softplus
+parametrisation of the factor overflows (`mpil.rl.policy`)."""
 
 
 def _at_least(section: str, obj: object, minimum: float, *names: str) -> None:
@@ -53,6 +57,7 @@ class EnvConfig:
     eval_every: int = 25
 
     def __post_init__(self) -> None:
+        check_env_id(self.id)
         _at_least("env", self, 1, "episodes", "eval_episodes", "eval_every")
         _at_least("env", self, 0, "workers")
         if any(i < 0 for i in self.context):
@@ -94,8 +99,9 @@ class PolicyConfig:
 
     def __post_init__(self) -> None:
         _positive("policy", self, "min_std")
-        if not self.init_std > self.min_std:
-            raise ValueError(f"policy.init_std must be > policy.min_std ({self.min_std}), got {self.init_std}")
+        if not self.min_std < self.init_std <= MAX_INIT_STD:
+            raise ValueError(f"policy.init_std must be in (policy.min_std = {self.min_std}, {MAX_INIT_STD}] "
+                             f"(parameter units), got {self.init_std}")
 
 
 @dataclass
@@ -111,7 +117,8 @@ class CriticConfig:
     minibatches: int = 1
 
     def __post_init__(self) -> None:
-        _positive("critic", self, "lr")
+        if not 0.0 < self.lr <= 1.0:  # as train.lr: Adam moves every weight by about lr per step
+            raise ValueError(f"critic.lr must be in (0, 1], got {self.lr}")
         _at_least("critic", self, 0, "weight_decay")
         _at_least("critic", self, 1, "epochs", "minibatches")
 
@@ -149,9 +156,9 @@ class TrainConfig:
     event (0: it did not happen; the hopper's take_off_step); each episode's rewards from that step on are summed
     onto it before the advantages and critic targets, or before TOP-ERL stores the episode (the reference's
     make_mdp_reward, which makes a reward decided by the past predictable from the state; the returns are
-    unchanged); empty: the rewards as paid. normalize_advantages: over the batch. device: auto (CUDA when
-    present), cpu or cuda. dtype: float64 (the reference's box and hopper) or float32. threads: torch CPU
-    threads (0: torch's default)."""
+    unchanged); empty: the rewards as paid. normalize_advantages: over the batch. seed: in [0, 2**32). device:
+    auto (CUDA when present), cpu or cuda. dtype: float64 (the reference's box and hopper) or float32. threads:
+    torch CPU threads (0: torch's default)."""
 
     iterations: int = 7500
     lr: float = 3e-4
@@ -176,6 +183,8 @@ class TrainConfig:
         _at_least("train", self, 0, "weight_decay", "threads")
         if not 0.0 < self.lr <= 1.0:
             raise ValueError(f"train.lr must be in (0, 1], got {self.lr}")
+        if not 0 <= self.seed < 2**32:  # what every seed consumer takes (numpy's RandomState the narrowest)
+            raise ValueError(f"train.seed must be in [0, 2**32), got {self.seed}")
         if not 0.0 < self.lr_final_factor <= 1.0:
             raise ValueError(f"train.lr_final_factor must be in (0, 1], got {self.lr_final_factor}")
         if not 0.0 <= self.gae_lambda <= 1.0:
@@ -187,10 +196,11 @@ class TopERLConfig:
     """TOP-ERL's replay, transformer critic and update schedule (`mpil.rl.top_erl`; episodic-rl.md Sec. 6).
     Defaults: the reference's box-dense `shared_*.yaml` (Sec. 6.6-6.7, 11).
 
-    buffer_size / batch_size: trajectories held (FIFO) / sampled with replacement per gradient step.
-    critic_steps / policy_steps: gradient steps per iteration. critic_start / policy_start: the first
-    iteration (1-based) with critic / policy updates (warm-up: collect only); an update also waits until the
-    buffer holds batch_size trajectories. max_segments: segment counts n = 1..max_segments give the candidate
+    buffer_size / batch_size: trajectories held (FIFO, at least a batch) / sampled with replacement per gradient
+    step. critic_steps / policy_steps: gradient steps per iteration. critic_start / policy_start: the first
+    iteration (1-based) with critic / policy updates (warm-up: collect only; critic_start <= policy_start); an
+    update also waits until the buffer holds batch_size trajectories, and a run must reach its first policy
+    update (`check_top_erl_schedule`). max_segments: segment counts n = 1..max_segments give the candidate
     lengths T // n (Sec. 6.3). n_layer, n_head, n_embd, dropout, layer_norm: the critic transformer.
     target_rate: Polyak rate of the target critic; target_update: "step" after every critic gradient step
     (the code) or "iteration" once per iteration (Algorithm 4). old_policy_rate: Polyak rate of the old policy
@@ -223,6 +233,12 @@ class TopERLConfig:
         _positive("top_erl", self, "reward_scale")
         _at_least("top_erl", self, 1, "buffer_size", "batch_size", "critic_steps", "policy_steps", "critic_start",
                   "policy_start", "max_segments", "n_layer", "n_head", "n_embd")
+        if self.buffer_size < self.batch_size:  # an update waits for a full batch: it would never come
+            raise ValueError(f"top_erl.buffer_size ({self.buffer_size}) must be >= top_erl.batch_size "
+                             f"({self.batch_size}): the buffer never holds a batch, so nothing is ever trained")
+        if self.critic_start > self.policy_start:
+            raise ValueError(f"top_erl.critic_start ({self.critic_start}) must be <= top_erl.policy_start "
+                             f"({self.policy_start}): the policy would learn from an untrained critic")
         if self.n_embd % self.n_head:
             raise ValueError(f"top_erl.n_embd ({self.n_embd}) must be a multiple of top_erl.n_head ({self.n_head})")
         for name in ("dropout", "target_rate", "old_policy_rate", "gamma"):
@@ -242,6 +258,45 @@ class RLConfig:
     projection: ProjectionConfig = field(default_factory=ProjectionConfig)
     train: TrainConfig = field(default_factory=TrainConfig)
     top_erl: TopERLConfig = field(default_factory=TopERLConfig)
+
+
+def check_env_id(env_id: str) -> None:
+    """ValueError naming env.id unless it is "bandit" or a registered episodic mpil env (a `MujocoTaskEnv` of
+    `mpil.envs` with a fixed episode length: the rollouts track the ProDMP with its joint PD)."""
+    if env_id == "bandit":
+        return
+    import gymnasium as gym
+
+    import mpil.envs  # registers the mpil ids
+    from mpil.envs.base import MujocoTaskEnv
+
+    known = ", ".join(sorted(mpil.envs.ENV_IDS)) + " or 'bandit'"
+    if env_id not in gym.registry:
+        raise ValueError(f"env.id {env_id!r} is not a registered environment; use one of {known}")
+    spec = gym.registry[env_id]
+    entry = spec.entry_point
+    # foreign entry points are not loaded: they may import anything; only an mpil env has the joint PD interface
+    creator = gym.envs.registration.load_env_creator(entry) if isinstance(entry, str) and entry.startswith("mpil.") \
+        else entry
+    if not (isinstance(creator, type) and issubclass(creator, MujocoTaskEnv) and spec.max_episode_steps):
+        raise ValueError(f"env.id {env_id!r} is not an episodic mpil env (episodic RL needs an mpil.envs env with "
+                         f"joint PD tracking and a fixed episode length); use one of {known}")
+
+
+def check_top_erl_schedule(cfg: RLConfig) -> None:
+    """ValueError naming the keys when a TOP-ERL run of `cfg` would end without one policy update: the first
+    comes at iteration max(top_erl.policy_start, the one that fills a batch). train.iterations 0 (evaluate the
+    initial policy only) is allowed."""
+    tc, iterations = cfg.top_erl, cfg.train.iterations
+    if iterations == 0:
+        return
+    hint = "the run would never update its policy; lower it or raise train.iterations"
+    if tc.policy_start > iterations:
+        raise ValueError(f"top_erl.policy_start ({tc.policy_start}) is after train.iterations ({iterations}): {hint}")
+    filled = -(-tc.batch_size // cfg.env.episodes)  # the first iteration whose buffer holds a batch
+    if filled > iterations:
+        raise ValueError(f"top_erl.batch_size ({tc.batch_size}) needs {filled} iterations of env.episodes "
+                         f"({cfg.env.episodes}) to fill, more than train.iterations ({iterations}): {hint}")
 
 
 def load_rl_config(path: Path | str | None = None, overrides: list[str] | tuple[str, ...] = ()) -> RLConfig:

@@ -32,7 +32,7 @@ from torch import Tensor
 
 from mpil.models import ParamGaussian
 from mpil.mp import ProDMP
-from mpil.rl.config import RLConfig
+from mpil.rl.config import RLConfig, check_top_erl_schedule
 from mpil.rl.projections import trust_region_loss
 from mpil.rl.replay import ReplayBuffer
 from mpil.rl.rollout import Collector
@@ -199,7 +199,9 @@ def build_critic(cfg: RLConfig, collector: Collector) -> TransformerCritic:
 
 def train(cfg: RLConfig, out: Path | str, *, init: Path | str | None = None,
           collector: Collector | None = None) -> Path:
-    """Train TOP-ERL on `cfg` into the run folder `out` (resuming it), optionally from an IL run `init`."""
+    """Train TOP-ERL on `cfg` into the run folder `out` (resuming it), optionally from an IL run `init`.
+    A schedule without one policy update is refused first (`check_top_erl_schedule`), before the folder."""
+    check_top_erl_schedule(cfg)
     tc = cfg.top_erl
 
     def extras(s: Session) -> dict:
