@@ -97,8 +97,9 @@ def test_a_failed_projection_stops_the_run_naming_train_lr(tmp_path) -> None:
     assert load_checkpoint(out / "checkpoints" / "last.pt")["iteration"] == 0  # the last good checkpoint is kept
 
 
-def test_a_non_finite_loss_names_the_likely_key(tmp_path) -> None:
-    """The divergence guard's message names the setting to change (the critic's lr for its loss)."""
+def test_a_non_finite_loss_or_a_failed_factorisation_names_the_likely_key(tmp_path) -> None:
+    """The divergence guard's message names the setting to change (the critic's lr for its loss), and a numerical
+    failure inside an update (here a Cholesky factorisation) becomes the same one-line error."""
     from mpil.rl.session import Session
 
     cfg = load_rl_config(BANDIT, ["train.iterations=1", "train.progress=false"])
@@ -108,6 +109,10 @@ def test_a_non_finite_loss_names_the_likely_key(tmp_path) -> None:
             s.check("critic loss", float("nan"), 3)
         with pytest.raises(DivergedError, match=r"^iteration 3: the policy loss is inf.*train\.lr"):
             s.policy_step(torch.tensor(float("inf")), 3)
+        with pytest.raises(DivergedError, match=r"^iteration 4: the pair likelihood failed \(.*\); stopped, the last "
+                                                r"good checkpoint is kept \(likely cause: train\.lr = 0\.001\)$"):
+            with s.numerics(4, "the pair likelihood"):
+                torch.linalg.cholesky(-torch.eye(2))
     finally:
         s.close()
 

@@ -16,8 +16,8 @@ import logging
 import math
 import time
 import warnings
-from collections.abc import Callable, Sequence
-from contextlib import ExitStack
+from collections.abc import Callable, Iterator, Sequence
+from contextlib import ExitStack, contextmanager
 from pathlib import Path
 from typing import Any
 
@@ -35,13 +35,15 @@ from mpil.rl.critic import ValueNet
 from mpil.rl.policy import EpisodicPolicy, build_policy, il_mean
 from mpil.rl.projections import distance, entropy_projection, entropy_target, project_cov, project_mean
 from mpil.rl.rollout import BanditCollector, Collector, EpisodeBatch, VectorCollector
-from mpil.runs import DivergenceGuard, RunFolder, load_model
+from mpil.runs import DivergedError, DivergenceGuard, RunFolder, load_model
 
 log = logging.getLogger(__name__)
 
 EVAL_SEED = 1_000_000_000  # evaluation episode k resets with seed EVAL_SEED + k, in every run
 # config fields that do not change what a run computes (the worker count does not: see mpil.rl.rollout)
 BOOKKEEPING = ("train.progress", "train.threads", "env.workers", "train.device")
+# the setting that most likely made a loss of this name diverge (named in the error)
+LIKELY_KEY = {"critic loss": "critic.lr"}
 COMMON_STATS = ("iteration", "env_steps", "time_s", "sample_time_s", "update_time_s", "train_return",
                 "train_success", "entropy")
 
@@ -216,17 +218,21 @@ class Session:
         return batch, behaviour[0]
 
     def project(self, pred: ParamGaussian, old: ParamGaussian, iteration: int) -> ParamGaussian:
-        """The trust-region projection of `pred` around `old`, then the entropy bound of the schedule."""
+        """The trust-region projection of `pred` around `old`, then the entropy bound of the schedule. A
+        non-finite `pred` or a failed projection stops the run (`numerics`)."""
         pc = self.cfg.projection
-        old_chol_b = old.chol.expand(*old.mean.shape, old.mean.shape[-1])
-        mean = project_mean(pc.kind, pred.mean, old.mean, old_chol_b, pc.mean_bound)
-        chol = project_cov(pc.kind, pred.chol, old.chol, pc.cov_bound)  # once for a shared factor
-        if pc.entropy != "none":
-            final = self.policy.num_params * pc.entropy_target
-            beta = entropy_target(iteration, self.cfg.train.iterations, self.initial_entropy, final,
-                                  schedule="linear" if pc.entropy == "linear" else "exp",
-                                  temperature=pc.entropy_temperature if pc.entropy == "exp" else None)
-            chol = entropy_projection(chol, beta)
+        if not bool(torch.isfinite(pred.mean).all() & torch.isfinite(pred.chol).all()):
+            raise self._diverged(iteration, "the policy's output is not finite", "train.lr")
+        with self.numerics(iteration, "the trust-region projection"):
+            old_chol_b = old.chol.expand(*old.mean.shape, old.mean.shape[-1])
+            mean = project_mean(pc.kind, pred.mean, old.mean, old_chol_b, pc.mean_bound)
+            chol = project_cov(pc.kind, pred.chol, old.chol, pc.cov_bound)  # once for a shared factor
+            if pc.entropy != "none":
+                final = self.policy.num_params * pc.entropy_target
+                beta = entropy_target(iteration, self.cfg.train.iterations, self.initial_entropy, final,
+                                      schedule="linear" if pc.entropy == "linear" else "exp",
+                                      temperature=pc.entropy_temperature if pc.entropy == "exp" else None)
+                chol = entropy_projection(chol, beta)
         return ParamGaussian(mean, chol)
 
     def trust_region_distances(self, pred: ParamGaussian, old: ParamGaussian) -> dict[str, float]:
@@ -235,9 +241,33 @@ class Session:
         return {"mean_distance": float(d_mean.mean()), "cov_distance": float(d_cov.mean())}
 
     def check(self, name: str, value: float, iteration: int) -> float:
-        """The divergence guard on a loss: a non-finite value stops the run naming the iteration."""
-        self.guard.check(name, value, f"iteration {iteration}")
+        """The divergence guard on a loss: a non-finite value stops the run naming the iteration and the setting
+        that most likely caused it (`LIKELY_KEY`, else the policy's train.lr)."""
+        try:
+            self.guard.check(name, value, f"iteration {iteration}")
+        except DivergedError as e:
+            raise DivergedError(f"{e}; likely cause: {self._setting(LIKELY_KEY.get(name, 'train.lr'))}") from None
         return value
+
+    @contextmanager
+    def numerics(self, iteration: int, what: str, key: str = "train.lr") -> Iterator[None]:
+        """Turn a numerical failure of `what` inside the block (a RuntimeError: a Cholesky factorisation, the KL
+        projection's root search) into a one-line DivergedError naming `key`, its likely cause; the last good
+        checkpoint (the previous iteration's) is kept. Out of memory is no numerical failure: it passes."""
+        try:
+            yield
+        except torch.OutOfMemoryError:
+            raise
+        except RuntimeError as e:
+            raise self._diverged(iteration, f"{what} failed ({str(e).splitlines()[0]})", key) from e
+
+    def _diverged(self, iteration: int, what: str, key: str) -> DivergedError:
+        return DivergedError(f"iteration {iteration}: {what}; stopped, the last good checkpoint is kept (likely "
+                             f"cause: {self._setting(key)})")
+
+    def _setting(self, key: str) -> str:
+        section, name = key.split(".")
+        return f"{key} = {getattr(getattr(self.cfg, section), name)}"
 
     def policy_step(self, loss: Tensor, iteration: int) -> None:
         """One Adam step of the policy on `loss`, after the divergence guard."""

@@ -106,7 +106,7 @@ def train(cfg: RLConfig, out: Path | str, *, init: Path | str | None = None,
             points = time_points(s.collector.steps, tc.num_points, gen).to(s.device)
             pairs = torch.stack([points[:-1], points[1:]], -1)
             init = {"init_pos": b["init_pos"], "init_vel": b["init_vel"]}
-            with torch.no_grad():
+            with torch.no_grad(), s.numerics(it, "the pair likelihood"):  # a Cholesky of the pair covariances
                 old_logp = pair_log_prob(mp, b["desired_pos"], old.mean, old.chol, times, pairs, **init)
 
             # 2. segment advantages from V before its update
@@ -129,7 +129,8 @@ def train(cfg: RLConfig, out: Path | str, *, init: Path | str | None = None,
             for _ in range(tc.epochs):
                 pred = s.policy(b["contexts"])
                 proj = s.project(pred, old, it)
-                logp = pair_log_prob(mp, b["desired_pos"], proj.mean, proj.chol, times, pairs, **init)
+                with s.numerics(it, "the pair likelihood"):
+                    logp = pair_log_prob(mp, b["desired_pos"], proj.mean, proj.chol, times, pairs, **init)
                 surrogate = -(torch.exp(logp - old_logp) * adv).mean()
                 tr_loss = trust_region_loss(pc.kind, pred.mean, pred.chol, proj.mean, proj.chol,
                                             coeff=pc.trust_region_coeff)
