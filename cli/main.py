@@ -170,6 +170,17 @@ def _eval_il(args: argparse.Namespace) -> int:
     return 0
 
 
+def _config_show(args: argparse.Namespace) -> int:
+    import yaml
+
+    from mpil.resolve import resolve_config
+
+    kind, tree = resolve_config(Path(args.config), args.set)
+    print(f"# {kind.upper()} config {args.config}, resolved (bases merged, defaults filled in, overrides applied)")
+    print(yaml.safe_dump(tree, sort_keys=False), end="")
+    return 0
+
+
 def _bench_mp(args: argparse.Namespace) -> int:
     from mpil.bench.mp import run_mp_benchmark
 
@@ -318,6 +329,7 @@ GROUPS: dict[str, str] = {
     "dataset": "Inspect a built dataset (info, quality, preview).",
     "export": "Export a dataset (lerobot).",
     "eval": "Evaluate a run (metrics, figures).",
+    "config": "Inspect experiment configs (show).",
     "bench": "Run benchmarks.",
 }
 
@@ -362,16 +374,19 @@ COMMANDS: list[tuple] = [
      _eval_il,
      [_opt("run", metavar="RUN_DIR", nargs="+", help="train-il run folders (several robot runs: also a "
            "comparison figure)"),
-      _out(None, "output folder (default: RUN_DIR/eval; several runs: OUT/<run name>)"),
+      _out(None, "output folder (default: RUN_DIR/eval; several runs: OUT/<run folder name>, with its parent "
+           "folders where names repeat)"),
       _opt("--rollouts", type=_positive_int, default=None, metavar="N",
            help="robot runs: closed-loop starts (default: the config's closed_loop.rollouts)"),
       "workers", "quiet",
-      _opt("--split", default="test", help="dataset split (default: %(default)s)"),
-      _opt("--samples", type=_positive_int, default=20, metavar="N",
-           help="trajectory samples per input (default: %(default)s)"),
+      # None when not given, so that an option of the other run kind is refused only when asked for
+      _opt("--split", default=None, help="dataset split: digit runs' samples; robot runs' starts, before "
+           "fresh ones (default: test)"),
+      _opt("--samples", type=_positive_int, default=None, metavar="N",
+           help="digit runs: trajectory samples per input (default: 20)"),
       _opt("--checkpoint", choices=("best", "last"), default="best", help="which checkpoint (default: best)"),
       _opt("--replan", type=_fraction_list, default=None, metavar="F,F",
-           help="also execute with replanning at these fractions of the motion, e.g. 0,0.25,0.5")]),
+           help="digit runs: also execute with replanning at these fractions of the motion, e.g. 0,0.25,0.5")]),
     (("eval", "lerobot"), "Closed-loop box-push metrics of a lerobot Diffusion Policy checkpoint.", _eval_lerobot,
      [_opt("policy", metavar="PRETRAINED_DIR", help="lerobot-train output .../checkpoints/<step>/pretrained_model"),
       _opt("--data", default="datasets/box_push/data", metavar="DIR",
@@ -396,6 +411,10 @@ COMMANDS: list[tuple] = [
       _out(None, "output folder (default: RUN_DIR/eval of the first run)"),
       _opt("--episodes", type=_positive_int, default=20, metavar="N",
            help="mean-policy episodes per run for smoothness and the final rates (default: %(default)s)")]),
+    (("config", "show"), "Print a config fully resolved, as a run would record it.", _config_show,
+     [_opt("config", metavar="YAML", help="an IL or RL config, e.g. configs/il/box_push.yaml"),
+      _opt("--set", action="append", default=[], metavar="KEY=VALUE",
+           help="override a config field, e.g. train.epochs=5 (repeatable)")]),
     (("bench", "mp"), "Benchmark the movement-primitive math.", _bench_mp,
      [_out("runs/bench/mp.json", "JSON result file", metavar="FILE"),
       _opt("--repeats", type=_positive_int, default=10, metavar="N",

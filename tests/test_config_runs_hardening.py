@@ -177,3 +177,31 @@ def test_every_shipped_config_still_resolves(tmp_path) -> None:
     for path in sorted(Path("configs/rl").glob("*.yaml")):
         assert load_rl_config(path).name
     shutil.rmtree(tmp_path, ignore_errors=True)
+
+
+# -- mpil config show -------------------------------------------------------------------------------------------
+def test_config_show_prints_what_a_run_records(tmp_path, capsys) -> None:
+    """The resolved config printed equals the config.yaml a finetune run writes (less the run's own algo and
+    init entries), and the printed YAML of an IL variant equals its loaded config."""
+    import yaml
+
+    from cli.main import main
+
+    assert main(["config", "show", "configs/rl/bandit.yaml", "--set", "train.iterations=2"]) == 0
+    shown = yaml.safe_load(capsys.readouterr().out)
+    assert main(["finetune", "--algo", "tce", "--config", "configs/rl/bandit.yaml", "--out", str(tmp_path / "rl"),
+                 "--set", "train.iterations=2"]) == 0
+    capsys.readouterr()
+    recorded = yaml.safe_load((tmp_path / "rl" / "config.yaml").read_text())
+    assert {k: v for k, v in recorded.items() if k not in ("algo", "init")} == shown
+
+    assert main(["config", "show", "configs/il/box_push_cnmp.yaml"]) == 0
+    assert yaml.safe_load(capsys.readouterr().out) == config_to_dict(load_il_config("configs/il/box_push_cnmp.yaml"))
+
+
+def test_config_show_refuses_a_file_of_neither_kind(tmp_path, capsys) -> None:
+    from cli.main import main
+
+    path = _write(tmp_path, "odd.yaml", "train: {lr: 0.1}\n")
+    assert main(["config", "show", str(path)]) == 1
+    assert "cannot tell an IL config" in capsys.readouterr().err
