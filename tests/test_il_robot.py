@@ -215,11 +215,11 @@ def test_a_dataset_without_the_arrays_of_a_config_is_named(pick_set):
     with pytest.raises(ValueError, match="'obs/box_pos' is not an array of"):
         load_split(cfg.data, "train")
     with pytest.raises(ValueError, match="neither an array name nor 'name\\[a:b\\]'"):
-        load_il_config("configs/il/pick.yaml", ['data.target=[desired/joint_pos, "operator/command[3]"]'])
+        load_il_config("configs/il/pick_4s.yaml", ['data.target=[desired/joint_pos, "operator/command[3]"]'])
 
 
 def test_pick_segments_are_the_joint_targets_with_their_velocities(pick_set):
-    cfg = load_il_config("configs/il/pick.yaml", [f"data.path={pick_set}", "data.segment_stride=50"])
+    cfg = load_il_config("configs/il/pick_4s.yaml", [f"data.path={pick_set}", "data.segment_stride=50"])
     segments = load_split(cfg.data, "train")
     with open_dataset(pick_set) as ds:
         steps, _ = ds.episode(int(ds.split("train")[0]), None)
@@ -230,7 +230,7 @@ def test_pick_segments_are_the_joint_targets_with_their_velocities(pick_set):
 
 
 def test_pick_segments_join_joint_targets_and_the_gripper_with_differenced_velocities(pick_set):
-    cfg = load_il_config("configs/il/pick.yaml", [f"data.path={pick_set}", "data.segment_stride=50",
+    cfg = load_il_config("configs/il/pick_4s.yaml", [f"data.path={pick_set}", "data.segment_stride=50",
                                                   'data.target=[desired/joint_pos, "operator/command[3:4]"]',
                                                   "data.target_vel=[]", "model.mp.num_dof=8"])
     segments = load_split(cfg.data, "train")
@@ -248,7 +248,7 @@ def test_pick_segments_join_joint_targets_and_the_gripper_with_differenced_veloc
 
 
 def test_the_closed_loop_observes_what_training_saw_with_the_episode_time(pick_set):
-    cfg = load_il_config("configs/il/pick.yaml", [f"data.path={pick_set}", "data.segment_stride=50",
+    cfg = load_il_config("configs/il/pick_4s.yaml", [f"data.path={pick_set}", "data.segment_stride=50",
                                                   "data.history_steps=2", "data.episode_time=true",
                                                   "data.observation_keys=[obs/ee_pos, 'obs/state[14:16]']"])
     segments = load_split(cfg.data, "train")

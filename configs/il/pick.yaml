@@ -1,25 +1,45 @@
-# Picking with a shift (Sec. 3.5.4, Table 3.3): "an object-picking task in a 7-DoF joint space". At a replanning
-# time t_b (every 1 s in closed loop) the model sees the current joint state and the latest cube position (one
-# observation) and predicts a ProDMP distribution over the arm's 7 joint targets (the IK's desired joints of the
-# demos, with their velocities) from the current command state to the end of the 4 s episode (horizon 4 s on
-# the local grid, held after the end; tau 4 s). The gripper is no DoF of the ProDMP: the closed loop closes it
-# by the env's rule (`PickShiftEnv.scripted_grip`: while the cube is between the fingers or held). Training
-# segments every 5 steps (0.1 s) of the demos.
-base: pick_1s.yaml
-name: pick_prodmp
+# Picking with a shift in the dissertation's 7-DoF joint space (docs/il.md): a ProDMP over the IK's 7 joint
+# targets planning the next 1 s (not "to the end" as configs/il/pick.yaml), replanned every 0.2 s, on 500 demos
+# (`mpil build-dataset pick --out datasets/pick500/data --num-demos 500`). The observation adds the TCP
+# position and the two finger joints (whether the cube is held) and leaves out the joint velocities (with them
+# a slow arm reads as "closing" and stays slow). Plans "to the end" average the late phases of the demos (the
+# lift) and never reach the cube: 0 % with these observations too.
+# 3 x 512 hidden layers for the encoder and the mean decoder and 80 epochs: run H of docs/il.md had 3 x 128 and
+# 40 epochs (44 % / 63 %), 3 x 256 gave 72 % mean over 3 seeds; the plans must put the TCP within 1 cm of the
+# cube centre through seven learned joint angles.
+name: pick
 data:
-  path: datasets/pick/data
-  observation_keys: [obs/joint_pos, obs/joint_vel, obs/object_pos]
-  horizon_steps: 200
+  path: datasets/pick500/data
+  observation_keys: [obs/joint_pos, obs/ee_pos, obs/object_pos, "obs/state[14:16]"]
+  history_steps: 1
+  target: [desired/joint_pos]
+  target_vel: [desired/joint_vel]
+  horizon_steps: 50
+  segment_stride: 5
 model:
-  mp:
-    tau: 4.0
-  encoder_hidden: [128, 128, 128]
-  mean_hidden: [128, 128, 128]
+  type: mp
+  encoder: vector
+  mp: {kind: prodmp, num_dof: 7, num_basis: 10, tau: 1.0, alpha: 25.0, alpha_phase: 2.0, basis_width: 2.0,
+       init: given}
+  aggregator: bayesian
+  loss: pairwise_nll
+  full_cov: true
+  latent_dim: 128
+  encoder_hidden: [512, 512, 512]
+  mean_hidden: [512, 512, 512]
+  chol_hidden: [256, 256, 256]
+  dropout: 0.0
+  noise_var: 1.0e-6  # (rad^2)
 train:
-  epochs: 40
-  warmup_epochs: 0.0
-  decay_epochs: 0
-  final_lr_fraction: 0.0
+  epochs: 80
+  batch_size: 256
+  lr: 1.0e-3
+  warmup_epochs: 1
+  decay_epochs: 80
+  final_lr_fraction: 0.01
+  seed: 1234
 closed_loop:
-  replan_every: 50
+  space: joint
+  replan_every: 10
+  modes: [mean, sample]
+  rollouts: 100

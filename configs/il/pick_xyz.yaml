@@ -6,8 +6,8 @@
 # (configs/il/pick_1s.yaml); in the task space 3 x 256 suffice (docs/il.md).
 # Wider, longer than H: 3 x 256 hidden layers for the encoder and the mean decoder, 80 epochs (with H's 128s and 40
 # epochs 58-68 % / 56-66 %; docs/il.md has the steps between).
-base: pick_1s.yaml
-name: pick_prodmp_1s_xyz
+base: pick.yaml
+name: pick_xyz
 data:
   target: ['operator/command[0:3]']
   target_vel: [operator/command_vel]
