@@ -179,6 +179,19 @@ class ILConfig:
                              f"data.horizon_steps ({self.data.horizon_steps}): a plan must cover its segment")
 
 
+def check_horizon(cfg: ILConfig, episode_steps: int, fps: float, where: str) -> None:
+    """ValueError unless data.horizon_steps fits the demos at `where` (their longest episode has `episode_steps`
+    control steps at `fps` Hz) and, for an MP model, the time range [0, model.mp.tau] (s) its primitive covers,
+    where a segment's local times 0 .. horizon_steps / fps s must lie. Checked before training starts."""
+    steps, tau = cfg.data.horizon_steps, cfg.model.mp.tau
+    if steps > episode_steps:  # every segment would be mostly the held last command
+        raise ValueError(f"data.horizon_steps ({steps}) exceeds the episodes of {where}: at most {episode_steps} "
+                         "steps (its longest episode)")
+    if cfg.model.type == "mp" and steps / fps > tau * (1 + 1e-9):  # round-off of steps / fps, e.g. 150 / 50
+        raise ValueError(f"data.horizon_steps ({steps} steps = {steps / fps:g} s at {fps:g} Hz) exceeds "
+                         f"model.mp.tau ({tau:g} s), the time the primitive covers")
+
+
 def load_il_config(path: Path | str | None = None, overrides: list[str] | tuple[str, ...] = ()) -> ILConfig:
     """An `ILConfig` from a YAML file (or the defaults) with "key.sub=value" overrides."""
     return load_config(ILConfig, path, overrides)

@@ -23,8 +23,9 @@ from torch import Tensor
 from tqdm import tqdm
 
 from mpil.data import open_dataset
+from mpil.data.store import StoredDataset
 from mpil.config import config_to_dict
-from mpil.il.config import DataConfig, ILConfig, load_il_config
+from mpil.il.config import DataConfig, ILConfig, array_columns, check_horizon, load_il_config
 from mpil.il.data import TrainingSet, load_split
 from mpil.il.schedule import learning_rate
 from mpil.io import lock_dir
@@ -134,6 +135,28 @@ def load_run(run: Path | str, which: str = "best") -> tuple[ILConfig, Trajectory
     return cfg, model, ckpt
 
 
+def check_trained_data(run: Path | str, cfg: ILConfig, ckpt: dict[str, Any]) -> None:
+    """ValueError unless the dataset at cfg.data.path is the one the checkpoint of `run` was trained on (the
+    file checksum `train` stored as its "data" fingerprint); a checkpoint without a fingerprint passes."""
+    trained = ckpt.get("fingerprints", {}).get("data")
+    if trained is None:
+        return
+    with open_dataset(cfg.data.path) as ds:
+        now = ds.checksum
+    if now != trained:  # a rebuild with another seed or recipe: the metrics would silently be of other data
+        raise ValueError(f"{cfg.data.path} is not the dataset {run} was trained on (fingerprint {trained[:12]}..., "
+                         f"now {now[:12]}...); rebuild it as it was or retrain")
+
+
+def longest_episode(ds: StoredDataset, data: DataConfig) -> int | None:
+    """Control steps of the longest episode of `ds` (None when its first target array is not stored, which
+    `load_split` reports)."""
+    name = array_columns(data.target[0])[0]
+    if name not in {spec.name for spec in ds.info.arrays}:
+        return None
+    return max(len(ds.episode(i, [name])[0][name]) for i in range(len(ds)))
+
+
 # -- training -------------------------------------------------------------------------------------------------
 def train(cfg: ILConfig, out: Path | str) -> Path:
     """Train `cfg` into the run folder `out` (resuming it if it holds a checkpoint of a compatible run).
@@ -146,6 +169,9 @@ def train(cfg: ILConfig, out: Path | str) -> Path:
 def _train(cfg: ILConfig, out: Path) -> Path:
     with open_dataset(cfg.data.path) as ds:  # the file checksum now; each array load_split reads, at its read
         fingerprint, task = ds.checksum, ds.info.builder
+        steps = longest_episode(ds, cfg.data) if ds.info.layout == "episodes" else None
+        if steps is not None and ds.info.fps:  # before the segments are cut: a long horizon makes them large
+            check_horizon(cfg, steps, ds.info.fps, cfg.data.path)
     run = RunFolder(out, config_to_dict(cfg), ignore=BOOKKEEPING, may_grow=("train.epochs",),
                     fingerprints={"data": fingerprint})
     state = run.resume_state()
