@@ -13,9 +13,10 @@ Policies:
 * `ReplayPolicy`: a demo's recorded commands (the harness check: it reproduces the demo's stored errors);
 * `mpil.il.lerobot_policy.DiffusionPolicy`: LeRobot's Diffusion Policy.
 
-Starts (`starts`): the env seeds of the dataset's test split (box starts no training demo used), then fresh
-seeds. Every rollout draws its samples from a generator seeded by (seed, rollout index), and runs in a fresh
-env, so `evaluate` gives identical results for any number of worker processes.
+Starts (`starts`): the env seeds of the dataset's test split (box starts no training demo used; or of another
+split, `mpil eval il --split`), then fresh seeds. Every rollout draws its samples from a generator seeded by
+(seed, rollout index), and runs in a fresh env, so `evaluate` gives identical results for any number of worker
+processes.
 
 Per rollout (`rollout`): box pushing: final |x|, |y| errors (mm), |yaw| error (deg), success (box within
 5 cm and 0.5 rad), ASA of the executed command (`mpil.metrics.smoothness`, the dataset quality report's
@@ -63,8 +64,8 @@ TASK_PD = {"box_push": TELEOP_PD, "pick": PICK_PD}  # the joint PD each task's o
 # -- starts and observations --------------------------------------------------------------------------------
 @dataclass(frozen=True)
 class Start:
-    """One start of a task: env seed and constructor kwargs; source "test" (a test-split demo's start,
-    `demo` its episode index) or "fresh" (a seed no demo used)."""
+    """One start of a task: env seed and constructor kwargs; source the split whose demo it starts ("test" by
+    default; `demo` its episode index) or "fresh" (a seed no demo used)."""
 
     seed: int
     env_kwargs: dict[str, Any]
@@ -82,17 +83,17 @@ def dataset_task(path: str) -> str:
     return builder
 
 
-def starts(path: str, count: int, seed: int = 0) -> list[Start]:
-    """`count` starts of the demo set at `path`: its test split's demo seeds first, then fresh seeds drawn
+def starts(path: str, count: int, seed: int = 0, split: str = "test") -> list[Start]:
+    """`count` starts of the demo set at `path`: the demo seeds of its `split` first, then fresh seeds drawn
     from SeedSequence([seed, i]) that no demo of the set (any split) used."""
     with open_dataset(path) as ds:
         attrs = [ds.episode(i, [])[1] for i in range(len(ds))]
-        test = [int(i) for i in ds.split("test")]
+        demos = [int(i) for i in ds.split(split)]
     used = {int(a["seed"]) for a in attrs}
-    kwargs = json.loads(attrs[test[0] if test else 0].get("env_kwargs", "{}"))
+    kwargs = json.loads(attrs[demos[0] if demos else 0].get("env_kwargs", "{}"))
     for key in ("width", "height", "camera"):  # rendering settings of the build, not of the task
         kwargs.pop(key, None)
-    out = [Start(int(attrs[i]["seed"]), kwargs, "test", i) for i in test[:count]]
+    out = [Start(int(attrs[i]["seed"]), kwargs, split, i) for i in demos[:count]]
     i = 0
     while len(out) < count:
         s = int(np.random.SeedSequence([seed, i]).generate_state(1)[0])
@@ -370,10 +371,12 @@ KEEP = 3  # rollouts per mode whose commands (and predicted stds) are kept for t
 
 def evaluate_run(run: Path | str, out: Path | str | None = None, *, rollouts: int | None = None,
                  workers: int = 1, which: str = "best", modes: Sequence[Mode] | None = None,
-                 progress: bool = True) -> dict[str, Any]:
+                 progress: bool = True, split: str = "test") -> dict[str, Any]:
     """Closed-loop metrics of a robot train-il run (config section closed_loop: space, replanning, modes,
-    rollouts, seed), written to `out` (default RUN/eval) by `evaluate_policy`. Returns the metrics."""
-    from mpil.il.train import load_run
+    rollouts, seed) from the starts of its dataset's `split` (then fresh ones), written to `out` (default
+    RUN/eval) by `evaluate_policy`. Refused unless the dataset is the one the run was trained on. Returns the
+    metrics."""
+    from mpil.il.train import check_trained_data, load_run
 
     run = Path(run)
     cfg, model, ckpt = load_run(run, which)
@@ -382,6 +385,7 @@ def evaluate_run(run: Path | str, out: Path | str | None = None, *, rollouts: in
     if trained_on is not None and trained_on != task:
         raise ValueError(f"{run} is a checkpoint of the {trained_on} task, but its data.path {cfg.data.path} holds "
                          f"{task} demos")
+    check_trained_data(run, cfg, ckpt)
     loop = cfg.closed_loop
     if model.num_dof != SPACE_DOF[loop.space]:
         raise ValueError(f"{run}: the model predicts {model.num_dof} DoF, but closed_loop.space {loop.space!r} "
@@ -390,10 +394,11 @@ def evaluate_run(run: Path | str, out: Path | str | None = None, *, rollouts: in
     std = 64 if task == "pick" and model.has_distribution else 0
     factories = {mode: functools.partial(model_policy, str(run), which, mode, std)
                  for mode in (loop.modes if modes is None else modes)}
-    start_list = starts(cfg.data.path, loop.rollouts if rollouts is None else rollouts, loop.seed)
+    start_list = starts(cfg.data.path, loop.rollouts if rollouts is None else rollouts, loop.seed, split)
     return evaluate_policy(cfg.name, factories, task, start_list, space=loop.space, replan_every=loop.replan_every,
                            seed=loop.seed, workers=workers, out=run / "eval" if out is None else Path(out),
-                           progress=progress, about={"run": str(run), "checkpoint": which, "epoch": ckpt["epoch"]})
+                           progress=progress, about={"run": str(run), "checkpoint": which, "epoch": ckpt["epoch"]},
+                           split=split)
 
 
 def check_observed(task: str, keys: Sequence[str], what: str) -> None:
@@ -407,15 +412,16 @@ def check_observed(task: str, keys: Sequence[str], what: str) -> None:
 
 def evaluate_policy(name: str, factories: dict[str, PolicyFactory], task: str, start_list: Sequence[Start], *,
                     space: Space, replan_every: int, seed: int, workers: int, out: Path, progress: bool = True,
-                    about: dict[str, Any] | None = None) -> dict[str, Any]:
-    """`evaluate` each mode's policy (mode -> factory) on `start_list` and write to `out`: closed_loop.json
+                    about: dict[str, Any] | None = None, split: str = "test") -> dict[str, Any]:
+    """`evaluate` each mode's policy (mode -> factory) on `start_list` (demo starts of `split`, then fresh
+    ones) and write to `out`: closed_loop.json
     (per mode the `summarize` of its rollouts and its wall time, with `about` and the settings),
     rollouts.jsonl (one line per rollout), kept_<mode>.npz (the executed commands of the first KEEP
     rollouts, for `plot_commands`; for pick with the predicted stds of every plan) and commands.png
     (the executed commands with the replanning instants). Returns the metrics."""
     metrics: dict[str, Any] = {"name": name, **(about or {}), "task": task, "space": space,
-                               "replan_every": replan_every,
-                               "starts": {"test": sum(s.source == "test" for s in start_list),
+                               "replan_every": replan_every, "split": split,
+                               "starts": {split: sum(s.source == split for s in start_list),
                                           "fresh": sum(s.source == "fresh" for s in start_list)},
                                "workers": workers, "modes": {}}
     lines = []
@@ -450,8 +456,9 @@ def format_closed_loop(metrics: dict[str, Any]) -> str:
             else [("shift_cm", "shift cm"), ("final_dist_cm", "final TCP-cube cm"), ("asa", "ASA")])
     source = f"{metrics['run']} ({metrics['checkpoint']} checkpoint, epoch {metrics['epoch']})" if "run" in metrics \
         else metrics.get("policy", metrics["name"])
+    split = metrics.get("split", "test")  # files written before the split was recorded: the test split
     lines = [f"{source}: {metrics['task']}, "
-             f"replanning every {metrics['replan_every']} steps, {metrics['starts']['test']} test-split and "
+             f"replanning every {metrics['replan_every']} steps, {metrics['starts'][split]} {split}-split and "
              f"{metrics['starts']['fresh']} fresh starts",
              f"{'mode':<7}" + "".join(f"{title:>18}" for _, title in cols) + f"{'success':>9}{'jump mm':>9}"
              + f"{'sim fail':>9}{'wall s':>8}"]

@@ -25,13 +25,14 @@ from pathlib import Path
 from typing import Any
 
 import torch
+import yaml
 from torch import Tensor
 
 from mpil.data import open_dataset
 from mpil.il.closed_loop import evaluate_run, format_closed_loop, plot_commands
 from mpil.il.config import ILConfig, load_il_config
 from mpil.il.data import load_split
-from mpil.il.train import load_run
+from mpil.il.train import check_trained_data, load_run
 from mpil.io import save_figure, write_json_atomic
 from mpil.models import BoundaryState, TrajectoryModel, losses
 from mpil.models.losses import draw_pairs
@@ -43,10 +44,18 @@ CORRELATION_LAGS_S = (0.1, 0.3, 0.5, 1.0)
 
 
 def load_run_config(run: Path) -> ILConfig:
-    """The config of a train-il run folder."""
-    if not (run / "config.yaml").exists():
+    """The config of a train-il run folder (ValueError naming the folder for another one, e.g. an RL run)."""
+    path = run / "config.yaml"
+    if not path.exists():
         raise ValueError(f"{run}: no config.yaml (is it a train-il run folder?)")
-    return load_il_config(run / "config.yaml")
+    try:
+        raw = yaml.safe_load(path.read_text())
+    except yaml.YAMLError:
+        raw = None  # load_il_config names the syntax error
+    if isinstance(raw, dict) and "algo" in raw:  # the books of `mpil finetune` (`mpil.rl.session`)
+        raise ValueError(f"{run} is an RL run (mpil finetune --algo {raw['algo']}), not a train-il run; evaluate it "
+                         f"with 'mpil eval rl {run}'")
+    return load_il_config(path)
 
 
 def _lag_products(dev: Tensor, lags: list[int]) -> Tensor:
@@ -93,33 +102,76 @@ def execute_replanning(model: TrajectoryModel, obs: Tensor, times: Tensor, count
     return done.executed, done.starts, done.pos_jumps, done.vel_jumps
 
 
+def output_names(runs: list[Path]) -> list[str]:
+    """One distinct output folder name per run: its folder name, joined with as many parent folders as tell
+    it apart from the others ("a_run", "b_run" for a/run and b/run). ValueError for a run named twice."""
+    full = [Path(r).resolve().parts[1:] for r in runs]  # without the root, which is no name
+    for i, parts in enumerate(full):
+        if parts in full[:i]:
+            raise ValueError(f"{runs[i]}: the run is named twice")
+    names = []
+    for parts in full:
+        depth = 1
+        while any(other != parts and other[-depth:] == parts[-depth:] for other in full):
+            depth += 1
+        names.append("_".join(parts[-depth:]))
+    if len(set(names)) < len(names):  # e.g. a/b/run next to a_b/run
+        raise ValueError(f"cannot give the runs {', '.join(map(str, runs))} distinct output folder names; "
+                         "evaluate them one at a time with --out")
+    return names
+
+
+def _is_robot_run(run: Path, split: str, *, rollouts: int | None, num_samples: int | None,
+                  replan: list[float] | None) -> bool:
+    """Whether `run` is a run on robot demos (closed loop) rather than digits. ValueError when its dataset has
+    no `split` or when an option given (not None) has no meaning for its kind."""
+    cfg = load_run_config(run)
+    with open_dataset(cfg.data.path) as ds:
+        robot, splits = ds.info.layout == "episodes", list(ds.info.splits)
+    if split not in splits:
+        raise ValueError(f"{run}: its dataset {cfg.data.path} has no split {split!r} (--split; it has "
+                         f"{', '.join(splits)})")
+    if robot and num_samples is not None:
+        raise ValueError(f"{run} is a robot run, evaluated in closed loop: --samples (trajectory samples per digit) "
+                         "has no meaning for it (its config's closed_loop.modes picks mean or sample execution)")
+    if robot and replan is not None:
+        raise ValueError(f"{run} is a robot run, evaluated in closed loop: --replan (fractions of a digit's "
+                         "motion) has no meaning for it (it replans every closed_loop.replan_every steps)")
+    if not robot and rollouts is not None:
+        raise ValueError(f"{run} is a digit run: --rollouts (closed-loop starts) applies to robot runs only")
+    return robot
+
+
 def evaluate_runs(runs: list[Path | str], out: Path | str | None = None, *, rollouts: int | None = None,
-                  workers: int | None = None, which: str = "best", progress: bool = True,
-                  **digit_kwargs: Any) -> list[dict[str, Any]]:
-    """`mpil eval il RUN [RUN ...]`: each run's metrics (`evaluate` for digit runs; for runs on robot demos the
-    closed loop, `mpil.il.closed_loop.evaluate_run`, with `rollouts` starts in `workers` processes, default
-    the usable cores), written
-    to RUN/eval, or to out/<run name> when several runs are given. Several robot runs of one task also get
-    out/commands.png (Fig. 3.10: the executed command of the same start, one panel per run)."""
+                  workers: int | None = None, which: str = "best", progress: bool = True, split: str | None = None,
+                  num_samples: int | None = None, replan: list[float] | None = None) -> list[dict[str, Any]]:
+    """`mpil eval il RUN [RUN ...]`: each run's metrics (`evaluate` for digit runs, on `split` with
+    `num_samples` and `replan`; for runs on robot demos the closed loop, `mpil.il.closed_loop.evaluate_run`,
+    with `rollouts` starts from `split` in `workers` processes, default the usable cores), written to
+    RUN/eval, or to out/<name> when several runs are given (`output_names`: the folder name, with parent
+    folders where names repeat). Several robot runs of one task also get out/commands.png (Fig. 3.10: the
+    executed command of the same start, one panel per run).
+
+    Options left None take their defaults (split "test"); one given for a run kind it means nothing to is
+    refused, as is a split the dataset lacks, before any run is evaluated."""
     if not runs:
         raise ValueError("name at least one run folder")
     paths = [Path(r) for r in runs]
+    names = output_names(paths)
     outs = [None if out is None else Path(out) for _ in paths] if len(paths) == 1 else \
-        [(Path(out) if out is not None else paths[0].parent / "eval") / p.name for p in paths]
+        [(Path(out) if out is not None else paths[0].parent / "eval") / name for name in names]
+    split = "test" if split is None else split
+    robot = [_is_robot_run(p, split, rollouts=rollouts, num_samples=num_samples, replan=replan) for p in paths]
+    digit_kwargs = {k: v for k, v in (("num_samples", num_samples), ("replan", replan)) if v is not None}
     results = []
-    for run, target in zip(paths, outs):
-        cfg = load_run_config(run)
-        with open_dataset(cfg.data.path) as ds:
-            episodes = ds.info.layout == "episodes"
-        if episodes:
-            results.append(evaluate_run(run, target, rollouts=rollouts, which=which, progress=progress,
+    for run, target, closed in zip(paths, outs, robot):
+        if closed:
+            results.append(evaluate_run(run, target, rollouts=rollouts, which=which, progress=progress, split=split,
                                         workers=workers or len(os.sched_getaffinity(0))))
         else:
-            results.append(evaluate(run, target, which=which, **digit_kwargs))
-    robot = [r for r in results if "modes" in r]
-    if len(paths) > 1 and len(robot) == len(results) and len({r["task"] for r in robot}) == 1:
-        folders = {load_run_config(p).name: t for p, t in zip(paths, outs)}
-        plot_commands(folders, outs[0].parent / "commands.png")
+            results.append(evaluate(run, target, which=which, split=split, **digit_kwargs))
+    if len(paths) > 1 and all(robot) and len({r["task"] for r in results}) == 1:
+        plot_commands(dict(zip(names, outs)), outs[0].parent / "commands.png")
     return results
 
 
@@ -132,6 +184,7 @@ def format_any(metrics: dict[str, Any]) -> str:
 def evaluate(run: Path | str, out: Path | str | None = None, *, split: str = "test", num_samples: int = 20,
              seed: int = 0, which: str = "best", replan: list[float] | None = None) -> dict[str, Any]:
     """Metrics and figures of a digit run on `split`; written to `out` (default RUN/eval). Returns the metrics.
+    Refused unless the dataset is the one the run was trained on (`check_trained_data`).
 
     `replan` (fractions of the motion, e.g. [0, 0.25, 0.5]) also executes every model with replanning from
     the executed state, with the largest view count at each step, so models trained without replanning can
@@ -140,6 +193,7 @@ def evaluate(run: Path | str, out: Path | str | None = None, *, split: str = "te
     run = Path(run)
     out = run / "eval" if out is None else Path(out)
     cfg, model, ckpt = load_run(run, which)
+    check_trained_data(run, cfg, ckpt)
     data_set = load_split(cfg.data, split)
     obs, traj, times = data_set.arrays["obs"], data_set.arrays["trajectories"], data_set.times
     g = torch.Generator().manual_seed(seed)
