@@ -1,6 +1,18 @@
-"""Shared test helpers: an independent high-accuracy DMP reference solved with scipy."""
+"""Shared test helpers: an independent high-accuracy DMP reference solved with scipy; the optional system parts
+(FFmpeg for torchcodec, EGL for MuJoCo's offscreen renderer): the run names the missing ones in its header and
+skips the tests that need them (markers `needs_ffmpeg`, `needs_egl`), naming the apt line."""
 
 from __future__ import annotations
+
+import ctypes
+import functools
+import importlib.util
+import os
+import subprocess
+import sys
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -36,3 +48,82 @@ def dmp_ode_reference(mp, params: torch.Tensor, t_b: float, y_b, v_b, times) -> 
 @pytest.fixture
 def generator() -> torch.Generator:
     return torch.Generator().manual_seed(1234)
+
+
+# -- optional system parts (each checked once a run: the header and every skip read the same answer) -------------
+@functools.cache
+def torchcodec_finds_ffmpeg() -> bool:
+    """Whether one of torchcodec's builds (FFmpeg majors 8 to 4) loads, as torchcodec loads it: dlopen of its core
+    library, whose FFmpeg sonames the loader resolves, next to the torch libraries already in this process.
+
+    torchcodec itself is not imported: a failed import prints its ~100-line traceback.
+    """
+    spec = importlib.util.find_spec("torchcodec")
+    if spec is None or not spec.submodule_search_locations:
+        return False
+    root = Path(spec.submodule_search_locations[0])  # torch, imported above, holds the libtorch it links
+    for major in (8, 7, 6, 5, 4):
+        try:
+            ctypes.CDLL(str(root / f"libtorchcodec_core{major}.so"))
+            return True
+        except OSError:  # that FFmpeg major's libraries (libavutil.so.N, ...) are not installed
+            continue
+    return False
+
+
+@functools.cache
+def mujoco_renders() -> bool:
+    """Whether MuJoCo renders an offscreen frame with the GL backend `mpil.envs` picks (EGL without a display).
+
+    In a subprocess: MUJOCO_GL is read once, at MuJoCo's import, and a failed GL start may abort the process.
+    """
+    env = dict(os.environ)
+    if not env.get("DISPLAY"):
+        env.setdefault("MUJOCO_GL", "egl")
+    code = ("import mujoco; m = mujoco.MjModel.from_xml_string('<mujoco/>'); r = mujoco.Renderer(m, 8, 8); "
+            "r.update_scene(mujoco.MjData(m)); r.render()")
+    try:
+        return subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, timeout=120).returncode == 0
+    except subprocess.TimeoutExpired:
+        return False
+
+
+@dataclass(frozen=True)
+class SystemPart:
+    """An optional system part that `make test` does not install (the README's apt line does)."""
+
+    marker: str
+    what: str
+    apt: str
+    present: Callable[[], bool]
+
+
+SYSTEM_PARTS = (
+    SystemPart("needs_ffmpeg", "FFmpeg's shared libraries (4 to 8) for torchcodec", "sudo apt-get install ffmpeg",
+               torchcodec_finds_ffmpeg),
+    SystemPart("needs_egl", "EGL with Mesa for MuJoCo's offscreen renderer",
+               "sudo apt-get install libegl1 libegl-mesa0 libgl1-mesa-dri libopengl0 libglvnd0 libgbm1",
+               mujoco_renders),
+)
+# The tests that render, marked here since their files do not carry the marker yet (node ids without parameters)
+RENDER_TESTS = ("tests/test_envs_core.py::test_rgb_array_render",
+                "tests/test_envs_hopper.py::test_check_env_and_render",
+                "tests/test_robot_builders.py::test_lerobot_round_trip_with_camera_video")
+
+
+def pytest_report_header(config: pytest.Config) -> str:
+    missing = [p for p in SYSTEM_PARTS if not p.present()]
+    if not missing:
+        return "optional system parts: all found (" + "; ".join(p.what for p in SYSTEM_PARTS) + ")"
+    return ("missing optional system parts, their tests are skipped: "
+            + "; ".join(f"{p.what} (`{p.apt}`)" for p in missing))
+
+
+def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
+    """Skip the tests of missing parts (a skip marker, so that the report names the test's line)."""
+    for item in items:
+        if item.nodeid.split("[")[0] in RENDER_TESTS:
+            item.add_marker(pytest.mark.needs_egl)
+        for part in SYSTEM_PARTS:
+            if item.get_closest_marker(part.marker) and not part.present():
+                item.add_marker(pytest.mark.skip(reason=f"needs {part.what}, which this machine lacks: {part.apt}"))

@@ -211,6 +211,7 @@ def test_closed_pipe_ends_quietly(digits: Path) -> None:
     assert shell.stderr == "" and len(shell.stdout.splitlines()) == 3
 
 
+@pytest.mark.needs_ffmpeg
 def test_lerobot_round_trip_prints_no_traceback(tmp_path: Path) -> None:
     """Item 20: with the README's system packages (FFmpeg's shared libraries) torchcodec loads, so neither the
     export nor a plain `LeRobotDataset` load in a fresh process prints torchcodec's fallback traceback."""
