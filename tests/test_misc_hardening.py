@@ -3,10 +3,14 @@ for training refused up front, and `min_var` / `jitter` of the Gaussian losses v
 
 from __future__ import annotations
 
+import importlib.metadata
 import os
 import subprocess
 import sys
+import tomllib
 from pathlib import Path
+
+from packaging.requirements import Requirement
 
 from conftest import RENDER_TESTS, SYSTEM_PARTS, torchcodec_finds_ffmpeg
 
@@ -47,3 +51,12 @@ def test_render_tests_exist_and_parts_name_their_apt_line() -> None:
         assert f"def {name}(" in (ROOT / path).read_text(), node
     for part in SYSTEM_PARTS:
         assert part.apt.startswith("sudo apt-get install "), part
+
+
+# -- B: the MuJoCo pin -------------------------------------------------------------------------------------------
+def test_mujoco_pin_excludes_4_0_0_and_admits_the_installed_version() -> None:
+    deps = tomllib.loads((ROOT / "pyproject.toml").read_text())["project"]["dependencies"]
+    spec = next(Requirement(d) for d in deps if Requirement(d).name == "mujoco").specifier
+    assert "4.0.0" not in spec  # its sparse Cholesky gave the Newton solver a wrong factor
+    assert "4.0.1" in spec and "3.10.0" in spec and "4.1.0" not in spec
+    assert importlib.metadata.version("mujoco") in spec
