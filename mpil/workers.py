@@ -5,7 +5,9 @@ A killed builder or export (kill -9, or SIGTERM, which ends Python without clean
 and its workers (hundreds of MB each) would live on, re-parented to init. Two guards end them: the kernel's
 parent-death signal (Linux ``prctl(PR_SET_PDEATHSIG)``), and a watchdog thread in each worker that exits
 when its parent pid changes (for other systems, and for a parent that died before the signal was set).
-Stdlib only, so a worker starts without importing torch.
+Workers that only serve their parent (the RL rollout workers) also ignore Ctrl-C (`ignoring_interrupts`,
+`ignore_interrupts`): the terminal sends SIGINT to the whole process group, and the parent, which handles it,
+ends them. Stdlib only, so a worker starts without importing torch.
 """
 
 from __future__ import annotations
@@ -16,7 +18,9 @@ import signal
 import sys
 import threading
 import time
+from collections.abc import Iterator
 from concurrent.futures import ProcessPoolExecutor
+from contextlib import contextmanager
 from multiprocessing import get_context
 
 _PR_SET_PDEATHSIG = 1  # from <linux/prctl.h>
@@ -43,6 +47,26 @@ def die_with_parent(parent: int) -> None:
     if os.getppid() != parent:  # the parent died before the signal was armed
         os._exit(1)
     threading.Thread(target=_watch, args=(parent,), name="parent-watchdog", daemon=True).start()
+
+
+def ignore_interrupts() -> None:
+    """Ignore SIGINT in this process (a worker: its parent handles Ctrl-C and ends it, no traceback here)."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+
+@contextmanager
+def ignoring_interrupts() -> Iterator[None]:
+    """Ignore SIGINT in the block, so that processes started in it ignore it from their first instruction (an
+    ignored signal stays ignored across fork and exec, and Python then installs no KeyboardInterrupt handler).
+    Only the main thread may set handlers: elsewhere the block runs unchanged."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    previous = signal.signal(signal.SIGINT, signal.SIG_IGN)
+    try:
+        yield
+    finally:  # None: a handler not set from Python, which cannot be put back
+        signal.signal(signal.SIGINT, signal.SIG_DFL if previous is None else previous)
 
 
 def _watch(parent: int) -> None:

@@ -132,7 +132,7 @@ def test_ctrl_c_with_rollout_workers_is_one_line(tmp_path) -> None:
     workers stay quiet, the main process says "interrupted" and exits 130."""
     out = tmp_path / "run"
     args = [sys.executable, "-m", "cli", "finetune", "--algo", "tce", "--config", str(BOX_TCE), "--out", str(out)]
-    for item in (*TINY_BOX, "env.workers=2"):
+    for item in (*TINY_BOX, "env.episodes=8", "env.workers=2"):  # collects much longer than the updates
         args += ["--set", item]
     proc = subprocess.Popen(args, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
                             start_new_session=True)

@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import math
 import os
+import warnings
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field, fields
 from functools import partial
@@ -32,6 +33,7 @@ from mpil.builders.teleop import TELEOP_PD
 from mpil.envs.control import BOX_PUSHING_PD, HOPPER_JUMP_PD, JointPD
 from mpil.mp import ProDMP
 from mpil.rl.config import MPConfig
+from mpil.workers import die_with_parent, ignore_interrupts, ignoring_interrupts
 
 PD_GAINS: dict[str, JointPD] = {"box_pushing": BOX_PUSHING_PD, "hopper_jump": HOPPER_JUMP_PD, "teleop": TELEOP_PD}
 """Joint PD gains by name (`env.pd` in the configs): the reference's soft box-pushing gains, the hopper's, and the
@@ -219,6 +221,16 @@ class EpisodicBatchEnv(gym.Env):
             env.close()
 
 
+def _worker_env(parent: int, *args: Any) -> EpisodicBatchEnv:
+    """`EpisodicBatchEnv(*args)` in a vector-env worker: it dies with `parent` and leaves Ctrl-C to it (the
+    parent ends the workers; their KeyboardInterrupt tracebacks would bury its one line). AsyncVectorEnv also
+    calls it in `parent` itself, for the spaces: there it only builds the env."""
+    if os.getpid() != parent:
+        ignore_interrupts()
+        die_with_parent(parent)
+    return EpisodicBatchEnv(*args)
+
+
 def default_workers(episodes: int) -> int:
     """One worker per usable core, at most one per episode."""
     cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
@@ -227,7 +239,8 @@ def default_workers(episodes: int) -> int:
 
 class VectorCollector:
     """`Collector` on a gymnasium vector env of `workers` `EpisodicBatchEnv`s (AsyncVectorEnv, or SyncVectorEnv
-    for one worker); a call runs at most `capacity` episodes."""
+    for one worker); a call runs at most `capacity` episodes. The worker processes ignore Ctrl-C and die with
+    this one; an interrupted collect ends them at once."""
 
     def __init__(self, env_id: str, mp: MPConfig, pd: str = "box_pushing", context: Sequence[int] = (), *,
                  capacity: int, workers: int = 0) -> None:
@@ -236,8 +249,8 @@ class VectorCollector:
         self.workers = workers or default_workers(capacity)
         self.per_env = math.ceil(capacity / self.workers)
         self.capacity = self.per_env * self.workers
-        fns = [partial(EpisodicBatchEnv, env_id, mp, pd, list(context), i, self.per_env) for i in range(self.workers)]
-        probe = fns[0]()  # the task's sizes, and a bad id or config fails here, not in a worker
+        shares = [(env_id, mp, pd, list(context), i, self.per_env) for i in range(self.workers)]
+        probe = EpisodicBatchEnv(*shares[0])  # the task's sizes, and a bad id or config fails here, not in a worker
         self.mp, self.dt, self.steps, self.num_dof = probe.mp, probe.dt, probe.steps, probe.num_dof
         self.context_dim = probe.observation_space.shape[1]
         self.state_dim = probe.env.unwrapped.observation_space.shape[0] + 1
@@ -245,12 +258,22 @@ class VectorCollector:
             self.envs: gym.vector.VectorEnv = gym.vector.SyncVectorEnv([lambda: probe])
         else:
             probe.close()
-            self.envs = gym.vector.AsyncVectorEnv(fns, context="spawn")
+            fns = [partial(_worker_env, os.getpid(), *share) for share in shares]
+            with ignoring_interrupts():  # the workers ignore Ctrl-C from their start (inherited), not only later
+                self.envs = gym.vector.AsyncVectorEnv(fns, context="spawn")
 
     def collect(self, seeds: Sequence[int], act: Act) -> EpisodeBatch:
         n = len(seeds)
         if not 1 <= n <= self.capacity:
             raise ValueError(f"a collect runs 1 to {self.capacity} episodes, got {n}")
+        try:
+            return self._collect(seeds, act)
+        except KeyboardInterrupt:
+            self._terminate()
+            raise
+
+    def _collect(self, seeds: Sequence[int], act: Act) -> EpisodeBatch:
+        n = len(seeds)
         obs, _ = self.envs.reset(options={"seeds": [int(s) for s in seeds]})
         contexts = obs.reshape(-1, obs.shape[-1])[:n]
         params = np.asarray(act(contexts), dtype=np.float64)
@@ -264,6 +287,13 @@ class VectorCollector:
                                                 ("init_pos", "init_vel", "states", "desired_pos", "desired_vel",
                                                  "rewards", "q", "success")),
                             final={k: flat(v) for k, v in info["final"].items() if not k.startswith("_")})
+
+    def _terminate(self) -> None:
+        """End the workers now, amid their episodes (a plain close would wait for the batch to finish)."""
+        if isinstance(self.envs, gym.vector.AsyncVectorEnv):
+            with warnings.catch_warnings():  # gymnasium warns of the pending step it is told to drop
+                warnings.simplefilter("ignore")
+                self.envs.close(terminate=True)
 
     def close(self) -> None:
         self.envs.close()
