@@ -7,12 +7,15 @@ import importlib.metadata
 import os
 import subprocess
 import sys
+import time
 import tomllib
 from pathlib import Path
 
+import pytest
 from packaging.requirements import Requirement
 
 from conftest import RENDER_TESTS, SYSTEM_PARTS, torchcodec_finds_ffmpeg
+from mpil.builders.robot_demos import MIN_DEMOS, build_robot_demos, split_sizes, splits
 
 ROOT = Path(__file__).parents[1]
 FFMPEG_TEST = "tests/test_data_cli.py::test_lerobot_round_trip_prints_no_traceback"
@@ -60,3 +63,32 @@ def test_mujoco_pin_excludes_4_0_0_and_admits_the_installed_version() -> None:
     assert "4.0.0" not in spec  # its sparse Cholesky gave the Newton solver a wrong factor
     assert "4.0.1" in spec and "3.10.0" in spec and "4.1.0" not in spec
     assert importlib.metadata.version("mujoco") in spec
+
+
+# -- 17: robot builds too small for train-il ---------------------------------------------------------------------
+def test_min_demos_is_the_smallest_set_with_every_split() -> None:
+    assert min(split_sizes(MIN_DEMOS)) > 0 and min(split_sizes(MIN_DEMOS - 1)) == 0
+    for n in (1, 3, MIN_DEMOS, 10, 225):
+        assert tuple(len(s) for s in splits(n, 0).values()) == split_sizes(n)
+
+
+@pytest.mark.parametrize("builder", ["box_push", "pick"])
+def test_too_few_demos_are_refused_before_building(builder: str, tmp_path: Path) -> None:
+    start = time.perf_counter()
+    with pytest.raises(ValueError, match=rf"--num-demos\) must be >= {MIN_DEMOS}.*valid and test splits empty"):
+        build_robot_demos(builder, tmp_path / "out", num_demos=1)
+    assert time.perf_counter() - start < 1.0 and not (tmp_path / "out").exists()  # no demo ran, no folder
+
+
+@pytest.mark.parametrize("command", ["box-push", "pick"])
+def test_cli_refuses_too_few_demos_in_one_line(command: str, tmp_path: Path) -> None:
+    result = run("-m", "cli", "build-dataset", command, "--out", str(tmp_path / "out"), "--num-demos", "1",
+                 "--quiet")
+    assert result.returncode == 1 and result.stderr.count("\n") == 1, result.stderr
+    assert result.stderr.startswith("mpil: error: ") and f"--num-demos) must be >= {MIN_DEMOS}" in result.stderr
+
+
+def test_small_sets_stay_available_when_asked_for(tmp_path: Path) -> None:
+    """Replay, export and determinism tests need no training splits."""
+    data = build_robot_demos("box_push", tmp_path / "one", num_demos=1, progress=False, allow_empty_splits=True)
+    assert data.exists()

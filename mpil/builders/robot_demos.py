@@ -181,22 +181,44 @@ def _column_shapes(task: RobotTask) -> dict[str, tuple[int, ...]]:
     return {name: np.asarray(demo[key]).shape[1:] for name, key, *_ in task.columns}
 
 
+def split_sizes(num_demos: int) -> tuple[int, int, int]:
+    """Train, valid and test sizes of `num_demos` demos in the SPLIT_FRACTIONS (rounded; test takes the rest)."""
+    n_train, n_valid = round(SPLIT_FRACTIONS[0] * num_demos), round(SPLIT_FRACTIONS[1] * num_demos)
+    return n_train, n_valid, num_demos - n_train - n_valid
+
+
+# the smallest set with a demo in every split (8): `mpil train-il` needs train and valid demos, `mpil eval il` test
+MIN_DEMOS = next(n for n in range(1, 1000) if min(split_sizes(n)) > 0)
+
+
 def splits(num_demos: int, seed: int) -> dict[str, list[int]]:
     """Train/valid/test episode indices in the SPLIT_FRACTIONS, drawn with the dataset seed."""
     order = np.random.default_rng(np.random.SeedSequence(seed, spawn_key=(1,))).permutation(num_demos)
-    n_train = round(SPLIT_FRACTIONS[0] * num_demos)
-    n_valid = round(SPLIT_FRACTIONS[1] * num_demos)
+    n_train, n_valid, _ = split_sizes(num_demos)
     parts = np.split(order, [n_train, n_train + n_valid])
     return {name: sorted(int(i) for i in part) for name, part in zip(("train", "valid", "test"), parts)}
 
 
+def _check_splits(num_demos: int) -> None:
+    """Refuse a set with an empty split before any demo runs: train-il (or eval il) would refuse it only later."""
+    empty = [name for name, size in zip(("train", "valid", "test"), split_sizes(num_demos)) if size == 0]
+    if empty:
+        raise ValueError(f"num_demos (--num-demos) must be >= {MIN_DEMOS} to give every split a demo (fractions "
+                         f"{'/'.join(f'{f:g}' for f in SPLIT_FRACTIONS)}; `mpil train-il` needs train and valid "
+                         f"demos), got {num_demos}, which leaves the {' and '.join(empty)} split"
+                         f"{'s' if len(empty) > 1 else ''} empty")
+
+
 def build_robot_demos(builder: str, out_dir: Path | str, *, num_demos: int, seed: int = 0, workers: int = 1,
-                      progress: bool = True, cameras: bool = False, max_attempts: int | None = None) -> Path:
+                      progress: bool = True, cameras: bool = False, max_attempts: int | None = None,
+                      allow_empty_splits: bool = False) -> Path:
     """Build `num_demos` successful demos of `builder` ("box_push" or "pick") into `out_dir/dataset.h5`.
 
     Attempts run in `workers` spawned processes, in batches; at most `max_attempts` (default 4 num_demos)
     are tried before a RuntimeError. The result is identical for any `workers`. `out_dir` is locked for the
-    build and what killed builds left in it is removed (`mpil.data.store.dataset_output`).
+    build and what killed builds left in it is removed (`mpil.data.store.dataset_output`). Fewer than
+    MIN_DEMOS demos leave a split empty and are refused unless `allow_empty_splits` (a set for replay or
+    export, never for training).
     """
     task = _task(builder)
     if num_demos < 1:
@@ -208,6 +230,8 @@ def build_robot_demos(builder: str, out_dir: Path | str, *, num_demos: int, seed
     max_attempts = 4 * num_demos if max_attempts is None else int(max_attempts)
     if max_attempts < num_demos:
         raise ValueError(f"max_attempts must be >= num_demos ({num_demos}), got {max_attempts}")
+    if not allow_empty_splits:
+        _check_splits(num_demos)
     facts: list[dict[str, Any]] = []
 
     def episodes() -> Iterator[tuple[dict[str, np.ndarray], dict[str, Any]]]:
@@ -256,17 +280,17 @@ def _attempt_summary(facts: list[dict[str, Any]]) -> dict[str, Any]:
 
 
 def build_box_push(out_dir: Path | str, num_demos: int = 225, seed: int = 0, workers: int = 1,
-                   progress: bool = True, cameras: bool = False) -> Path:
+                   progress: bool = True, cameras: bool = False, allow_empty_splits: bool = False) -> Path:
     """The box-pushing demo set of Sec. 3.5.3 (default 225 demos of 3 s); see `build_robot_demos`."""
     return build_robot_demos("box_push", out_dir, num_demos=num_demos, seed=seed, workers=workers,
-                             progress=progress, cameras=cameras)
+                             progress=progress, cameras=cameras, allow_empty_splits=allow_empty_splits)
 
 
 def build_pick(out_dir: Path | str, num_demos: int = 100, seed: int = 0, workers: int = 1,
-               progress: bool = True, cameras: bool = False) -> Path:
+               progress: bool = True, cameras: bool = False, allow_empty_splits: bool = False) -> Path:
     """The picking-with-a-shift demo set of Sec. 3.5.4 (default 100 demos of 4 s); see `build_robot_demos`."""
     return build_robot_demos("pick", out_dir, num_demos=num_demos, seed=seed, workers=workers,
-                             progress=progress, cameras=cameras)
+                             progress=progress, cameras=cameras, allow_empty_splits=allow_empty_splits)
 
 
 def frame_strip(builder: str, seed: int, path: Path | str, count: int = 6, size: tuple[int, int] = (320, 240)) -> Path:
