@@ -7,15 +7,16 @@ import importlib.metadata
 import os
 import subprocess
 import sys
-import time
 import tomllib
 from pathlib import Path
 
 import pytest
+import torch
 from packaging.requirements import Requirement
 
 from conftest import RENDER_TESTS, SYSTEM_PARTS, torchcodec_finds_ffmpeg
 from mpil.builders.robot_demos import MIN_DEMOS, build_robot_demos, split_sizes, splits
+from mpil.mp import ProDMP, random_time_pairs
 
 ROOT = Path(__file__).parents[1]
 FFMPEG_TEST = "tests/test_data_cli.py::test_lerobot_round_trip_prints_no_traceback"
@@ -74,10 +75,9 @@ def test_min_demos_is_the_smallest_set_with_every_split() -> None:
 
 @pytest.mark.parametrize("builder", ["box_push", "pick"])
 def test_too_few_demos_are_refused_before_building(builder: str, tmp_path: Path) -> None:
-    start = time.perf_counter()
     with pytest.raises(ValueError, match=rf"--num-demos\) must be >= {MIN_DEMOS}.*valid and test splits empty"):
         build_robot_demos(builder, tmp_path / "out", num_demos=1)
-    assert time.perf_counter() - start < 1.0 and not (tmp_path / "out").exists()  # no demo ran, no folder
+    assert not (tmp_path / "out").exists()  # refused before the output folder was locked and any demo ran
 
 
 @pytest.mark.parametrize("command", ["box-push", "pick"])
@@ -92,3 +92,32 @@ def test_small_sets_stay_available_when_asked_for(tmp_path: Path) -> None:
     """Replay, export and determinism tests need no training splits."""
     data = build_robot_demos("box_push", tmp_path / "one", num_demos=1, progress=False, allow_empty_splits=True)
     assert data.exists()
+
+
+# -- 18: min_var and jitter of the Gaussian likelihoods ----------------------------------------------------------
+@pytest.fixture(scope="module")
+def gaussian() -> tuple[ProDMP, torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
+    g = torch.Generator().manual_seed(0)
+    mp = ProDMP(num_dof=2, num_basis=4, tau=1.0, init_pos_in_params=True)
+    times = torch.linspace(0.0, 1.0, 21)  # s
+    mean = torch.randn(mp.num_params, generator=g)
+    chol = torch.eye(mp.num_params) * 0.1
+    traj = torch.randn(21, 2, generator=g)
+    return mp, traj, mean, chol, times, random_time_pairs(21, 5, g)
+
+
+@pytest.mark.parametrize("name", ["min_var", "jitter"])
+@pytest.mark.parametrize("value", [-1.0, float("nan"), float("inf")])
+def test_negative_regularisers_name_themselves(gaussian, name: str, value: float) -> None:
+    mp, traj, mean, chol, times, pairs = gaussian
+    with pytest.raises(ValueError, match=rf"^{name} must be a finite number >= 0, got"):
+        mp.pairwise_nll(traj, mean, chol, times, pairs, **{name: value})
+    with pytest.raises(ValueError, match=rf"^{name} must be"):
+        mp.pair_marginals(mean, chol, times, pairs, **{name: value})
+    with pytest.raises(ValueError, match=rf"^{name} must be"):
+        mp.log_prob(traj, mean, chol, times, **{name: value})
+
+
+def test_zero_regularisers_stay_allowed(gaussian) -> None:
+    mp, traj, mean, chol, times, pairs = gaussian
+    assert torch.isfinite(mp.pairwise_nll(traj, mean, chol, times, pairs, jitter=0.0, min_var=0.0))

@@ -64,6 +64,12 @@ def _grid(times) -> Tensor:
     return getattr(times, "times", times)
 
 
+def _check_regularisers(jitter: float, min_var: float) -> tuple[float, float]:
+    """The covariance regularisers of `add_jitter`, each a finite number >= 0: a negative one can make the
+    covariance indefinite, and its Cholesky factor then fails with a LinAlgError that names neither."""
+    return check_nonnegative("jitter", jitter), check_nonnegative("min_var", min_var)
+
+
 def take_times(values: Tensor, index: Tensor, event_dims: int = 0) -> Tensor:
     """Select entries along the time axis: values (..., T, *event) at index (..., M) -> (..., M, *event).
 
@@ -163,6 +169,7 @@ class LinearMP(nn.Module):
         """
         self._check_gaussian(mean, chol, times)
         check_times("times", times)
+        jitter, min_var = _check_regularisers(jitter, min_var)
         if pairs.dtype not in (torch.int32, torch.int64) or pairs.shape[-1] != 2:
             raise ValueError(f"pairs must be an integer tensor of shape (..., K, 2), got {tuple(pairs.shape)} "
                              f"{pairs.dtype}")
@@ -204,6 +211,7 @@ class LinearMP(nn.Module):
         O((TD)^3): meant for evaluation and short trajectories; train with `pairwise_nll`.
         """
         self._check_gaussian(mean, chol, times)
+        jitter, min_var = _check_regularisers(jitter, min_var)
         d = self.num_dof
         check_trailing("traj", traj, (None, d), f"(..., T, {d})")
         check_same_dtype(traj=traj, mean=mean)
