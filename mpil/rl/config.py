@@ -100,7 +100,7 @@ class PolicyConfig:
     def __post_init__(self) -> None:
         _positive("policy", self, "min_std")
         if not self.min_std < self.init_std <= MAX_INIT_STD:
-            raise ValueError(f"policy.init_std must be in (policy.min_std = {self.min_std}, {MAX_INIT_STD}] "
+            raise ValueError(f"policy.init_std must be > policy.min_std ({self.min_std}) and <= {MAX_INIT_STD} "
                              f"(parameter units), got {self.init_std}")
 
 
