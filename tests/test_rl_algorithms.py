@@ -178,7 +178,7 @@ def test_resume_with_another_config_names_the_field(tmp_path: Path) -> None:
 
 # -- bad input ----------------------------------------------------------------------------------------------------
 @pytest.mark.parametrize(("override", "match"), [
-    ("train.iterationz=3", "unknown key.*iterationz"),
+    ("train.iterationz=3", "iterationz.* is not a key of train"),
     ("train.iterations=three", "train.iterations must be of type int"),
     ("projection.kind=l2", "projection.kind must be one of"),
     ("env.episodes=0", "env.episodes must be >= 1"),
