@@ -19,6 +19,11 @@ import pytest
 import torch
 from scipy.integrate import solve_ivp
 
+# As `mpil.envs` does, before any test module imports MuJoCo (which reads MUJOCO_GL once, at its import): a test
+# file that imports mujoco before mpil.envs then renders headless too
+if not os.environ.get("DISPLAY"):
+    os.environ.setdefault("MUJOCO_GL", "egl")
+
 
 def dmp_ode_reference(mp, params: torch.Tensor, t_b: float, y_b, v_b, times) -> tuple[np.ndarray, np.ndarray]:
     """Solve tau^2 y'' = alpha (alpha/4 (g - y) - tau y') + x phi(x)^T w with DOP853 (rtol 1e-11).
@@ -73,17 +78,14 @@ def torchcodec_finds_ffmpeg() -> bool:
 
 @functools.cache
 def mujoco_renders() -> bool:
-    """Whether MuJoCo renders an offscreen frame with the GL backend `mpil.envs` picks (EGL without a display).
+    """Whether MuJoCo renders an offscreen frame with the GL backend of the tests (MUJOCO_GL, set above).
 
-    In a subprocess: MUJOCO_GL is read once, at MuJoCo's import, and a failed GL start may abort the process.
+    In a subprocess: a failed GL start may abort the process.
     """
-    env = dict(os.environ)
-    if not env.get("DISPLAY"):
-        env.setdefault("MUJOCO_GL", "egl")
     code = ("import mujoco; m = mujoco.MjModel.from_xml_string('<mujoco/>'); r = mujoco.Renderer(m, 8, 8); "
             "r.update_scene(mujoco.MjData(m)); r.render()")
     try:
-        return subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, timeout=120).returncode == 0
+        return subprocess.run([sys.executable, "-c", code], capture_output=True, timeout=120).returncode == 0
     except subprocess.TimeoutExpired:
         return False
 

@@ -48,6 +48,21 @@ def test_missing_ffmpeg_is_named_once_and_its_test_skipped_with_the_apt_line() -
         assert "1 skipped" in out and "FFmpeg" in skip and "sudo apt-get install ffmpeg" in skip, out
 
 
+@pytest.mark.needs_egl
+def test_a_test_file_importing_mujoco_first_renders_headless(tmp_path: Path) -> None:
+    """MuJoCo reads MUJOCO_GL once, at its import: the conftest sets it as `mpil.envs` does, so a test file that
+    imports mujoco before mpil.envs (as tests/test_robot_builders.py does) renders too, run alone or first."""
+    if os.environ.get("DISPLAY"):
+        pytest.skip("with a display MuJoCo picks its own GL backend")
+    test = tmp_path / "test_mujoco_first.py"
+    test.write_text("import mujoco\n\n\ndef test_render():\n"
+                    "    mujoco.Renderer(mujoco.MjModel.from_xml_string('<mujoco/>'), 8, 8).render()\n")
+    env = {k: v for k, v in os.environ.items() if k != "MUJOCO_GL"} | {"PYTHONPATH": str(ROOT / "tests")}
+    result = subprocess.run([sys.executable, "-m", "pytest", "-p", "conftest", "-p", "no:cacheprovider", "-q",
+                             str(test)], capture_output=True, text=True, timeout=300, cwd=tmp_path, env=env)
+    assert result.returncode == 0 and "1 passed" in result.stdout, result.stdout[-3000:]
+
+
 def test_render_tests_exist_and_parts_name_their_apt_line() -> None:
     """RENDER_TESTS must name real tests, or their skip silently stops applying."""
     for node in RENDER_TESTS:
