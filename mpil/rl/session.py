@@ -8,6 +8,10 @@ output against it, evaluate the mean policy, and log / checkpoint an iteration.
 Exact resume: iteration i draws its reset seeds, parameter noise, time pairs and minibatch orders from
 generators seeded by (train.seed, i), so a run killed after iteration i and started again with the same `--out`
 continues as if it had not stopped. The evaluation episodes use fixed seeds, the same for every run.
+
+Self-contained checkpoints: each holds the resolved run config (`config`, what `mpil eval rl` builds from) and,
+for a run from an IL model, what rebuilds that model (`il_model`, see `init_model`), so evaluating or resuming
+it never reads the IL run folder again (it may have been retrained or deleted).
 """
 
 from __future__ import annotations
@@ -16,7 +20,7 @@ import logging
 import math
 import time
 import warnings
-from collections.abc import Callable, Iterator, Sequence
+from collections.abc import Callable, Iterator, Mapping, Sequence
 from contextlib import ExitStack, contextmanager
 from pathlib import Path
 from typing import Any
@@ -26,10 +30,11 @@ import torch
 from torch import Tensor, nn
 from tqdm import tqdm
 
-from mpil.config import config_to_dict
+from mpil.config import config_to_dict, convert
 from mpil.gaussian import entropy
 from mpil.io import lock_dir
 from mpil.models import ParamGaussian
+from mpil.models.config import ModelConfig, build_model
 from mpil.rl.config import RLConfig
 from mpil.rl.critic import ValueNet
 from mpil.rl.policy import EpisodicPolicy, build_policy, il_mean
@@ -76,18 +81,43 @@ def make_collector(cfg: RLConfig) -> Collector:
                            capacity=max(cfg.env.episodes, cfg.env.eval_episodes), workers=cfg.env.workers)
 
 
-def policy_for(cfg: RLConfig, collector: Collector, init: Path | str | None = None) -> EpisodicPolicy:
+def init_model(init: Path | str | None, stored: Mapping[str, Any] | None = None
+               ) -> tuple[nn.Module, dict[str, Any]] | None:
+    """The IL model a policy mean starts from, and what rebuilds it without the IL run: {"model_config",
+    "obs_shape", "obs_time_stamp"}, which every RL checkpoint keeps as `il_model`.
+
+    With `stored` (a checkpoint's `il_model`) the model is rebuilt from it and the IL run is not read: its
+    weights are in the RL checkpoint, and the IL folder may have been retrained or deleted since. Else the
+    IL run `init` is loaded (its weights, from its best checkpoint); None when there is neither."""
+    if stored is not None:
+        model_cfg = convert(ModelConfig, stored["model_config"], "model")
+        return build_model(model_cfg, tuple(stored["obs_shape"])), dict(stored)
+    if init is None:
+        return None
+    model, ckpt = load_model(init)
+    return model, {"model_config": ckpt["model_config"], "obs_shape": list(ckpt["obs_shape"]),
+                   "obs_time_stamp": bool(ckpt.get("obs_time_stamp", False))}
+
+
+def policy_for(cfg: RLConfig, collector: Collector, init: Path | str | None = None, *,
+               il_model: Mapping[str, Any] | None = None) -> EpisodicPolicy:
     """The policy of `cfg` for the collector's task (float32, CPU): the reference MLP, or around the mean of
-    the IL run `init` (ValueError naming what does not fit)."""
+    the IL run `init` (ValueError naming what does not fit). il_model: an RL checkpoint's `il_model`, from
+    which the IL model is rebuilt instead of reading `init` (`init_model`)."""
+    return _build_policy(cfg, collector, init_model(init, il_model), init)
+
+
+def _build_policy(cfg: RLConfig, collector: Collector, il: tuple[nn.Module, dict[str, Any]] | None,
+                  init: Path | str | None) -> EpisodicPolicy:
     mean_net = None
-    if init is not None:
-        model, ckpt = load_model(init)
+    if il is not None:
+        model, description = il
         settings = {k: getattr(cfg.mp, k) for k in ("num_basis", "tau", "alpha", "alpha_phase", "basis_width",
                                                     "relative_goal")}
         scale = collector.mp.param_scale.repeat(collector.num_dof)
         mean_net = il_mean(model.train(), obs_dim=collector.context_dim, num_dof=collector.num_dof,
                            mp_settings=settings, param_scale=scale, source=str(init),
-                           time_stamp=bool(ckpt.get("obs_time_stamp", False)))
+                           time_stamp=bool(description["obs_time_stamp"]))
     pc = cfg.policy
     return build_policy(collector.context_dim, collector.mp.num_params, pc.hidden, pc.activation,
                         min_std=pc.min_std, init_std=pc.init_std, contextual_cov=pc.contextual_cov,
@@ -116,6 +146,7 @@ class Session:
         self.bar: tqdm | None = None
         self.held = ExitStack()  # the folder lock and the collector, released by close
         self.extras: dict[str, Any] = {}
+        self.il_model: dict[str, Any] | None = None  # what rebuilds an --init IL mean (`init_model`)
 
     # -- setup ------------------------------------------------------------------------------------------------
     @classmethod
@@ -144,7 +175,9 @@ class Session:
             collector = collector or make_collector(cfg)
             held.callback(collector.close)
             torch.manual_seed(cfg.train.seed)  # the networks' initial weights
-            policy = policy_for(cfg, collector, init)
+            # a resumed run rebuilds the IL model from its own checkpoint: the IL folder may have changed since
+            il = init_model(init, None if state is None else state.get("il_model"))
+            policy = _build_policy(cfg, collector, il, init)
             if critic is None:
                 features = collector.state_dim if critic_inputs == "states" else collector.context_dim
                 value_net = ValueNet(features, cfg.critic.hidden, cfg.critic.activation)
@@ -152,6 +185,7 @@ class Session:
                 value_net = critic(collector)
             session = cls(cfg, algo, run, collector, policy.to(device, dtype), value_net.to(device, dtype),
                           stats, device, dtype)
+            session.il_model = None if il is None else il[1]
             if extras is not None:
                 session.extras = extras(session)
             if state is not None:
@@ -164,7 +198,11 @@ class Session:
         return session
 
     def _restore(self, state: dict[str, Any]) -> None:
-        self.policy.load_state_dict(state["model"])
+        try:
+            self.policy.load_state_dict(state["model"])
+        except RuntimeError as e:  # a checkpoint from before `il_model` whose --init run was retrained since
+            raise ValueError(f"{self.run.last}: the policy weights do not fit the policy of the config "
+                             f"({str(e).splitlines()[0]})") from None
         self.critic.load_state_dict(state["critic"])
         self.opt.load_state_dict(state["optimizer"])
         self.critic_opt.load_state_dict(state["critic_optimizer"])
@@ -322,7 +360,8 @@ class Session:
                        "optimizer": self.opt.state_dict(), "critic_optimizer": self.critic_opt.state_dict(),
                        "schedulers": [s.state_dict() for s in self.schedulers], "iteration": self.iteration,
                        "env_steps": self.env_steps, "initial_entropy": self.initial_entropy,
-                       "elapsed": self.elapsed, "algo": self.algo,
+                       "elapsed": self.elapsed, "algo": self.algo, "config": self.run.config,
+                       "il_model": self.il_model,
                        "context_dim": self.collector.context_dim, "num_params": self.policy.num_params,
                        "extras": {name: obj.state_dict() for name, obj in self.extras.items()}},
                       best=False)
