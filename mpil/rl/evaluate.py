@@ -8,11 +8,16 @@ policy's parameter correlations, for the runs (one per seed) of one configuratio
   the smoothness of the executed joint trajectories (Table 4.1: maximum jerk, mean squared jerk, dimensionless
   jerk, `mpil.metrics.jerk_metrics`), mean over episodes, then IQM over runs.
 * The parameter correlation matrix of the policy's covariance (Fig. 4.7), of the first run.
+
+Each run is built from its checkpoint's config (`load_run`; an edited config.yaml is refused), and the runs
+must be distinct seeds of one configuration (`check_seeds`).
 """
 
 from __future__ import annotations
 
+import copy
 import json
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -24,19 +29,100 @@ from mpil.config import convert
 from mpil.io import save_figure, write_json_atomic
 from mpil.metrics import iqm, jerk_metrics, stratified_bootstrap_ci
 from mpil.rl.config import RLConfig
-from mpil.rl.session import EVAL_SEED, make_collector, policy_for
-from mpil.runs import load_checkpoint, read_metrics
+from mpil.rl.session import BOOKKEEPING, EVAL_SEED, make_collector, policy_for
+from mpil.runs import config_differences, load_checkpoint, read_metrics
 
 CURVES = ("eval_success", "eval_return", "eval_max_height", "eval_box_goal_pos_dist")
 SKIP = ("episode_end", "is_success", "num_steps", "simulation_failed")  # bookkeeping entries of the env's info
 
 
-def _run_config(run: Path) -> tuple[RLConfig, dict[str, Any]]:
-    if not (run / "config.yaml").exists() or not (run / "checkpoints" / "last.pt").exists():
-        raise ValueError(f"{run}: not a finetune run folder (needs config.yaml and checkpoints/last.pt)")
-    raw = yaml.safe_load((run / "config.yaml").read_text())
-    extra = {k: raw.pop(k) for k in ("algo", "init")}
-    return convert(RLConfig, raw, ""), extra
+@dataclass
+class LoadedRun:
+    """A finetune run folder, read and checked by `load_run`.
+
+    config: the resolved run config (algo, init and the `RLConfig` fields) its checkpoint was trained with;
+    cfg: its `RLConfig`; checkpoint: checkpoints/last.pt."""
+
+    path: Path
+    config: dict[str, Any]
+    cfg: RLConfig
+    checkpoint: dict[str, Any]
+
+
+def _read_yaml(path: Path) -> Any:
+    try:
+        return yaml.safe_load(path.read_text())
+    except yaml.YAMLError as e:
+        mark = getattr(e, "problem_mark", None)
+        line = f" at line {mark.line + 1}" if mark is not None else ""
+        raise ValueError(f"{path}: not valid YAML{line} ({getattr(e, 'problem', None) or type(e).__name__})") \
+            from None
+
+
+def load_run(run: Path) -> LoadedRun:
+    """Read a finetune run folder; ValueError naming the folder or file and what is wrong.
+
+    The checkpoint's own config is the truth the env and policy are built from. A config.yaml that differs
+    from it (except in `BOOKKEEPING`, or by more train.iterations of a resume not yet checkpointed) is
+    refused rather than ignored: an edit there means its author expects an evaluation the checkpoint cannot
+    give, so silently evaluating something else is the less safe choice. Checkpoints written before the config
+    was stored in them fall back to config.yaml."""
+    run = Path(run)
+    last = run / "checkpoints" / "last.pt"
+    if not last.exists():
+        raise ValueError(f"{run}: not a finetune run folder (needs checkpoints/last.pt)")
+    ckpt = load_checkpoint(last)
+    if "algo" not in ckpt:
+        if "model_config" in ckpt:
+            raise ValueError(f"{run}: an imitation-learning run, not a finetune run; use mpil eval il")
+        raise ValueError(f"{last}: not a finetune checkpoint (it names no algo)")
+    path = run / "config.yaml"
+    edited = _read_yaml(path) if path.exists() else None
+    if edited is not None and not isinstance(edited, dict):
+        raise ValueError(f"{path}: not a run config (a YAML mapping)")
+    stored = ckpt.get("config")
+    if stored is None:
+        if edited is None:
+            raise ValueError(f"{run}: no config.yaml, and its checkpoint predates stored configs")
+        stored, source = edited, path
+    else:
+        source = last
+        diffs = [] if edited is None else config_differences(stored, edited, ignore=BOOKKEEPING,
+                                                             may_grow=("train.iterations",))
+        if diffs:
+            raise ValueError(f"{path} differs from the config its checkpoint was trained with in {', '.join(diffs)}"
+                             f"; restore it (the checkpoint's config is what {run} evaluates)")
+    if stored.get("algo") != ckpt["algo"]:
+        raise ValueError(f"{source}: algo is {stored.get('algo')!r}, the checkpoint is a {ckpt['algo']} run")
+    raw = {k: v for k, v in stored.items() if k not in ("algo", "init")}
+    try:
+        cfg = convert(RLConfig, raw, "")
+    except ValueError as e:
+        raise ValueError(f"{source}: {e}") from None
+    return LoadedRun(run, dict(stored), cfg, ckpt)
+
+
+def check_seeds(runs: list[LoadedRun]) -> None:
+    """ValueError naming the runs unless they are distinct seeds of one configuration: the same config up to
+    train.seed and `BOOKKEEPING` (the algorithm and --init run included), different folders and seeds."""
+    first = runs[0]
+    seen: dict[Path, LoadedRun] = {}
+    seeds: dict[int, LoadedRun] = {}
+    for r in runs:
+        where = r.path.resolve()
+        if where in seen:
+            raise ValueError(f"eval rl: {seen[where].path} and {r.path} are the same run ({where}); give each "
+                             "seed's folder once")
+        seen[where] = r
+        diffs = config_differences(first.config, r.config, ignore=(*BOOKKEEPING, "train.seed"))
+        if diffs:
+            raise ValueError(f"eval rl: {first.path} and {r.path} are not seeds of one configuration (they differ "
+                             f"in {', '.join(diffs)}); evaluate each configuration separately")
+        seed = r.cfg.train.seed
+        if seed in seeds:  # a copy of a run would count twice and narrow the CI
+            raise ValueError(f"eval rl: {seeds[seed].path} and {r.path} have the same train.seed ({seed}); "
+                             "give each seed once")
+        seeds[seed] = r
 
 
 def curves(histories: list[list[dict[str, Any]]], key: str, repetitions: int = 2000) -> dict[str, list]:
@@ -53,15 +139,22 @@ def curves(histories: list[list[dict[str, Any]]], key: str, repetitions: int = 2
 
 
 @torch.no_grad()
-def final_episodes(run: Path, episodes: int) -> tuple[dict[str, float], np.ndarray]:
+def final_episodes(run: Path | LoadedRun, episodes: int) -> tuple[dict[str, float], np.ndarray]:
     """Mean-policy episodes of the run's last policy: per-run means of success, return, final metrics and
     smoothness; and the policy's parameter correlation matrix (P, P)."""
-    cfg, extra = _run_config(run)
+    run = run if isinstance(run, LoadedRun) else load_run(run)
+    cfg = copy.deepcopy(run.cfg)
     cfg.env.episodes = cfg.env.eval_episodes = episodes
     collector = make_collector(cfg)
     try:
-        policy = policy_for(cfg, collector, extra["init"]).to(getattr(torch, cfg.train.dtype))
-        policy.load_state_dict(load_checkpoint(run / "checkpoints" / "last.pt")["model"])
+        # an --init mean is rebuilt from the checkpoint's il_model: the IL run folder is not read again
+        policy = policy_for(cfg, collector, run.config.get("init"), il_model=run.checkpoint.get("il_model"))
+        policy = policy.to(getattr(torch, cfg.train.dtype))
+        try:
+            policy.load_state_dict(run.checkpoint["model"])
+        except RuntimeError as e:
+            raise ValueError(f"{run.path / 'checkpoints' / 'last.pt'}: the policy weights do not fit the policy of "
+                             f"its config ({str(e).splitlines()[0]})") from None
         act = lambda c: policy(torch.as_tensor(c).to(policy.chol_raw)).mean.double().numpy()  # noqa: E731
         batch = collector.collect([EVAL_SEED + k for k in range(episodes)], act)
         chol = policy(torch.as_tensor(batch.contexts).to(policy.chol_raw)).chol
@@ -88,14 +181,19 @@ def evaluate_runs(runs: list[Path], out: Path | None = None, *, episodes: int = 
 
     if not runs:
         raise ValueError("eval rl needs at least one run folder")
-    out = Path(out) if out is not None else runs[0] / "eval"
+    loaded = [load_run(Path(r)) for r in runs]
+    check_seeds(loaded)
+    out = Path(out) if out is not None else Path(runs[0]) / "eval"
     histories = [read_metrics(r) for r in runs]
+    for r, h in zip(runs, histories):
+        if not h:
+            raise ValueError(f"{Path(r) / 'metrics.jsonl'}: no rows")
     summary: dict[str, Any] = {"runs": [str(r) for r in runs], "curves": {}, "final": {}}
     for key in CURVES:
         if any(row.get(key) is not None for row in histories[0]):
             summary["curves"][key] = curves(histories, key)
     finals, correlation = [], None
-    for r in runs:
+    for r in loaded:
         values, corr = final_episodes(r, episodes)
         finals.append(values)
         correlation = corr if correlation is None else correlation
