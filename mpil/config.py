@@ -24,7 +24,10 @@ T = TypeVar("T")
 
 
 def convert(tp: Any, value: Any, where: str) -> Any:
-    """`value` checked against / converted to the annotated type `tp`; ValueError naming `where`."""
+    """`value` checked against / converted to the annotated type `tp`; ValueError naming `where`.
+
+    A dataclass may list keys it no longer has as `RENAMED: ClassVar[dict[str, str]]` (old -> new field
+    name): an old key is refused with the new name, so a config written for an earlier release gets a hint."""
     origin = typing.get_origin(tp)
     if dataclasses.is_dataclass(tp):
         if isinstance(value, tp):
@@ -34,6 +37,11 @@ def convert(tp: Any, value: Any, where: str) -> Any:
         hints = typing.get_type_hints(tp)
         names = {f.name for f in dataclasses.fields(tp)}
         unknown = sorted(set(value) - names)
+        renamed = [k for k in unknown if k in getattr(tp, "RENAMED", {})]
+        if renamed:
+            prefix = f"{where}." if where else ""
+            raise ValueError("; ".join(f"{prefix}{k} is now called {prefix}{tp.RENAMED[k]}"  # type: ignore[attr-defined]
+                                       for k in renamed))
         if unknown:
             raise ValueError(f"unknown key(s) {', '.join(unknown)} in {where or 'the top level'}; known: "
                              f"{', '.join(sorted(names))}")
@@ -85,6 +93,9 @@ def _check_key(schema: type, dotted: str, item: str) -> None:
         if not dataclasses.is_dataclass(tp):
             return  # below a non-dataclass field (a union, a mapping): `convert` checks the value
         hints = typing.get_type_hints(tp)
+        if key in getattr(tp, "RENAMED", {}):
+            raise ValueError(f"--set {item}: {'.'.join([*where, key])} is now called "
+                             f"{'.'.join([*where, tp.RENAMED[key]])}")
         if key not in hints or key not in {f.name for f in dataclasses.fields(tp)}:
             section = ".".join(where) or "the top level"
             known = ", ".join(sorted(f.name for f in dataclasses.fields(tp)))

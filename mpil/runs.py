@@ -265,8 +265,9 @@ class DivergenceGuard:
 def load_model(run: Path | str, which: str = "best") -> tuple[TrajectoryModel, dict[str, Any]]:
     """The model (eval mode) of a run's checkpoints/<which>.pt and the checkpoint itself.
 
-    Works for any run whose checkpoint carries `model_config` and `obs_shape` (IL runs; RL runs started from
-    them), so a later stage can start from an earlier one without knowing its trainer."""
+    Works for any run whose checkpoint carries `model_config` and `obs_shape` at its top level: train-il runs,
+    so a later stage can start from one without knowing its trainer. (An RL run started from an IL run keeps
+    the IL model's description under `il_model` instead: its weights are the RL policy's.)"""
     run = Path(run)
     path = run / "checkpoints" / f"{which}.pt"
     if not path.exists():

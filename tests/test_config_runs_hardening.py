@@ -5,11 +5,13 @@ and `base:` inheritance of config files."""
 from __future__ import annotations
 
 import shutil
+from dataclasses import dataclass, field
 from pathlib import Path
+from typing import ClassVar
 
 import pytest
 
-from mpil.config import config_to_dict, read_config_tree
+from mpil.config import config_to_dict, convert, load_config, read_config_tree
 from mpil.il.config import load_il_config
 from mpil.rl.config import load_rl_config
 from mpil.runs import RunFolder, read_metrics
@@ -205,3 +207,21 @@ def test_config_show_refuses_a_file_of_neither_kind(tmp_path, capsys) -> None:
     path = _write(tmp_path, "odd.yaml", "train: {lr: 0.1}\n")
     assert main(["config", "show", str(path)]) == 1
     assert "cannot tell an IL config" in capsys.readouterr().err
+
+
+def test_a_renamed_key_is_refused_with_its_new_name() -> None:
+
+    @dataclass
+    class Train:
+        RENAMED: ClassVar[dict[str, str]] = {"lr_final_factor": "final_lr_fraction"}
+        final_lr_fraction: float = 0.01
+
+    @dataclass
+    class Root:
+        train: Train = field(default_factory=Train)
+
+    with pytest.raises(ValueError, match="^--set train.lr_final_factor=0.1: train.lr_final_factor is now called "
+                                         "train.final_lr_fraction$"):
+        load_config(Root, None, ["train.lr_final_factor=0.1"])
+    with pytest.raises(ValueError, match="^train.lr_final_factor is now called train.final_lr_fraction$"):
+        convert(Root, {"train": {"lr_final_factor": 0.1}}, "")
