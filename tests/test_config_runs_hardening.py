@@ -209,19 +209,20 @@ def test_config_show_refuses_a_file_of_neither_kind(tmp_path, capsys) -> None:
     assert "cannot tell an IL config" in capsys.readouterr().err
 
 
+@dataclass
+class _Train:
+    RENAMED: ClassVar[dict[str, str]] = {"lr_final_factor": "final_lr_fraction"}
+    final_lr_fraction: float = 0.01
+
+
+@dataclass
+class _Root:
+    train: _Train = field(default_factory=_Train)
+
+
 def test_a_renamed_key_is_refused_with_its_new_name() -> None:
-
-    @dataclass
-    class Train:
-        RENAMED: ClassVar[dict[str, str]] = {"lr_final_factor": "final_lr_fraction"}
-        final_lr_fraction: float = 0.01
-
-    @dataclass
-    class Root:
-        train: Train = field(default_factory=Train)
-
     with pytest.raises(ValueError, match="^--set train.lr_final_factor=0.1: train.lr_final_factor is now called "
                                          "train.final_lr_fraction$"):
-        load_config(Root, None, ["train.lr_final_factor=0.1"])
+        load_config(_Root, None, ["train.lr_final_factor=0.1"])
     with pytest.raises(ValueError, match="^train.lr_final_factor is now called train.final_lr_fraction$"):
-        convert(Root, {"train": {"lr_final_factor": 0.1}}, "")
+        convert(_Root, {"train": {"lr_final_factor": 0.1}}, "")
