@@ -108,11 +108,6 @@ SYSTEM_PARTS = (
                mujoco_renders),
 )
 # The tests that render, marked here since their files do not carry the marker yet (node ids without parameters)
-RENDER_TESTS = ("tests/test_envs_core.py::test_rgb_array_render",
-                "tests/test_envs_hopper.py::test_check_env_and_render",
-                "tests/test_robot_builders.py::test_lerobot_round_trip_with_camera_video")
-
-
 def pytest_report_header(config: pytest.Config) -> str:
     missing = [p for p in SYSTEM_PARTS if not p.present()]
     if not missing:
@@ -124,8 +119,6 @@ def pytest_report_header(config: pytest.Config) -> str:
 def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
     """Skip the tests of missing parts (a skip marker, so that the report names the test's line)."""
     for item in items:
-        if item.nodeid.split("[")[0] in RENDER_TESTS:
-            item.add_marker(pytest.mark.needs_egl)
         for part in SYSTEM_PARTS:
             if item.get_closest_marker(part.marker) and not part.present():
                 item.add_marker(pytest.mark.skip(reason=f"needs {part.what}, which this machine lacks: {part.apt}"))

@@ -144,11 +144,11 @@ def test_train_il_reports_a_bad_config_in_one_line(tmp_path) -> None:
 
 def test_build_pick_demos(tmp_path) -> None:
     out = tmp_path / "pick"
-    result = run_cli("build-dataset", "pick", "--out", str(out), "--num-demos", "1", "--workers", "1", "--quiet")
+    result = run_cli("build-dataset", "pick", "--out", str(out), "--num-demos", "8", "--workers", "1", "--quiet")
     assert result.returncode == 0, result.stderr
     assert result.stdout.strip() == str(out / "dataset.h5")
     summary = json.loads(run_cli("dataset", "info", str(out), "--json").stdout)
-    assert summary["items"] == 1 and summary["checksum"] == "ok"
+    assert summary["items"] == 8 and summary["checksum"] == "ok"
 
 
 def test_eval_il_rejects_bad_replanning_fractions() -> None:

@@ -132,6 +132,7 @@ def test_zero_action_episode():
     assert -400 < total < -100  # random-init poses; the fixed-start parity is test_zero_action_parity_with_reference
 
 
+@pytest.mark.needs_egl
 def test_rgb_array_render():
     env = gym.make("mpil/PickShift-v0", render_mode="rgb_array", width=64, height=48)
     env.reset(seed=0)

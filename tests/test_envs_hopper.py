@@ -29,6 +29,7 @@ def _run(env, action_fn, seed=0):
             return total, steps, terminated, truncated, info
 
 
+@pytest.mark.needs_egl
 def test_check_env_and_render():
     env = gym.make("mpil/HopperJumpSparse-v0", render_mode="rgb_array", width=64, height=48)
     check_env(env.unwrapped)

@@ -4,6 +4,7 @@ for training refused up front, and `min_var` / `jitter` of the Gaussian losses v
 from __future__ import annotations
 
 import importlib.metadata
+import ast
 import os
 import subprocess
 import sys
@@ -14,7 +15,7 @@ import pytest
 import torch
 from packaging.requirements import Requirement
 
-from conftest import RENDER_TESTS, SYSTEM_PARTS, torchcodec_finds_ffmpeg
+from conftest import SYSTEM_PARTS, torchcodec_finds_ffmpeg
 from mpil.builders.robot_demos import MIN_DEMOS, build_robot_demos, split_sizes, splits
 from mpil.mp import ProDMP, random_time_pairs
 
@@ -63,11 +64,18 @@ def test_a_test_file_importing_mujoco_first_renders_headless(tmp_path: Path) -> 
     assert result.returncode == 0 and "1 passed" in result.stdout, result.stdout[-3000:]
 
 
-def test_render_tests_exist_and_parts_name_their_apt_line() -> None:
-    """RENDER_TESTS must name real tests, or their skip silently stops applying."""
-    for node in RENDER_TESTS:
-        path, name = node.split("::")
-        assert f"def {name}(" in (ROOT / path).read_text(), node
+def test_render_tests_carry_the_egl_marker_and_parts_name_their_apt_line() -> None:
+    """A test that renders (an rgb_array env or demo cameras) without the marker would fail, not skip, where
+    EGL is missing."""
+    this = "test_render_tests_carry_the_egl_marker_and_parts_name_their_apt_line"  # its own text names rgb_array
+    for path in sorted((ROOT / "tests").glob("test_*.py")):
+        for node in ast.parse(path.read_text()).body:
+            if not isinstance(node, ast.FunctionDef) or node.name == this:
+                continue
+            source = ast.unparse(node)
+            marks = {ast.unparse(d) for d in node.decorator_list}
+            if "rgb_array" in source or "cameras=True" in source:
+                assert "pytest.mark.needs_egl" in marks, f"{path.name}::{node.name} renders without needs_egl"
     for part in SYSTEM_PARTS:
         assert part.apt.startswith("sudo apt-get install "), part
 

@@ -26,8 +26,8 @@ os.environ["HF_HUB_OFFLINE"] = "1"  # a broken export must fail here, not turn i
 @pytest.fixture(scope="module")
 def push_sets(tmp_path_factory) -> tuple[Path, Path]:
     root = tmp_path_factory.mktemp("push")
-    return (build_box_push(root / "w1", num_demos=3, seed=4, workers=1, progress=False),
-            build_box_push(root / "w2", num_demos=3, seed=4, workers=2, progress=False))
+    return (build_box_push(root / "w1", num_demos=3, seed=4, workers=1, progress=False, allow_empty_splits=True),
+            build_box_push(root / "w2", num_demos=3, seed=4, workers=2, progress=False, allow_empty_splits=True))
 
 
 def test_box_push_round_trip_and_worker_independence(push_sets) -> None:
@@ -140,11 +140,12 @@ def test_replaying_stored_commands_reproduces_stored_states(push_sets) -> None:
 
 @pytest.fixture(scope="module")
 def pick_set(tmp_path_factory) -> Path:
-    return build_pick(tmp_path_factory.mktemp("pick") / "w1", num_demos=3, seed=1, workers=1, progress=False)
+    return build_pick(tmp_path_factory.mktemp("pick") / "w1", num_demos=3, seed=1, workers=1, progress=False,
+                      allow_empty_splits=True)
 
 
 def test_pick_set_is_worker_independent_and_replays(pick_set, tmp_path) -> None:
-    two = build_pick(tmp_path / "w2", num_demos=3, seed=1, workers=2, progress=False)
+    two = build_pick(tmp_path / "w2", num_demos=3, seed=1, workers=2, progress=False, allow_empty_splits=True)
     with open_dataset(pick_set, verify=True) as a, open_dataset(two, verify=True) as b:
         assert a.checksum == b.checksum
         steps, attrs = a.episode(0)
@@ -210,14 +211,15 @@ def test_bad_arguments_name_themselves(tmp_path) -> None:
     with pytest.raises(ValueError, match="workers"):
         build_pick(tmp_path, num_demos=1, workers=0)
     with pytest.raises(ValueError, match="max_attempts"):
-        build_robot_demos("pick", tmp_path, num_demos=2, max_attempts=1)
+        build_robot_demos("pick", tmp_path, num_demos=8, max_attempts=1)
 
 
+@pytest.mark.needs_egl
 def test_lerobot_round_trip_with_camera_video(tmp_path, monkeypatch) -> None:
     monkeypatch.setenv("HF_LEROBOT_HOME", str(tmp_path / "lerobot-home"))
     from lerobot.datasets import LeRobotDataset
 
-    data = build_box_push(tmp_path / "cam", num_demos=1, seed=4, cameras=True, progress=False)
+    data = build_box_push(tmp_path / "cam", num_demos=1, seed=4, cameras=True, progress=False, allow_empty_splits=True)
     out = export_lerobot(data, tmp_path / "lr", progress=False)
     lr = LeRobotDataset("local/box_push", root=out, video_backend="pyav")
     assert lr.num_episodes == 1 and len(lr) == 150 and lr.fps == 50
