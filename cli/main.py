@@ -164,7 +164,7 @@ def _eval_il(args: argparse.Namespace) -> int:
     results = evaluate_runs(list(args.run), Path(args.out) if args.out else None, rollouts=args.rollouts,
                             workers=args.workers, which=args.checkpoint, progress=not args.quiet,
                             split=args.split, num_samples=args.samples,
-                            replan=list(args.replan) if args.replan else None)
+                            replan=list(args.replan) if args.replan else None, data=args.data)
     for metrics in results:
         print(format_any(metrics))
     return 0
@@ -370,12 +370,12 @@ COMMANDS: list[tuple] = [
       _opt("--set", action="append", default=[], metavar="KEY=VALUE",
            help="override a config field, e.g. train.epochs=5 (repeatable)"),
       _out(None, "run folder; resumes from its checkpoint (default: runs/il/<config name>)", metavar="RUN_DIR")]),
-    (("eval", "il"), "Test metrics and figures of imitation-learning runs (robot runs: closed loop in MuJoCo).",
+    (("eval", "il"), "Test metrics and figures of imitation-learning policies (robot ones: closed loop in MuJoCo).",
      _eval_il,
-     [_opt("run", metavar="RUN_DIR", nargs="+", help="train-il run folders (several robot runs: also a "
-           "comparison figure)"),
-      _out(None, "output folder (default: RUN_DIR/eval; several runs: OUT/<run folder name>, with its parent "
-           "folders where names repeat)"),
+     [_opt("run", metavar="RUN_DIR|POLICY_FILE", nargs="+", help="train-il run folders or policy files "
+           "(RUN/policy.pt, also copied alone; several robot ones: also a comparison figure)"),
+      _out(None, "output folder (default: RUN_DIR/eval or POLICY_eval beside the file; several: OUT/<folder or file "
+           "name>, with its parent folders where names repeat)"),
       _opt("--rollouts", type=_positive_int, default=None, metavar="N",
            help="robot runs: closed-loop starts (default: the config's closed_loop.rollouts)"),
       "workers", "quiet",
@@ -384,7 +384,10 @@ COMMANDS: list[tuple] = [
            "fresh ones (default: test)"),
       _opt("--samples", type=_positive_int, default=None, metavar="N",
            help="digit runs: trajectory samples per input (default: 20)"),
-      _opt("--checkpoint", choices=("best", "last"), default="best", help="which checkpoint (default: best)"),
+      _opt("--checkpoint", choices=("best", "last"), default=None,
+           help="run folders: which checkpoint (default: best)"),
+      _opt("--data", default=None, metavar="DIR", help="the dataset, where it is not at the path the run or policy "
+           "file records (checked to be the one it was trained on)"),
       _opt("--replan", type=_fraction_list, default=None, metavar="F,F",
            help="digit runs: also execute with replanning at these fractions of the motion, e.g. 0,0.25,0.5")]),
     (("eval", "lerobot"), "Closed-loop box-push metrics of a lerobot Diffusion Policy checkpoint.", _eval_lerobot,

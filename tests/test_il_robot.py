@@ -94,7 +94,7 @@ def test_config_keys_missing_from_the_dataset_are_named(push_set):
 @pytest.fixture(scope="module")
 def pick_set(tmp_path_factory):
     out = tmp_path_factory.mktemp("pick")
-    return build_robot_demos("pick", out, num_demos=2, seed=5, workers=1, progress=False)
+    return build_robot_demos("pick", out, num_demos=2, seed=5, workers=1, progress=False, allow_empty_splits=True)
 
 
 @pytest.fixture(scope="module")
@@ -245,23 +245,3 @@ def test_pick_segments_join_joint_targets_and_the_gripper_with_differenced_veloc
         np.testing.assert_allclose(segments.arrays["state_pos"][j], target[max(b - 1, 0)], rtol=1e-6, atol=1e-7)
         np.testing.assert_allclose(segments.arrays["state_vel"][j], vel[b - 1] if b else 0.0, rtol=1e-5, atol=1e-5)
         np.testing.assert_allclose(segments.arrays["trajectories"][j, -1], target[-1], rtol=1e-6)  # held at the end
-
-
-def test_the_closed_loop_observes_what_training_saw_with_the_episode_time(pick_set):
-    cfg = load_il_config("configs/il/pick_4s.yaml", [f"data.path={pick_set}", "data.segment_stride=50",
-                                                  "data.history_steps=2", "data.episode_time=true",
-                                                  "data.observation_keys=[obs/ee_pos, 'obs/state[14:16]']"])
-    segments = load_split(cfg.data, "train")
-    assert segments.arrays["obs"].shape[-1] == 3 + 2 + 2  # TCP, the two finger joints, t_b, the stamp
-    with open_dataset(pick_set) as ds:
-        e = int(ds.split("train")[0])
-        steps, _ = ds.episode(e, ["obs/ee_pos", "obs/state"])
-    history = [{k: steps[k][i] for k in ("obs/ee_pos", "obs/state")} for i in range(len(steps["obs/ee_pos"]))]
-    np.testing.assert_allclose(segments.arrays["obs"][torch.nonzero(segments.arrays["episode"] == e)[0, 0], -1, 3:5],
-                               steps["obs/state"][0, 14:16], rtol=1e-6)
-    rows = torch.nonzero(segments.arrays["episode"] == e).flatten().tolist()
-    for j, b in zip(rows, (0, 50, 100, 150)):
-        obs, mask = closed_loop.observation_window(cfg.data, history[:b + 1], 0.02)
-        np.testing.assert_array_equal(mask, segments.arrays["mask"][j].numpy())
-        np.testing.assert_allclose(obs[mask], segments.arrays["obs"][j][mask].numpy(), rtol=1e-6, atol=1e-7)
-        assert obs[-1, -2] == pytest.approx(b * 0.02) and obs[-1, -1] == 0.0  # t_b, then the relative stamp

@@ -8,8 +8,8 @@ observations. A pick policy in the 7-DoF joint space (Sec. 3.5.4) plans the arm 
 env's scripted rule (`PickShiftEnv.scripted_grip`: closed while the cube is between the fingers or held).
 Policies:
 
-* `ModelPolicy`: any `mpil.models` model (ProDMP, ProMP, CNMP, per-step BC), executing the mean or one sample
-  of each prediction;
+* `ModelPolicy`: a `mpil.policies.TrajectoryPolicy` (any `mpil.models` model: ProDMP, ProMP, CNMP, per-step
+  BC), executing the mean or one sample of each plan;
 * `ReplayPolicy`: a demo's recorded commands (the harness check: it reproduces the demo's stored errors);
 * `mpil.il.lerobot_policy.DiffusionPolicy`: LeRobot's Diffusion Policy.
 
@@ -35,7 +35,7 @@ from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
 from multiprocessing import get_context
 from pathlib import Path
-from typing import Any, Literal, Protocol
+from typing import Any, Protocol
 
 import gymnasium as gym
 import numpy as np
@@ -45,18 +45,15 @@ from tqdm import tqdm
 from mpil.builders.teleop import PICK_PD, TELEOP_PD
 from mpil.data import open_dataset
 from mpil.envs.box_pushing import BoxPushingEnv
-from mpil.envs.control import ARM_ONLY_SPACES, SPACE_DOF, Space, frame_quat, frame_state
+from mpil.envs.control import SPACE_DOF, Space, frame_quat, frame_state
 from mpil.envs.geometry import ROD_DOWN_QUAT
 from mpil.envs.pick import PickShiftEnv
-from mpil.il.config import DataConfig, array_columns
-from mpil.il.data import observation_time_features
+from mpil.il.train import LoadedPolicy, check_trained_data, load_policy
 from mpil.io import save_figure, write_atomic, write_json_atomic
 from mpil.metrics import smoothness
-from mpil.models import BoundaryState, MPModel, TrajectoryModel
+from mpil.policies import History, Mode, TrajectoryPolicy, array_columns, gripper_rule, step_velocity
 from mpil.rollout.sim import execute_plans
 
-Mode = Literal["mean", "sample"]
-History = list[dict[str, np.ndarray]]  # per control step so far: the arrays named as the dataset stores them
 TASKS = ("box_push", "pick")
 TASK_PD = {"box_push": TELEOP_PD, "pick": PICK_PD}  # the joint PD each task's operator tracked its IK with
 
@@ -152,13 +149,6 @@ class Policy(Protocol):
              times: np.ndarray) -> tuple[np.ndarray, np.ndarray]: ...
 
 
-def step_velocity(pos: np.ndarray, y0: np.ndarray, dt: float) -> np.ndarray:
-    """Velocities (n + 1, D) of a plan without its own: backward differences of the commands, starting from
-    the executed command y0, and the first step's difference at the plan's start."""
-    steps = np.diff(np.concatenate([y0[None], pos[1:]]), axis=0) / dt
-    return np.concatenate([steps[:1], steps])
-
-
 class ReplayPolicy:
     """A demo's recorded commands, positions (T, D) and velocities (T, D) (None: backward differences):
     plan at step b returns the commands of steps b..b+n-1 (held after the end)."""
@@ -181,67 +171,27 @@ class ReplayPolicy:
         return pos, np.concatenate([v0[None], self.vel[rows]])
 
 
-def observation_window(data: DataConfig, history: History, dt: float) -> tuple[np.ndarray, np.ndarray]:
-    """The observations (M, F + 1) a model trained on `mpil.il.data` segments sees at the current step b =
-    len(history) - 1 (the arrays data.observation_keys of the last M = data.history_steps steps, their time
-    stamps relative to t_b, s) and their mask (M,) (False before the episode start): as in training."""
-    m, b = data.history_steps, len(history) - 1
-    rows = np.arange(b - m + 1, b + 1)
-    picks = [array_columns(k) for k in data.observation_keys]
-    vecs = [np.concatenate([np.ravel(history[max(r, 0)][name])[cols] for name, cols in picks]) for r in rows]
-    return np.concatenate([np.stack(vecs), *observation_time_features(data, rows, b, dt)], -1), rows >= 0
-
-
 class ModelPolicy:
-    """An `mpil.models` model trained on episode segments (`mpil.il.data`), in float64.
+    """A `mpil.policies.TrajectoryPolicy` in the harness, in float64: executes the mean or one sample of each
+    plan (`TrajectoryPolicy.plan`), drawn from the rollout's generator. `info["std"]` (H + 1, D): the predicted
+    std of the trajectory over the whole horizon (from `std_samples` samples), for distribution models."""
 
-    At step b it sees the last `data.history_steps` observations (the arrays data.observation_keys, with
-    their time stamps relative to t_b and a mask before the start) and the command state (y0, v0) as the
-    boundary state at local time 0, and executes the mean or one sample of its prediction on the plan's
-    local times. Models with a linear MP head (ProDMP, ProMP) give analytic velocities, and a ProDMP starts
-    exactly at (y0, v0) (Eq. 3.14's initial conditions); the others take backward differences.
-    `info["std"]` (H + 1, D): the predicted std of the trajectory over the model's whole horizon (from
-    `std_samples` samples), for distribution models.
-    """
-
-    def __init__(self, model: TrajectoryModel, data: DataConfig, mode: Mode = "mean", std_samples: int = 0) -> None:
-        if mode not in ("mean", "sample"):
-            raise ValueError(f"mode must be 'mean' or 'sample', got {mode!r}")
-        if mode == "sample" and not model.has_distribution:
-            raise ValueError(f"{type(model).__name__} has no distribution to sample; use mode 'mean'")
-        self.model, self.data, self.mode, self.std_samples = model.double().eval(), data, mode, int(std_samples)
+    def __init__(self, policy: TrajectoryPolicy, mode: Mode = "mean", std_samples: int = 0) -> None:
+        policy.check_mode(mode)
+        self.policy, self.mode, self.std_samples = policy.in_float64(), mode, int(std_samples)
         self.info: dict[str, Any] | None = None
         self.generator = torch.Generator()
 
     def reset(self, rng: np.random.Generator) -> None:
         self.generator.manual_seed(int(rng.integers(2**62)))
 
-    @torch.no_grad()
     def plan(self, history: History, y0: np.ndarray, v0: np.ndarray,
              times: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        model, dt = self.model, float(times[1] - times[0])
-        obs, mask = (torch.from_numpy(x)[None] for x in observation_window(self.data, history, dt))
-        pred = model(obs, mask)
-        local = torch.from_numpy(times - times[0])
-        state = BoundaryState(torch.zeros(1, dtype=torch.float64), torch.from_numpy(y0)[None],
-                              torch.from_numpy(v0)[None])
-        if self.std_samples and model.has_distribution:
-            grid = torch.arange(self.data.horizon_steps + 1, dtype=torch.float64) * dt
-            spread = model.sample(pred, grid, self.std_samples, state=state, generator=self.generator)
-            self.info = {"std": spread[0].std(0).numpy()}
-        if isinstance(model, MPModel) and model.head.is_linear:
-            mp, params, init = model.head.resolve(pred, state)
-            theta = params.mean
-            if self.mode == "sample":
-                eps = torch.randn(theta.shape[-1], 1, generator=self.generator, dtype=theta.dtype)
-                theta = theta + (params.chol @ eps)[..., 0]
-            traj = mp.trajectory(theta, local, **init)
-            return traj.pos[0].numpy(), traj.vel[0].numpy()
-        if self.mode == "sample":
-            pos = model.sample(pred, local, 1, state=state, generator=self.generator)[0, 0].numpy()
-        else:
-            pos = model.mean_trajectory(pred, local, state)[0].numpy()
-        return pos, step_velocity(pos, y0, dt)
+        plan = self.policy.plan(history, y0, v0, times, mode=self.mode, generator=self.generator,
+                                std_samples=self.std_samples)
+        if plan.std is not None:
+            self.info = {"std": plan.std}
+        return plan.pos, plan.vel
 
 
 # -- one rollout and many -----------------------------------------------------------------------------------
@@ -268,7 +218,7 @@ def rollout(policy: Policy, task: str, start: Start, *, space: Space, replan_eve
     obs, _ = env.reset(seed=start.seed)
     ro = execute_plans(env, plan, obs=obs, space=space, pd=TASK_PD[task], replan_every=replan_every,
                        orientation=ROD_DOWN_QUAT, observe=lambda e: history.append(observe(e)),
-                       gripper=scripted_grip if task == "pick" and space in ARM_ONLY_SPACES else None)
+                       gripper=scripted_grip if gripper_rule(task, space) == "scripted" else None)
     base, info = env.unwrapped, ro.infos[-1]
     env.close()
     prev = np.asarray(ro.plan_steps[1:], dtype=int) - 1
@@ -356,48 +306,45 @@ def summarize(results: Sequence[dict[str, Any]]) -> dict[str, Any]:
     return out
 
 
-# -- a train-il run in closed loop (`mpil eval il` on robot runs) -------------------------------------------
-def model_policy(run: str, which: str, mode: Mode, std_samples: int = 0) -> ModelPolicy:
-    """The `ModelPolicy` of a train-il run's checkpoint (a picklable factory for the workers)."""
-    from mpil.il.train import load_run
-
-    cfg, model, _ = load_run(run, which)
-    return ModelPolicy(model, cfg.data, mode, std_samples)
+# -- a train-il policy in closed loop (`mpil eval il` on robot runs) ----------------------------------------
+def model_policy(run: str, which: str | None, mode: Mode, std_samples: int = 0) -> ModelPolicy:
+    """The `ModelPolicy` of a train-il run's checkpoint `which` or of a policy file (`which` None), a picklable
+    factory (`mpil.il.train.load_policy`)."""
+    return ModelPolicy(load_policy(run, which).policy, mode, std_samples)
 
 
 ARRAYS = ("command", "plan_steps", "plans", "dt", "observed")  # what `rollout` keeps besides the metrics
 KEEP = 3  # rollouts per mode whose commands (and predicted stds) are kept for the figures
 
 
-def evaluate_run(run: Path | str, out: Path | str | None = None, *, rollouts: int | None = None,
-                 workers: int = 1, which: str = "best", modes: Sequence[Mode] | None = None,
+def evaluate_run(run: LoadedPolicy | Path | str, out: Path | str | None = None, *, rollouts: int | None = None,
+                 workers: int = 1, which: str | None = None, modes: Sequence[Mode] | None = None,
                  progress: bool = True, split: str = "test") -> dict[str, Any]:
-    """Closed-loop metrics of a robot train-il run (config section closed_loop: space, replanning, modes,
-    rollouts, seed) from the starts of its dataset's `split` (then fresh ones), written to `out` (default
-    RUN/eval) by `evaluate_policy`. Refused unless the dataset is the one the run was trained on. Returns the
-    metrics."""
-    from mpil.il.train import check_trained_data, load_run
-
-    run = Path(run)
-    cfg, model, ckpt = load_run(run, which)
+    """Closed-loop metrics of a robot policy: a train-il run folder (its checkpoint `which`, default best), a
+    policy file, or one loaded (`mpil.il.train.load_policy`). Its action space gives the command space and
+    the replanning (a run's from its config.yaml's closed_loop section, a file's as trained); the config's
+    closed_loop section the modes, rollouts and seed. Starts: those of the dataset's `split` (then fresh
+    ones); written to `out` (default RUN/eval, or FILE_eval beside a policy file) by `evaluate_policy`.
+    Refused unless the dataset is the one the policy was trained on. Returns the metrics."""
+    loaded = run if isinstance(run, LoadedPolicy) else load_policy(run, which)
+    cfg, policy, name = loaded.cfg, loaded.policy, loaded.name
     task = dataset_task(cfg.data.path)
-    trained_on = ckpt.get("task")
-    if trained_on is not None and trained_on != task:
-        raise ValueError(f"{run} is a checkpoint of the {trained_on} task, but its data.path {cfg.data.path} holds "
+    if policy.task is not None and policy.task != task:
+        raise ValueError(f"{name} is a checkpoint of the {policy.task} task, but its data.path {cfg.data.path} holds "
                          f"{task} demos")
-    check_trained_data(run, cfg, ckpt)
-    loop = cfg.closed_loop
-    if model.num_dof != SPACE_DOF[loop.space]:
-        raise ValueError(f"{run}: the model predicts {model.num_dof} DoF, but closed_loop.space {loop.space!r} "
-                         f"commands {SPACE_DOF[loop.space]} (a checkpoint of another task?)")
-    check_observed(task, cfg.data.observation_keys, str(run))
-    std = 64 if task == "pick" and model.has_distribution else 0
-    factories = {mode: functools.partial(model_policy, str(run), which, mode, std)
+    check_trained_data(loaded)
+    loop, action, num_dof = cfg.closed_loop, policy.action, policy.model.num_dof
+    if num_dof != SPACE_DOF[action.space]:
+        raise ValueError(f"{name}: the model predicts {num_dof} DoF, but closed_loop.space {action.space!r} "
+                         f"commands {SPACE_DOF[action.space]} (a checkpoint of another task?)")
+    check_observed(task, policy.processor.keys, name)
+    std = 64 if task == "pick" and policy.model.has_distribution else 0
+    factories = {mode: functools.partial(ModelPolicy, policy, mode, std)
                  for mode in (loop.modes if modes is None else modes)}
     start_list = starts(cfg.data.path, loop.rollouts if rollouts is None else rollouts, loop.seed, split)
-    return evaluate_policy(cfg.name, factories, task, start_list, space=loop.space, replan_every=loop.replan_every,
-                           seed=loop.seed, workers=workers, out=run / "eval" if out is None else Path(out),
-                           progress=progress, about={"run": str(run), "checkpoint": which, "epoch": ckpt["epoch"]},
+    return evaluate_policy(cfg.name, factories, task, start_list, space=action.space,
+                           replan_every=action.replan_every, seed=loop.seed, workers=workers,
+                           out=loaded.out if out is None else Path(out), progress=progress, about=loaded.about,
                            split=split)
 
 
@@ -449,13 +396,22 @@ def evaluate_policy(name: str, factories: dict[str, PolicyFactory], task: str, s
     return metrics
 
 
+def describe_source(metrics: dict[str, Any]) -> str:
+    """What an evaluation's metrics evaluated: "RUN (best checkpoint, epoch N)", "FILE (policy file, epoch N)",
+    or the policy's or evaluation's name."""
+    if "run" in metrics:
+        return f"{metrics['run']} ({metrics['checkpoint']} checkpoint, epoch {metrics['epoch']})"
+    if "epoch" in metrics:
+        return f"{metrics['policy']} (policy file, epoch {metrics['epoch']})"
+    return metrics.get("policy", metrics.get("name", ""))
+
+
 def format_closed_loop(metrics: dict[str, Any]) -> str:
     """`evaluate_run`'s metrics as a table (Table 3.2 or 3.3 layout), one row per mode."""
     box = metrics["task"] == "box_push"
     cols = ([("x_mm", "x mm"), ("y_mm", "y mm"), ("yaw_deg", "yaw deg"), ("asa", "ASA")] if box
             else [("shift_cm", "shift cm"), ("final_dist_cm", "final TCP-cube cm"), ("asa", "ASA")])
-    source = f"{metrics['run']} ({metrics['checkpoint']} checkpoint, epoch {metrics['epoch']})" if "run" in metrics \
-        else metrics.get("policy", metrics["name"])
+    source = describe_source(metrics)
     split = metrics.get("split", "test")  # files written before the split was recorded: the test split
     lines = [f"{source}: {metrics['task']}, "
              f"replanning every {metrics['replan_every']} steps, {metrics['starts'][split]} {split}-split and "

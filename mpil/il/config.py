@@ -9,13 +9,13 @@ pairs) per batch.
 
 from __future__ import annotations
 
-import re
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Literal
 
 from mpil.config import load_config
 from mpil.models.config import ModelConfig
+from mpil.policies.processor import array_columns
 
 
 @dataclass
@@ -77,15 +77,6 @@ class DataConfig:
         if self.observation == "images" and max(self.obs_counts) > 1:
             raise ValueError("data.obs_counts > 1 needs several views per sample: set data.observation to "
                              "'noisy_images'")
-
-
-def array_columns(key: str) -> tuple[str, slice]:
-    """"name" -> (name, all columns); "name[a:b]" -> (name, slice(a, b)) (ValueError if malformed)."""
-    match = re.fullmatch(r"([^\[\]]+)(?:\[(\d*):(\d*)\])?", key)
-    if match is None:
-        raise ValueError(f"data: {key!r} is neither an array name nor 'name[a:b]' (a column range)")
-    name, a, b = match.groups()
-    return name, slice(int(a) if a else None, int(b) if b else None)
 
 
 @dataclass

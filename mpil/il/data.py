@@ -6,11 +6,12 @@ trajectories live on.
 * Episode segments (episodes layout, the robot demos, Sec. 3.5.3-3.5.4): one sample per replanning step b of
   an episode (t_b = b dt), as the closed loop (`mpil.il.closed_loop`) meets it: before the action of step b it
   has seen the observations up to step b and executed the commands up to step b - 1.
-  obs (N, M, F + 1): the observation vectors of the last M steps up to b, each with its time stamp relative
-  to t_b (s, <= 0) as the last feature (with data.episode_time, t_b itself before it), one observation each
-  for the Bayesian aggregation; mask (N, M): False
-  for steps before the episode start; state_pos / state_vel (N, D): the last executed command c_{b-1} and its
-  velocity (the boundary state the prediction starts from; before the first step, c_0 at rest);
+  obs (N, M, F + 1), mask (N, M): the observation window at b (`mpil.policies.ObservationProcessor.window`,
+  the closed loop's too): the observation vectors of the last M steps up to b, each with its time stamp
+  relative to t_b (s, <= 0) as the last feature (with data.episode_time, t_b itself before it), one
+  observation each for the Bayesian aggregation, masked before the episode start; state_pos / state_vel
+  (N, D): the last executed command c_{b-1} and its velocity (the boundary state the prediction starts from;
+  before the first step, c_0 at rest);
   trajectories (N, H + 1, D): c_{b-1}, c_b, ..., c_{b-1+H} on the segment's local time grid 0, dt, ..., H dt
   (held at its last value past the episode's end, where the operator's command rests), so local time k dt
   is the command of step b - 1 + k.
@@ -26,8 +27,9 @@ from torch import Tensor
 
 from mpil.data import open_dataset
 from mpil.data.store import StoredDataset
-from mpil.il.config import DataConfig, array_columns
+from mpil.il.config import DataConfig
 from mpil.mp import finite_difference_velocity
+from mpil.policies.processor import ObservationProcessor, array_columns, concat_columns
 
 
 class TrainingSet(NamedTuple):
@@ -79,12 +81,13 @@ def _samples(ds: StoredDataset, data: DataConfig, split: str) -> TrainingSet:
     return TrainingSet(arrays, times)
 
 
-def observation_time_features(data: DataConfig, rows: np.ndarray, b: int, dt: float) -> list[np.ndarray]:
-    """The time features (M, 1) that follow the observation vectors of a window's steps `rows` (b - M + 1..b)
-    at replanning step b: with data.episode_time t_b = b dt (s since the episode start), then each step's time
-    stamp relative to t_b (s, <= 0). One place for training and the closed loop (`mpil.il.closed_loop`)."""
-    stamps = ((rows - b) * dt)[:, None]
-    return [np.full_like(stamps, b * dt), stamps] if data.episode_time else [stamps]
+def observation_processor(data: DataConfig, layout: str) -> ObservationProcessor:
+    """How a model trained on `data` observes, for a dataset of `layout` ("episodes": segments of robot
+    episodes, "samples": digit views)."""
+    if layout == "episodes":
+        return ObservationProcessor("vectors", list(data.observation_keys), data.history_steps,
+                                    ["episode_time", "stamp"] if data.episode_time else ["stamp"])
+    return ObservationProcessor("images", [data.observation], max(data.obs_counts))
 
 
 def _segments(ds: StoredDataset, data: DataConfig, split: str) -> TrainingSet:
@@ -92,27 +95,22 @@ def _segments(ds: StoredDataset, data: DataConfig, split: str) -> TrainingSet:
         raise ValueError(f"{ds.path} holds episodes: set data.observation_keys to the per-step arrays that form "
                          "an observation (e.g. obs/box_pos, obs/ee_pos)")
     known = {spec.name for spec in ds.info.arrays}
-    observed = [array_columns(k) for k in data.observation_keys]
-    targets = [array_columns(k) for k in data.target]
-    target_vels = [array_columns(k) for k in data.target_vel]
-    names = list(dict.fromkeys(n for n, _ in observed + targets + target_vels))
+    processor = observation_processor(data, "episodes")
+    names = list(dict.fromkeys([*processor.arrays, *(array_columns(k)[0] for k in data.target + data.target_vel)]))
     for key in names:
         if key not in known:
             raise ValueError(f"data: {key!r} is not an array of {ds.path} (it has {', '.join(sorted(known))})")
     fps = ds.info.fps
     if not fps:
         raise ValueError(f"{ds.path}: the dataset has no fps, so its steps have no time")
-    dt, m, h = 1.0 / fps, data.history_steps, data.horizon_steps
+    dt, h = 1.0 / fps, data.horizon_steps
     columns: dict[str, list[np.ndarray]] = {k: [] for k in ("obs", "mask", "state_pos", "state_vel",
                                                             "trajectories", "episode")}
     for e in ds.split(split):
         steps, _ = ds.episode(int(e), names)
-        columns_of = lambda picks: np.concatenate([steps[n].reshape(len(steps[n]), -1)[:, c]  # noqa: E731
-                                                   for n, c in picks], -1)
-        obs = columns_of(observed)
-        target = columns_of(targets)
-        if target_vels:
-            vel = columns_of(target_vels)
+        target = concat_columns(steps, data.target)
+        if data.target_vel:
+            vel = concat_columns(steps, data.target_vel)
             if vel.shape != target.shape:
                 raise ValueError(f"data.target_vel {data.target_vel} gives {vel.shape[1]} columns, data.target "
                                  f"{data.target} {target.shape[1]}")
@@ -122,18 +120,17 @@ def _segments(ds: StoredDataset, data: DataConfig, split: str) -> TrainingSet:
         # c_{-1} := c_0 at rest, then the command rests at its last value after the end
         padded = np.concatenate([target[:1], target, np.repeat(target[-1:], h, 0)])
         padded_vel = np.concatenate([np.zeros_like(vel[:1]), vel])
-        for b in range(0, n - 1, data.segment_stride):
-            rows = np.arange(b - m + 1, b + 1)
-            columns["obs"].append(np.concatenate([obs[rows.clip(0)], *observation_time_features(data, rows, b, dt)],
-                                                 -1))
-            columns["mask"].append(rows >= 0)
-            columns["state_pos"].append(padded[b])
-            columns["state_vel"].append(padded_vel[b])
-            columns["trajectories"].append(padded[b:b + h + 1])
-            columns["episode"].append(np.asarray(e))
-    if not columns["obs"]:
+        b = np.arange(0, n - 1, data.segment_stride)  # the replanning steps
+        obs, mask = processor.window(steps, b, dt)
+        columns["obs"].append(obs)
+        columns["mask"].append(mask)
+        columns["state_pos"].append(padded[b])
+        columns["state_vel"].append(padded_vel[b])
+        columns["trajectories"].append(padded[b[:, None] + np.arange(h + 1)])
+        columns["episode"].append(np.full(len(b), e))
+    if not sum(map(len, columns["obs"])):
         raise ValueError(f"split {split!r} of {ds.path} has no episode segments")
-    arrays = {k: torch.from_numpy(np.stack(v)) for k, v in columns.items()}
+    arrays = {k: torch.from_numpy(np.concatenate(v)) for k, v in columns.items()}
     for k in ("obs", "state_pos", "state_vel", "trajectories"):
         arrays[k] = arrays[k].float()
     return TrainingSet(arrays, torch.arange(h + 1, dtype=torch.float32) * dt)

@@ -1,5 +1,6 @@
-"""`mpil eval il RUN_DIR`: test-split metrics and the figures of Sec. 3.5.2 for a train-il run on digits; runs
-on robot demos are evaluated in closed loop (`mpil.il.closed_loop`, Sec. 3.5.3-3.5.4), see `evaluate_runs`.
+"""`mpil eval il RUN_DIR|POLICY_FILE`: test-split metrics and the figures of Sec. 3.5.2 for a train-il run or
+policy file on digits; those on robot demos are evaluated in closed loop (`mpil.il.closed_loop`, Sec.
+3.5.3-3.5.4), see `evaluate_runs`.
 
 Metrics (metrics.json), per number of aggregated views m of the config's data.obs_counts:
 * rmse_px: RMS Euclidean distance (px) of the mean trajectory to the ground truth; endpoint_px: mean end-point error.
@@ -25,14 +26,12 @@ from pathlib import Path
 from typing import Any
 
 import torch
-import yaml
 from torch import Tensor
 
 from mpil.data import open_dataset
-from mpil.il.closed_loop import evaluate_run, format_closed_loop, plot_commands
-from mpil.il.config import ILConfig, load_il_config
+from mpil.il.closed_loop import describe_source, evaluate_run, format_closed_loop, plot_commands
 from mpil.il.data import load_split
-from mpil.il.train import check_trained_data, load_run
+from mpil.il.train import LoadedPolicy, check_trained_data, load_policy
 from mpil.io import save_figure, write_json_atomic
 from mpil.models import BoundaryState, TrajectoryModel, losses
 from mpil.models.losses import draw_pairs
@@ -41,21 +40,6 @@ from mpil.rollout import ExecutedState, replan
 
 
 CORRELATION_LAGS_S = (0.1, 0.3, 0.5, 1.0)
-
-
-def load_run_config(run: Path) -> ILConfig:
-    """The config of a train-il run folder (ValueError naming the folder for another one, e.g. an RL run)."""
-    path = run / "config.yaml"
-    if not path.exists():
-        raise ValueError(f"{run}: no config.yaml (is it a train-il run folder?)")
-    try:
-        raw = yaml.safe_load(path.read_text())
-    except yaml.YAMLError:
-        raw = None  # load_il_config names the syntax error
-    if isinstance(raw, dict) and "algo" in raw:  # the books of `mpil finetune` (`mpil.rl.session`)
-        raise ValueError(f"{run} is an RL run (mpil finetune --algo {raw['algo']}), not a train-il run; evaluate it "
-                         f"with 'mpil eval rl {run}'")
-    return load_il_config(path)
 
 
 def _lag_products(dev: Tensor, lags: list[int]) -> Tensor:
@@ -121,55 +105,59 @@ def output_names(runs: list[Path]) -> list[str]:
     return names
 
 
-def _is_robot_run(run: Path, split: str, *, rollouts: int | None, num_samples: int | None,
+def _is_robot_run(loaded: LoadedPolicy, split: str, *, rollouts: int | None, num_samples: int | None,
                   replan: list[float] | None) -> bool:
-    """Whether `run` is a run on robot demos (closed loop) rather than digits. ValueError when its dataset has
-    no `split` or when an option given (not None) has no meaning for its kind."""
-    cfg = load_run_config(run)
-    with open_dataset(cfg.data.path) as ds:
-        robot, splits = ds.info.layout == "episodes", list(ds.info.splits)
+    """Whether `loaded` is a policy on robot demos (closed loop) rather than digits. ValueError when its dataset
+    has no `split` or when an option given (not None) has no meaning for its kind."""
+    name, path = loaded.name, loaded.cfg.data.path
+    with open_dataset(path) as ds:
+        splits = list(ds.info.splits)
     if split not in splits:
-        raise ValueError(f"{run}: its dataset {cfg.data.path} has no split {split!r} (--split; it has "
-                         f"{', '.join(splits)})")
+        raise ValueError(f"{name}: its dataset {path} has no split {split!r} (--split; it has {', '.join(splits)})")
+    robot = loaded.policy.processor.kind == "vectors"
     if robot and num_samples is not None:
-        raise ValueError(f"{run} is a robot run, evaluated in closed loop: --samples (trajectory samples per digit) "
+        raise ValueError(f"{name} is a robot run, evaluated in closed loop: --samples (trajectory samples per digit) "
                          "has no meaning for it (its config's closed_loop.modes picks mean or sample execution)")
     if robot and replan is not None:
-        raise ValueError(f"{run} is a robot run, evaluated in closed loop: --replan (fractions of a digit's "
+        raise ValueError(f"{name} is a robot run, evaluated in closed loop: --replan (fractions of a digit's "
                          "motion) has no meaning for it (it replans every closed_loop.replan_every steps)")
     if not robot and rollouts is not None:
-        raise ValueError(f"{run} is a digit run: --rollouts (closed-loop starts) applies to robot runs only")
+        raise ValueError(f"{name} is a digit run: --rollouts (closed-loop starts) applies to robot runs only")
     return robot
 
 
 def evaluate_runs(runs: list[Path | str], out: Path | str | None = None, *, rollouts: int | None = None,
-                  workers: int | None = None, which: str = "best", progress: bool = True, split: str | None = None,
-                  num_samples: int | None = None, replan: list[float] | None = None) -> list[dict[str, Any]]:
-    """`mpil eval il RUN [RUN ...]`: each run's metrics (`evaluate` for digit runs, on `split` with
-    `num_samples` and `replan`; for runs on robot demos the closed loop, `mpil.il.closed_loop.evaluate_run`,
-    with `rollouts` starts from `split` in `workers` processes, default the usable cores), written to
-    RUN/eval, or to out/<name> when several runs are given (`output_names`: the folder name, with parent
-    folders where names repeat). Several robot runs of one task also get out/commands.png (Fig. 3.10: the
-    executed command of the same start, one panel per run).
+                  workers: int | None = None, which: str | None = None, progress: bool = True,
+                  split: str | None = None, num_samples: int | None = None, replan: list[float] | None = None,
+                  data: Path | str | None = None) -> list[dict[str, Any]]:
+    """`mpil eval il RUN_OR_POLICY [...]`: the metrics of each train-il run folder (its checkpoint `which`,
+    default best) or policy file (`mpil.il.train.load_policy`, on its dataset, or on `data` if given):
+    `evaluate` for digit policies, on `split` with `num_samples` and `replan`; for policies on robot demos the
+    closed loop (`mpil.il.closed_loop.evaluate_run`), with `rollouts` starts from `split` in `workers`
+    processes (default the usable cores). Written to RUN/eval (FILE_eval beside a policy file), or to
+    out/<name> when several are given (`output_names`: the folder or file name, with parent folders where
+    names repeat). Several robot policies of one task also get out/commands.png (Fig. 3.10: the executed
+    command of the same start, one panel each).
 
-    Options left None take their defaults (split "test"); one given for a run kind it means nothing to is
-    refused, as is a split the dataset lacks, before any run is evaluated."""
+    Options left None take their defaults (split "test"); one given for a kind it means nothing to is refused,
+    as is a split the dataset lacks, before anything is evaluated."""
     if not runs:
-        raise ValueError("name at least one run folder")
+        raise ValueError("name at least one run folder or policy file")
     paths = [Path(r) for r in runs]
     names = output_names(paths)
     outs = [None if out is None else Path(out) for _ in paths] if len(paths) == 1 else \
         [(Path(out) if out is not None else paths[0].parent / "eval") / name for name in names]
     split = "test" if split is None else split
-    robot = [_is_robot_run(p, split, rollouts=rollouts, num_samples=num_samples, replan=replan) for p in paths]
+    loaded = [load_policy(p, which, data) for p in paths]
+    robot = [_is_robot_run(x, split, rollouts=rollouts, num_samples=num_samples, replan=replan) for x in loaded]
     digit_kwargs = {k: v for k, v in (("num_samples", num_samples), ("replan", replan)) if v is not None}
     results = []
-    for run, target, closed in zip(paths, outs, robot):
+    for subject, target, closed in zip(loaded, outs, robot):
         if closed:
-            results.append(evaluate_run(run, target, rollouts=rollouts, which=which, progress=progress, split=split,
+            results.append(evaluate_run(subject, target, rollouts=rollouts, progress=progress, split=split,
                                         workers=workers or len(os.sched_getaffinity(0))))
         else:
-            results.append(evaluate(run, target, which=which, split=split, **digit_kwargs))
+            results.append(evaluate(subject, target, split=split, **digit_kwargs))
     if len(paths) > 1 and all(robot) and len({r["task"] for r in results}) == 1:
         plot_commands(dict(zip(names, outs)), outs[0].parent / "commands.png")
     return results
@@ -181,26 +169,28 @@ def format_any(metrics: dict[str, Any]) -> str:
 
 
 @torch.no_grad()
-def evaluate(run: Path | str, out: Path | str | None = None, *, split: str = "test", num_samples: int = 20,
-             seed: int = 0, which: str = "best", replan: list[float] | None = None) -> dict[str, Any]:
-    """Metrics and figures of a digit run on `split`; written to `out` (default RUN/eval). Returns the metrics.
-    Refused unless the dataset is the one the run was trained on (`check_trained_data`).
+def evaluate(run: LoadedPolicy | Path | str, out: Path | str | None = None, *, split: str = "test",
+             num_samples: int = 20, seed: int = 0, which: str | None = None,
+             replan: list[float] | None = None) -> dict[str, Any]:
+    """Metrics and figures of a digit policy on `split`: a train-il run folder (its checkpoint `which`, default
+    best), a policy file, or one loaded (`mpil.il.train.load_policy`); written to `out` (default RUN/eval, or
+    FILE_eval beside a policy file). Returns the metrics. Refused unless the dataset is the one the policy was
+    trained on (`check_trained_data`).
 
     `replan` (fractions of the motion, e.g. [0, 0.25, 0.5]) also executes every model with replanning from
     the executed state, with the largest view count at each step, so models trained without replanning can
     be compared on position and velocity jumps; by default the config's own replanning setting is used.
     """
-    run = Path(run)
-    out = run / "eval" if out is None else Path(out)
-    cfg, model, ckpt = load_run(run, which)
-    check_trained_data(run, cfg, ckpt)
+    loaded = run if isinstance(run, LoadedPolicy) else load_policy(run, which)
+    cfg, policy, model = loaded.cfg, loaded.policy, loaded.policy.model
+    out = loaded.out if out is None else Path(out)
+    check_trained_data(loaded)
     data_set = load_split(cfg.data, split)
     obs, traj, times = data_set.arrays["obs"], data_set.arrays["trajectories"], data_set.times
     g = torch.Generator().manual_seed(seed)
     pairs = draw_pairs(times.shape[0], 10, generator=g)
     coarse = torch.arange(0, times.shape[0], 10)
-    metrics: dict[str, Any] = {"run": str(run), "checkpoint": which, "epoch": ckpt["epoch"], "split": split,
-                               "samples": int(obs.shape[0]), "by_views": {}}
+    metrics: dict[str, Any] = {**loaded.about, "split": split, "samples": int(obs.shape[0]), "by_views": {}}
     asa_data = _asa(traj, times).mean()
     dt = float(times[1] - times[0])
     lags = [round(lag / dt) for lag in CORRELATION_LAGS_S]
@@ -210,7 +200,7 @@ def evaluate(run: Path | str, out: Path | str | None = None, *, split: str = "te
         residual_products, sample_products = torch.zeros(len(lags), 3), torch.zeros(len(lags), 3)
         for start in range(0, obs.shape[0], 256):
             o, y = obs[start:start + 256], traj[start:start + 256]
-            pred = model(o, _views_mask(o, m))
+            pred = policy.predict(o, _views_mask(o, m))
             mean = model.mean_trajectory(pred, times)
             parts = {"sq": losses.mean_squared_distance(mean, y), "endpoint_px": (mean[:, -1] - y[:, -1]).norm(dim=-1)}
             if model.has_distribution:
@@ -254,8 +244,7 @@ def format_metrics(metrics: dict[str, Any]) -> str:
     cols = [("rmse_px", "RMSE px", ".2f"), ("endpoint_px", "end px", ".2f"), ("pairwise_nll", "pair NLL", ".2f"),
             ("trajectory_nll", "traj NLL", ".1f"), ("sample_asa_ratio", "ASA ratio", ".3g"),
             ("corr_gap", "corr gap", ".3f")]
-    lines = [f"{metrics['run']} ({metrics['checkpoint']} checkpoint, epoch {metrics['epoch']}), "
-             f"{metrics['split']} split, {metrics['samples']} samples",
+    lines = [f"{describe_source(metrics)}, {metrics['split']} split, {metrics['samples']} samples",
              f"{'views':>5} " + " ".join(f"{title:>10}" for _, title, _ in cols)]
     for m, row in metrics["by_views"].items():
         lines.append(f"{m:>5} " + " ".join(f"{row[key]:>10{fmt}}" if key in row else f"{'-':>10}"

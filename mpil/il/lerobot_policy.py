@@ -20,8 +20,8 @@ from typing import Any
 import numpy as np
 import torch
 
-from mpil.il.closed_loop import (History, Start, check_observed, dataset_task, evaluate_policy, starts,
-                                 step_velocity)
+from mpil.il.closed_loop import Start, check_observed, dataset_task, evaluate_policy, starts
+from mpil.policies import History, step_velocity
 
 # LeRobot feature -> the per-step array of the demo set it was exported from (`mpil export lerobot --rename`)
 FEATURES = {"observation.state": "obs/ee_pos", "observation.environment_state": "obs/state",

@@ -2,7 +2,9 @@
 
 Reads top to bottom: data (`mpil.il.data`), model (`mpil.models.config.build_model`), then one loop over
 epochs of shuffled batches, validation, checkpointing. The run folder's books (config, commit, metrics,
-TensorBoard, checkpoints, resume checks) are `mpil.runs.RunFolder`.
+TensorBoard, checkpoints, resume checks) are `mpil.runs.RunFolder`; with every best checkpoint the run also
+writes RUN/policy.pt, the policy alone (`mpil.policies`: model, observation processor, action space), which
+`mpil eval il` evaluates also when copied alone and RL fine-tuning can start from.
 
 A killed run resumes from `last.pt` and continues exactly as if it had not stopped: every epoch draws its
 data order, view shuffles, time pairs and dropout masks from generators seeded by (seed, epoch). A run may
@@ -15,23 +17,27 @@ import logging
 import math
 import os
 import time
+from collections.abc import Mapping
+from dataclasses import replace
 from pathlib import Path
-from typing import Any
+from typing import Any, NamedTuple
 
 import torch
+import yaml
 from torch import Tensor
 from tqdm import tqdm
 
 from mpil.data import open_dataset
 from mpil.data.store import StoredDataset
-from mpil.config import config_to_dict
-from mpil.il.config import DataConfig, ILConfig, array_columns, check_horizon, load_il_config
-from mpil.il.data import TrainingSet, load_split
+from mpil.config import config_to_dict, convert
+from mpil.il.config import DataConfig, ILConfig, check_horizon, load_il_config
+from mpil.il.data import TrainingSet, load_split, observation_processor
 from mpil.il.schedule import learning_rate
 from mpil.io import lock_dir
 from mpil.models import BoundaryState, ParamGaussian, TrajectoryModel, losses
 from mpil.models.config import build_model
 from mpil.mp import finite_difference_velocity
+from mpil.policies import POLICY_FILE, ActionSpace, TrajectoryPolicy, array_columns, gripper_rule, load
 from mpil.runs import DivergedError, DivergenceGuard, RunFolder, load_model
 
 log = logging.getLogger(__name__)
@@ -123,28 +129,95 @@ def validate(model: TrajectoryModel, data_set: TrainingSet, data: DataConfig, ba
     return {"loss": loss_sum / count, "rmse": math.sqrt(sq_sum / count), **spread}
 
 
+def load_run_config(run: Path) -> ILConfig:
+    """The config of a train-il run folder (ValueError naming the folder for another one, e.g. an RL run)."""
+    path = run / "config.yaml"
+    if not path.exists():
+        raise ValueError(f"{run}: no config.yaml (is it a train-il run folder?)")
+    try:
+        raw = yaml.safe_load(path.read_text())
+    except yaml.YAMLError:
+        raw = None  # load_il_config names the syntax error
+    if isinstance(raw, dict) and "algo" in raw:  # the books of `mpil finetune` (`mpil.rl.session`)
+        raise ValueError(f"{run} is an RL run (mpil finetune --algo {raw['algo']}), not a train-il run; evaluate it "
+                         f"with 'mpil eval rl {run}'")
+    return load_il_config(path)
+
+
 def load_run(run: Path | str, which: str = "best") -> tuple[ILConfig, TrajectoryModel, dict[str, Any]]:
     """Config, model (eval mode, weights of checkpoints/<which>.pt) and checkpoint of a train-il run folder."""
     run = Path(run)
-    if not (run / "config.yaml").exists():
-        raise ValueError(f"{run}: no config.yaml (is it a train-il run folder?)")
-    cfg = load_il_config(run / "config.yaml")
+    cfg = load_run_config(run)
     model, ckpt = load_model(run, which)
     if config_to_dict(cfg.model) != ckpt["model_config"]:
         raise ValueError(f"{run}: config.yaml's model does not match checkpoints/{which}.pt")
     return cfg, model, ckpt
 
 
-def check_trained_data(run: Path | str, cfg: ILConfig, ckpt: dict[str, Any]) -> None:
-    """ValueError unless the dataset at cfg.data.path is the one the checkpoint of `run` was trained on (the
-    file checksum `train` stored as its "data" fingerprint); a checkpoint without a fingerprint passes."""
-    trained = ckpt.get("fingerprints", {}).get("data")
+def policy_of(cfg: ILConfig, model: TrajectoryModel, ckpt: Mapping[str, Any]) -> TrajectoryPolicy:
+    """The policy of `model` trained with `cfg`: the observation processor of cfg.data, the action space of
+    cfg.closed_loop (robot demos; the dataset at cfg.data.path gives the control step, for digits also the time
+    grid), and from the checkpoint `ckpt` its "obs_shape", "epoch", "task" and data "fingerprints"."""
+    with open_dataset(cfg.data.path) as ds:
+        layout, fps, builder = ds.info.layout, ds.info.fps, ds.info.builder
+        times = None if layout == "episodes" else ds.shared("times")
+    task, loop = ckpt.get("task", builder), cfg.closed_loop
+    action = ActionSpace(loop.space, 1.0 / fps, cfg.data.horizon_steps, loop.replan_every,
+                         gripper_rule(task, loop.space)) if times is None else \
+        ActionSpace("image", 1.0 / fps, len(times) - 1)
+    return TrajectoryPolicy(model, cfg.model, tuple(ckpt["obs_shape"]), observation_processor(cfg.data, layout),
+                            action, task=task, data_path=str(Path(cfg.data.path).resolve()),
+                            data_fingerprint=ckpt.get("fingerprints", {}).get("data"), epoch=ckpt["epoch"],
+                            config=config_to_dict(cfg))
+
+
+class LoadedPolicy(NamedTuple):
+    """What `mpil eval il` evaluates: the policy, the config whose data and closed_loop sections say how (a run
+    folder's config.yaml, or a policy file's training config with data.path its recorded dataset), how the
+    metrics name it ({"run", "checkpoint", "epoch"} or {"policy", "epoch"}) and where its output goes by default."""
+
+    cfg: ILConfig
+    policy: TrajectoryPolicy
+    about: dict[str, Any]
+    out: Path
+
+    @property
+    def name(self) -> str:
+        """The run folder or policy file, as messages name it."""
+        return self.about.get("run", self.about.get("policy", ""))
+
+
+def load_policy(path: Path | str, which: str | None = None, data: Path | str | None = None) -> LoadedPolicy:
+    """The policy of a train-il run folder (its checkpoints/<which>.pt, default best, and config.yaml) or of a
+    policy file (`mpil.policies.load`; `which` must be None), with its dataset at `data` if given."""
+    path = Path(path)
+    if path.is_dir():
+        cfg, model, ckpt = load_run(path, which or "best")
+        if data is not None:
+            cfg = replace(cfg, data=replace(cfg.data, path=str(data)))
+        about = {"run": str(path), "checkpoint": which or "best", "epoch": ckpt["epoch"]}
+        return LoadedPolicy(cfg, policy_of(cfg, model, ckpt), about, path / "eval")
+    if which is not None:
+        raise ValueError(f"{path} is a policy file: --checkpoint picks the checkpoint of a run folder")
+    policy = load(path)
+    try:
+        cfg = convert(ILConfig, policy.config, "")
+    except ValueError as e:
+        raise ValueError(f"{path}: its training config: {e}") from None
+    cfg = replace(cfg, data=replace(cfg.data, path=str(policy.data_path if data is None else data)))
+    return LoadedPolicy(cfg, policy, {"policy": str(path), "epoch": policy.epoch}, path.parent / f"{path.stem}_eval")
+
+
+def check_trained_data(loaded: LoadedPolicy) -> None:
+    """ValueError unless the dataset at loaded.cfg.data.path is the one its policy was trained on (the file
+    checksum `train` recorded as its data fingerprint); a policy without a fingerprint passes."""
+    trained, where = loaded.policy.data_fingerprint, loaded.cfg.data.path
     if trained is None:
         return
-    with open_dataset(cfg.data.path) as ds:
+    with open_dataset(where) as ds:
         now = ds.checksum
     if now != trained:  # a rebuild with another seed or recipe: the metrics would silently be of other data
-        raise ValueError(f"{cfg.data.path} is not the dataset {run} was trained on (fingerprint {trained[:12]}..., "
+        raise ValueError(f"{where} is not the dataset {loaded.name} was trained on (fingerprint {trained[:12]}..., "
                          f"now {now[:12]}...); rebuild it as it was or retrain")
 
 
@@ -197,6 +270,8 @@ def _train(cfg: ILConfig, out: Path) -> Path:
         pick = torch.randperm(n_train, generator=torch.Generator().manual_seed(seed))[:cfg.data.normalization_samples]
         model.fit_normalization(times.double(), train_set.arrays["trajectories"][pick].double(),
                                 train_set.arrays["obs"][pick])
+    policy = policy_of(cfg, model, {"obs_shape": obs_shape, "task": task, "epoch": start_epoch,
+                                    "fingerprints": run.fingerprints})
     run.start()  # only now: a run that fails during setup leaves nothing behind
 
     guard = DivergenceGuard()
@@ -255,10 +330,12 @@ def _train(cfg: ILConfig, out: Path) -> Path:
             value = valid[cfg.train.select_by]
             if value < best["value"]:
                 best = {"epoch": epoch + 1, "value": value}
+                policy.epoch = epoch + 1  # before the checkpoints: a resume from the last one writes it again
+                policy.save(run.path / POLICY_FILE)
             run.save({"model": model.state_dict(), "optimizer": opt.state_dict(), "epoch": epoch + 1, "best": best,
                       "model_config": config_to_dict(cfg.model), "obs_shape": list(obs_shape), "task": task,
-                      # segment observations end in their time stamp (s, relative to t_b): a reader of the
-                      # checkpoint (an RL policy's --init) must supply it
+                      # segment observations end in their time stamp (s, relative to t_b): what `mpil.rl`'s --init
+                      # reads until it reads the policy file (its processor's time_features)
                       "obs_time_stamp": train_set.is_segments},
                      best=best["epoch"] == epoch + 1)
             if cfg.train.progress:
