@@ -11,14 +11,12 @@ import matplotlib.image
 import pytest
 
 from cli.main import main
+from mpil.builders import digits, mnist
 from mpil.builders.robot_demos import build_robot_demos
 from mpil.data import open_dataset
 from mpil.il.config import load_il_config
 from mpil.il.evaluate import evaluate_runs
 from mpil.il.train import train
-
-mnist = pytest.importorskip("mpil.builders.mnist")
-digits = pytest.importorskip("mpil.builders.digits")
 
 
 @pytest.fixture(scope="module")

@@ -10,14 +10,12 @@ from pathlib import Path
 import pytest
 import torch
 
+from mpil.builders import digits, mnist
 from mpil.il.config import load_il_config
 from mpil.il.data import load_split
 from mpil.il.schedule import learning_rate
 from mpil.il.train import load_run, train
 from mpil.runs import DivergedError, read_metrics
-
-mnist = pytest.importorskip("mpil.builders.mnist")
-digits = pytest.importorskip("mpil.builders.digits")
 
 
 @pytest.fixture(scope="module")
