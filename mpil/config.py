@@ -170,9 +170,15 @@ def load_config(schema: type[T], path: Path | str | None = None, overrides: list
     try:
         return convert(schema, tree, "")
     except ValueError as e:
+        # name where the offending value came from: the override of the key the message starts with, else the file
+        message = str(e)
+        culprit = next((item for item in overrides if message.startswith(item.partition("=")[0].strip() + " ")),
+                       None)
+        if culprit is not None:
+            raise ValueError(f"--set {culprit}: {message}") from None
         if path is None:
             raise
-        raise ValueError(f"{path}: {e}") from None
+        raise ValueError(f"{path}: {message}") from None
 
 
 class _UniqueKeyLoader(yaml.SafeLoader):

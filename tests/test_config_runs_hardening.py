@@ -226,3 +226,11 @@ def test_a_renamed_key_is_refused_with_its_new_name() -> None:
         load_config(_Root, None, ["train.lr_final_factor=0.1"])
     with pytest.raises(ValueError, match="^train.lr_final_factor is now called train.final_lr_fraction$"):
         convert(_Root, {"train": {"lr_final_factor": 0.1}}, "")
+
+
+def test_a_bad_override_value_names_the_set_not_the_file(tmp_path) -> None:
+    with pytest.raises(ValueError, match=r"^--set train.seed=-1: train.seed must be in \[0, 2\*\*32\), got -1$"):
+        load_rl_config("configs/rl/bandit.yaml", ["train.seed=-1"])
+    path = _write(tmp_path, "bad.yaml", "train: {seed: -1}\n")
+    with pytest.raises(ValueError, match=r"bad\.yaml: train.seed must be"):
+        load_rl_config(path, ["train.iterations=2"])
