@@ -69,7 +69,8 @@ def test_a_bad_env_id_is_one_line_naming_env_id(tmp_path, capsys, env_id: str, s
     out = tmp_path / "run"
     status, err = finetune(capsys, "tce", BANDIT, out, f"env.id={env_id}")
     assert status == 1 and len(err.strip().splitlines()) == 1, err
-    assert err.startswith(f"mpil: error: --set env.id={env_id}: env.id '{env_id}' {says}") and "mpil/BoxPushingDense-v0" in err
+    assert err.startswith(f"mpil: error: --set env.id={env_id}: env.id '{env_id}' {says}")
+    assert "mpil/BoxPushingDense-v0" in err
     assert not out.exists() and not list(tmp_path.iterdir())  # checked before the run folder and its lock
 
 
