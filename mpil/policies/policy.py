@@ -141,8 +141,10 @@ class TrajectoryPolicy:
         `std_samples`, also the predicted std over the whole horizon from that many samples (drawn first)."""
         self.check_mode(mode)
         model, dt, dtype = self.model, float(times[1] - times[0]), self.dtype
-        steps = {name: np.stack([h[name] for h in history]) for name in self.processor.arrays}
-        obs, mask = self.processor.window(steps, len(history) - 1, dt)
+        b = len(history) - 1
+        first = max(b - self.processor.history_steps + 1, 0)  # the window's steps only
+        steps = {name: np.stack([h[name] for h in history[first:]]) for name in self.processor.arrays}
+        obs, mask = self.processor.window(steps, b, dt, first)
         pred = self.predict(torch.as_tensor(obs, dtype=dtype)[None], torch.from_numpy(mask)[None])
         local = torch.as_tensor(times - times[0], dtype=dtype)
         state = BoundaryState(torch.zeros(1, dtype=dtype), torch.as_tensor(y0, dtype=dtype)[None],

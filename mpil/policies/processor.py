@@ -81,14 +81,16 @@ class ObservationProcessor:
         """The per-step arrays read, each once, in the order of `keys`."""
         return list(dict.fromkeys(array_columns(k)[0] for k in self.keys))
 
-    def window(self, steps: Mapping[str, np.ndarray], b: int | np.ndarray,
-               dt: float) -> tuple[np.ndarray, np.ndarray]:
+    def window(self, steps: Mapping[str, np.ndarray], b: int | np.ndarray, dt: float,
+               first: int = 0) -> tuple[np.ndarray, np.ndarray]:
         """The observation sets at replanning steps `b` (int or array (...,)) of one episode.
 
         Args:
-            steps: its per-step arrays (T, ...) by name, at least up to the largest b.
+            steps: its per-step arrays (T, ...) by name, of the steps `first`, first + 1, ... (at least those of
+                every window: from max(b - M + 1, 0) up to the largest b).
             b: the replanning steps (each the current step: its observation is the set's last).
             dt: the control step (s).
+            first: the episode step of the arrays' first row.
 
         Returns:
             obs (..., M, F + len(time_features)): the observation vectors of steps b - M + 1 .. b (those before
@@ -102,7 +104,7 @@ class ObservationProcessor:
         features = [stamps]
         if self.time_features[0] == "episode_time":
             features.insert(0, np.broadcast_to((b * dt)[..., None, None], stamps.shape))
-        return np.concatenate([concat_columns(steps, self.keys)[rows.clip(0)], *features], -1), rows >= 0
+        return np.concatenate([concat_columns(steps, self.keys)[rows.clip(0) - first], *features], -1), rows >= 0
 
     def episode_start(self, obs: Tensor) -> Tensor:
         """The set (..., 1, F + len(time_features)) of observation vectors `obs` (..., F) at the episode start
