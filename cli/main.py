@@ -291,6 +291,48 @@ def _bench_replay(args: argparse.Namespace) -> int:
     return 0
 
 
+def _sweep_args(args: argparse.Namespace) -> dict[str, Any]:
+    return {"out": Path(args.out) if args.out else None, "smoke": args.smoke, "overrides": args.set}
+
+
+def _sweep_run(args: argparse.Namespace) -> int:
+    from tqdm import tqdm
+
+    from mpil.sweep.runner import format_result, run_sweep
+
+    result = run_sweep(Path(args.spec), executor=args.executor, jobs=args.jobs, progress=not args.quiet,
+                       on_event=lambda line: tqdm.write(line, file=sys.stderr), **_sweep_args(args))
+    print(format_result(result))
+    return 0 if result.ok else 1
+
+
+def _sweep_status(args: argparse.Namespace) -> int:
+    from mpil.sweep.runner import format_status, sweep_status
+
+    print(format_status(*sweep_status(Path(args.spec), **_sweep_args(args))))
+    return 0
+
+
+def _sweep_report(args: argparse.Namespace) -> int:
+    from mpil.sweep.report import report_sweep
+
+    path = report_sweep(Path(args.spec), partial=args.partial, **_sweep_args(args))
+    print(f"{path}\n{path.with_suffix('.md')}")
+    return 0
+
+
+def _sweep_show(args: argparse.Namespace) -> int:
+    from mpil.sweep.executors import check_executor
+    from mpil.sweep.plan import build_plan
+    from mpil.sweep.runner import format_plan
+
+    plan = build_plan(Path(args.spec), **_sweep_args(args))
+    if args.executor == "slurm":
+        check_executor("submitit-local")  # the sbatch file needs submitit, not a cluster
+    print(format_plan(plan, executor=args.executor, jobs=args.jobs))
+    return 0
+
+
 # -- the command table ------------------------------------------------------------------------------------------
 Option = tuple[tuple[str, ...], dict[str, Any]]
 
@@ -324,6 +366,23 @@ def _robot_build(name: str, builder: str, what: str, demos: int) -> tuple:
              _opt("--cameras", action="store_true", help="also store frames of the front camera"), *_BUILD])
 
 
+def _sweep_options(executor: bool = False) -> list:
+    """The options every `mpil sweep` command shares (the sweep is the spec at one size in one folder)."""
+    options: list = [
+        _opt("spec", metavar="SPEC", help="experiment spec, e.g. configs/experiments/smoke.yaml"),
+        _out(None, "sweep folder (default: runs/sweeps/<spec name>, with _smoke for --smoke)"),
+        _opt("--smoke", action="store_true", help="the spec's smoke size (every cell shrunk, for tests)"),
+        _opt("--set", action="append", default=[], metavar="KEY=VALUE",
+             help="override a config field of every cell, e.g. train.threads=1 (repeatable)")]
+    if executor:
+        options += [_opt("--executor", choices=("local", "submitit-local", "slurm"), default="local",
+                         help="local process pool, submitit's local executor, or SLURM job arrays through submitit "
+                              "(pip install 'mpil[cluster]') (default: %(default)s)"),
+                    _opt("--jobs", type=_positive_int, default=1, metavar="N",
+                         help="cells at a time (SLURM: array parallelism) (default: %(default)s)")]
+    return options
+
+
 GROUPS: dict[str, str] = {
     "build-dataset": "Build a dataset (mnist, box-push, pick).",
     "dataset": "Inspect a built dataset (info, quality, preview).",
@@ -331,6 +390,7 @@ GROUPS: dict[str, str] = {
     "eval": "Evaluate a run (metrics, figures).",
     "config": "Inspect experiment configs (show).",
     "bench": "Run benchmarks.",
+    "sweep": "Run experiment sweeps (configs x seeds x overrides) and regenerate their results.",
 }
 
 # (words, help, handler, options): an option is a name of _OPTIONS or an (flags, kwargs) pair
@@ -503,6 +563,14 @@ COMMANDS: list[tuple] = [
            help="interleaved rounds of the three timings, medians reported (default: %(default)s)"),
       _opt("--threads", type=_positive_int, default=1, metavar="N",
            help="torch threads, recorded with the load average (default: %(default)s)")]),
+    (("sweep", "run"), "Run or continue the cells of an experiment spec; writes the report when all are done.",
+     _sweep_run, _sweep_options(executor=True) + ["quiet"]),
+    (("sweep", "status"), "Cells done / running / failed / pending of a sweep, with their folders.", _sweep_status,
+     _sweep_options()),
+    (("sweep", "report"), "Write results.json, results.md and the figures of a finished sweep.", _sweep_report,
+     _sweep_options() + [_opt("--partial", action="store_true", help="leave out the cells not done yet")]),
+    (("sweep", "show"), "Print every cell's commands (a dry run); with --executor slurm the sbatch file.", _sweep_show,
+     _sweep_options(executor=True)),
     (("demo",), "Run the whole pipeline on small defaults: digits -> IL, demos -> LeRobot (a few minutes).", _demo,
      [_out("runs/demo"), "seed", "quiet"]),
 ]
