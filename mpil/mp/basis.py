@@ -56,7 +56,8 @@ class NormalizedRBF:
     def num_total(self) -> int:
         return self.num_basis + self.num_zero_start + self.num_zero_goal
 
-    def centres_and_bandwidths(self, dtype: torch.dtype = torch.float64, device=None) -> tuple[Tensor, Tensor]:
+    def centres_and_bandwidths(self, dtype: torch.dtype = torch.float64,
+                               device: torch.device | str | None = None) -> tuple[Tensor, Tensor]:
         """Phase centres c (num_total,) and bandwidths h (num_total,).
 
         A single basis sits at tau / 2 with the auxiliary centre one tau later (spacing tau).

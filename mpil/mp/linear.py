@@ -15,7 +15,8 @@ flat parameters (..., P), Cholesky factors (..., P, P).
 
 from __future__ import annotations
 
-from typing import NamedTuple
+from collections.abc import Callable
+from typing import Any, NamedTuple
 
 import torch
 from torch import Tensor, nn
@@ -59,8 +60,9 @@ def random_time_pairs(num_times: int, num_points: int = 10, generator: torch.Gen
     return torch.stack([points[first], points[second]], -1).to(device)
 
 
-def _grid(times) -> Tensor:
-    """The time tensor of `times`, given as a tensor or as a basis evaluated on it (ProDMP's TimeBasis)."""
+def _grid(times: Any) -> Tensor:
+    """The time tensor of `times`, given as a tensor or as a basis evaluated on it (ProDMP's TimeBasis); anything
+    else passes through, for the checks to refuse."""
     return getattr(times, "times", times)
 
 
@@ -84,22 +86,27 @@ def take_times(values: Tensor, index: Tensor, event_dims: int = 0) -> Tensor:
     return torch.gather(values, len(batch), index)
 
 
-class LinearMP(nn.Module):
-    """Base class: subclasses define `num_dof`, `num_params`, the index map `dof_index` and `features`.
+class LinearMP[BasisT](nn.Module):
+    """Base class: subclasses define `num_dof`, `num_params`, the index map `dof_index`, `features` and `fit`.
 
     `dof_index` (D, K') maps each DoF's K' parameters to their positions in the flat vector, so Gaussians are
-    always given in the flat layout the user sees and regrouped per DoF here.
+    always given in the flat layout the user sees and regrouped per DoF here. `times` is a tensor (..., T) in s
+    or, where a subclass evaluates its basis ahead, that basis (BasisT: ProDMP's TimeBasis; ProMP takes tensors
+    only, LinearMP[Tensor]). Initial conditions, where the subclass has them (ProDMP): init_time in s (a number
+    or (...,)), init_pos (..., D), init_vel (..., D) in units/s.
     """
 
     num_dof: int
     num_params: int
     dof_index: Tensor
+    fit: Callable[..., Tensor]
 
-    def features(self, times, init_time=0.0, init_pos=None, init_vel=None) -> Features:  # pragma: no cover
+    def features(self, times: Tensor | BasisT, init_time: Tensor | float = 0.0, init_pos: Tensor | None = None,
+                 init_vel: Tensor | None = None) -> Features:  # pragma: no cover
         raise NotImplementedError
 
     # -- layout -------------------------------------------------------------------------------------------
-    def _check_gaussian(self, mean: Tensor | None, chol: Tensor, times) -> None:
+    def _check_gaussian(self, mean: Tensor | None, chol: Tensor, times: Tensor | BasisT) -> None:
         """Shapes of the parameter Gaussian; it shares the dtype of `times` (a tensor or a TimeBasis)."""
         p = self.num_params
         check_trailing("chol", chol, (p, p), f"(..., {p}, {p})")
@@ -126,8 +133,8 @@ class LinearMP(nn.Module):
         """A with A A^T = trajectory covariance: (..., T, D, P)."""
         return torch.einsum("...tk,...dkp->...tdp", basis, self._chol_per_dof(chol))
 
-    def cov(self, chol: Tensor, times, *, velocity: bool = False, init_time=0.0, init_pos=None,
-            init_vel=None) -> Tensor:
+    def cov(self, chol: Tensor, times: Tensor | BasisT, *, velocity: bool = False, init_time: Tensor | float = 0.0,
+            init_pos: Tensor | None = None, init_vel: Tensor | None = None) -> Tensor:
         """Full trajectory covariance (..., T, D, T, D) of positions (or velocities with `velocity=True`).
 
         Reshape to (..., T*D, T*D) for a time-major matrix. Costs O(T^2 D^2 P); prefer `std` or
@@ -138,24 +145,25 @@ class LinearMP(nn.Module):
         a = self._factor(chol, feats.vel_basis if velocity else feats.pos_basis)
         return torch.einsum("...tdp,...sep->...tdse", a, a)
 
-    def std(self, chol: Tensor, times, *, velocity: bool = False, init_time=0.0, init_pos=None,
-            init_vel=None) -> Tensor:
+    def std(self, chol: Tensor, times: Tensor | BasisT, *, velocity: bool = False, init_time: Tensor | float = 0.0,
+            init_pos: Tensor | None = None, init_vel: Tensor | None = None) -> Tensor:
         """Per-step standard deviation (..., T, D), in O(T D P K') without any covariance matrix."""
         self._check_gaussian(None, chol, times)
         feats = self.features(times, init_time, init_pos, init_vel)
         a = self._factor(chol, feats.vel_basis if velocity else feats.pos_basis)
         return a.pow(2).sum(-1).sqrt()
 
-    def step_marginals(self, mean: Tensor, chol: Tensor, times, *, init_time=0.0, init_pos=None,
-                       init_vel=None) -> tuple[Tensor, Tensor]:
+    def step_marginals(self, mean: Tensor, chol: Tensor, times: Tensor | BasisT, *, init_time: Tensor | float = 0.0,
+                       init_pos: Tensor | None = None, init_vel: Tensor | None = None) -> tuple[Tensor, Tensor]:
         """Per-step Gaussians over positions: means (..., T, D) and DoF covariances (..., T, D, D)."""
         self._check_gaussian(mean, chol, times)
         feats = self.features(times, init_time, init_pos, init_vel)
         a = self._factor(chol, feats.pos_basis)
         return self._linear_mean(mean, feats).pos, a @ a.transpose(-1, -2)
 
-    def pair_marginals(self, mean: Tensor, chol: Tensor, times: Tensor, pairs: Tensor, *, init_time=0.0,
-                       init_pos=None, init_vel=None, jitter: float = 1e-6, min_var: float = 1e-8
+    def pair_marginals(self, mean: Tensor, chol: Tensor, times: Tensor, pairs: Tensor, *,
+                       init_time: Tensor | float = 0.0, init_pos: Tensor | None = None,
+                       init_vel: Tensor | None = None, jitter: float = 1e-6, min_var: float = 1e-8
                        ) -> tuple[Tensor, Tensor]:
         """Joint Gaussian of the positions at K time pairs.
 
@@ -185,8 +193,8 @@ class LinearMP(nn.Module):
         return m, add_jitter(a @ a.transpose(-1, -2), jitter, min_var)
 
     def pairwise_nll(self, traj: Tensor, mean: Tensor, chol: Tensor, times: Tensor, pairs: Tensor, *,
-                     init_time=0.0, init_pos=None, init_vel=None, jitter: float = 1e-6,
-                     min_var: float = 1e-8) -> Tensor:
+                     init_time: Tensor | float = 0.0, init_pos: Tensor | None = None,
+                     init_vel: Tensor | None = None, jitter: float = 1e-6, min_var: float = 1e-8) -> Tensor:
         """Pairwise-time negative log-likelihood (Eq. 3.22 / 4.4) of observed trajectories.
 
         -1/K sum_k log N(y(t_k), y(t'_k) | pair marginal), per batch element: returns (...,). Keeps the
@@ -204,8 +212,9 @@ class LinearMP(nn.Module):
         obs = obs.reshape(*obs.shape[:-2], pairs.shape[-2], 2 * d)
         return -gaussian_log_prob(obs, m, torch.linalg.cholesky(c)).mean(-1)
 
-    def log_prob(self, traj: Tensor, mean: Tensor, chol: Tensor, times, *, init_time=0.0, init_pos=None,
-                 init_vel=None, jitter: float = 1e-6, min_var: float = 1e-8) -> Tensor:
+    def log_prob(self, traj: Tensor, mean: Tensor, chol: Tensor, times: Tensor | BasisT, *,
+                 init_time: Tensor | float = 0.0, init_pos: Tensor | None = None, init_vel: Tensor | None = None,
+                 jitter: float = 1e-6, min_var: float = 1e-8) -> Tensor:
         """Exact log-likelihood (...,) of whole trajectories (..., T, D) under the full (TD x TD) Gaussian.
 
         O((TD)^3): meant for evaluation and short trajectories; train with `pairwise_nll`.
@@ -223,8 +232,9 @@ class LinearMP(nn.Module):
         flat = lambda y: y.reshape(*y.shape[:-2], -1)  # noqa: E731  (time-major flattening)
         return gaussian_log_prob(flat(traj), flat(m), torch.linalg.cholesky(c))
 
-    def sample(self, mean: Tensor, chol: Tensor, times, num_samples: int = 1, *, init_time=0.0,
-               init_pos=None, init_vel=None, generator: torch.Generator | None = None) -> Trajectory:
+    def sample(self, mean: Tensor, chol: Tensor, times: Tensor | BasisT, num_samples: int = 1, *,
+               init_time: Tensor | float = 0.0, init_pos: Tensor | None = None, init_vel: Tensor | None = None,
+               generator: torch.Generator | None = None) -> Trajectory:
         """Reparameterised samples: theta = mean + chol eps, mapped through `trajectory`.
 
         Returns positions and velocities (..., num_samples, T, D); differentiable in mean and chol. Initial
@@ -240,16 +250,18 @@ class LinearMP(nn.Module):
         return self.trajectory(theta, times, init_time=init_time, init_pos=unsq(init_pos),
                                init_vel=unsq(init_vel))
 
-    def trajectory(self, params: Tensor, times, *, init_time=0.0, init_pos=None, init_vel=None) -> Trajectory:
+    def trajectory(self, params: Tensor, times: Tensor | BasisT, *, init_time: Tensor | float = 0.0,
+                   init_pos: Tensor | None = None, init_vel: Tensor | None = None) -> Trajectory:
         """Mean trajectory of parameters `params` (..., P) at `times`."""
         check_trailing("params", params, (self.num_params,), f"(..., {self.num_params})")
         check_same_dtype(params=params, times=_grid(times))
         return self._linear_mean(params, self.features(times, init_time, init_pos, init_vel))
 
     # -- conditioning (ProMP operator, Paraschos et al. 2013) -------------------------------------------------
-    def condition(self, mean: Tensor, chol: Tensor, times: Tensor, pos: Tensor | None = None,
+    def condition(self, mean: Tensor, chol: Tensor, times: Tensor | BasisT, pos: Tensor | None = None,
                   pos_var: float | Tensor = 1e-6, vel: Tensor | None = None, vel_var: float | Tensor = 1e-6, *,
-                  init_time=0.0, init_pos=None, init_vel=None) -> tuple[Tensor, Tensor]:
+                  init_time: Tensor | float = 0.0, init_pos: Tensor | None = None,
+                  init_vel: Tensor | None = None) -> tuple[Tensor, Tensor]:
         """Condition the parameter Gaussian on via-points: positions and/or velocities at M times.
 
         Args:
@@ -294,7 +306,7 @@ class LinearMP(nn.Module):
 
     # -- learning from demonstrations ---------------------------------------------------------------------
     def fit_gaussian(self, times: Tensor, trajs: Tensor, *, ridge: float = 1e-9, cov_reg: float = 1e-8,
-                     **fit_kwargs) -> tuple[Tensor, Tensor]:
+                     **fit_kwargs: Tensor | float | None) -> tuple[Tensor, Tensor]:
         """Maximum-likelihood Gaussian over parameters from N demos (N, T, D) on times (N, T) or (T,).
 
         Each demo is fitted with `fit` (its own time stamps and initial state); returns the mean (P,) and the

@@ -16,7 +16,7 @@ from mpil.mp.linear import Features, LinearMP, ridge_solve
 from mpil.mp.phase import LinearPhase
 
 
-class ProMP(LinearMP):
+class ProMP(LinearMP[Tensor]):
     """ProMP for `num_dof` DoFs with `num_basis` learnable RBFs per DoF.
 
     Args:
@@ -45,7 +45,7 @@ class ProMP(LinearMP):
         self.register_buffer("dof_index", torch.arange(self.num_params).reshape(num_dof, num_basis),
                              persistent=False)
 
-    def features(self, times: Tensor, init_time=0.0, init_pos: Tensor | None = None,
+    def features(self, times: Tensor, init_time: Tensor | float = 0.0, init_pos: Tensor | None = None,
                  init_vel: Tensor | None = None) -> Features:
         """Psi(t) and dPsi/dt (..., T, B) scaled by weights_scale; zero offsets (..., T, D)."""
         if init_pos is not None or init_vel is not None:
