@@ -262,14 +262,14 @@ def test_folded_trajectory_gradients():
 
 
 def test_time_major_product_for_many_rows():
-    """From _MANY_ROWS parameter rows on, the folded trajectory is computed time-major with its own backward:
+    """From MANY_ROWS parameter rows on, the folded trajectory is computed time-major with its own backward:
     gradcheck through the parameters, the initial conditions and (via the basis) the times; the values and
     gradients equal those of the same elements computed one at a time (the row-major product), whatever the
     layout of the upstream gradient."""
-    from mpil.mp.prodmp import _MANY_ROWS
+    from mpil.mp._basis_table import MANY_ROWS
 
     mp = ProDMP(2, 4, tau=1.0, alpha=25.0, alpha_phase=2.0, auto_scale_basis=True)
-    n = _MANY_ROWS // 2
+    n = MANY_ROWS // 2
     gen = torch.Generator().manual_seed(0)
     times = torch.linspace(0.2, 0.9, 7, dtype=torch.float64, requires_grad=True)
     args = [torch.randn(n, mp.num_params, dtype=torch.float64, generator=gen, requires_grad=True),
@@ -353,19 +353,20 @@ def test_float32_cubic_is_as_accurate_as_the_quintic(setting, generator):
     """float32 positions and velocities at many points come from the cubic on the 5x finer grid: its own error
     (measured when the module is built) is below float32's round-off / 16, and its float32 evaluation lies as
     close to the float64 quintic as the float32 quintic does (a few eps of each column's peak)."""
-    from mpil.mp.prodmp import _CUBIC_TOLERANCE, _cubic_from_quintic
+    from mpil.mp._basis_table import CUBIC_TOLERANCE, cubic_from_quintic
 
     alpha, alpha_phase, tau, duration, b, width = setting
     mp = ProDMP(2, b, tau=tau, alpha=alpha, alpha_phase=alpha_phase, duration=duration, basis_width=width)
-    assert mp._cubic_single is not None
-    assert _cubic_from_quintic(mp._coef, 5)[1] <= _CUBIC_TOLERANCE
+    table = mp._basis_table
+    assert table.cubic_single is not None
+    assert cubic_from_quintic(table.coef, 5)[1] <= CUBIC_TOLERANCE
     times = torch.sort(torch.rand(3001, generator=generator) * duration).values
     s = times.double() / tau
-    ref = mp._evaluate(s, 2, torch.float64, stack_dim=-3)
-    cubic = mp._evaluate(s, 2, torch.float32, stack_dim=-3).double()
-    table, mp._cubic_single = mp._cubic_single, None  # the float32 quintic, for comparison
-    quintic = mp._evaluate(s, 2, torch.float32, stack_dim=-3).double()
-    mp._cubic_single = table
+    ref = table.evaluate(s, 2, torch.float64, stack_dim=-3)
+    cubic = table.evaluate(s, 2, torch.float32, stack_dim=-3).double()
+    kept, table.cubic_single = table.cubic_single, None  # the float32 quintic, for comparison
+    quintic = table.evaluate(s, 2, torch.float32, stack_dim=-3).double()
+    table.cubic_single = kept
     peak = ref.abs().amax(-2, keepdim=True)
     eps = torch.finfo(torch.float32).eps
     assert ((cubic - ref).abs() <= 4 * eps * peak).all()
@@ -392,9 +393,10 @@ def test_contracted_float32_plain_times_match_scipy_dop853(setting, generator):
     alpha, alpha_phase, tau, duration, b, width = setting
     mp = ProDMP(2, b, tau=tau, alpha=alpha, alpha_phase=alpha_phase, duration=duration, basis_width=width)
     s = torch.linspace(0, duration, 6001, dtype=torch.float64) / tau
-    assert mp._contracts(4, s, 2, torch.float32) and not mp._contracts(128, s, 2, torch.float32)
+    contracts = mp._basis_table.contracts
+    assert contracts(4, s, 2, torch.float32) and not contracts(128, s, 2, torch.float32)
     tracked = torch.zeros(1, requires_grad=True)
-    assert mp._contracts(2, s, 2, torch.float32, tracked) and not mp._contracts(8, s, 2, torch.float32, tracked)
+    assert contracts(2, s, 2, torch.float32, tracked) and not contracts(8, s, 2, torch.float32, tracked)
     eps = torch.finfo(torch.float32).eps
     for t_b, batch in ((0.0, ()), (0.0, (2,)), (0.3 * duration, ()), (0.3 * duration, (2,))):
         rows = batch[0] if batch else 1
@@ -455,7 +457,7 @@ def test_contracted_and_basis_routes_agree_for_broadcast_batches(generator):
 def test_cubic_is_off_where_it_would_not_be_accurate_enough():
     """A coarse grid (h alpha = 0.1) gives the cubic ~1e-7 relative error: float32 keeps the quintic there."""
     mp = ProDMP(2, 10, tau=1.0, alpha=25.0, alpha_phase=2.0, grid_step=4e-3)
-    assert mp._cubic_single is None
+    assert mp._basis_table.cubic_single is None
     times = torch.linspace(0, 1, 1001)
     assert torch.equal(mp.basis(times).values[:2], mp._basis(times, 2, fold=False).values)
 

@@ -5,31 +5,19 @@ In scaled time s = t / tau the DMP of Eq. 2.1 reads y'' = alpha (alpha/4 (g - y)
 
     y(s) = xi_1(s) y_b + xi_2(s) tau dy_b + H(s)^T [w; g],   H(s) = Phi(s) - xi_1(s) Phi(s_b) - xi_2(s) Phi'(s_b),
 
-where Phi = [Phi_w, Phi_g] is the particular solution from rest at s = 0 and xi_1, xi_2 the homogeneous
-solutions matched to the boundary state. Numerics (see shared/reference/movement-primitives.md, Sec. 8):
+where Phi = [Phi_w, Phi_g] is the particular solution from rest at s = 0 (Eq. 3.10) and xi_1, xi_2 the
+homogeneous solutions matched to the boundary state (Eq. 3.18):
 
-* Phi_w(s) = int_0^s k(s - u) x(u) phi(u) du with the bounded kernel k(d) = d exp(-alpha d / 2) (the
-  Green's-function form of Eq. 3.8-3.10), integrated once in float64: Gauss-Legendre quadrature on every cell of
-  a fine grid, the sum over cells as one FFT convolution. No e^{+alpha s / 2} factor appears, so nothing
-  overflows or cancels for any alpha, tau or duration.
+* Phi_w(s) = int_0^s k(s - u) x(u) phi(u) du with the Green's function k(d) = d exp(-alpha d / 2) (Eq. 3.8-3.10
+  in convolution form), integrated once on a fine grid and interpolated between its nodes (`mpil.mp._basis_table`:
+  the quadrature, the Hermite tables, their evaluation and the fast products); Phi_w'' from the ODE itself.
 * Phi_g, xi_1, xi_2 in closed form, the latter in Delta = s - s_b (no division by the Wronskian e^{-alpha s_b}).
-* Second derivatives come from the ODE itself; between grid nodes the basis is a quintic Hermite interpolant of
-  (Phi, Phi', Phi''), accurate to ~1e-13 relative, with continuous derivatives for autograd. It is evaluated by
-  Horner's rule in the dtype of the times (cell and offset located in float64), from a table kept in float64 and
-  float32. float32 positions and velocities at many times with no graph through the times (plain `times` in
-  `trajectory`) use a cubic Hermite interpolant of the quintic's (Phi, Phi') on a 5x finer grid instead (4
-  coefficients per cell, not 6), kept where its error, measured against the quintic when the module is built,
-  is below 1/16 of float32's round-off (~2e-9 of each column's peak at the default grid step, alpha = 25).
-* float32 plain times (T,) for a few parameter rows (batch x DoF, `_contracts`) contract the cubic's table with
-  the parameters first and gather each point's 4 coefficients of the result (`_contracted`): no (T, K) basis is
-  formed; from a boundary at the number 0 the IC terms ride along as the table's columns E_0 = e^{-h s},
-  F_0 = s E_0 (h = alpha / 2), so the whole trajectory is one contraction, one gather and Horner's rule.
-* Many rows on a precomputed basis compute the product time-major (`_TimeMajorProduct`), the orientation MKL
-  is fast at, with the backward written out.
 * With a precomputed basis the initial-condition terms fold into the basis contraction (`_FOLD_LIMIT`): with
   h = alpha / 2 and a fixed reference s_r, c_1 xi_1 + c_2 xi_2 = e^{-h (s - s_r)} (a_0 + a_1 (s - s_r)) with
   per-element coefficients a_0, a_1, so [Phi | E | F], E = e^{-h (s - s_r)}, F = (s - s_r) E (closed form), is
   one shared basis and the whole trajectory one matrix product with [w; g; a_0; a_1] for any boundary states.
+  From a boundary at the number 0 the same columns with s_r = 0, E_0 = e^{-h s}, F_0 = s E_0, join the
+  float32 contraction of plain times (`BasisTable.contracted`), so that the whole trajectory is one contraction.
 
 Parameter layout (flat, DoF-major): [w_1..w_B, g] for DoF 1, then DoF 2, ...; with `init_pos_in_params` the
 D initial positions come first: [y_b (D), blocks...]. Units follow the space (rad, m, px); times in s.
@@ -38,44 +26,30 @@ D initial positions come first: [y_b (D), blocks...]. Units follow the space (ra
 from __future__ import annotations
 
 import math
-from typing import NamedTuple
+from collections.abc import Callable, Sequence
+from typing import Any, NamedTuple
 
-import numpy as np
 import torch
 from torch import Tensor
 
-from mpil.mp.differences import finite_difference_velocity
+from mpil.mp._basis_table import (MAX_TABLE_ENTRIES, BasisTable, buffer_as, folded_products, integrate_forcing,
+                                  orders_product)
 from mpil.mp._checks import (as_tensor, check_count, check_not_before, check_positive, check_same_dtype, check_times,
                              check_trailing, check_within)
 from mpil.mp.basis import NormalizedRBF
+from mpil.mp.differences import finite_difference_velocity
 from mpil.mp.linear import Features, LinearMP, Trajectory, ridge_solve
 from mpil.mp.phase import ExponentialPhase
 
-_QUADRATURE_ORDER = 6
 # auto_scale_basis takes the column peaks over s = t / tau in [0, 6] whatever the duration: the range of
 # mp_pytorch 0.1.4's pre-computed table (pre_compute_length_factor), so its auto-scaled parameters carry over
 _SCALE_RANGE = 6.0
-# largest basis table (grid cells x columns); building it peaks at ~250 bytes per entry, ~2 GB here
-_MAX_TABLE_ENTRIES = 1 << 23
 # a precomputed basis folds the IC terms (module docstring) while h * duration / tau <= _FOLD_LIMIT: the shared
 # columns and the coefficients stay within e^{+-_FOLD_LIMIT / 2}, and since a_0 E and a_1 F partly cancel their
 # sum carries ~(1 + h |s_b - s_r| + h |s - s_r|) <= 1 + _FOLD_LIMIT rounding errors of the boundary mismatch
 # (float32: ~5e-7 relative at alpha = 25 over [0, tau], against ~1e-7 per element); beyond, or with
 # basis(times, fold=False) and for plain times, the xi terms are formed per batch element in Delta = s - s_b
 _FOLD_LIMIT = 16.0
-# up to this many points (boundary states) the basis is evaluated as one small matrix product per point
-_FEW_POINTS = 256
-# from this many parameter rows (batch x DoF) on, a precomputed basis' trajectory is computed time-major
-# (`_TimeMajorProduct`): below it the (rows, T) product is faster (2 rows: 79 against 196 us; 16: 93 against 85)
-_MANY_ROWS = 16
-# float32 positions and velocities at many points use a cubic Hermite interpolant of (Phi, dPhi/ds) on a grid
-# _CUBIC_REFINE times finer (4 coefficients per cell instead of 6: 4 gathers and 5 multiply-adds instead of 6
-# and 9), where its error, measured against the quintic when the module is built, is below _CUBIC_TOLERANCE
-# relative to each column's peak (value and slope): 1/16 of float32's round-off. Up to _CUBIC_MAX_ENTRIES
-# table entries (refined cells x columns, 16 bytes each)
-_CUBIC_REFINE = 5
-_CUBIC_TOLERANCE = 2.0**-23 / 16
-_CUBIC_MAX_ENTRIES = 1 << 20
 
 
 class TimeBasis(NamedTuple):
@@ -91,81 +65,8 @@ class TimeBasis(NamedTuple):
     rows: Tensor | None = None
 
 
-def _hermite_coefficients(val: Tensor, d1: Tensor, d2: Tensor, h: float) -> Tensor:
-    """Quintic Hermite coefficients a_0..a_5 (6, N, K) of each grid cell in the local coordinate u in [0, 1]."""
-    f0, f1 = val[:-1], val[1:]
-    g0, g1 = h * d1[:-1], h * d1[1:]
-    c0, c1 = h * h * d2[:-1], h * h * d2[1:]
-    df = f1 - f0
-    a3 = 10 * df - 6 * g0 - 4 * g1 - 1.5 * c0 + 0.5 * c1
-    a4 = -15 * df + 8 * g0 + 7 * g1 + 1.5 * c0 - c1
-    a5 = 6 * df - 3 * g0 - 3 * g1 - 0.5 * c0 + 0.5 * c1
-    return torch.stack([f0, g0, 0.5 * c0, a3, a4, a5])  # (6, N, K): one coefficient per contiguous slab
 
-
-def _cubic_from_quintic(coef: Tensor, refine: int) -> tuple[Tensor, float]:
-    """Cubic Hermite coefficients c_0..c_3 (4, refine N, K) in float64 on the grid `refine` times finer than the
-    quintic's (6, N, K), in the local coordinate v in [0, 1] of a fine cell: interpolating the quintic's value
-    and slope at the fine nodes. Also its largest error relative to each column's peak, value or slope, measured
-    against the quintic where the cubic's error peaks, v = 1/2 (value) and v = 1/2 +- 1/sqrt(12) (slope)."""
-    m = torch.arange(6, dtype=coef.dtype)
-
-    def quintic(u: Tensor) -> tuple[Tensor, Tensor]:  # value and d/du at offsets u (J,) in every cell: (N, J, K)
-        powers = u[:, None] ** m
-        slope = torch.cat([torch.zeros_like(u)[:, None], m[1:] * u[:, None] ** m[:-1]], 1)
-        return torch.einsum("jm,mnk->njk", powers, coef), torch.einsum("jm,mnk->njk", slope, coef)
-
-    n, k = coef.shape[1:]
-    offsets = torch.arange(refine, dtype=coef.dtype) / refine
-    val, der = quintic(offsets)
-    last_val, last_der = quintic(torch.ones(1, dtype=coef.dtype))
-    f = torch.cat([val.reshape(n * refine, k), last_val[-1]])  # at the refine N + 1 fine nodes
-    g = torch.cat([der.reshape(n * refine, k), last_der[-1]]) / refine  # d/dv = (d/du) / refine
-    df = f[1:] - f[:-1]
-    cubic = torch.stack([f[:-1], g[:-1], 3 * df - 2 * g[:-1] - g[1:], -2 * df + g[:-1] + g[1:]])
-    # the error at the fine cells' probe points, against the quintic there
-    probe = torch.tensor([0.5 - 12**-0.5, 0.5, 0.5 + 12**-0.5], dtype=coef.dtype)
-    want_val, want_der = quintic((offsets[:, None] + probe / refine).reshape(-1))  # (N, refine * 3, K)
-    v = probe[:, None] ** torch.arange(4, dtype=coef.dtype)  # (3, 4)
-    dv = torch.stack([torch.zeros_like(probe), torch.ones_like(probe), 2 * probe, 3 * probe**2], 1)
-    fine = cubic.reshape(4, n, refine, k)
-    got_val = torch.einsum("jm,mnrk->nrjk", v, fine).reshape(n, refine * 3, k)
-    got_der = torch.einsum("jm,mnrk->nrjk", dv, fine).reshape(n, refine * 3, k) * refine
-    peak_val, peak_der = f.abs().amax(0).clamp(min=1e-300), (g * refine).abs().amax(0).clamp(min=1e-300)
-    error = max(float(((got_val - want_val).abs().amax((0, 1)) / peak_val).max()),
-                float(((got_der - want_der).abs().amax((0, 1)) / peak_der).max()))
-    return cubic, error
-
-
-class _TimeMajorProduct(torch.autograd.Function):
-    """coef (..., R', K) . basis (T, K)^T -> (..., R', T) for many rows (`_MANY_ROWS`), the result laid out
-    time-major, (T, rows) in memory, with the backward written out.
-
-    MKL runs these skinny products 1.4-2x faster as (T, K) . (K, rows) than as (rows, K) . (K, T) (AMD EPYC;
-    on an Intel Xeon 510 against 770 us at batch 64), and the gradient 2x faster as (K, T) . (T, rows) than as
-    (rows, T) . (T, K), the orientation autograd would take (AMD EPYC). A gradient in the result's own layout
-    (an elementwise loss's) needs no copy, any other one is copied once to (rows, T). Old-style (ctx in
-    forward): the setup_context form costs ~40 us more per call. `_folded` takes the plain product under
-    functorch transforms and torch.compile.
-    """
-
-    @staticmethod
-    def forward(ctx, coef: Tensor, basis: Tensor) -> Tensor:
-        ctx.save_for_backward(coef, basis)
-        k = coef.shape[-1]
-        return (basis @ coef.reshape(-1, k).T).T.reshape(*coef.shape[:-1], basis.shape[0])
-
-    @staticmethod
-    def backward(ctx, grad: Tensor) -> tuple[Tensor | None, Tensor | None]:
-        coef, basis = ctx.saved_tensors
-        k = coef.shape[-1]
-        grad = grad.reshape(-1, basis.shape[0])  # a view for the time-major layout, else one copy
-        grad_coef = (basis.T @ grad.T).T.reshape(coef.shape) if ctx.needs_input_grad[0] else None
-        grad_basis = grad.T @ coef.reshape(-1, k) if ctx.needs_input_grad[1] else None
-        return grad_coef, grad_basis
-
-
-class ProDMP(LinearMP):
+class ProDMP(LinearMP[TimeBasis]):
     """Probabilistic Dynamic Movement Primitive (closed-form DMP) for `num_dof` DoFs.
 
     Args:
@@ -192,6 +93,11 @@ class ProDMP(LinearMP):
     Initial conditions: init_time (s, a number or (...,)), init_pos (..., D), init_vel (..., D) in units/s,
     default zero velocity. Times must not lie before init_time (a value check).
     """
+
+    param_scale: Tensor  # (B+1,): the fixed multipliers of the weights and the goal, auto-scaled or not
+    _fold_m0: Tensor
+    _fold_m1: Tensor
+    _rest_map_single: Tensor
 
     def __init__(self, num_dof: int, num_basis: int, *, tau: float = 1.0, alpha: float = 25.0,
                  alpha_phase: float = 3.0, duration: float | None = None, basis_width: float = 3.0,
@@ -220,47 +126,20 @@ class ProDMP(LinearMP):
         self.grid_step = s_max / cells
         # the auto-scale peaks need the basis up to s = _SCALE_RANGE, also when the table ends earlier
         span = max(cells, math.ceil(_SCALE_RANGE / self.grid_step)) if auto_scale_basis else cells
-        if span * k > _MAX_TABLE_ENTRIES:
+        if span * k > MAX_TABLE_ENTRIES:
             raise ValueError(f"grid_step={self.grid_step:g} over s in [0, {span * self.grid_step:g}] (duration / tau, "
                              f"or {_SCALE_RANGE:g} with auto_scale_basis) needs a table of {span} x {k} entries, more "
-                             f"than {_MAX_TABLE_ENTRIES}: use a larger grid_step or a shorter duration")
+                             f"than {MAX_TABLE_ENTRIES}: use a larger grid_step or a shorter duration")
         val, d1, d2 = self._integrate_basis(span)
         table = slice(0, cells + 1)
         self._fold = 0.5 * self.alpha * s_max <= _FOLD_LIMIT
         self._fold_ref = 0.5 * s_max  # s_r: the middle of the range halves the largest h |s - s_r|
-        coef = _hermite_coefficients(val[table], d1[table], d2[table], self.grid_step)
-        # float64 for accuracy (the boundary state, float64 times); a float32 copy so that float32 times are
-        # evaluated at float32 speed (module casts such as `.float()` cast both)
-        self.register_buffer("_coef", coef, persistent=False)
-        self.register_buffer("_coef_single", coef.float(), persistent=False)
-        # float32 positions and velocities at many points: the cubic on the finer grid, where accurate enough
-        # (the cubic also covers the IC columns of a boundary at the number 0, E_0 = e^{-h s}, F_0 = s E_0,
-        # h = alpha / 2, in `_cubic_rows_single` only: `_contracted`)
-        cubic = rows = None
-        if cells * _CUBIC_REFINE * (k + 2) <= _CUBIC_MAX_ENTRIES:
-            nodes = self.tau * self.grid_step * torch.arange(cells + 1, dtype=torch.float64)
-            chain = (self.tau ** torch.arange(3, dtype=torch.float64))[:, None, None]  # d/dt -> d/ds
-            rest = _hermite_coefficients(*(self._ic_rows(nodes, 3, ref=0.0) * chain), self.grid_step)
-            cubic, error = _cubic_from_quintic(torch.cat([coef, rest], -1), _CUBIC_REFINE)
-            if error <= _CUBIC_TOLERANCE:
-                cubic = cubic.float()
-                # column-major, (K + 2, 4 refined cells): a few parameter rows contract the whole table in one
-                # GEMM before the gather (`_contracted`)
-                rows = cubic.permute(2, 0, 1).reshape(k + 2, -1).contiguous()
-                cubic = cubic[..., :k].contiguous()
-            else:
-                cubic = None
-        self.register_buffer("_cubic_single", cubic, persistent=False)
-        self.register_buffer("_cubic_rows_single", rows, persistent=False)
-        # d^j/du^j u^m = m! / (m - j)! u^(m - j) for j = 0, 1, 2, times (du/dt)^j = (1 / (h tau))^j: (3, 6)
-        m = torch.arange(6, dtype=torch.float64)
-        exponent = (m - torch.arange(3, dtype=torch.float64)[:, None]).clamp(min=0)
-        falling = torch.stack([torch.ones(6, dtype=torch.float64), m, m * (m - 1)])
-        chain = (1.0 / (self.grid_step * self.tau)) ** torch.arange(3, dtype=torch.float64)[:, None]
-        self.register_buffer("_pow_exponent", exponent, persistent=False)
-        self.register_buffer("_pow_exponent_single", exponent.float(), persistent=False)
-        self.register_buffer("_pow_factor", falling * chain, persistent=False)
-        self.register_buffer("_pow_factor_single", (falling * chain).float(), persistent=False)
+        # the IC columns from a boundary at the number 0, E_0 = e^{-h s} and F_0 = s E_0 with their d/ds, which
+        # the float32 contraction of plain times covers too (`_trajectory`)
+        nodes = self.tau * self.grid_step * torch.arange(cells + 1, dtype=torch.float64)
+        chain = (self.tau ** torch.arange(3, dtype=torch.float64))[:, None, None]  # d/dt -> d/ds
+        rest = self._ic_rows(nodes, 3, ref=0.0) * chain
+        self._basis_table = BasisTable(val[table], d1[table], d2[table], self.grid_step, self.tau, s_max, rest)
         # the per-element IC terms c1 xi_1 + c2 xi_2 and their d/dt are combinations of e = exp(-h Delta) and
         # Delta e (h = alpha / 2, Delta = s - s_b, c2 = tau v); the coefficients, rows [c1, v] -> columns
         # (order o, [e, Delta e]), so that one product maps the boundary mismatch (..., D, 2) to (..., D, 3 * 2)
@@ -293,19 +172,18 @@ class ProDMP(LinearMP):
         if init_pos_in_params:
             index = torch.cat([index, torch.arange(num_dof)[:, None]], 1)
         self.register_buffer("dof_index", index, persistent=False)
-        self._compiled_trajectory = None
+        self._compiled_trajectory: Callable[..., Trajectory] | None = None
         if compile:
             self.compile()
 
-    def compile(self, **options) -> None:
+    def compile(self, **options: Any) -> None:
         """Run the math of `trajectory` through `torch.compile` from now on (opt-in: nothing is compiled
         otherwise). `options` go to torch.compile (default fullgraph=True; the graph has no breaks).
 
         The argument checks stay eager. Each new input signature (batch shape, dtype, TimeBasis or plain times,
-        number or tensor init_time, acceleration) compiles once more on its first call: with inductor on the
-        2-core development machine ~60 s wall for the first, 3-13 s for each further one (the guide's
-        performance section has the measured first-call costs and the speed-up per pass); results equal the
-        eager ones to float round-off.
+        number or tensor init_time, acceleration) compiles once more on its first call, the first one of a
+        process the longest (inductor's first-call costs and the speed-up per pass are measured in
+        docs/notes/2026-12-24-prodmp-fast-paths.md); results equal the eager ones to float round-off.
         """
         self._compiled_trajectory = torch.compile(ProDMP._trajectory, **{"fullgraph": True, **options})
 
@@ -335,22 +213,9 @@ class ProDMP(LinearMP):
     def _integrate_basis(self, cells: int) -> tuple[Tensor, Tensor, Tensor]:
         """Phi, dPhi/ds and d2Phi/ds2 on the grid s_n = n h, n = 0..cells, in float64, each (cells+1, B+1)."""
         h, a = self.grid_step, self.alpha
-        nodes, weights = np.polynomial.legendre.leggauss(_QUADRATURE_ORDER)
-        u = torch.from_numpy((nodes + 1) / 2)
-        wq = torch.from_numpy(weights / 2)
         s = h * torch.arange(cells + 1, dtype=torch.float64)
-        # forcing at the Gauss points of every cell, pre-multiplied by the quadrature weights
-        force = self._forcing(s[:-1, None] + h * u) * (h * wq)[:, None]  # (cells, Q, B)
-        # kernel at lag j cells minus the node offset: k(d) = d e^{-a d/2}, k'(d) = (1 - a d/2) e^{-a d/2}
-        lag = (torch.arange(cells + 1, dtype=torch.float64)[:, None] - u) * h
-        decay = torch.exp(-0.5 * a * lag)
-        kern = torch.stack([lag * decay, (1 - 0.5 * a * lag) * decay], -1)  # (cells+1, Q, 2)
-        kern[0] = 0.0  # Phi(s_n) only integrates cells below s_n
-        size = 1 << (2 * cells + 1).bit_length()
-        spectrum = torch.einsum("fqc,fqb->fcb", torch.fft.rfft(kern, size, dim=0), torch.fft.rfft(force, size, dim=0))
-        conv = torch.fft.irfft(spectrum, size, dim=0)[: cells + 1]  # (cells+1, 2, B)
-        phi_w, dphi_w = conv[:, 0], conv[:, 1]
-        ddphi_w = self._forcing(s) - a * dphi_w - 0.25 * a * a * phi_w
+        phi_w, dphi_w = integrate_forcing(self._forcing, a, h, cells)
+        ddphi_w = self._forcing(s) - a * dphi_w - 0.25 * a * a * phi_w  # the ODE itself
         e = torch.exp(-0.5 * a * s)
         phi_g = 1 - (1 + 0.5 * a * s) * e  # closed-form goal basis
         dphi_g = 0.25 * a * a * s * e
@@ -360,139 +225,13 @@ class ProDMP(LinearMP):
 
     def _ic_rows(self, times: Tensor, orders: int, ref: float | None = None) -> Tensor:
         """The shared IC columns E, F (module docstring) and their d/dt at `times` (..., T), in closed form:
-        (..., orders, T, 2). `ref`: the reference s_r, default the fold's (0 gives E_0, F_0 of `_contracted`)."""
+        (..., orders, T, 2). `ref`: the reference s_r, default the fold's (0 gives E_0, F_0 of the contraction)."""
         h, tau = 0.5 * self.alpha, self.tau
         d = times.to(torch.float64) / tau - (self._fold_ref if ref is None else ref)
         e = torch.exp(-h * d)
         f = d * e
         rows = [(e, f), (-h / tau * e, (e - h * f) / tau), (h * h / tau**2 * e, (h * h * f - 2 * h * e) / tau**2)]
         return torch.stack([torch.stack(r, -1) for r in rows[:orders]], -3).to(times.dtype)
-
-    def _table(self, name: str, dtype: torch.dtype) -> Tensor:
-        """The float64 buffer `name`, or its float32 copy `name_single` for float32 work, in `dtype`."""
-        table = getattr(self, name)
-        if table.dtype != dtype:
-            table = getattr(self, name + "_single")
-        return table if table.dtype == dtype else table.to(dtype)
-
-    def _locate(self, s: Tensor, dtype: torch.dtype, step: float, cells: int) -> tuple[Tensor, Tensor]:
-        """Table cell (long) and offset u in [0, 1] (in `dtype`) of float64 scaled times s (...,), on the grid of
-        `cells` cells of width `step` (in s).
-
-        Located in float64: a float32 s / h at s ~ 40 loses ~1e-3 of u. u carries the gradient of s.
-        """
-        pos = s.clamp(0.0, self.duration / self.tau) / step
-        cell = pos.detach().long().clamp(max=cells - 1)  # pos >= 0: truncation is the floor (out of place: vmap)
-        return cell, (pos - cell).to(dtype)
-
-    def _evaluate(self, s: Tensor, orders: int, dtype: torch.dtype, stack_dim: int = -2) -> Tensor:
-        """Phi and its first `orders` - 1 derivatives d/dt at float64 scaled times s (...,) in `dtype`, stacked
-        at `stack_dim`: (..., orders, K) by default, (..., orders, T, K) with -3 for s (..., T).
-
-        The polynomial runs in `dtype` from the table of that dtype. The table is float64 and float32 unless
-        the module was cast (e.g. `.float()`), which then only costs accuracy. float32 positions and velocities
-        at many points without a graph through the times come from the cubic table (`_CUBIC_REFINE`), all
-        else from the quintic.
-        """
-        graph = torch.is_grad_enabled() and s.requires_grad
-        few = s.numel() <= _FEW_POINTS
-        if self._uses_cubic(s, orders, dtype):
-            coef, step = self._cubic_single, self.grid_step / _CUBIC_REFINE
-        else:
-            coef, step = self._table("_coef", dtype), self.grid_step
-        cell, u = self._locate(s, dtype, step, coef.shape[1])
-        k = coef.shape[-1]
-        if few:
-            # a few points (boundary states): [d^j/du^j u^m] (n, orders, 6) times the cell's coefficients, one
-            # small matrix product per point, the fewest operations
-            a = coef.index_select(1, cell.reshape(-1)).transpose(0, 1)  # (n, 6, K)
-            exponent, factor = self._table("_pow_exponent", dtype), self._table("_pow_factor", dtype)
-            powers = u.reshape(-1, 1, 1) ** exponent[:orders] * factor[:orders]
-            out = (powers @ a).reshape(*s.shape, orders, k)
-            return out if stack_dim == -2 else out.movedim(-2, stack_dim)
-        # many points: Horner's rule for p = sum_m a_m u^m with p' and p''/2 alongside, u broadcast to (n, K) once
-        # so that every step runs over contiguous memory. Each step gathers its own coefficient a_m (n, K) from
-        # the (N, K) slab of the table, so that the working set (p, p', p'', u, a_m) stays in cache
-        n, degree = s.numel(), coef.shape[0] - 1
-        cell = cell.reshape(-1)
-        u = u.reshape(n, 1).expand(n, k).contiguous()
-        rate = 1.0 / (step * self.tau)  # du/dt
-        if graph:  # a graph through the times: out-of-place steps (always the quintic)
-            p, dp, ddp = coef[5].index_select(0, cell), None, None
-            for m in range(4, -1, -1):
-                if orders > 2 and dp is not None:
-                    ddp = dp if ddp is None else torch.addcmul(dp, ddp, u)
-                if orders > 1:
-                    dp = p if dp is None else torch.addcmul(p, dp, u)
-                p = torch.addcmul(coef[m].index_select(0, cell), p, u)
-            steps = [p] + ([dp * rate] if orders > 1 else []) + ([ddp * (2 * rate * rate)] if orders > 2 else [])
-            out = torch.stack(steps)
-        else:  # in place, into the output (no new (n, K) buffer per step: each large allocation page-faults)
-            # level j (p, p', p''/2) starts from a_degree and is first updated at step m = degree - 1 - j, the
-            # highest level last: until then every level is a_degree, held once in the top level's buffer, and
-            # each level's first update writes into its own (no copies)
-            out = torch.empty(orders, n, k, dtype=dtype, device=coef.device)
-            level = [torch.index_select(coef[degree], 0, cell, out=out[orders - 1])] * orders
-            for m in range(degree - 1, -1, -1):
-                for j in range(orders - 1, 0, -1):  # the higher levels first, from the lower ones of step m + 1
-                    if m < degree - j:
-                        level[j] = torch.addcmul(level[j - 1], level[j], u, out=out[j])
-                level[0] = torch.addcmul(coef[m].index_select(0, cell), level[0], u, out=out[0])
-            if orders > 1:
-                out[1].mul_(rate)
-            if orders > 2:
-                out[2].mul_(2 * rate * rate)
-        out = out.reshape(orders, *s.shape, k).movedim(0, stack_dim)
-        return out if s.dim() == 1 else out.contiguous()
-
-    def _uses_cubic(self, s: Tensor, orders: int, dtype: torch.dtype) -> bool:
-        """Whether the basis at float64 scaled times s comes from the cubic table (`_CUBIC_REFINE`): float32
-        positions and velocities at many points, with no graph through the times, where the cubic is accurate."""
-        cubic = self._cubic_single
-        return (s.numel() > _FEW_POINTS and not (torch.is_grad_enabled() and s.requires_grad) and orders <= 2
-                and dtype == torch.float32 and cubic is not None and cubic.dtype == torch.float32)
-
-    def _contracts(self, rows: int, s: Tensor, orders: int, dtype: torch.dtype, *inputs: Tensor) -> bool:
-        """Whether `rows` parameter rows at float64 scaled times s (T,) take `_contracted`: the cubic applies and
-        the table has at most T K / rows cells, a quarter of that where a graph runs through the contracted
-        `inputs`, whose backward scatters into the whole table per row. On the workload (T = 6001, 5,000
-        cells, K = 11), forward alone, batch 4: 751 against 913 us, batch 8: 1071 against 1038; forward and
-        backward, batch 1: 1073 against 1213 us, batch 2: 1386 against 1262."""
-        tracked = torch.is_grad_enabled() and any(x.requires_grad for x in inputs)
-        budget = 4 * (self.num_basis + 1) * s.numel() // (4 if tracked else 1)
-        return self._uses_cubic(s, orders, dtype) and rows * self._cubic_rows_single.shape[1] <= budget
-
-    def _contracted(self, coef: Tensor, s: Tensor) -> Tensor:
-        """coef (..., D, K') . [Phi | E_0 | F_0][:K'] and its d/dt at float64 scaled times s (T,) from the cubic:
-        (..., D, 2, T).
-
-        The table is contracted first, C = coef . table (rows, 4 cells), then each point's 4 coefficients of C
-        are gathered and Horner's rule runs on (rows, T): no (T, K) basis is formed. Where the table has fewer
-        cells than T K / rows (`_contracts`) that is less work than the basis and its product, and the product
-        runs in the orientation MKL is fast at, (rows, K) . (K, cells): 2-3x faster at 2 rows than
-        (rows, K) . (T, K)^T on the AMD EPYC development machine.
-        """
-        k = coef.shape[-1]
-        table = self._cubic_rows_single[:k]
-        rows, cells, step = coef.numel() // k, table.shape[1] // 4, self.grid_step / _CUBIC_REFINE
-        cell, u = self._locate(s, table.dtype, step, cells)
-        contracted = (coef.reshape(rows, k) @ table).reshape(rows * 4, cells)
-        # unbind, not four selects: the backward of a select zero-fills the whole (rows, 4, T) gradient
-        x0, x1, x2, x3 = contracted.index_select(1, cell).reshape(rows, 4, s.numel()).unbind(1)
-        pos = torch.addcmul(x2, x3, u)
-        vel = torch.addcmul(pos, x3, u)  # dp/du = x1 + 2 x2 u + 3 x3 u^2, alongside
-        pos = torch.addcmul(x1, pos, u)
-        vel = torch.addcmul(pos, vel, u)
-        pos = torch.addcmul(x0, pos, u)
-        return torch.stack([pos, vel * (1.0 / (step * self.tau))], 1).reshape(*coef.shape[:-1], 2, s.numel())
-
-    def _particular(self, w: Tensor, s: Tensor, orders: int, dtype: torch.dtype) -> Tensor:
-        """The particular solution w . Phi and its first `orders` - 1 derivatives d/dt at float64 scaled times
-        s (T,): w (..., D, K) -> (..., D, orders, T) in `dtype`; `_contracted` where it is less work, else the
-        basis at s and one product."""
-        if self._contracts(w.numel() // w.shape[-1], s, orders, dtype, w):
-            return self._contracted(w, s)
-        return self._orders_product(w, self._evaluate(s, orders, dtype, stack_dim=-3))
 
     def basis(self, times: Tensor, *, fold: bool = True) -> TimeBasis:
         """Evaluate the basis at `times` (..., T) in s, within [0, duration]; reuse the result across calls.
@@ -508,7 +247,7 @@ class ProDMP(LinearMP):
         return self._basis(times, 3, fold and self._fold)
 
     def _basis(self, times: Tensor, orders: int, fold: bool) -> TimeBasis:
-        values = self._evaluate(times.to(torch.float64) / self.tau, orders, times.dtype, stack_dim=-3)
+        values = self._basis_table.evaluate(times.to(torch.float64) / self.tau, orders, times.dtype, stack_dim=-3)
         if not fold:
             return TimeBasis(times, values)  # (..., orders, T, K)
         rows = torch.cat([values, self._ic_rows(times, orders)], -1)
@@ -526,18 +265,13 @@ class ProDMP(LinearMP):
     # -- initial conditions ---------------------------------------------------------------------------------
     def _boundary_time(self, init_time: Tensor | float, like: Tensor) -> Tensor | float:
         """Boundary time t_b (...,) in s as a tensor in the dtype of `like`, checked to lie in [0, duration];
-        a boundary at the number 0 (the default) stays the number 0.0 (see `_boundary_rows`)."""
+        a boundary at the number 0 (the default) stays the number 0.0, where the particular solution starts
+        from rest (Phi = dPhi/dt = 0: no boundary rows to evaluate)."""
         if not isinstance(init_time, Tensor) and float(init_time) == 0.0:
             return 0.0
         t_b = as_tensor("init_time", init_time, like)
         check_within("init_time", t_b, 0.0, self.duration)
         return t_b
-
-    def _boundary_rows(self, s_b: Tensor | None, dtype: torch.dtype) -> Tensor | None:
-        """[Phi(t_b); dPhi/dt(t_b)] (..., 2, B+1) in `dtype`, the dtype of the times (as the basis there), at the
-        float64 scaled boundary time s_b = t_b / tau (...,); None for a boundary at the number 0 (s_b None),
-        where the particular solution starts from rest (Phi = dPhi/dt = 0)."""
-        return None if s_b is None else self._evaluate(s_b, 2, dtype)
 
     def _scaled_boundary(self, t_b: Tensor | float) -> Tensor | None:
         """s_b = t_b / tau in float64 (...,), None for a boundary at the number 0."""
@@ -565,21 +299,23 @@ class ProDMP(LinearMP):
         dxi1, dxi2 = -half * half * de, e - half * de
         return xi1, xi2, dxi1, dxi2
 
-    def _initial_state(self, params_like: Tensor, init_pos: Tensor | None, init_vel: Tensor | None,
-                       params: Tensor | None = None) -> tuple[Tensor | None, Tensor]:
+    def _initial_state(self, like: Tensor, init_pos: Tensor | None,
+                       init_vel: Tensor | None) -> tuple[Tensor | None, Tensor]:
+        """The checked initial position (..., D), None where it is part of the parameters (`init_pos_in_params`),
+        and the initial velocity (..., D) in units/s, by default zero in the dtype and on the device of `like`."""
         d = self.num_dof
         if self.init_pos_in_params:
             if init_pos is not None:
                 raise ValueError("init_pos must be None: this ProDMP has init_pos_in_params=True, so the "
                                  "initial position is the first num_dof entries of params")
-            y_b = None if params is None else params[..., :d]
+            y_b = None
         else:
             if init_pos is None:
                 raise ValueError(f"init_pos (..., {d}) is required (or build the ProDMP with "
                                  "init_pos_in_params=True)")
             y_b = check_trailing("init_pos", init_pos, (d,), f"(..., {d})")
         if init_vel is None:
-            v_b = torch.zeros(d, dtype=params_like.dtype, device=params_like.device)
+            v_b = torch.zeros(d, dtype=like.dtype, device=like.device)
         else:
             v_b = check_trailing("init_vel", init_vel, (d,), f"(..., {d})")
         return y_b, v_b
@@ -600,7 +336,9 @@ class ProDMP(LinearMP):
             check_times("times", times)
             check_within("times", times, 0.0, self.duration)
         check_same_dtype(params=params, times=grid, init_pos=init_pos, init_vel=init_vel)
-        y_b, v_b = self._initial_state(params, init_pos, init_vel, params)
+        y_b, v_b = self._initial_state(params, init_pos, init_vel)
+        if y_b is None:  # the first D parameters
+            y_b = params[..., : self.num_dof]
         t_b = self._boundary_time(init_time, params)
         if isinstance(t_b, Tensor):
             check_not_before("times", grid, t_b, "init_time", self.duration)
@@ -612,52 +350,53 @@ class ProDMP(LinearMP):
         """The math of `trajectory` on checked arguments (what `compile()` compiles)."""
         orders = 3 if acceleration else 2
         d, k = self.num_dof, self.num_basis + 1
-        w = params[..., params.shape[-1] - d * k:].unflatten(-1, (d, k)) * self._table("param_scale", params.dtype)
+        w = params[..., params.shape[-1] - d * k:].unflatten(-1, (d, k)) * buffer_as(self, "param_scale", params.dtype)
         if self.relative_goal:
             w = torch.cat([w[..., :-1], w[..., -1:] + y_b[..., None]], -1)
         s_b = self._scaled_boundary(t_b)
         # mismatch of the particular solution with the boundary state: [y_b - w.Phi(t_b), v_b - w.dPhi/dt(t_b)]
         yv = (y_b, v_b) if y_b.shape == v_b.shape else torch.broadcast_tensors(y_b, v_b)
         mismatch = torch.stack(yv, -1)  # (..., D, 2)
-        # plain times (T,) and one boundary time: t_b is evaluated as one more time of the grid, so that w.Phi(t_b)
-        # comes out of the same polynomial and GEMM as w.Phi(t) and the state at t = t_b, w.Phi + (y_b - w.Phi),
-        # is off the boundary state by its last rounding only (and no separate boundary evaluation runs); not
-        # with a graph through t_b, which would take every time of the grid off the in-place evaluation.
-        # Otherwise the boundary rows are the quintic's, the grid's in float32 the cubic's: they agree to ~1e-9
-        joint = (s_b is not None and not isinstance(times, TimeBasis) and times.dim() == 1 and s_b.numel() == 1
-                 and not (torch.is_grad_enabled() and s_b.requires_grad))
-        if s_b is not None and not joint:
-            at_b = self._boundary_rows(s_b, params.dtype)
-            mismatch = mismatch - w @ at_b.transpose(-1, -2)
-        plain = not isinstance(times, TimeBasis) and times.dim() == 1
-        s = times.to(torch.float64) / self.tau if plain else None
+        # plain times (T,): their float64 scaled times s. With one boundary time, t_b is evaluated as one more time
+        # of the grid (s_joint: s_b in front), so that w.Phi(t_b) comes out of the same polynomial and GEMM as
+        # w.Phi(t) and the state at t = t_b, w.Phi + (y_b - w.Phi), is off the boundary state by its last rounding
+        # only (and no separate boundary evaluation runs); not with a graph through t_b, which would take every
+        # time of the grid off the in-place evaluation. Otherwise the boundary rows are the quintic's, the grid's
+        # in float32 the cubic's: they agree to ~1e-9
+        grid = times.times if isinstance(times, TimeBasis) else times
+        s = grid.to(torch.float64) / self.tau if not isinstance(times, TimeBasis) and grid.dim() == 1 else None
+        s_joint = None
+        if (s is not None and s_b is not None and s_b.numel() == 1
+                and not (torch.is_grad_enabled() and s_b.requires_grad)):
+            s_joint = torch.cat([s_b.reshape(1), s])
+        elif s_b is not None:  # [Phi(t_b); dPhi/dt(t_b)] (..., 2, K) in the dtype of the times
+            mismatch = mismatch - w @ self._basis_table.evaluate(s_b, 2, params.dtype).transpose(-1, -2)
+        out: Sequence[Tensor]
         if isinstance(times, TimeBasis) and times.rows is not None:
             out = self._folded(w, mismatch, s_b, times.rows, orders)
-        elif plain and s_b is None and self._contracts(max(w.numel() // k, mismatch.numel() // 2), s, orders,
-                                                        times.dtype, w, mismatch):
+        elif s is not None and s_b is None and self._basis_table.contracts(
+                max(w.numel() // k, mismatch.numel() // 2), s, orders, grid.dtype, w, mismatch):
             # from a boundary at the number 0 the IC terms c1 E_0 + (h c1 + tau v) F_0 are two more columns of
             # the contraction
             coef = self._with_columns(w, mismatch @ self._rest_map_single)
-            out = self._contracted(coef, s).unbind(-2)
+            out = self._basis_table.contracted(coef, s).unbind(-2)
         else:
-            grid = times.times if isinstance(times, TimeBasis) else times
-            if plain:  # (..., D, orders, T), with joint the boundary time first
-                particular = self._particular(w, torch.cat([s_b.reshape(1), s]) if joint else s, orders,
-                                              times.dtype)
+            if s is not None:  # (..., D, orders, T), with s_joint the boundary time first
+                particular = self._basis_table.particular(w, s if s_joint is None else s_joint, orders, grid.dtype)
             else:
                 basis = times if isinstance(times, TimeBasis) else self._basis(times, orders, fold=False)
-                particular = self._orders_product(w, basis.values[..., :orders, :, :])
-            if joint:
+                particular = orders_product(w, basis.values[..., :orders, :, :])
+            if s_joint is not None:
                 mismatch = mismatch - particular[..., :2, 0]
                 particular = particular[..., 1:]
             # c1 xi_1 + c2 xi_2 with xi_1 = e + h Delta e and xi_2 = Delta e, e = exp(-h Delta): every derivative
             # of it is a combination of e and Delta e, with coefficients (..., D, orders, 2) linear in [c1, v]
-            coef = (mismatch @ self._table("_ic_map", params.dtype)[:, : 2 * orders]).unflatten(-1, (orders, 2))
+            coef = (mismatch @ buffer_as(self, "_ic_map", params.dtype)[:, : 2 * orders]).unflatten(-1, (orders, 2))
             delta = self._delta(grid, t_b)
             e = torch.exp(-0.5 * self.alpha * delta)
             homogeneous = torch.stack([e, delta * e], -2)  # (..., 2, T)
-            out = self._combine(particular.flatten(-3, -2), coef.flatten(-3, -2), homogeneous)
-            out = out.unflatten(-2, (d, orders)).unbind(-2)
+            combined = self._combine(particular.flatten(-3, -2), coef.flatten(-3, -2), homogeneous)
+            out = combined.unflatten(-2, (d, orders)).unbind(-2)
         pos, vel, *acc = (y.transpose(-1, -2) for y in out)
         return Trajectory(pos, vel, acc[0] if acceleration else None)
 
@@ -678,12 +417,8 @@ class ProDMP(LinearMP):
             sigma = (s_b - self._fold_ref)[..., None, None]
             m = (torch.exp(0.5 * self.alpha * sigma) * torch.addcmul(self._fold_m0, sigma, self._fold_m1)).to(w.dtype)
         else:  # the number 0
-            m = self._table("_fold_start", w.dtype)
-        coef = self._with_columns(w, mismatch @ m.transpose(-1, -2))
-        if (rows.dim() == 3 and coef.numel() >= _MANY_ROWS * coef.shape[-1] and not torch.compiler.is_compiling()
-                and not torch._C._functorch.is_functorch_wrapped_tensor(coef)):
-            return [_TimeMajorProduct.apply(coef, rows[o]) for o in range(orders)]
-        return [self._product(coef, rows[..., o, :, :]) for o in range(orders)]
+            m = buffer_as(self, "_fold_start", w.dtype)
+        return folded_products(self._with_columns(w, mismatch @ m.transpose(-1, -2)), rows, orders)
 
     @staticmethod
     def _with_columns(w: Tensor, a: Tensor) -> Tensor:
@@ -692,19 +427,6 @@ class ProDMP(LinearMP):
             lead = torch.broadcast_shapes(w.shape[:-1], a.shape[:-1])
             w, a = w.expand(*lead, w.shape[-1]), a.expand(*lead, 2)
         return torch.cat([w, a], -1)
-
-    @staticmethod
-    def _product(w: Tensor, basis: Tensor) -> Tensor:
-        """w (..., D, K) . basis (..., T, K) -> (..., D, T), one GEMM into contiguous time. The folded path
-        runs one per order, each into its own tensor, so that the backward takes the gradient of each output as
-        it comes (one (..., D, orders, T) output first stacks the position and velocity gradients: a third of
-        the batch-64 backward)."""
-        return w @ basis.transpose(-1, -2)
-
-    @staticmethod
-    def _orders_product(w: Tensor, values: Tensor) -> Tensor:
-        """w (..., D, K) . values (..., orders, T, K) -> (..., D, orders, T): one GEMM over all orders."""
-        return ProDMP._product(w, values.flatten(-3, -2)).unflatten(-1, values.shape[-3:-1])
 
     @staticmethod
     def _combine(particular: Tensor, coef: Tensor, homogeneous: Tensor) -> Tensor:
@@ -731,21 +453,23 @@ class ProDMP(LinearMP):
         tb = self._as_basis(times)
         check_same_dtype(times=tb.times, init_pos=init_pos, init_vel=init_vel)
         y_b, v_b = self._initial_state(tb.values, init_pos, init_vel)
-        return self._features(tb, init_time, y_b, v_b, with_init_column=self.init_pos_in_params)
+        return self._features(tb, init_time, y_b, v_b)
 
-    def _features(self, tb: TimeBasis, init_time, y_b: Tensor | None, v_b: Tensor,
-                  with_init_column: bool) -> Features:
+    def _features(self, tb: TimeBasis, init_time: Tensor | float, y_b: Tensor | None, v_b: Tensor) -> Features:
+        """`features` on checked arguments; y_b None: the initial position is a parameter, its coefficient one
+        more feature column, not an offset."""
         phi, dphi = tb.values[..., 0, :, :], tb.values[..., 1, :, :]
         t_b = self._boundary_time(init_time, phi)
         if isinstance(t_b, Tensor):
             check_not_before("times", tb.times, t_b, "init_time", self.duration)
-        at_b = self._boundary_rows(self._scaled_boundary(t_b), phi.dtype)
+        s_b = self._scaled_boundary(t_b)
         xi1, xi2, dxi1, dxi2 = self._xi(self._delta(tb.times, t_b))
-        tau, scale = self.tau, self._table("param_scale", phi.dtype)
-        # H = Phi - xi_1 Phi(t_b) - xi_2 tau dPhi/dt(t_b) and its time derivative (xi' are d/ds)
+        tau, scale = self.tau, buffer_as(self, "param_scale", phi.dtype)
+        # H = Phi - xi_1 Phi(t_b) - xi_2 tau dPhi/dt(t_b) and its time derivative (xi' are d/ds); from a boundary
+        # at the number 0, H = Phi
         h, dh = phi, dphi
-        if at_b is not None:
-            phi_b, dphi_b = at_b.unbind(-2)
+        if s_b is not None:
+            phi_b, dphi_b = self._basis_table.evaluate(s_b, 2, phi.dtype).unbind(-2)
             row = lambda a, b: a[..., None] * phi_b[..., None, :] + b[..., None] * (tau * dphi_b)[..., None, :]  # noqa: E731
             h = phi - row(xi1, xi2)
             dh = dphi - row(dxi1, dxi2) / tau
@@ -756,7 +480,7 @@ class ProDMP(LinearMP):
         pos_basis, vel_basis = h * scale, dh * scale
         pos_offset = xi2[..., None] * (tau * v_b)[..., None, :]
         vel_offset = dxi2[..., None] * v_b[..., None, :]
-        if with_init_column:
+        if y_b is None:
             pos_basis = torch.cat([pos_basis, init_coef[..., None]], -1)
             vel_basis = torch.cat([vel_basis, dinit_coef[..., None]], -1)
         else:
@@ -784,7 +508,7 @@ class ProDMP(LinearMP):
         if init_vel is None:
             init_vel = finite_difference_velocity(trajs[..., :3, :], times[..., :3])[..., 0, :]
         v_b = check_trailing("init_vel", init_vel, (d,), f"(..., {d})")
-        feats = self._features(self.basis(times), t_b, y_b, v_b, with_init_column=False)
+        feats = self._features(self.basis(times), t_b, y_b, v_b)
         blocks = ridge_solve(feats.pos_basis, trajs - feats.pos_offset, ridge).flatten(-2)
         if self.init_pos_in_params:
             blocks = torch.cat([y_b.expand(*blocks.shape[:-1], d), blocks], -1)
