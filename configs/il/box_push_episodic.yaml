@@ -38,3 +38,7 @@ train:
   # only 0.40; without it 0.0001 / 0.0013 and 0.93; with 3 x 256 hidden layers every weight reached 0)
   weight_decay: 0.0
   seed: 1234
+closed_loop:  # one plan for the whole episode in the arm's joints (what its policy file records as its action space)
+  space: joint
+  replan_every: 149
+  modes: [mean]
