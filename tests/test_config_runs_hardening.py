@@ -234,3 +234,13 @@ def test_a_bad_override_value_names_the_set_not_the_file(tmp_path) -> None:
     path = _write(tmp_path, "bad.yaml", "train: {seed: -1}\n")
     with pytest.raises(ValueError, match=r"bad\.yaml: train.seed must be"):
         load_rl_config(path, ["train.iterations=2"])
+
+
+@pytest.mark.parametrize("override, needle", [("model.noise_var=-1.0", "model.noise_var must be a finite variance"),
+                                              ("model.noise_var=.nan", "model.noise_var must be a finite variance"),
+                                              ("model.min_std=0", "model.min_std must be a finite std > 0"),
+                                              ("model.dropout=1.0", "model.dropout must be in")])
+def test_model_regularisers_are_checked_where_they_are_set(override, needle) -> None:
+    """A negative noise variance used to surface as "min_var" from inside the pairwise NLL (issue 27, item 18)."""
+    with pytest.raises(ValueError, match=f"--set {override}: {needle}"):
+        load_il_config(CONFIG, [override])

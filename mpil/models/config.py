@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from typing import Literal
 
@@ -45,6 +46,14 @@ class ModelConfig:
             raise ValueError(f"model.type must be 'mp', 'cnmp' or 'bc', got {self.type!r}")
         if self.aggregator not in ("bayesian", "mean"):
             raise ValueError(f"model.aggregator must be 'bayesian' or 'mean', got {self.aggregator!r}")
+        # added to the covariance's diagonal before a Cholesky factorisation: negative or NaN breaks it far later
+        if not (math.isfinite(self.noise_var) and self.noise_var >= 0.0):
+            raise ValueError(f"model.noise_var must be a finite variance >= 0 (units of the trajectory squared), got "
+                             f"{self.noise_var}")
+        if not (math.isfinite(self.min_std) and self.min_std > 0.0):
+            raise ValueError(f"model.min_std must be a finite std > 0, got {self.min_std}")
+        if not 0.0 <= self.dropout < 1.0:
+            raise ValueError(f"model.dropout must be in [0, 1), got {self.dropout}")
 
 
 def build_model(cfg: ModelConfig, obs_shape: tuple[int, ...] = (40, 40)) -> TrajectoryModel:
