@@ -13,7 +13,7 @@ model:
   loss: pairwise_nll
   full_cov: true
   num_points: 10
-train:  # the 10-minute recipe (docs/il.md): 50 epochs of 110 iterations, warmup then cosine decay
+train:  # the 10-minute recipe (docs/results/digits.md): 50 epochs of 110 iterations, warmup then cosine decay
   epochs: 50
   batch_size: 128  # 4x the updates of batch 512 for ~10 % more CPU per epoch
   lr: 1.5e-3  # the peak; Table A.1 has 2e-4 (one_digit_table_a1.yaml): 3.9 px after 40 epochs

@@ -1,12 +1,12 @@
-# Picking with a shift in the dissertation's 7-DoF joint space (docs/il.md): a ProDMP over the IK's 7 joint
-# targets planning the next 1 s (not "to the end" as configs/il/pick.yaml), replanned every 0.2 s, on 500 demos
-# (`mpil build-dataset pick --out datasets/pick500/data --num-demos 500`). The observation adds the TCP
-# position and the two finger joints (whether the cube is held) and leaves out the joint velocities (with them
-# a slow arm reads as "closing" and stays slow). Plans "to the end" average the late phases of the demos (the
-# lift) and never reach the cube: 0 % with these observations too.
-# 3 x 512 hidden layers for the encoder and the mean decoder and 80 epochs: run H of docs/il.md had 3 x 128 and
-# 40 epochs (44 % / 63 %), 3 x 256 gave 72 % mean over 3 seeds; the plans must put the TCP within 1 cm of the
-# cube centre through seven learned joint angles.
+# Picking with a shift in the dissertation's 7-DoF joint space (Table 3.3; docs/results/pick.md): a ProDMP over
+# the IK's 7 joint targets planning the next 1 s (not "to the end" as configs/il/pick_4s.yaml), replanned every
+# 0.2 s, on 500 demos (`mpil build-dataset pick --out datasets/pick500/data --num-demos 500`). The observation
+# adds the TCP position and the two finger joints (whether the cube is held) and leaves out the joint velocities
+# (with them a slow arm reads as "closing" and stays slow). Plans "to the end" average the late phases of the
+# demos (the lift) and never reach the cube: 0 % with these observations too.
+# 3 x 512 hidden layers for the encoder and the mean decoder and 80 epochs: run H of
+# docs/notes/2026-12-15-pick-joint-space.md had 3 x 128 and 40 epochs (44 % / 63 %), 3 x 256 gave 72 % mean over
+# 3 seeds; the plans must put the TCP within 1 cm of the cube centre through seven learned joint angles.
 name: pick
 data:
   path: datasets/pick500/data

@@ -1,7 +1,7 @@
 """Single-stroke pen templates of the digits 0-9 and the minimum-jerk time law that writes them.
 
 A clean-room re-implementation of the synthetic-MNIST recipe (dissertation Sec. 3.5.2; the recipe is
-summarised in docs/datasets.md): each digit is an ordered list of waypoints built from lines and
+summarised in docs/guides/datasets.md): each digit is an ordered list of waypoints built from lines and
 elliptic arcs in a layout box 2 units wide and 4 tall (y up), with every length and angle perturbed.
 On top of the recipe's mild parameter noise, `variation` adds what makes handwriting differ in shape:
 optional flags and hooks, slant, width, and a smooth random deformation of the whole stroke. Only what

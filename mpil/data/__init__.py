@@ -1,6 +1,6 @@
 """The episode store: schema, HDF5 writers and reader, torch / Hugging Face views, LeRobot export.
 
-Knows nothing of models or simulators. See docs/datasets.md for the file layouts. The torch readers are
+Knows nothing of models or simulators. See docs/reference/data-schema.md for the file layouts. The torch readers are
 imported on first use, so storage code (and the dataset builders' workers) never pay for importing torch.
 """
 

@@ -235,7 +235,7 @@ def export_lerobot(source: Path | str, out: Path | str, *, repo_id: str | None =
         workers: processes; with more than one, each writes a LeRobot dataset of a contiguous range of the
             episodes and lerobot's `aggregate_datasets` merges them. The frames, tasks and episodes do not
             depend on it (the statistics agree to float rounding). Refused for exports with image features
-            (lerobot's merge rewrites those frame by frame). On 2 cores it does not pay (docs/datasets.md).
+            (lerobot's merge rewrites those frame by frame). On 2 cores it does not pay (docs/results/performance.md).
         writer: "tables" (whole-episode Arrow tables, the default) or "save_episode" (lerobot's own
             per-frame `save_episode` for every episode: the slow reference, one process only);
             `mpil.data.lerobot_writers`.

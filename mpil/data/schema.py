@@ -3,7 +3,7 @@
 A dataset is a folder holding one HDF5 file, `dataset.h5`. Its root attribute `mpil` is a JSON document
 (`DatasetInfo`): builder name and version, seed, every builder parameter, creation time, licence and
 attribution, schema version, the split names, and one `ArraySpec` per stored array (name, dtype, shape,
-unit, meaning). Two layouts exist (see docs/datasets.md):
+unit, meaning). Two layouts exist (see docs/reference/data-schema.md):
 
 * ``samples``: fixed-size samples stacked along the first axis, ``/data/<name>`` with shape (N, ...);
   dataset-level arrays (shared by all samples, such as the time grid) under ``/shared/<name>``;

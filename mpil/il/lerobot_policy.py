@@ -1,6 +1,6 @@
 """LeRobot's Diffusion Policy (Chi et al. 2023) as a closed-loop `Policy`: the "what a user would pick instead"
 row of Table 3.2, trained by lerobot's own trainer on the box-push demos exported with `mpil export lerobot`
-(docs/il.md has the commands) and run in the same harness, starts and metrics as the ProDMP models.
+(docs/guides/lerobot.md has the commands) and run in the same harness, starts and metrics as the ProDMP models.
 
 The export maps the operator's x-y command to the LeRobot `action`, the rod tip position to
 `observation.state` and the env observation (joints, box and target pose) to
