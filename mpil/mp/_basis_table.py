@@ -275,10 +275,10 @@ class BasisTable(nn.Module):
         """Whether `rows` parameter rows at float64 scaled times s (T,) take `contracted`: the cubic applies and
         the table has at most T K / rows cells, a quarter of that where a graph runs through the contracted
         `inputs`, whose backward scatters into the whole table per row."""
+        if self._cubic(s, orders, dtype) is None or (table := self.cubic_rows_single) is None:
+            return False
         tracked = torch.is_grad_enabled() and any(x.requires_grad for x in inputs)
-        budget = 4 * self.coef.shape[-1] * s.numel() // (4 if tracked else 1)
-        table = self.cubic_rows_single
-        return self._cubic(s, orders, dtype) is not None and table is not None and rows * table.shape[1] <= budget
+        return rows * table.shape[1] <= 4 * self.coef.shape[-1] * s.numel() // (4 if tracked else 1)
 
     def contracted(self, coef: Tensor, s: Tensor) -> Tensor:
         """coef (..., D, K') . [Phi | extra][:K'] and its d/dt at float64 scaled times s (T,) from the cubic:
