@@ -17,7 +17,7 @@ from cli.main import main
 from mpil.sweep import build_plan
 from mpil.sweep.executors import check_executor, sbatch_script, slurm_parameters
 from mpil.sweep.job import lock_owner, read_state
-from mpil.sweep.report import comparable, format_tables
+from mpil.sweep.report import comparable, format_cell, format_tables, stale_tables
 from mpil.sweep.runner import format_status, run_sweep, sweep_status
 from mpil.sweep.spec import Resources
 
@@ -190,6 +190,16 @@ def test_status_lists_every_cell_with_its_folder(local1, tmp_path, capsys):
     assert {r.status for r in changed if r.unit.kind == "cell"} == {"changed"}
 
 
+def test_a_results_page_is_checked_against_its_results_json(local1):
+    results = _results(local1[0])
+    page = "# Digits\n\nSome text.\n\n" + format_tables(results) + "\n"
+    assert stale_tables(page, results) == []
+    row = results["tables"]["digits"]["rows"][0]["metrics"]["rmse_px"]
+    edited = page.replace(format_cell(row, "mean", True, 3), format_cell({**row, "mean": row["mean"] + 0.01},
+                                                                         "mean", True, 3))
+    assert edited != page and stale_tables(edited, results) == ["digits"]  # a hand edit (or a stale table) fails
+
+
 def test_report_command_rewrites_the_same_results(local1, capsys):
     out, _, _ = local1
     before = _results(out)
@@ -275,6 +285,20 @@ steps:
     assert "bandit: failed in step info (exit 1)" in text and "| mpil: error:" in text
     log = (out / "logs" / "bandit.log").read_text()
     assert log.count("step info") == 2 and log.count("step show") == 1  # the finished step is not rerun
+    spec.write_text(spec.read_text().replace("dataset info {sweep}/no_such_dataset --no-verify",
+                                             "config show {config} --set train.iterations=3"))
+    fixed = run_sweep(spec, out=out, progress=False)  # the spec fixed: only the changed step runs
+    assert fixed.ok and fixed.outcomes["bandit"].status == "done"
+    log = (out / "logs" / "bandit.log").read_text()
+    assert log.count("step info") == 3 and log.count("step show") == 1 and "iterations: 3" in log
+
+
+def test_a_changed_config_over_existing_run_folders_is_refused_before_anything_runs(local1):
+    out = local1[0]
+    with pytest.raises(ValueError, match=r"ran with another resolved config .* delete them") as e:
+        run_sweep(SMOKE, out=out, smoke=True, overrides=["train.lr=0.002"], progress=False)
+    assert "\n" not in str(e.value)
+    assert {read_state(out / "state" / f"{c}.json")["status"] for c in CELLS} == {"done"}
 
 
 # -- SLURM: the sbatch file submitit would submit ----------------------------------------------------------------------

@@ -19,6 +19,7 @@ import shutil
 import time
 from collections.abc import Callable, Sequence
 from concurrent.futures import FIRST_COMPLETED, Future, wait
+from concurrent.futures.process import BrokenProcessPool
 from pathlib import Path
 from typing import Any
 
@@ -85,15 +86,20 @@ def run_local(jobs: Sequence[Job], parallel: int, cpus: int, report: Report, sta
                 start(job)
                 running[pool.submit(run_job, job)] = (job, slot)
             finished, _ = wait(running, return_when=FIRST_COMPLETED)
+            broken = False
             for future in finished:
                 job, slot = running.pop(future)
                 free.append(slot)
                 try:
                     outcome = future.result()
                 except Exception as e:  # a worker that died (killed, out of memory): the unit failed
+                    broken = broken or isinstance(e, BrokenProcessPool)
                     outcome = Outcome(job.name, "failed", returncode=None,
                                       tail=(*tail(job.log), f"the job's worker process ended: {type(e).__name__}: {e}"))
                 report(job, outcome)
+            if broken:  # a dead worker breaks the whole pool: the others' jobs failed with it; start a new one
+                pool.shutdown(wait=False, cancel_futures=True)
+                pool = worker_pool(parallel)
     except BaseException:
         # an interrupt: end the workers now (their steps die with them; the run folders resume next time)
         for process in list(getattr(pool, "_processes", {}).values()):

@@ -137,7 +137,8 @@ def _run_step(job: Job, argv: tuple[str, ...], log) -> tuple[int, float, float]:
                             env=step_env(job.threads), stdout=log, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL)
     try:
         code = proc.wait()
-    except BaseException:  # an interrupt of the job: the step stops with it (it got the SIGINT too, or it dies)
+    except BaseException:  # an interrupt of the job: the step stops with it (Ctrl-C, then a kill after 10 s)
+        proc.send_signal(signal.SIGINT)
         try:
             proc.wait(timeout=10)
         except (subprocess.TimeoutExpired, KeyboardInterrupt):

@@ -13,7 +13,7 @@ under any executor and number of jobs (tested):
             and those the run folders recorded; the machine (CPU, cores, OS, host)
   timings   wall and CPU seconds per cell and step, and of the last `mpil sweep run`
 results.md renders the tables (`format_tables`, from results.json alone, so a results page can be checked
-against its stored results.json) and links the figures.
+against its stored results.json: `stale_tables`) and links the figures.
 """
 
 from __future__ import annotations
@@ -232,6 +232,8 @@ def _relative(path: str, cwd: Path) -> str:
 def _fmt(value: float | None, digits: int) -> str:
     if value is None:
         return "-"
+    if float(value).is_integer() and abs(value) < 1e9:  # counts (env steps, epochs): all digits, grouped
+        return f"{int(value):,}"
     text = f"{value:.{digits}g}"
     return text.replace("e+0", "e").replace("e+", "e").replace("e-0", "e-")
 
@@ -273,6 +275,12 @@ def format_tables(results: dict[str, Any]) -> str:
         parts.append(f"### {table['title'] or name}\n\n*{stat}{', then each seed' if table['per_seed'] else ''}*"
                      f"\n\n{format_table(table)}")
     return "\n\n".join(parts)
+
+
+def stale_tables(page: str, results: dict[str, Any]) -> list[str]:
+    """The tables of a results.json whose generated markdown (`format_table`) a results page does not hold
+    verbatim: a hand edit, or a table older than its results.json. [] when the page shows them all."""
+    return [name for name, table in results["tables"].items() if format_table(table) not in page]
 
 
 def format_markdown(results: dict[str, Any], figures: list[str]) -> str:
