@@ -159,6 +159,7 @@ class BasisTable(nn.Module):
         self.step, self.tau, self.s_max = step, tau, s_max
         coef = hermite_coefficients(val, d1, d2, step)
         cells, k = coef.shape[1:]
+        self.num_columns = k  # K, the width of the basis
         # float64 for accuracy (the boundary state, float64 times); a float32 copy so that float32 times are
         # evaluated at float32 speed (module casts such as `.float()` cast both)
         self.register_buffer("coef", coef, persistent=False)
@@ -278,7 +279,7 @@ class BasisTable(nn.Module):
         if self._cubic(s, orders, dtype) is None or (table := self.cubic_rows_single) is None:
             return False
         tracked = torch.is_grad_enabled() and any(x.requires_grad for x in inputs)
-        return rows * table.shape[1] <= 4 * self.coef.shape[-1] * s.numel() // (4 if tracked else 1)
+        return rows * table.shape[1] <= 4 * self.num_columns * s.numel() // (4 if tracked else 1)
 
     def contracted(self, coef: Tensor, s: Tensor) -> Tensor:
         """coef (..., D, K') . [Phi | extra][:K'] and its d/dt at float64 scaled times s (T,) from the cubic:

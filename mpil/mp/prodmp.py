@@ -374,12 +374,12 @@ class ProDMP(LinearMP[TimeBasis]):
         out: Sequence[Tensor]
         if isinstance(times, TimeBasis) and times.rows is not None:
             out = self._folded(w, mismatch, s_b, times.rows, orders)
-        elif s is not None and s_b is None and self._basis_table.contracts(
+        elif s is not None and s_b is None and (table := self._basis_table).contracts(
                 max(w.numel() // k, mismatch.numel() // 2), s, orders, grid.dtype, w, mismatch):
             # from a boundary at the number 0 the IC terms c1 E_0 + (h c1 + tau v) F_0 are two more columns of
             # the contraction
             coef = self._with_columns(w, mismatch @ self._rest_map_single)
-            out = self._basis_table.contracted(coef, s).unbind(-2)
+            out = table.contracted(coef, s).unbind(-2)
         else:
             if s is not None:  # (..., D, orders, T), with s_joint the boundary time first
                 particular = self._basis_table.particular(w, s if s_joint is None else s_joint, orders, grid.dtype)
