@@ -244,7 +244,14 @@ def test_sigint_and_sigkill_leave_finished_cells_and_the_next_run_completes(loca
     assert proc.wait(timeout=60) == 130
     first = {c for c in CELLS if read_state(out / "state" / f"{c}.json").get("status") == "done"}
     proc = _start(out)
-    _wait_for_done(out, len(first) + 1, proc)
+    seen_running = set()
+    deadline = time.monotonic() + 240
+    while len({c for c in CELLS if read_state(out / "state" / f"{c}.json").get("status") == "done"}) <= len(first):
+        assert time.monotonic() < deadline and proc.poll() is None, "the second run finished no cell"
+        _, rows = sweep_status(SMOKE, out=out, smoke=True)  # what status shows while the sweep runs
+        seen_running |= {r.unit.name for r in rows if r.status == "running" and "pid" in r.detail}
+        time.sleep(0.3)
+    assert seen_running
     proc.kill()
     proc.wait()
     deadline = time.monotonic() + 10  # the jobs and their steps die with the sweep: the locks free up
