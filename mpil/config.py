@@ -16,11 +16,14 @@ import dataclasses
 import types
 import typing
 from pathlib import Path
-from typing import Any, Literal, TypeVar
+from typing import TYPE_CHECKING, Any, Literal, TypeVar
 
 import yaml
 
-T = TypeVar("T")
+if TYPE_CHECKING:
+    from _typeshed import DataclassInstance
+
+T = TypeVar("T", bound="DataclassInstance")
 
 
 def convert(tp: Any, value: Any, where: str) -> Any:
@@ -29,7 +32,7 @@ def convert(tp: Any, value: Any, where: str) -> Any:
     A dataclass may list keys it no longer has as `RENAMED: ClassVar[dict[str, str]]` (old -> new field
     name): an old key is refused with the new name, so a config written for an earlier release gets a hint."""
     origin = typing.get_origin(tp)
-    if dataclasses.is_dataclass(tp):
+    if isinstance(tp, type) and dataclasses.is_dataclass(tp):
         if isinstance(value, tp):
             return value
         if not isinstance(value, dict):
@@ -37,11 +40,11 @@ def convert(tp: Any, value: Any, where: str) -> Any:
         hints = typing.get_type_hints(tp)
         names = {f.name for f in dataclasses.fields(tp)}
         unknown = sorted(set(value) - names)
-        renamed = [k for k in unknown if k in getattr(tp, "RENAMED", {})]
+        renames: dict[str, str] = getattr(tp, "RENAMED", {})
+        renamed = [k for k in unknown if k in renames]
         if renamed:
             prefix = f"{where}." if where else ""
-            raise ValueError("; ".join(f"{prefix}{k} is now called {prefix}{tp.RENAMED[k]}"  # type: ignore[attr-defined]
-                                       for k in renamed))
+            raise ValueError("; ".join(f"{prefix}{k} is now called {prefix}{renames[k]}" for k in renamed))
         if unknown:
             raise ValueError(f"unknown key(s) {', '.join(unknown)} in {where or 'the top level'}; known: "
                              f"{', '.join(sorted(names))}")
@@ -88,14 +91,15 @@ def _check_key(schema: type, dotted: str, item: str) -> None:
     """ValueError naming the override `item` when `dotted` is not a key of `schema` (checked as deep as the
     schema's nested dataclasses go), so a typo names the `--set` and its section, not an empty path."""
     tp: Any = schema
-    where = []
+    where: list[str] = []
     for key in dotted.split("."):
         if not dataclasses.is_dataclass(tp):
             return  # below a non-dataclass field (a union, a mapping): `convert` checks the value
         hints = typing.get_type_hints(tp)
-        if key in getattr(tp, "RENAMED", {}):
+        renames: dict[str, str] = getattr(tp, "RENAMED", {})
+        if key in renames:
             raise ValueError(f"--set {item}: {'.'.join([*where, key])} is now called "
-                             f"{'.'.join([*where, tp.RENAMED[key]])}")
+                             f"{'.'.join([*where, renames[key]])}")
         if key not in hints or key not in {f.name for f in dataclasses.fields(tp)}:
             section = ".".join(where) or "the top level"
             known = ", ".join(sorted(f.name for f in dataclasses.fields(tp)))
@@ -158,7 +162,7 @@ def load_config(schema: type[T], path: Path | str | None = None, overrides: list
     tree: dict = {}
     if path is not None:
         tree = read_config_tree(path)
-        if "name" in {f.name for f in dataclasses.fields(schema)}:  # type: ignore[arg-type]
+        if "name" in {f.name for f in dataclasses.fields(schema)}:
             tree.setdefault("name", Path(path).stem)
     for item in overrides:
         key, sep, raw = item.partition("=")

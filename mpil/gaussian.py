@@ -7,6 +7,7 @@ acts per batch element, so a value never depends on what else is in the batch.
 from __future__ import annotations
 
 import math
+from typing import Any
 
 import torch
 from torch import Tensor
@@ -121,14 +122,14 @@ class _PSDSqrt(torch.autograd.Function):
     """
 
     @staticmethod
-    def forward(ctx, cov: Tensor) -> Tensor:
+    def forward(ctx: Any, cov: Tensor) -> Tensor:
         evals, evecs = torch.linalg.eigh(cov)
         roots = evals.clamp_min(0).sqrt()
         ctx.save_for_backward(roots, evecs)
         return (evecs * roots.unsqueeze(-2)) @ evecs.transpose(-1, -2)
 
     @staticmethod
-    def backward(ctx, grad: Tensor) -> Tensor:
+    def backward(ctx: Any, grad: Tensor) -> Tensor:
         roots, evecs = ctx.saved_tensors
         grad = 0.5 * (grad + grad.transpose(-1, -2))
         inner = evecs.transpose(-1, -2) @ grad @ evecs

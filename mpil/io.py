@@ -51,7 +51,7 @@ def atomic_path(path: Path) -> Iterator[Path]:
         raise
 
 
-def write_atomic(path: Path, write: Callable[[IO[bytes]], None]) -> Path:
+def write_atomic(path: Path, write: Callable[[IO[bytes]], object]) -> Path:
     """Call `write` on a temporary file next to `path`, then rename it onto `path` (see `atomic_path`)."""
     with atomic_path(path) as tmp, open(tmp, "xb") as f:
         write(f)

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from collections.abc import Callable
+
 import numpy as np
 
 
@@ -42,7 +44,8 @@ def iqm(values: np.ndarray, axis: int | None = None) -> np.ndarray | float:
     return np.take(x, np.arange(cut, n - cut), axis=axis).mean(axis)
 
 
-def stratified_bootstrap_ci(scores: np.ndarray, statistic=iqm, *, repetitions: int = 5000, confidence: float = 0.95,
+def stratified_bootstrap_ci(scores: np.ndarray, statistic: Callable[[np.ndarray], np.ndarray | float] = iqm, *,
+                            repetitions: int = 5000, confidence: float = 0.95,
                             seed: int = 0) -> tuple[float, float, float]:
     """Point estimate and percentile bootstrap interval of `statistic` over runs (rliable's protocol).
 

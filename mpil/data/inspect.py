@@ -82,7 +82,7 @@ def _pick(n: int, count: int, seed: int) -> np.ndarray:
     return np.sort(np.random.default_rng(seed).choice(n, size=min(n, count), replace=False))
 
 
-def _sample_grid(ds: StoredDataset, count: int, seed: int, plt) -> Any:
+def _sample_grid(ds: StoredDataset, count: int, seed: int, plt: Any) -> Any:
     """Images (first 2-D image array) with the state trajectory drawn over them; one column per class when
     the dataset has labels, so the variation within a class shows; a last row with stacked views."""
     info = ds.info
@@ -133,7 +133,7 @@ def _sample_grid(ds: StoredDataset, count: int, seed: int, plt) -> Any:
     return fig
 
 
-def _episode_plots(ds: StoredDataset, count: int, seed: int, plt) -> Any:
+def _episode_plots(ds: StoredDataset, count: int, seed: int, plt: Any) -> Any:
     """One panel per numeric state-like array, its dimensions over time, for a few episodes."""
     info = ds.info
     arrays = [s for s in info.arrays if s.role in ("state", "action") or (s.role is None and len(s.shape) == 1)][:6]

@@ -332,19 +332,22 @@ def _run_jobs(jobs: Sequence[_Job], done: Callable[[int], object]) -> None:
 
     from mpil.workers import worker_pool
 
-    with get_context("spawn").Manager() as manager, worker_pool(len(jobs)) as pool:
-        reports = manager.Queue()
-        futures = [pool.submit(_worker_job, job, reports) for job in jobs]
-        while not all(f.done() for f in futures):
-            with contextlib.suppress(queue.Empty):
-                done(reports.get(timeout=0.2))
-        while not reports.empty():
-            done(reports.get())
-        for future in futures:
-            future.result()  # a worker's error, raised here
+    with get_context("spawn").Manager() as manager:
+        pool = worker_pool(len(jobs))
+        assert pool is not None, "two or more jobs"
+        with pool:
+            reports = manager.Queue()
+            futures = [pool.submit(_worker_job, job, reports) for job in jobs]
+            while not all(f.done() for f in futures):
+                with contextlib.suppress(queue.Empty):
+                    done(reports.get(timeout=0.2))
+            while not reports.empty():
+                done(reports.get())
+            for future in futures:
+                future.result()  # a worker's error, raised here
 
 
-def _worker_job(job: _Job, reports) -> None:
+def _worker_job(job: _Job, reports: queue.Queue[int]) -> None:
     """A worker's job: `_write_job`, reporting finished episodes to the queue `reports` about twice a second."""
     logging.getLogger("lerobot.utils.import_utils").setLevel(logging.ERROR)
     import datasets
@@ -452,7 +455,7 @@ def _episode(plan: _Plan, index: int, arrays: dict[str, np.ndarray], attrs: dict
     return Episode(length, plan.task(scalars), columns)
 
 
-def load_lerobot(root: Path | str, repo_id: str | None = None):
+def load_lerobot(root: Path | str, repo_id: str | None = None) -> Any:
     """Open an export with lerobot's own `LeRobotDataset` (offline, PyAV video decoding); ValueError if the
     folder holds no LeRobot dataset."""
     from lerobot.datasets import LeRobotDataset

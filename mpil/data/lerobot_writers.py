@@ -20,10 +20,11 @@ from __future__ import annotations
 
 import io
 import shutil
+from collections.abc import Callable
 from dataclasses import dataclass
 from fractions import Fraction
 from pathlib import Path
-from typing import Any
+from typing import Any, Protocol
 
 import numpy as np
 
@@ -99,7 +100,7 @@ class TableWriter:
                                                   use_videos=use_videos)
         self.root = Path(root)
         self.schema = get_hf_features_from_features(self.meta.features).arrow_schema
-        self._data_writer = None
+        self._data_writer: Any = None  # a pyarrow ParquetWriter while a data file is open
         self._data_file = (0, 0)
         self._file_start_frame = 0
         self._videos = {key: _VideoStream(self.root, key, self.meta) for key in self.meta.video_keys}
@@ -178,7 +179,7 @@ class _VideoStream:
     concatenated once, when the file is complete, with lerobot's `concatenate_video_files` (lerobot's writer
     remuxes the whole growing file after every episode). Files rotate by lerobot's rule."""
 
-    def __init__(self, root: Path, key: str, meta) -> None:
+    def __init__(self, root: Path, key: str, meta: Any) -> None:
         from lerobot.configs import rgb_encoder_defaults
 
         self.root, self.key, self.meta = root, key, meta
@@ -233,7 +234,7 @@ class _VideoStream:
         shutil.rmtree(self.work, ignore_errors=True)
 
 
-def _encode_video(frames: Frames, length: int, path: Path, fps: int, encoder) -> None:
+def _encode_video(frames: Frames, length: int, path: Path, fps: int, encoder: Any) -> None:
     """The episode's frames as an mp4 at `path`: constant frame rate `fps`, pts = the frame index."""
     import av
 
@@ -249,7 +250,7 @@ def _encode_video(frames: Frames, length: int, path: Path, fps: int, encoder) ->
         container.mux(stream.encode())  # flush the encoder
 
 
-def _arrow_column(value: Any, arrow_type, length: int, episode: int):
+def _arrow_column(value: Any, arrow_type: Any, length: int, episode: int) -> Any:
     """One feature's column of an episode as an Arrow array of `arrow_type` (the dataset schema's)."""
     import pyarrow as pa
 
@@ -308,5 +309,14 @@ def _write_png(root: Path, key: str, episode: int, frame: int, image: np.ndarray
     return str(path)
 
 
-WRITERS = {"tables": TableWriter, "save_episode": SaveEpisodeWriter}
+class EpisodeWriter(Protocol):
+    """What `export_lerobot` needs of a writer: episodes added in order, then one `close`."""
+
+    def add(self, episode: Episode) -> None: ...
+
+    def close(self) -> None: ...
+
+
+WRITERS: dict[str, Callable[[Path, str, int, dict[str, dict], bool], EpisodeWriter]] = {
+    "tables": TableWriter, "save_episode": SaveEpisodeWriter}
 """`export_lerobot(writer=...)`: the episode writer by name."""

@@ -115,7 +115,7 @@ class EpisodeDataset(Dataset[dict[str, torch.Tensor]]):
         return {k: torch.from_numpy(steps[k]) for k in self._src.keys}
 
 
-def to_hf_dataset(path: Path | str, split: str | None = None, cache_dir: str | None = None):
+def to_hf_dataset(path: Path | str, split: str | None = None, cache_dir: str | None = None) -> Any:
     """The dataset as a Hugging Face `datasets.Dataset`, one row per sample or episode.
 
     Arrays keep their dtype and shape (`datasets.Array2D`/`Array3D`, or `Sequence` for vectors; the step
@@ -139,7 +139,7 @@ def to_hf_dataset(path: Path | str, split: str | None = None, cache_dir: str | N
     )
 
 
-def _hf_feature(shape: tuple[int | None, ...], dtype: str):
+def _hf_feature(shape: tuple[int | None, ...], dtype: str) -> Any:
     import datasets
 
     if len(shape) == 0:

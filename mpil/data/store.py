@@ -340,7 +340,7 @@ class StoredDataset:
             bad = next((bytes(k) for k, m in zip(raw, matches) if m is None), None)
             if bad is not None:
                 raise self._fail(f"split {name!r} holds {bad!r}, not an episode name demo_<i>")
-            index = np.array([int(m[1]) for m in matches], dtype=np.int64)
+            index = np.array([int(m[1]) for m in matches if m is not None], dtype=np.int64)  # none is None
         elif raw.dtype.kind in "iu":
             index = np.sort(raw.astype(np.int64))
         else:
