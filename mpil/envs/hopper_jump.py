@@ -137,7 +137,7 @@ class HopperJumpEnv(MujocoTaskEnv):
         self._floor, self._foot_geom = model.geom("floor").id, model.geom("foot_geom").id
         self.init_qpos = model.qpos0.copy()
         self.init_qpos[1] = INIT_HEIGHT
-        self.goal = np.zeros(3)
+        self.goal: np.ndarray = np.zeros(3)
         self._reset_episode_state()
 
     def _reset_episode_state(self) -> None:

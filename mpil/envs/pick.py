@@ -80,7 +80,7 @@ class PickShiftEnv(PandaTorqueEnv):
         self._finger_qpos = np.array([m.jnt_qposadr[m.joint(j).id] for j in FINGER_JOINTS])
         self._tcp = m.site("tcp").id
         self.steps = 0
-        self.shift = np.zeros(2)
+        self.shift: np.ndarray = np.zeros(2)
         self.shift_time = 0.0
         self.shifted = False
 

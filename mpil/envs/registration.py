@@ -13,15 +13,17 @@
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 from gymnasium.envs.registration import register, registry
 
 # target of the imitation variant (x m, y m, yaw rad); boxes start >= 0.15 m away, yaw within 45 deg of it
 FIXED_TARGET = (0.5, 0.0, 0.0)
-FIXED_TARGET_KWARGS = dict(reward_type="dense", fixed_target=FIXED_TARGET, min_target_distance=0.15,
+FIXED_TARGET_KWARGS: dict[str, Any] = dict(reward_type="dense", fixed_target=FIXED_TARGET, min_target_distance=0.15,
                            box_yaw_range=(-np.pi / 4, np.pi / 4), episode_steps=150)
 
-ENV_IDS = {
+ENV_IDS: dict[str, tuple[str, dict[str, Any], int]] = {
     "mpil/BoxPushingDense-v0": ("mpil.envs.box_pushing:BoxPushingEnv", dict(reward_type="dense"), 100),
     "mpil/BoxPushingTemporalSparse-v0": ("mpil.envs.box_pushing:BoxPushingEnv",
                                          dict(reward_type="temporal_sparse"), 100),
