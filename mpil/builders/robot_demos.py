@@ -22,7 +22,7 @@ import numpy as np
 from tqdm import tqdm
 
 from mpil.workers import worker_pool
-from mpil.data.schema import ArraySpec, DatasetInfo
+from mpil.data.schema import ArraySpec, DatasetInfo, Role
 from mpil.data.store import dataset_output, write_episodes
 from mpil.io import package_version
 
@@ -35,7 +35,7 @@ CAMERA_SIZE = (160, 120)  # (width, height) px of stored frames: small enough fo
 SPLIT_FRACTIONS = (0.8, 0.1, 0.1)
 
 # (store name, demo key, dtype, unit, description, role, names)
-Column = tuple[str, str, str, str, str, str | None, tuple[str, ...] | None]
+Column = tuple[str, str, str, str, str, Role | None, tuple[str, ...] | None]
 _XYZ, _QUAT = ("x", "y", "z"), ("w", "x", "y", "z")
 _JOINTS = tuple(f"joint{i}" for i in range(1, 8))
 _ARM: tuple[Column, ...] = (

@@ -15,6 +15,7 @@ piecewise-cubic (PCHIP) interpolation, so every digit starts and ends at rest wi
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 
 import numpy as np
 from scipy.interpolate import PchipInterpolator
@@ -47,7 +48,7 @@ class _Pen:
             self.points.append((cx + rx * math.cos(a), cy + ry * math.sin(a)))
 
 
-def _zero(pen: _Pen, u, v: float, rng: np.random.Generator) -> None:
+def _zero(pen: _Pen, u: Callable[[], float], v: float, rng: np.random.Generator) -> None:
     rx, ry = WIDTH / 2 * (1 + 0.15 * v * u()), HEIGHT / 2 * (1 + 0.06 * v * u())
     # From the top, counter-clockwise as people do, closing with a small overlap. Start and sweep are fixed:
     # on a closed loop neither shows in the image, and a trajectory the image cannot tell is not learnable.
@@ -55,13 +56,13 @@ def _zero(pen: _Pen, u, v: float, rng: np.random.Generator) -> None:
     pen.arc(rx, ry, 90, -370, 18)
 
 
-def _one(pen: _Pen, u, v: float, rng: np.random.Generator) -> None:
+def _one(pen: _Pen, u: Callable[[], float], v: float, rng: np.random.Generator) -> None:
     if rng.random() < 0.6:  # lead-in flag
         pen.line(HEIGHT / 4 * (1 + 0.3 * v * u()), 50 + 15 * v * u())
     pen.line(HEIGHT * (1 + 0.08 * v * u()), -90 + 6 * v * u(), steps=3)
 
 
-def _two(pen: _Pen, u, v: float, rng: np.random.Generator) -> None:
+def _two(pen: _Pen, u: Callable[[], float], v: float, rng: np.random.Generator) -> None:
     r = WIDTH / 2 * (1 + 0.12 * v * u())
     ry = r * (1 + 0.15 * v * u())
     start = 155 + 12 * v * u()
@@ -75,21 +76,21 @@ def _two(pen: _Pen, u, v: float, rng: np.random.Generator) -> None:
     pen.line(WIDTH * (1 + 0.2 * v * u()), 5 * v * u())
 
 
-def _three(pen: _Pen, u, v: float, rng: np.random.Generator) -> None:
+def _three(pen: _Pen, u: Callable[[], float], v: float, rng: np.random.Generator) -> None:
     r1 = WIDTH / 2 * (1 + 0.12 * v * u())
     pen.arc(r1, r1 * (0.9 + 0.1 * v * u()), 155 + 12 * v * u(), 250 + 20 * v * u(), 9)
     r2 = WIDTH / 2 * (1.1 + 0.12 * v * u())
     pen.arc(r2, r2 * (0.95 + 0.1 * v * u()), 90 + 10 * v * u(), 250 + 20 * v * u(), 9)
 
 
-def _four(pen: _Pen, u, v: float, rng: np.random.Generator) -> None:
+def _four(pen: _Pen, u: Callable[[], float], v: float, rng: np.random.Generator) -> None:
     pen.line(WIDTH * (1 + 0.1 * v * u()), 180 + 5 * v * u())
     diagonal = math.degrees(math.atan2(HEIGHT, WIDTH)) + 4 * v * u()
     pen.line(2 / 3 * HEIGHT / abs(math.sin(math.radians(diagonal))) * (1 + 0.06 * v * u()), diagonal)
     pen.line(HEIGHT * (1 + 0.08 * v * u()), -90 + 4 * v * u(), steps=3)
 
 
-def _five(pen: _Pen, u, v: float, rng: np.random.Generator) -> None:
+def _five(pen: _Pen, u: Callable[[], float], v: float, rng: np.random.Generator) -> None:
     r = WIDTH / 2 * (1 + 0.1 * v * u())
     pen.line(WIDTH * (1 + 0.1 * v * u()), 180 + 8 * v * u())
     pen.line((HEIGHT - 2 * r) * (1 + 0.1 * v * u()), -90 + 6 * v * u())
@@ -97,7 +98,7 @@ def _five(pen: _Pen, u, v: float, rng: np.random.Generator) -> None:
     pen.arc(r, r * (1 + 0.1 * v * u()), 90, 240 + 15 * v * u(), 10)
 
 
-def _six(pen: _Pen, u, v: float, rng: np.random.Generator) -> None:
+def _six(pen: _Pen, u: Callable[[], float], v: float, rng: np.random.Generator) -> None:
     rx, ry = WIDTH / 2 * (1 + 0.12 * v * u()), HEIGHT / 2 * (1 + 0.06 * v * u())
     start = 60 + 12 * v * u()
     pen.arc(rx, ry, start, -(270 - start), 9)  # down the left side to the bottom
@@ -105,13 +106,13 @@ def _six(pen: _Pen, u, v: float, rng: np.random.Generator) -> None:
     pen.arc(r2, r2 * (1 + 0.1 * v * u()), 270, -330, 14)  # the bowl, tangent at the bottom; its end hides in ink
 
 
-def _seven(pen: _Pen, u, v: float, rng: np.random.Generator) -> None:
+def _seven(pen: _Pen, u: Callable[[], float], v: float, rng: np.random.Generator) -> None:
     pen.line(WIDTH * (1 + 0.12 * v * u()), 6 * v * u())
     angle = -90 - math.degrees(math.atan(WIDTH / HEIGHT)) + 6 * v * u()
     pen.line(HEIGHT / abs(math.sin(math.radians(angle))) * (1 + 0.06 * v * u()), angle, steps=3)
 
 
-def _eight(pen: _Pen, u, v: float, rng: np.random.Generator) -> None:
+def _eight(pen: _Pen, u: Callable[[], float], v: float, rng: np.random.Generator) -> None:
     rx1, ry1 = WIDTH / 2 * (0.85 + 0.1 * v * u()), HEIGHT / 4 * (1 + 0.08 * v * u())
     tilt = 20 * v * u()
     pen.arc(rx1, ry1, -90 + tilt, -360, 16)  # upper loop, counter-clockwise from the waist
@@ -119,7 +120,7 @@ def _eight(pen: _Pen, u, v: float, rng: np.random.Generator) -> None:
     pen.arc(rx2, ry2, 90 + tilt, 360, 16)  # lower loop, clockwise from the waist
 
 
-def _nine(pen: _Pen, u, v: float, rng: np.random.Generator) -> None:
+def _nine(pen: _Pen, u: Callable[[], float], v: float, rng: np.random.Generator) -> None:
     r = WIDTH / 2 * (1 + 0.1 * v * u())
     ry = r * (1 + 0.1 * v * u())
     pen.arc(r, ry, 0, -360, 16)  # the loop, counter-clockwise from its right (closed: no visible overlap)

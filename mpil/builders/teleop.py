@@ -24,12 +24,12 @@ from __future__ import annotations
 
 from collections import deque
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, cast
 
 import gymnasium as gym
 import numpy as np
 
-from mpil.envs.base import PandaTorqueEnv
+from mpil.envs.base import ArmTaskEnv, PandaTorqueEnv
 from mpil.envs.box_pushing import BoxPushingEnv
 from mpil.envs.control import JointPD, frame_quat, frame_state
 from mpil.envs.geometry import ROD_DOWN_QUAT, quat_yaw, wrap_angle
@@ -217,7 +217,7 @@ def correction_goal(box_xy: np.ndarray, box_yaw: float, rod_xy: np.ndarray, targ
                 continue  # below what a push through the friction dead zone can do
             contact = ROD_REACH * n + offset * tangent
             move = travel * (n + offset / ROD_REACH * slide * tangent)
-            c = cost(move, rate * travel) + cfg.reposition_cost * np.linalg.norm(rod - contact) / cfg.pos_scale
+            c = cost(move, rate * travel) + cfg.reposition_cost * float(np.linalg.norm(rod - contact)) / cfg.pos_scale
             if c < best:
                 best, choice = c, (n, contact, travel)
     if choice is None:
@@ -321,7 +321,7 @@ def _after_step(observation: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
 
 def _control(env: gym.Env, ik_target: np.ndarray, dt: float, pd: JointPD) -> tuple[np.ndarray, np.ndarray,
                                                                                     np.ndarray]:
-    base = env.unwrapped
+    base = cast(ArmTaskEnv, env.unwrapped)
     q_des, qd_des = base.ik.step(ik_target, ROD_DOWN_QUAT, dt)
     return pd.action(q_des, qd_des, base.q, base.qdot), q_des, qd_des
 
@@ -350,12 +350,12 @@ def push_demo(seed: int, *, duration: float = 3.0, config: OperatorConfig = Oper
     command = Submovements(tip0[:2], config.move_duration)
     shake = tremor(rng, steps, 2, config.tremor_std, config.tremor_hz, dt)
     delay = int(round(config.perception_delay / dt))
-    seen: deque = deque(maxlen=delay + 1)
+    seen: deque[tuple[np.ndarray, float, np.ndarray]] = deque(maxlen=delay + 1)  # box x-y, yaw, rod x-y
     every = max(1, int(round(config.decision_period / dt)))
     env.ik.reset(env.q)
     target_pos, target_quat = env.target_pose
     operator = PushOperator(np.array([*target_pos[:2], quat_yaw(target_quat)]), config)
-    records = []
+    records: list[dict[str, Any]] = []
     for k in range(steps):
         t = k * dt
         box_pos, box_quat = env.box_pose
@@ -368,8 +368,8 @@ def push_demo(seed: int, *, duration: float = 3.0, config: OperatorConfig = Oper
         cmd, cmd_vel = command(t + dt)
         cmd = cmd + shake[k]
         action, q_des, qd_des = _control(env, np.append(cmd, tip0[2]), dt, pd)
-        record = {"time": t, **_push_observation(env, obs), "command": cmd, "command_vel": cmd_vel,
-                  "desired_q": q_des, "desired_qd": qd_des, "action": action}
+        record: dict[str, Any] = {"time": t, **_push_observation(env, obs), "command": cmd, "command_vel": cmd_vel,
+                                  "desired_q": q_des, "desired_qd": qd_des, "action": action}
         if render:
             record["frames"] = env.render()
         obs, reward, terminated, truncated, info = env.step(action)
@@ -377,7 +377,7 @@ def push_demo(seed: int, *, duration: float = 3.0, config: OperatorConfig = Oper
                       box_goal_rot_dist=info["box_goal_rot_dist"], **_after_step(_push_observation(env, obs)))
         records.append(record)
     env.close()
-    demo = _episode_arrays(records)
+    demo: dict[str, Any] = _episode_arrays(records)
     demo.update(seed=seed, env_kwargs=kwargs, final_obs=obs, success=bool(info["is_success"]),
                 final_x_err=info["box_goal_x_err"], final_y_err=info["box_goal_y_err"],
                 final_yaw_err=info["box_goal_yaw_err"])
@@ -409,7 +409,7 @@ def pick_demo(seed: int, *, config: OperatorConfig = OperatorConfig(), pd: Joint
     belief = env.object_pos  # the cube position the operator acts on
     phase, phase_start, noticed = "approach", 0.0, False
     lift_time, lift_goal = float("nan"), np.full(3, np.nan)  # when the lift starts (s) and where it goes (m)
-    records = []
+    records: list[dict[str, Any]] = []
     for k in range(steps):
         t = k * dt
         if env.shifted and not noticed and t >= env.shift_time + reaction:
@@ -442,8 +442,8 @@ def pick_demo(seed: int, *, config: OperatorConfig = OperatorConfig(), pd: Joint
         g, _ = grip(t + dt)
         action, q_des, qd_des = _control(env, cmd, dt, pd)
         action = np.append(action, np.clip(g[0], -1.0, 1.0))
-        record = {"time": t, **_pick_observation(env, obs), "command": np.append(cmd, g[0]), "command_vel": cmd_vel,
-                  "desired_q": q_des, "desired_qd": qd_des, "action": action}
+        record: dict[str, Any] = {"time": t, **_pick_observation(env, obs), "command": np.append(cmd, g[0]),
+                                  "command_vel": cmd_vel, "desired_q": q_des, "desired_qd": qd_des, "action": action}
         if render:
             record["frames"] = env.render()
         obs, reward, terminated, truncated, info = env.step(action)
@@ -451,7 +451,7 @@ def pick_demo(seed: int, *, config: OperatorConfig = OperatorConfig(), pd: Joint
                       **_after_step(_pick_observation(env, obs)))
         records.append(record)
     env.close()
-    demo = _episode_arrays(records)
+    demo: dict[str, Any] = _episode_arrays(records)
     demo.update(seed=seed, shift=env.shift.copy(), shift_size=float(np.linalg.norm(env.shift)),
                 shift_time=env.shift_time, reaction_delay=reaction, success=bool(info["is_success"]), final_obs=obs,
                 object_half_size=OBJECT_HALF, lift_time=lift_time, lift_goal=lift_goal)

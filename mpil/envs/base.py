@@ -13,11 +13,16 @@ step), then the MJCF force range (87/12 Nm) binds; u is held for 10 physics step
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING, Any, Protocol
+
 import gymnasium as gym
 import mujoco
 import numpy as np
 
 from mpil.envs.scene import ARM_JOINTS
+
+if TYPE_CHECKING:
+    from mpil.envs.ik import DiffIK
 
 TORQUE_SCALE = 10.0  # Nm per unit of normalised action
 Q_TORQUE_MAX = np.array([90.0, 90.0, 90.0, 90.0, 12.0, 12.0, 12.0])  # Nm, environments.md Sec. 1.4
@@ -91,6 +96,30 @@ class MujocoTaskEnv(gym.Env):
         if self._renderer is not None:
             self._renderer.close()
             self._renderer = None
+
+
+class TaskEnv(Protocol):
+    """What the executors read of an unwrapped mpil env (`env.unwrapped`, which gymnasium types as a plain
+    `gym.Env`): MuJoCo's model and data, the control period (s), the episode length, the box action space and
+    the joint state (`q`, `qdot`)."""
+
+    model: Any  # mujoco.MjModel
+    data: Any  # mujoco.MjData
+    dt: float
+    episode_steps: int
+    action_space: gym.spaces.Box
+
+    @property
+    def q(self) -> np.ndarray: ...
+
+    @property
+    def qdot(self) -> np.ndarray: ...
+
+
+class ArmTaskEnv(TaskEnv, Protocol):
+    """A Panda env (box pushing, picking): also its differential IK, whose `frame` names the IK frame site."""
+
+    ik: DiffIK
 
 
 class PandaTorqueEnv(MujocoTaskEnv):

@@ -8,41 +8,19 @@ adds gravity compensation).
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Any, Literal, Protocol, cast
+from typing import Literal, cast
 
 import gymnasium as gym
 import mujoco
 import numpy as np
 
-from mpil.envs.base import TORQUE_SCALE
+from mpil.envs.base import TORQUE_SCALE, ArmTaskEnv, TaskEnv
 from mpil.envs.hopper_jump import GEAR, PD_KD, PD_KP
 from mpil.envs.scene import FINGER_MAX
-
-if TYPE_CHECKING:
-    from mpil.envs.ik import DiffIK
 
 Space = Literal["joint", "xy", "xyz", "xyz_gripper", "joint_gripper"]
 SPACE_DOF = {"joint": 7, "xy": 2, "xyz": 3, "xyz_gripper": 4, "joint_gripper": 8}
 ARM_ONLY_SPACES = ("joint", "xyz")  # plans of the arm alone: on an env with a gripper, a rule commands it
-
-
-class _JointEnv(Protocol):
-    """What these helpers read of an unwrapped mpil env: MuJoCo's model and data and the joint state."""
-
-    model: Any  # mujoco.MjModel
-    data: Any  # mujoco.MjData
-
-    @property
-    def q(self) -> np.ndarray: ...
-
-    @property
-    def qdot(self) -> np.ndarray: ...
-
-
-class _ArmEnv(_JointEnv, Protocol):
-    """A Panda env: also its differential IK, whose `frame` names the IK frame site."""
-
-    ik: DiffIK
 
 
 @dataclass(frozen=True)
@@ -69,7 +47,7 @@ HOPPER_JUMP_PD = JointPD(kp=np.full(3, PD_KP * GEAR), kd=np.full(3, PD_KD * GEAR
 
 def frame_state(env: gym.Env) -> tuple[np.ndarray, np.ndarray]:
     """Position (3,) m and linear velocity (3,) m/s (world frame) of the env's IK frame site."""
-    base = cast(_ArmEnv, env.unwrapped)
+    base = cast(ArmTaskEnv, env.unwrapped)
     site = base.model.site(base.ik.frame).id
     vel = np.zeros(6)
     mujoco.mj_objectVelocity(base.model, base.data, mujoco.mjtObj.mjOBJ_SITE, site, vel, 0)
@@ -78,7 +56,7 @@ def frame_state(env: gym.Env) -> tuple[np.ndarray, np.ndarray]:
 
 def frame_quat(env: gym.Env) -> np.ndarray:
     """Orientation (4,) wxyz (world frame) of the env's IK frame site."""
-    base = cast(_ArmEnv, env.unwrapped)
+    base = cast(ArmTaskEnv, env.unwrapped)
     quat = np.zeros(4)
     mujoco.mju_mat2Quat(quat, base.data.site_xmat[base.model.site(base.ik.frame).id])
     return quat
@@ -86,7 +64,7 @@ def frame_quat(env: gym.Env) -> np.ndarray:
 
 def measured_state(env: gym.Env, space: Space) -> tuple[np.ndarray, np.ndarray]:
     """The current state of the env in the ProDMP's space: position (D,), velocity (D,)."""
-    base = cast(_JointEnv, env.unwrapped)
+    base = cast(TaskEnv, env.unwrapped)
     if space == "joint":
         return base.q, base.qdot
     grip = 2.0 * float(base.data.ctrl[7]) / FINGER_MAX - 1.0 if space.endswith("gripper") else 0.0

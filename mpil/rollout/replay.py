@@ -17,12 +17,13 @@ target row k (the command of control step k) sits at time (k + 1) dt.
 from __future__ import annotations
 
 import json
-from typing import Literal
+from typing import Literal, cast
 
 import gymnasium as gym
 import numpy as np
 import torch
 
+from mpil.envs.base import TaskEnv
 from mpil.envs.control import JointPD
 from mpil.mp import ProDMP
 from mpil.rollout.sim import Rollout, execute_prodmp
@@ -67,7 +68,7 @@ def imitation_target(steps: dict[str, np.ndarray], target: Target, pd: JointPD, 
 
 def _reset_to_demo(env: gym.Env, steps: dict[str, np.ndarray], attrs: dict) -> np.ndarray:
     kwargs = json.loads(attrs["env_kwargs"])
-    base = env.unwrapped
+    base = cast(TaskEnv, env.unwrapped)
     for key in ("fixed_target", "episode_steps", "reward_type"):
         if key in kwargs and np.any(np.asarray(getattr(base, key)) != np.asarray(kwargs[key])):
             raise ValueError(f"env {key} is {getattr(base, key)!r}, the demo was recorded with {kwargs[key]!r}")
@@ -81,7 +82,7 @@ def replay_desired(env: gym.Env, steps: dict[str, np.ndarray], attrs: dict, pd: 
     """Track the demo's stored desired joints and velocities with `pd` from its start; the last step's info
     (is_success, box_goal_pos_dist m, box_goal_rot_dist rad)."""
     _reset_to_demo(env, steps, attrs)
-    base = env.unwrapped
+    base = cast(TaskEnv, env.unwrapped)
     info: dict = {}
     for q_des, qd_des in zip(steps["desired/joint_pos"], steps["desired/joint_vel"]):
         *_, terminated, truncated, info = env.step(pd.action(q_des, qd_des, base.q, base.qdot))
@@ -96,7 +97,7 @@ def replay_demo(env: gym.Env, steps: dict[str, np.ndarray], attrs: dict, mp: Pro
     `pd` from the demo's start (env reset with the demo's seed). `env` must be made with the demo's env kwargs
     (`attrs["env_kwargs"]`, checked)."""
     obs = _reset_to_demo(env, steps, attrs)
-    base = env.unwrapped
+    base = cast(TaskEnv, env.unwrapped)
     dt = float(base.dt)
     y = torch.as_tensor(imitation_target(steps, target, pd, dt), dtype=torch.float64)
     times = dt * torch.arange(1, len(y) + 1, dtype=torch.float64)

@@ -24,12 +24,13 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, cast
 
 import gymnasium as gym
 import numpy as np
 import torch
 
+from mpil.envs.base import ArmTaskEnv, TaskEnv
 from mpil.envs.control import (ARM_ONLY_SPACES, BOX_PUSHING_PD, SPACE_DOF, JointPD, Space, frame_quat, frame_state,
                                measured_state)
 from mpil.mp import ProDMP
@@ -92,13 +93,14 @@ def execute_prodmp(env: gym.Env, mp: ProDMP, params: ParamSource, *, obs: np.nda
         condition_on_desired: start a replanned segment from the last desired state (else the measured one).
         num_steps: control steps to run at most (default: until the env terminates or truncates).
     """
+    base = cast(TaskEnv, env.unwrapped)
     if space in SPACE_DOF:  # an unknown space is named by execute_plans
-        dof = env.unwrapped.q.size if space == "joint" else SPACE_DOF[space]
+        dof = base.q.size if space == "joint" else SPACE_DOF[space]
         if mp.num_dof != dof:
             raise ValueError(f"mp.num_dof must be {dof} for space {space!r}, got {mp.num_dof}")
-    limit = env.unwrapped.episode_steps if num_steps is None else int(num_steps)
-    if mp.duration < limit * env.unwrapped.dt - 1e-9:
-        raise ValueError(f"mp.duration ({mp.duration} s) must cover {limit} steps of {env.unwrapped.dt} s")
+    limit = base.episode_steps if num_steps is None else int(num_steps)
+    if mp.duration < limit * base.dt - 1e-9:
+        raise ValueError(f"mp.duration ({mp.duration} s) must cover {limit} steps of {base.dt} s")
     policy = params if callable(params) else (lambda _obs, _t: params)
 
     def plan(step: int, last_obs: np.ndarray, y0: np.ndarray, v0: np.ndarray,
@@ -132,7 +134,7 @@ def execute_plans(env: gym.Env, plan: Plan, *, obs: np.ndarray, space: Space = "
     Returns the `Rollout`, with each plan's initial point in plan_start_pos / plan_start_vel (K, D), so the
     jumps at the replanning instants are plan_start_pos[k] - desired_pos[plan_steps[k] - 1] (k >= 1).
     """
-    base = env.unwrapped
+    base = cast(ArmTaskEnv, env.unwrapped)  # its `ik` is read in the task spaces only
     if space not in SPACE_DOF:
         raise ValueError(f"space must be one of {tuple(SPACE_DOF)}, got {space!r}")
     has_gripper = base.action_space.shape[0] == 8
