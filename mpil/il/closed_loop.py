@@ -35,7 +35,7 @@ from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
 from multiprocessing import get_context
 from pathlib import Path
-from typing import Any, Protocol
+from typing import Any, Protocol, cast
 
 import gymnasium as gym
 import numpy as np
@@ -101,7 +101,7 @@ def starts(path: str, count: int, seed: int = 0, split: str = "test") -> list[St
     return out
 
 
-def make_env(task: str, env_kwargs: dict[str, Any]) -> gym.Env:
+def make_env(task: str, env_kwargs: dict[str, Any]) -> BoxPushingEnv | PickShiftEnv:
     """The env of `task` ("box_push": the fixed-target box pushing of the demos; "pick": the shifting cube)."""
     if task == "box_push":
         return BoxPushingEnv(**env_kwargs)
@@ -112,7 +112,7 @@ def make_env(task: str, env_kwargs: dict[str, Any]) -> gym.Env:
 
 def observe(env: gym.Env) -> dict[str, np.ndarray]:
     """The per-step arrays the demo builders store for the env's current state (before a step), by name."""
-    base = env.unwrapped
+    base = cast(BoxPushingEnv | PickShiftEnv, env.unwrapped)
     ee_pos, ee_vel = frame_state(env)
     out = {"obs/joint_pos": base.q, "obs/joint_vel": base.qdot, "obs/ee_pos": ee_pos, "obs/ee_quat": frame_quat(env),
            "obs/ee_vel": ee_vel, "obs/state": base._obs()}
@@ -127,7 +127,7 @@ def observe(env: gym.Env) -> dict[str, np.ndarray]:
 
 def scripted_grip(env: gym.Env) -> float:
     """The pick env's scripted gripper command (`PickShiftEnv.scripted_grip`), for plans of the arm only."""
-    return env.unwrapped.scripted_grip()
+    return cast(PickShiftEnv, env.unwrapped).scripted_grip()
 
 
 # -- policies -----------------------------------------------------------------------------------------------
@@ -153,7 +153,7 @@ class ReplayPolicy:
     """A demo's recorded commands, positions (T, D) and velocities (T, D) (None: backward differences):
     plan at step b returns the commands of steps b..b+n-1 (held after the end)."""
 
-    info = None
+    info: dict[str, Any] | None = None
 
     def __init__(self, pos: np.ndarray, vel: np.ndarray | None = None) -> None:
         self.pos, self.vel = np.asarray(pos, float), None if vel is None else np.asarray(vel, float)
@@ -195,7 +195,7 @@ class ModelPolicy:
 
 
 # -- one rollout and many -----------------------------------------------------------------------------------
-def rollout(policy: Policy, task: str, start: Start, *, space: Space, replan_every: int, seed: int,
+def rollout(policy: Policy, task: str, start: Start, *, space: Space, replan_every: int | None, seed: int,
             index: int, keep: bool = False) -> dict[str, Any]:
     """Run `policy` from `start` in closed loop (see the module doc); the metrics of the rollout.
 
@@ -219,8 +219,9 @@ def rollout(policy: Policy, task: str, start: Start, *, space: Space, replan_eve
     ro = execute_plans(env, plan, obs=obs, space=space, pd=TASK_PD[task], replan_every=replan_every,
                        orientation=ROD_DOWN_QUAT, observe=lambda e: history.append(observe(e)),
                        gripper=scripted_grip if gripper_rule(task, space) == "scripted" else None)
-    base, info = env.unwrapped, ro.infos[-1]
+    base, info = cast(BoxPushingEnv | PickShiftEnv, env.unwrapped), ro.infos[-1]
     env.close()
+    assert ro.plan_start_pos is not None and ro.plan_start_vel is not None  # execute_plans records them
     prev = np.asarray(ro.plan_steps[1:], dtype=int) - 1
     pos_jumps = np.linalg.norm(ro.plan_start_pos[1:] - ro.desired_pos[prev], axis=-1)
     vel_jumps = np.linalg.norm(ro.plan_start_vel[1:] - ro.desired_vel[prev], axis=-1)
@@ -235,6 +236,7 @@ def rollout(policy: Policy, task: str, start: Start, *, space: Space, replan_eve
         result.update(x_mm=1e3 * info["box_goal_x_err"], y_mm=1e3 * info["box_goal_y_err"],
                       yaw_deg=float(np.rad2deg(info["box_goal_yaw_err"])))
     else:
+        assert isinstance(base, PickShiftEnv)
         dist = np.array([i["tcp_object_dist"] for i in ro.infos])
         result.update(shift_cm=100 * float(np.linalg.norm(base.shift)), shift_time_s=float(base.shift_time),
                       final_dist_cm=100 * float(dist[-1]), closest_cm=100 * float(dist.min()))
@@ -254,12 +256,16 @@ def _init_worker(factory: PolicyFactory) -> None:
     _worker_policy = factory()
 
 
-def _run_one(args: tuple) -> dict[str, Any]:
+Job = tuple[str, Start, dict[str, Any]]  # rollout's task, start and keyword arguments
+
+
+def _run_one(args: Job) -> dict[str, Any]:
     assert _worker_policy is not None
     return rollout(_worker_policy, *args[:2], **args[2])
 
 
-def evaluate(factory: PolicyFactory, task: str, start_list: Sequence[Start], *, space: Space, replan_every: int,
+def evaluate(factory: PolicyFactory, task: str, start_list: Sequence[Start], *, space: Space,
+             replan_every: int | None,
              seed: int = 0, workers: int = 1, keep: int = 0, progress: bool = True,
              desc: str = "rollouts") -> list[dict[str, Any]]:
     """The `rollout` results for every start, in order, from `workers` spawned processes (each builds its
@@ -269,8 +275,8 @@ def evaluate(factory: PolicyFactory, task: str, start_list: Sequence[Start], *, 
         raise ValueError(f"workers must be >= 1, got {workers}")
     if space not in SPACE_DOF:
         raise ValueError(f"space must be one of {tuple(SPACE_DOF)}, got {space!r}")
-    jobs = [(task, s, {"space": space, "replan_every": replan_every, "seed": seed, "index": i, "keep": i < keep})
-            for i, s in enumerate(start_list)]
+    jobs: list[Job] = [(task, s, {"space": space, "replan_every": replan_every, "seed": seed, "index": i,
+                                  "keep": i < keep}) for i, s in enumerate(start_list)]
     bar = tqdm(total=len(jobs), desc=desc, unit="rollout", disable=not progress, leave=False)
     results = []
     if workers == 1:
@@ -337,10 +343,11 @@ def evaluate_run(run: LoadedPolicy | Path | str, out: Path | str | None = None, 
     if num_dof != SPACE_DOF[action.space]:
         raise ValueError(f"{name}: the model predicts {num_dof} DoF, but closed_loop.space {action.space!r} "
                          f"commands {SPACE_DOF[action.space]} (a checkpoint of another task?)")
+    assert action.space != "image"  # SPACE_DOF has only the command spaces
     check_observed(task, policy.processor.keys, name)
     std = 64 if task == "pick" and policy.model.has_distribution else 0
-    factories = {mode: functools.partial(ModelPolicy, policy, mode, std)
-                 for mode in (loop.modes if modes is None else modes)}
+    factories: dict[str, PolicyFactory] = {mode: functools.partial(ModelPolicy, policy, mode, std)
+                                           for mode in (loop.modes if modes is None else modes)}
     start_list = starts(cfg.data.path, loop.rollouts if rollouts is None else rollouts, loop.seed, split)
     return evaluate_policy(cfg.name, factories, task, start_list, space=action.space,
                            replan_every=action.replan_every, seed=loop.seed, workers=workers,
@@ -358,7 +365,7 @@ def check_observed(task: str, keys: Sequence[str], what: str) -> None:
 
 
 def evaluate_policy(name: str, factories: dict[str, PolicyFactory], task: str, start_list: Sequence[Start], *,
-                    space: Space, replan_every: int, seed: int, workers: int, out: Path, progress: bool = True,
+                    space: Space, replan_every: int | None, seed: int, workers: int, out: Path, progress: bool = True,
                     about: dict[str, Any] | None = None, split: str = "test") -> dict[str, Any]:
     """`evaluate` each mode's policy (mode -> factory) on `start_list` (demo starts of `split`, then fresh
     ones) and write to `out`: closed_loop.json
@@ -390,9 +397,9 @@ def evaluate_policy(name: str, factories: dict[str, PolicyFactory], task: str, s
     write_atomic(out / "rollouts.jsonl", lambda f: f.write(("\n".join(lines) + "\n").encode()))
     first_mode = next(iter(factories))
     plot_commands({name: out}, out / "commands.png", mode=first_mode)
-    kept = out / f"kept_{first_mode}.npz"
-    if task == "pick" and "std" in np.load(kept):
-        plot_pick_std(kept, out / "pick_std.png", space=space)
+    kept_file = out / f"kept_{first_mode}.npz"
+    if task == "pick" and "std" in np.load(kept_file):
+        plot_pick_std(kept_file, out / "pick_std.png", space=space)
     return metrics
 
 

@@ -46,7 +46,7 @@ class TrainingSet(NamedTuple):
         """Whether the samples are episode segments that start from a given boundary state."""
         return "state_pos" in self.arrays
 
-    def take(self, index: Tensor) -> dict[str, Tensor]:
+    def take(self, index: Tensor | slice) -> dict[str, Tensor]:
         """The rows `index` of every array."""
         return {k: v[index] for k, v in self.arrays.items()}
 

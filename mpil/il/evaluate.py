@@ -30,6 +30,7 @@ from torch import Tensor
 
 from mpil.data import open_dataset
 from mpil.il.closed_loop import describe_source, evaluate_run, format_closed_loop, plot_commands
+from mpil.il.config import ILConfig
 from mpil.il.data import load_split
 from mpil.il.train import LoadedPolicy, check_trained_data, load_policy
 from mpil.io import save_figure, write_json_atomic
@@ -150,7 +151,8 @@ def evaluate_runs(runs: list[Path | str], out: Path | str | None = None, *, roll
     split = "test" if split is None else split
     loaded = [load_policy(p, which, data) for p in paths]
     robot = [_is_robot_run(x, split, rollouts=rollouts, num_samples=num_samples, replan=replan) for x in loaded]
-    digit_kwargs = {k: v for k, v in (("num_samples", num_samples), ("replan", replan)) if v is not None}
+    digit_kwargs: dict[str, Any] = {k: v for k, v in (("num_samples", num_samples), ("replan", replan))
+                                    if v is not None}
     results = []
     for subject, target, closed in zip(loaded, outs, robot):
         if closed:
@@ -159,7 +161,8 @@ def evaluate_runs(runs: list[Path | str], out: Path | str | None = None, *, roll
         else:
             results.append(evaluate(subject, target, split=split, **digit_kwargs))
     if len(paths) > 1 and all(robot) and len({r["task"] for r in results}) == 1:
-        plot_commands(dict(zip(names, outs)), outs[0].parent / "commands.png")
+        folders = [o for o in outs if o is not None]  # several runs: each has its folder
+        plot_commands(dict(zip(names, folders)), folders[0].parent / "commands.png")
     return results
 
 
@@ -258,7 +261,8 @@ def format_metrics(metrics: dict[str, Any]) -> str:
     return "\n".join(lines)
 
 
-def _figures(model: TrajectoryModel, cfg, obs: Tensor, traj: Tensor, times: Tensor, out: Path, seed: int) -> None:
+def _figures(model: TrajectoryModel, cfg: ILConfig, obs: Tensor, traj: Tensor, times: Tensor, out: Path,
+             seed: int) -> None:
     """samples.png (Fig. 3.6), views.png (Fig. 3.7), replanning.png (Fig. 3.8) and replanning_xy.png."""
     import matplotlib
 

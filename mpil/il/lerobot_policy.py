@@ -32,7 +32,7 @@ EXPORT_RENAME = "operator/command=action,obs/state=observation.environment_state
 class DiffusionPolicy:
     """A lerobot Diffusion Policy checkpoint (`.../checkpoints/<step>/pretrained_model`), see the module doc."""
 
-    info = None
+    info: dict[str, Any] | None = None
 
     def __init__(self, pretrained: Path | str) -> None:
         logging.getLogger("lerobot.utils.import_utils").setLevel(logging.ERROR)

@@ -120,7 +120,7 @@ def validate(model: TrajectoryModel, data_set: TrainingSet, data: DataConfig, ba
             state, k = boundary(model, traj, times, fraction)
             mean, traj = model.mean_trajectory(pred, times[k:], state), traj[:, k:]
         out = pred.mean if isinstance(pred, ParamGaussian) else pred
-        if first_out is None:
+        if first_obs is None or first_out is None:  # the first batch (both are set together)
             first_obs, first_out = obs[0].float(), out[0]
         spread["input_spread"] = max(spread["input_spread"], float((obs.float() - first_obs).abs().max()))
         spread["output_spread"] = max(spread["output_spread"], float((out - first_out).abs().max()))
@@ -279,9 +279,9 @@ def _train(cfg: ILConfig, out: Path) -> Path:
         for name in ("train_loss", "valid_rmse"):
             guard.check(name.replace("_", " "), row[name], f"epoch {row['epoch']}")
     steps_per_epoch = math.ceil(n_train / cfg.train.batch_size)
-    schedule = {"lr": cfg.train.lr, "warmup_steps": round(cfg.train.warmup_epochs * steps_per_epoch),
-                "decay_steps": cfg.train.decay_epochs * steps_per_epoch,
-                "final_fraction": cfg.train.final_lr_fraction}
+    schedule: dict[str, Any] = {"lr": cfg.train.lr, "warmup_steps": round(cfg.train.warmup_epochs * steps_per_epoch),
+                                "decay_steps": cfg.train.decay_epochs * steps_per_epoch,
+                                "final_fraction": cfg.train.final_lr_fraction}
     clock = time.perf_counter()
     try:
         for epoch in range(start_epoch, cfg.train.epochs):

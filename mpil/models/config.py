@@ -64,8 +64,9 @@ def build_model(cfg: ModelConfig, obs_shape: tuple[int, ...] = (40, 40)) -> Traj
     if cfg.encoder == "image":
         if len(obs_shape) != 2 or obs_shape[0] != obs_shape[1]:
             raise ValueError(f"model.encoder 'image' needs square (H, W) observations, got shape {tuple(obs_shape)}")
-        encoder = ImageEncoder(obs_shape[0], cfg.latent_dim, dropout=cfg.dropout, hidden=cfg.encoder_hidden,
-                               act=cfg.activation, variance=variance)
+        encoder: ImageEncoder | VectorEncoder = ImageEncoder(
+            obs_shape[0], cfg.latent_dim, dropout=cfg.dropout, hidden=cfg.encoder_hidden, act=cfg.activation,
+            variance=variance)
     else:
         if len(obs_shape) != 1:
             raise ValueError(f"model.encoder 'vector' needs (F,) observations, got shape {tuple(obs_shape)}")

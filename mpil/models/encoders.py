@@ -66,7 +66,8 @@ class ImageEncoder(nn.Module):
     def set_channels_last(self, channels_last: bool) -> None:
         """Switch the memory format of the conv weights (load_state_dict copies keep it) and activations."""
         self.memory_format = torch.channels_last if channels_last else torch.contiguous_format
-        self.to(memory_format=self.memory_format)
+        # torch's stubs of Module.to lack its (documented) memory_format keyword
+        self.to(memory_format=self.memory_format)  # type: ignore[call-overload]
 
     def forward(self, images: Tensor) -> LatentGaussian:
         s = self.image_size
@@ -89,6 +90,9 @@ class VectorEncoder(nn.Module):
     checkpoints; set from the training observations by `fit_normalization`), since state features mix units
     and scales (m, rad, m/s).
     """
+
+    loc: Tensor  # buffers
+    scale: Tensor
 
     def __init__(self, in_features: int, latent_dim: int = 128, hidden: Sequence[int] = (128, 128, 128),
                  act: str = "leaky_relu", min_var: float = 1e-4, variance: bool = True) -> None:

@@ -15,7 +15,7 @@ A predicted-start model can still replan from a given state: the head then uses 
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Literal, NamedTuple
+from typing import Any, Literal, NamedTuple
 
 import torch
 from torch import Tensor, nn
@@ -23,6 +23,9 @@ from torch import Tensor, nn
 from mpil.mp import DMP, LinearMP, ProDMP, ProMP, Trajectory
 from mpil.gaussian import add_jitter
 from mpil.models.decoders import ParamGaussian
+
+
+Primitive = ProMP | ProDMP | DMP
 
 
 class BoundaryState(NamedTuple):
@@ -69,6 +72,11 @@ def _prodmp(spec: MPSpec, init_pos_in_params: bool) -> ProDMP:
 class MPHead(nn.Module):
     """Parameter Gaussian (normalised) -> trajectories via `mpil.mp`; see the module doc."""
 
+    loc: Tensor  # buffers
+    scale: Tensor
+    mp: Primitive
+    fitter: ProMP | ProDMP
+
     def __init__(self, spec: MPSpec) -> None:
         super().__init__()
         self.spec = spec
@@ -76,8 +84,8 @@ class MPHead(nn.Module):
         predicted = spec.init == "predicted"
         self.predicts_start = predicted and spec.kind != "promp"
         if spec.kind == "promp":
-            self.mp: nn.Module = ProMP(spec.num_dof, spec.num_basis, tau=spec.tau, basis_width=spec.basis_width)
-            self.fitter: LinearMP = self.mp
+            self.mp = ProMP(spec.num_dof, spec.num_basis, tau=spec.tau, basis_width=spec.basis_width)
+            self.fitter = self.mp
         elif spec.kind == "prodmp":
             self.mp = _prodmp(spec, predicted)
             self.fitter = self.mp
@@ -103,7 +111,8 @@ class MPHead(nn.Module):
         A predicted start is at rest, so the fit then pins the initial velocity to zero as the model does.
         Returns the fitted parameters (N, P).
         """
-        rest = {"init_vel": trajs.new_zeros(trajs.shape[0], self.num_dof)} if self.predicts_start else {}
+        rest: dict[str, Any] = ({"init_vel": trajs.new_zeros(trajs.shape[0], self.num_dof)} if self.predicts_start
+                                else {})
         params = self.fitter.fit(times.to(trajs.dtype), trajs, **rest)
         self.loc.copy_(params.mean(0))
         self.scale.copy_(params.std(0).clamp(min=min_scale))
@@ -116,7 +125,8 @@ class MPHead(nn.Module):
         return ParamGaussian(mean, chol)
 
     # -- the primitive for a given boundary ------------------------------------------------------------------
-    def resolve(self, params: ParamGaussian, state: BoundaryState | None) -> tuple[nn.Module, ParamGaussian, dict]:
+    def resolve(self, params: ParamGaussian, state: BoundaryState | None
+                ) -> tuple[Primitive, ParamGaussian, dict[str, Any]]:
         """The primitive, parameter Gaussian and initial-condition kwargs that produce the trajectory."""
         if state is None:
             if self.spec.init == "given":
@@ -134,12 +144,14 @@ class MPHead(nn.Module):
             chol = torch.linalg.cholesky(add_jitter(rows @ rows.transpose(-1, -2), 0.0, 1e-12))
         if self.spec.kind == "dmp":
             return self.mp, ParamGaussian(params.mean[..., d:], None), init
+        assert self.mp_state is not None  # built for every predicted-start ProDMP head
         return self.mp_state, ParamGaussian(params.mean[..., d:], chol), init
 
     def trajectory(self, params: ParamGaussian, times: Tensor, state: BoundaryState | None = None) -> Tensor:
         """Mean trajectory (..., T, D). For kind "dmp", times[0] must be the boundary time (0 without state)."""
         mp, params, init = self.resolve(params, state)
         if self.spec.kind == "dmp":
+            assert isinstance(mp, DMP)
             mean = params.mean
             if state is None:  # [y_b, (w, g)...] or, with init="given", handled by resolve
                 init = {"init_pos": mean[..., :self.num_dof]}
@@ -152,12 +164,15 @@ class MPHead(nn.Module):
                generator: torch.Generator | None = None) -> Trajectory:
         """Trajectory samples (..., S, T, D): sample the parameters, then map them (Sec. 3.5.2)."""
         mp, params, init = self.linear_params(params, state)
+        assert params.chol is not None  # linear_params checked it
         return mp.sample(params.mean, params.chol, times, num_samples, generator=generator, **init)
 
     def linear_params(self, params: ParamGaussian, state: BoundaryState | None
-                      ) -> tuple[LinearMP, ParamGaussian, dict]:
+                      ) -> tuple[LinearMP[Any], ParamGaussian, dict[str, Any]]:
         """As `resolve`, for the Gaussian operations: raises unless the head has a trajectory distribution."""
         if not self.is_linear or params.chol is None:
             raise ValueError("this model has no parameter covariance (a DMP head or a mean-only decoder), so "
                              "it has no trajectory distribution")
-        return self.resolve(params, state)
+        mp, params, init = self.resolve(params, state)
+        assert isinstance(mp, LinearMP)  # is_linear: not a DMP
+        return mp, params, init

@@ -9,6 +9,7 @@ every trajectory covariance so that it is full rank (a linear model with P param
 from __future__ import annotations
 
 import math
+from typing import Any
 
 import torch
 from torch import Tensor
@@ -32,13 +33,13 @@ def draw_pairs(num_times: int, num_points: int = 10, start_index: int = 0,
 
 
 def pairwise_nll(mp: LinearMP, traj: Tensor, mean: Tensor, chol: Tensor, times: Tensor, *, pairs: Tensor,
-                 noise_var: float = NOISE_VAR, **init) -> Tensor:
+                 noise_var: float = NOISE_VAR, **init: Any) -> Tensor:
     """Pairwise-time NLL, Eq. 3.22: -1/K sum_k log N(y(t_k), y(t'_k) | pair marginal), per element (...,)."""
     return mp.pairwise_nll(traj, mean, chol, times, pairs, jitter=JITTER, min_var=noise_var, **init)
 
 
 def step_nll(mp: LinearMP, traj: Tensor, mean: Tensor, chol: Tensor, times: Tensor, *,
-             noise_var: float = NOISE_VAR, **init) -> Tensor:
+             noise_var: float = NOISE_VAR, **init: Any) -> Tensor:
     """Single-time-step NLL: -1/T sum_t log N(y(t) | per-step marginal over the D DoFs), per element (...,).
 
     The ablation of Fig. 3.5 (d): it sees each step's variance (and the DoF correlation within a step) but no
@@ -49,7 +50,7 @@ def step_nll(mp: LinearMP, traj: Tensor, mean: Tensor, chol: Tensor, times: Tens
 
 
 def trajectory_nll(mp: LinearMP, traj: Tensor, mean: Tensor, chol: Tensor, times: Tensor, *,
-                   noise_var: float = NOISE_VAR, **init) -> Tensor:
+                   noise_var: float = NOISE_VAR, **init: Any) -> Tensor:
     """Exact NLL of whole trajectories under the (T D)-dimensional Gaussian of Eq. 3.20, per element (...,).
 
     O((T D)^3): use a coarse time grid for long trajectories.

@@ -35,6 +35,7 @@ class TrajectoryModel(nn.Module):
 
     num_dof: int
     has_distribution: bool
+    encoder: nn.Module
     needs_state = False  # True when every prediction must be given a BoundaryState (robot state)
 
     def fit_normalization(self, times: Tensor, trajs: Tensor, obs: Tensor | None = None) -> None:
@@ -126,6 +127,7 @@ class MPModel(TrajectoryModel):
             pairs = losses.draw_pairs(times.shape[-1], self.num_points, start_index, generator, times.device)
             return self.nll(pred, traj, times, pairs=pairs, state=state)
         mp, params, init = self.head.linear_params(pred, state)
+        assert params.chol is not None  # linear_params checked it
         fn = losses.step_nll if self.loss_kind == "step_nll" else losses.trajectory_nll
         return fn(mp, traj[..., start_index:, :], params.mean, params.chol, times[start_index:],
                   noise_var=self.noise_var, **init)
@@ -134,6 +136,7 @@ class MPModel(TrajectoryModel):
             state: BoundaryState | None = None) -> Tensor:
         """Pairwise NLL (Eq. 3.22) on `pairs` (K, 2) of time indices, or the whole-trajectory NLL if None."""
         mp, params, init = self.head.linear_params(pred, state)
+        assert params.chol is not None  # linear_params checked it
         if pairs is None:
             return losses.trajectory_nll(mp, traj, params.mean, params.chol, times, noise_var=self.noise_var,
                                          **init)
@@ -152,6 +155,8 @@ class CNMP(TrajectoryModel):
     """
 
     has_distribution = True
+    loc: Tensor  # buffers
+    scale: Tensor
 
     def __init__(self, encoder: nn.Module, num_dof: int, tau: float, latent_dim: int = 128,
                  hidden: Sequence[int] = (128, 128, 128), act: str = "leaky_relu", min_std: float = 1e-2,
@@ -221,6 +226,8 @@ class StepBC(TrajectoryModel):
     """
 
     has_distribution = False
+    loc: Tensor  # buffers
+    scale: Tensor
 
     def __init__(self, encoder: nn.Module, num_dof: int, latent_dim: int = 128,
                  hidden: Sequence[int] = (128, 128, 128), act: str = "leaky_relu") -> None:

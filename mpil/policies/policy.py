@@ -157,6 +157,7 @@ class TrajectoryPolicy:
             mp, params, init = model.head.resolve(pred, state)
             theta = params.mean
             if mode == "sample":
+                assert params.chol is not None  # check_mode: the model has a distribution
                 eps = torch.randn(theta.shape[-1], 1, generator=generator, dtype=theta.dtype)
                 theta = theta + (params.chol @ eps)[..., 0]
             traj = mp.trajectory(theta, local, **init)
@@ -218,6 +219,7 @@ def load(path: Path | str) -> TrajectoryPolicy:
         missing += [f"data.{k}" for k in ("path", "fingerprint") if not isinstance(data, dict) or k not in data]
     if missing:
         raise ValueError(f"{path}: the policy file lacks {', '.join(missing)}")
+    assert isinstance(data, dict)  # a mapping with path and fingerprint, checked just above
     try:
         model_config = convert(ModelConfig, payload["model_config"], "model_config")
         processor = convert(ObservationProcessor, payload["processor"], "processor")
