@@ -1,6 +1,7 @@
-"""Shared test helpers: an independent high-accuracy DMP reference solved with scipy; the optional system parts
-(FFmpeg for torchcodec, EGL for MuJoCo's offscreen renderer): the run names the missing ones in its header and
-skips the tests that need them (markers `needs_ffmpeg`, `needs_egl`), naming the apt line."""
+"""Shared test helpers: an independent high-accuracy DMP reference solved with scipy; a bandit collector killed
+mid-run (`interrupted`, for the RL exact-resume tests); the optional system parts (FFmpeg for torchcodec, EGL for
+MuJoCo's offscreen renderer): the run names the missing ones in its header and skips the tests that need them
+(markers `needs_ffmpeg`, `needs_egl`), naming the apt line."""
 
 from __future__ import annotations
 
@@ -53,6 +54,26 @@ def dmp_ode_reference(mp, params: torch.Tensor, t_b: float, y_b, v_b, times) -> 
 @pytest.fixture
 def generator() -> torch.Generator:
     return torch.Generator().manual_seed(1234)
+
+
+@pytest.fixture
+def interrupted() -> type:
+    """The class `Interrupted(mp, stop)`: the bandit collector (`mpil.rl.rollout.BanditCollector`) killed with a
+    KeyboardInterrupt during its `stop`-th collect, as Ctrl-C stops a run (the exact-resume tests)."""
+    from mpil.rl.rollout import BanditCollector
+
+    class Interrupted(BanditCollector):
+        def __init__(self, mp, stop: int) -> None:
+            super().__init__(mp)
+            self.calls, self.stop = 0, stop
+
+        def collect(self, seeds, act):
+            self.calls += 1
+            if self.calls == self.stop:
+                raise KeyboardInterrupt
+            return super().collect(seeds, act)
+
+    return Interrupted
 
 
 # -- optional system parts (each checked once a run: the header and every skip read the same answer) -------------

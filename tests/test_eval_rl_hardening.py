@@ -22,7 +22,6 @@ from mpil.models.heads import MPSpec
 from mpil.rl import trainer
 from mpil.rl.config import load_rl_config
 from mpil.rl.evaluate import evaluate_runs
-from mpil.rl.rollout import BanditCollector
 from mpil.runs import load_checkpoint, read_metrics, save_checkpoint
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -165,27 +164,13 @@ def il_checkpoint(run: Path, hidden: int) -> None:
                                                       "model_config": config_to_dict(cfg), "obs_shape": [1]})
 
 
-class Interrupted(BanditCollector):
-    """The bandit, killed (KeyboardInterrupt) during its `stop`-th collect."""
-
-    def __init__(self, mp, stop: int) -> None:
-        super().__init__(mp)
-        self.calls, self.stop = 0, stop
-
-    def collect(self, seeds, act):
-        self.calls += 1
-        if self.calls == self.stop:
-            raise KeyboardInterrupt
-        return super().collect(seeds, act)
-
-
-def test_a_run_from_init_evaluates_and_resumes_without_its_il_run(tmp_path) -> None:
+def test_a_run_from_init_evaluates_and_resumes_without_its_il_run(tmp_path, interrupted) -> None:
     il = tmp_path / "il"
     il_checkpoint(il, hidden=8)
     cfg = bandit_config("train.iterations=3")
     straight = trainer("tce")(cfg, tmp_path / "straight", init=il)
     with pytest.raises(KeyboardInterrupt):  # collects: eval 0, it 1, eval 1, it 2 <- killed there
-        trainer("tce")(cfg, tmp_path / "resumed", init=il, collector=Interrupted(cfg.mp, stop=4))
+        trainer("tce")(cfg, tmp_path / "resumed", init=il, collector=interrupted(cfg.mp, stop=4))
     assert load_checkpoint(tmp_path / "resumed" / "checkpoints" / "last.pt")["iteration"] == 1
     shutil.rmtree(il)
     il_checkpoint(il, hidden=12)  # the IL run retrained with another architecture

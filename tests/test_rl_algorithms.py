@@ -138,26 +138,12 @@ def test_bandit_optimum_is_known() -> None:
 
 
 # -- exact resume -----------------------------------------------------------------------------------------------
-class Interrupted(BanditCollector):
-    """The bandit, killed (KeyboardInterrupt) during its `stop`-th collect."""
-
-    def __init__(self, mp, stop: int) -> None:
-        super().__init__(mp)
-        self.calls, self.stop = 0, stop
-
-    def collect(self, seeds, act):
-        self.calls += 1
-        if self.calls == self.stop:
-            raise KeyboardInterrupt
-        return super().collect(seeds, act)
-
-
 @pytest.mark.parametrize("algo", ["tce", "bbrl"])
-def test_a_killed_run_resumes_exactly(algo: str, tmp_path: Path) -> None:
+def test_a_killed_run_resumes_exactly(algo: str, tmp_path: Path, interrupted) -> None:
     cfg = bandit_config("train.iterations=6", "env.eval_every=2", "env.episodes=16", "env.eval_episodes=8")
     straight = trainer(algo)(cfg, tmp_path / "straight")
     with pytest.raises(KeyboardInterrupt):  # collects: eval 0, it 1, it 2, eval 2, it 3 <- killed there
-        trainer(algo)(cfg, tmp_path / "resumed", collector=Interrupted(cfg.mp, stop=5))
+        trainer(algo)(cfg, tmp_path / "resumed", collector=interrupted(cfg.mp, stop=5))
     assert load_checkpoint(tmp_path / "resumed" / "checkpoints" / "last.pt")["iteration"] == 2
     resumed = trainer(algo)(cfg, tmp_path / "resumed")
     drop = ("time_s", "sample_time_s", "update_time_s")

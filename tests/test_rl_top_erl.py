@@ -197,26 +197,12 @@ def test_bandit_is_solved_in_a_fixed_budget(tmp_path: Path) -> None:
     assert last["env_steps"] == cfg.train.iterations * cfg.env.episodes * 25
 
 
-class Interrupted(BanditCollector):
-    """The bandit, killed (KeyboardInterrupt) during its `stop`-th collect."""
-
-    def __init__(self, mp, stop: int) -> None:
-        super().__init__(mp)
-        self.calls, self.stop = 0, stop
-
-    def collect(self, seeds, act):
-        self.calls += 1
-        if self.calls == self.stop:
-            raise KeyboardInterrupt
-        return super().collect(seeds, act)
-
-
-def test_a_killed_run_resumes_exactly_with_its_replay_buffer(tmp_path: Path) -> None:
+def test_a_killed_run_resumes_exactly_with_its_replay_buffer(tmp_path: Path, interrupted) -> None:
     cfg = bandit_config("train.iterations=5", "env.eval_every=2", "env.eval_episodes=8", "top_erl.critic_steps=2",
                         "top_erl.policy_steps=2", "top_erl.batch_size=16")
     straight = trainer("top_erl")(cfg, tmp_path / "straight")
     with pytest.raises(KeyboardInterrupt):  # collects: eval 0, it 1, it 2, eval 2, it 3 <- killed there
-        trainer("top_erl")(cfg, tmp_path / "resumed", collector=Interrupted(cfg.mp, stop=5))
+        trainer("top_erl")(cfg, tmp_path / "resumed", collector=interrupted(cfg.mp, stop=5))
     state = load_checkpoint(tmp_path / "resumed" / "checkpoints" / "last.pt")
     assert state["iteration"] == 2 and state["extras"]["buffer"]["size"] == 2 * cfg.env.episodes
     resumed = trainer("top_erl")(cfg, tmp_path / "resumed")
