@@ -252,8 +252,8 @@ def _finetune(args: argparse.Namespace) -> int:
     from mpil.rl.config import load_rl_config
 
     cfg = load_rl_config(Path(args.config), args.set)
-    out = Path(args.out) if args.out else Path("runs/rl") / f"{cfg.name}_{args.algo}"
-    print(trainer(args.algo)(cfg, out, init=Path(args.init) if args.init else None))
+    out = Path(args.out) if args.out else Path("runs/rl") / cfg.name
+    print(trainer(args.algo or cfg.algo)(cfg, out, init=Path(args.init) if args.init else None))
     return 0
 
 
@@ -458,12 +458,12 @@ COMMANDS: list[tuple] = [
       _opt("--rollouts", type=_positive_int, default=100, metavar="N", help="starts (default: %(default)s)"),
       "workers", "seed", "quiet"]),
     (("finetune",), "Train or fine-tune an episodic ProDMP policy with RL (TCE, BBRL, TOP-ERL).", _finetune,
-     [_opt("--algo", required=True, choices=("tce", "bbrl", "top_erl"), help="the algorithm"),
+     [_opt("--algo", choices=("tce", "bbrl", "top_erl"), default=None,
+           help="the algorithm (default: the config's algo; a different one is refused)"),
       _opt("--config", required=True, metavar="YAML", help="e.g. configs/rl/box_push_fixed_target_tce_cpu.yaml"),
       _opt("--set", action="append", default=[], metavar="KEY=VALUE",
            help="override a config field, e.g. train.iterations=50 (repeatable)"),
-      _out(None, "run folder; resumes from its checkpoint (default: runs/rl/<config name>_<algo>)",
-           metavar="RUN_DIR"),
+      _out(None, "run folder; resumes from its checkpoint (default: runs/rl/<config name>)", metavar="RUN_DIR"),
       _opt("--init", default=None, metavar="RUN", help="start the policy mean from this train-il run's model")]),
     (("eval", "rl-compare"), "Plot the IQM learning curves of several 'eval rl' summaries together.",
      _eval_rl_compare,

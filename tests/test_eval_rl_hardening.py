@@ -40,7 +40,7 @@ def runs(tmp_path_factory) -> dict[str, Path]:
     root = tmp_path_factory.mktemp("rl")
     return {"tce0": trainer("tce")(bandit_config(), root / "tce0"),
             "tce1": trainer("tce")(bandit_config("train.seed=1"), root / "tce1"),
-            "bbrl0": trainer("bbrl")(bandit_config(), root / "bbrl0"),
+            "bbrl0": trainer("bbrl")(bandit_config("algo=bbrl"), root / "bbrl0"),
             "tce0_long": trainer("tce")(bandit_config("train.iterations=3"), root / "tce0_long")}
 
 
@@ -90,6 +90,24 @@ def test_eval_rl_builds_env_and_policy_from_the_checkpoint(runs, tmp_path) -> No
     (run / "config.yaml").unlink()  # the checkpoint alone says what to build
     expected = evaluate_runs([runs["tce0"]], tmp_path / "a", episodes=4)["final"]
     assert evaluate_runs([run], tmp_path / "b", episodes=4)["final"] == expected
+
+
+def test_a_run_of_an_earlier_release_evaluates_and_does_not_resume(runs, tmp_path, capsys) -> None:
+    """A run folder whose config (config.yaml and the checkpoint's) names keys renamed since evaluates as before;
+    resuming it is refused in one line naming them."""
+    run = copy_run(runs["tce0"], tmp_path)
+    last = run / "checkpoints" / "last.pt"
+    ckpt = load_checkpoint(last)
+    earlier = {"final_lr_fraction": "lr_final_factor", "decay_iterations": "lr_decay_iterations"}
+    old = {**ckpt["config"], "train": {earlier.get(k, k): v for k, v in ckpt["config"]["train"].items()}}
+    save_checkpoint(last, {**ckpt, "config": old})
+    (run / "config.yaml").write_text(yaml.safe_dump(old, sort_keys=False))
+    expected = evaluate_runs([runs["tce0"]], tmp_path / "a", episodes=4)["final"]
+    assert evaluate_runs([run], tmp_path / "b", episodes=4)["final"] == expected
+    sets = [word for item in TINY for word in ("--set", item)]
+    one_error_line(capsys, ["finetune", "--config", str(BANDIT), "--out", str(run), *sets],
+                   f"{run} holds a run of an earlier release (its config.yaml names train.lr_final_factor, "
+                   "train.lr_decay_iterations, renamed since)", "does not resume")
 
 
 # -- item 3: one configuration, distinct runs --------------------------------------------------------------------

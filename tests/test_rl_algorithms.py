@@ -9,7 +9,7 @@ import pytest
 import torch
 from scipy.stats import multivariate_normal
 
-from mpil.config import config_to_dict
+from mpil.config import config_to_dict, read_yaml
 from mpil.models.config import ModelConfig, build_model
 from mpil.models.heads import MPSpec
 from mpil.mp import ProDMP
@@ -122,7 +122,7 @@ def test_reward_event_must_be_in_the_last_step_info() -> None:
 @pytest.mark.parametrize("algo", ["tce", "bbrl"])
 def test_bandit_is_solved_in_thirty_iterations(algo: str, tmp_path: Path) -> None:
     """c ~ U(-1, 1), reward -(y_t - c f_t)^2: the mean policy must track c f to 4 % of its scale (from 29 %)."""
-    run = trainer(algo)(bandit_config(), tmp_path / algo)
+    run = trainer(algo)(bandit_config(f"algo={algo}"), tmp_path / algo)
     rows = read_metrics(run)
     first, last = rows[0], rows[-1]
     assert last["iteration"] == 30
@@ -140,7 +140,8 @@ def test_bandit_optimum_is_known() -> None:
 # -- exact resume -----------------------------------------------------------------------------------------------
 @pytest.mark.parametrize("algo", ["tce", "bbrl"])
 def test_a_killed_run_resumes_exactly(algo: str, tmp_path: Path, interrupted) -> None:
-    cfg = bandit_config("train.iterations=6", "env.eval_every=2", "env.episodes=16", "env.eval_episodes=8")
+    cfg = bandit_config(f"algo={algo}", "train.iterations=6", "env.eval_every=2", "env.episodes=16",
+                        "env.eval_episodes=8")
     straight = trainer(algo)(cfg, tmp_path / "straight")
     with pytest.raises(KeyboardInterrupt):  # collects: eval 0, it 1, it 2, eval 2, it 3 <- killed there
         trainer(algo)(cfg, tmp_path / "resumed", collector=interrupted(cfg.mp, stop=5))
@@ -158,8 +159,15 @@ def test_resume_with_another_config_names_the_field(tmp_path: Path) -> None:
     trainer("tce")(bandit_config("train.iterations=1"), tmp_path / "run")
     with pytest.raises(ValueError, match=r"train\.lr"):
         trainer("tce")(bandit_config("train.iterations=1", "train.lr=0.01"), tmp_path / "run")
-    with pytest.raises(ValueError, match="algo"):
-        trainer("bbrl")(bandit_config("train.iterations=1"), tmp_path / "run")
+    with pytest.raises(ValueError, match=r"a different config: algo \('tce' -> 'bbrl'\)"):
+        trainer("bbrl")(bandit_config("train.iterations=1", "algo=bbrl"), tmp_path / "run")
+
+
+def test_a_config_naming_another_algo_is_refused_in_one_line(tmp_path: Path) -> None:
+    with pytest.raises(ValueError, match=r"^--algo bbrl differs from the config's algo \(tce\); leave --algo out or "
+                                         r"set algo: bbrl$"):
+        trainer("bbrl")(bandit_config(), tmp_path / "run")
+    assert not (tmp_path / "run").exists()
 
 
 # -- bad input ----------------------------------------------------------------------------------------------------
@@ -173,6 +181,18 @@ def test_resume_with_another_config_names_the_field(tmp_path: Path) -> None:
 def test_bad_config_values_name_the_key(override: str, match: str) -> None:
     with pytest.raises(ValueError, match=match):
         bandit_config(override)
+
+
+@pytest.mark.parametrize(("old", "new"), [("train.lr_final_factor", "train.final_lr_fraction"),
+                                          ("train.lr_decay_iterations", "train.decay_iterations"),
+                                          ("top_erl.old_policy_rate", "top_erl.target_policy_rate")])
+def test_a_renamed_key_is_refused_with_its_new_name(old: str, new: str, tmp_path: Path) -> None:
+    with pytest.raises(ValueError, match=rf"^--set {old}=1: {old} is now called {new}$"):
+        bandit_config(f"{old}=1")
+    section, key = old.split(".")
+    (tmp_path / "old.yaml").write_text(f"base: {BANDIT}\n{section}:\n  {key}: 1\n")
+    with pytest.raises(ValueError, match=rf"old.yaml: {old} is now called {new}$"):
+        load_rl_config(tmp_path / "old.yaml")
 
 
 class NaNRewards(BanditCollector):
@@ -192,7 +212,7 @@ class NaNRewards(BanditCollector):
 
 @pytest.mark.parametrize("algo", ["tce", "bbrl"])
 def test_nan_loss_stops_naming_the_iteration_and_keeps_the_last_good_checkpoint(algo: str, tmp_path: Path) -> None:
-    cfg = bandit_config("train.iterations=5", "env.eval_every=10")
+    cfg = bandit_config(f"algo={algo}", "train.iterations=5", "env.eval_every=10")
     with pytest.raises(DivergedError, match=r"^iteration 3: the critic loss is nan; stopped, the last good") as e:
         trainer(algo)(cfg, tmp_path / "run", collector=NaNRewards(cfg.mp, start=4))  # eval 0, it 1, 2, 3
     assert len(str(e.value).splitlines()) == 1
@@ -256,5 +276,7 @@ def test_a_second_run_into_a_busy_folder_is_refused(tmp_path: Path) -> None:
 def test_every_shipped_rl_config_loads(path: Path) -> None:
     cfg = load_rl_config(path)  # unknown keys and bad values raise, naming the key
     assert cfg.name == path.stem
+    assert "algo" in read_yaml(path), "each file names its algorithm, not only through its base"
+    assert cfg.algo == next((a for a in ("top_erl", "bbrl") if a in path.stem), "tce")
     if path.stem.endswith("_cpu"):
         assert cfg.train.device == "cpu"

@@ -35,6 +35,17 @@ def finetune(capsys: pytest.CaptureFixture[str], algo: str, config: Path, out: P
     return status, capsys.readouterr().err
 
 
+# -- the config names its algorithm -----------------------------------------------------------------------------------
+def test_finetune_trains_the_configs_algo_and_refuses_another_in_one_line(tmp_path, capsys, monkeypatch) -> None:
+    status, err = finetune(capsys, "bbrl", BANDIT, tmp_path / "run")
+    assert status == 1 and err == ("mpil: error: --algo bbrl differs from the config's algo (tce); leave --algo out "
+                                   "or set algo: bbrl\n") and not (tmp_path / "run").exists()
+    monkeypatch.chdir(tmp_path)  # without --out: runs/rl/<config name>
+    assert main(["finetune", "--config", str(BANDIT), "--set", "train.iterations=1", "--set", "train.epochs=1",
+                 "--set", "critic.epochs=1", "--set", "train.progress=false"]) == 0
+    assert load_checkpoint(tmp_path / "runs/rl/bandit/checkpoints/last.pt")["algo"] == "tce"
+
+
 # -- item 4: TOP-ERL settings under which it never trains -----------------------------------------------------------
 def test_top_erl_buffer_smaller_than_its_batch_is_refused() -> None:
     with pytest.raises(ValueError, match=r"top_erl\.buffer_size \(16\).*top_erl\.batch_size \(32\)"):

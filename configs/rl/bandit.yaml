@@ -1,8 +1,10 @@
 # The known-answer task (mpil.rl.rollout.BanditCollector): a one-step episodic task, no simulator. Context
 # c ~ U(-1, 1); reward -(y_t - c f_t)^2 on a 1-DoF ProDMP; the optimum parameters are c theta_f (return 0).
-# Both algorithms solve it in 30 iterations (tests/test_rl_algorithms.py); a smoke test of the whole loop:
-#   mpil finetune --algo tce --config configs/rl/bandit.yaml --out runs/rl/bandit_tce
+# TCE (this file) and BBRL (bandit_bbrl.yaml) solve it in 30 iterations (tests/test_rl_algorithms.py); a smoke
+# test of the whole loop:
+#   mpil finetune --config configs/rl/bandit.yaml --out runs/rl/bandit
 name: bandit
+algo: tce
 env:
   id: bandit
   episodes: 64

@@ -4,6 +4,7 @@
 # poses (21 values). ~2 s per iteration on 2 CPU cores (simulation-bound), 7,500 iterations.
 base: box_push_dense_tce.yaml
 name: box_push_dense_bbrl
+algo: bbrl
 env:
   context: [0, 1, 2, 3, 4, 5, 6, 14, 15, 16, 17, 18, 19, 20, 21, 22, 23, 24, 25, 26, 27]
 critic:

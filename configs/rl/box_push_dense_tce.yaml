@@ -2,6 +2,7 @@
 # the zipped reference values of Sec. 11). For a GPU (device auto): ~20-40 s per iteration on 2 CPU cores,
 # 7,500 iterations. The policy sees the whole reset observation (the reference adds a constant time 0).
 name: box_push_dense_tce
+algo: tce
 env:
   id: mpil/BoxPushingDense-v0
   episodes: 152
@@ -37,7 +38,7 @@ train:
   iterations: 7500
   lr: 3.0e-4
   epochs: 50
-  lr_decay_iterations: 10000
+  decay_iterations: 10000
   num_points: 25
   gae_lambda: 0.95
   device: auto

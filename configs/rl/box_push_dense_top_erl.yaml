@@ -3,9 +3,10 @@
 # dissertation's Tables C.3-C.5 differ: mean bound 0.005 and buffer 7,000 in the table, 0.05 and 5,000 in the code). 4 episodes (400 env steps) per iteration,
 # 35,000 iterations (14 M env steps); 30 critic / 15 policy gradient steps per iteration on batches of 512
 # trajectories; critic from iteration 300, policy from 2,000. For a GPU (device auto); on 2 CPU cores one
-# update takes minutes (mpil bench rl). No learning-rate decay (lr_final_factor 1); the reference's mixed
+# update takes minutes (mpil bench rl). No learning-rate decay (final_lr_fraction 1); the reference's mixed
 # precision is not used (float32 throughout).
 name: box_push_dense_top_erl
+algo: top_erl
 env:
   id: mpil/BoxPushingDense-v0
   episodes: 4
@@ -50,13 +51,13 @@ top_erl:
   layer_norm: true
   target_rate: 0.005
   target_update: step
-  old_policy_rate: 0.005
+  target_policy_rate: 0.005
   policy_loss: sum
   gamma: 1.0
 train:
   iterations: 35000
   lr: 3.0e-4
   weight_decay: 1.0e-5
-  lr_final_factor: 1.0
+  final_lr_fraction: 1.0
   device: auto
   dtype: float32

@@ -8,6 +8,7 @@
 # instead of 152, a 64x2 critic, the box pose as the context, a goal relative to the start configuration.
 base: box_push_fixed_target_tce_cpu.yaml
 name: box_push_fixed_target_bbrl_cpu
+algo: bbrl
 critic:
   lr: 0.0003
   epochs: 10

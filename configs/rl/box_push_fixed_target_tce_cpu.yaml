@@ -8,6 +8,7 @@
 # the reference's (measured in 40-iteration probes, docs/rl.md: the mean moves by the full bound every
 # iteration, and with std 1 the covariance cannot shrink within a CPU run); 100 iterations (CPU time).
 name: box_push_fixed_target_tce_cpu
+algo: tce
 env:
   id: mpil/BoxPushingFixedTarget-v0
   context: [14, 15, 16, 17, 18, 19, 20]

@@ -4,6 +4,7 @@
 # joint to 0 rad), init_std 1 and the linear entropy schedule (box_push_fixed_target_tce_cpu.yaml).
 base: box_push_il_tce_cpu.yaml
 name: box_push_il_scratch_tce_cpu
+algo: tce
 mp:
   relative_goal: true
 policy:

@@ -11,6 +11,7 @@
 # the entropy of a policy that starts below it); the KL trust region is relative to that covariance.
 # From scratch: box_push_il_scratch_tce_cpu.yaml, the same task, budget and seeds.
 name: box_push_il_tce_cpu
+algo: tce
 env:
   id: mpil/BoxPushingFixedTarget-v0
   pd: teleop

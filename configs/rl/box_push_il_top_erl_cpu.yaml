@@ -5,6 +5,7 @@
 # (box_push_fixed_target_top_erl_cpu.yaml), whose critic warm-up (policy updates from iteration 10) also
 # leaves the IL policy as it is until the critic has seen 80 episodes.
 name: box_push_il_top_erl_cpu
+algo: top_erl
 env:
   id: mpil/BoxPushingFixedTarget-v0
   pd: teleop
@@ -39,12 +40,12 @@ top_erl:
   n_layer: 1
   n_head: 4
   n_embd: 64
-  old_policy_rate: 0.1
+  target_policy_rate: 0.1
   reward_scale: 0.01
 train:
   iterations: 100
   lr: 3.0e-4
   weight_decay: 1.0e-5
-  lr_final_factor: 1.0
+  final_lr_fraction: 1.0
   dtype: float32
   device: cpu

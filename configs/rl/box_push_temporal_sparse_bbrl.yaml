@@ -4,6 +4,7 @@
 # poses (21 values). ~2 s per iteration on 2 CPU cores (simulation-bound), 7,500 iterations.
 base: box_push_dense_bbrl.yaml
 name: box_push_temporal_sparse_bbrl
+algo: bbrl
 env:
   id: mpil/BoxPushingTemporalSparse-v0
   episodes: 76

@@ -3,6 +3,7 @@
 # 7,500 iterations. The policy sees the whole reset observation (the reference adds a constant time 0).
 base: box_push_dense_tce.yaml
 name: box_push_temporal_sparse_tce
+algo: tce
 env:
   id: mpil/BoxPushingTemporalSparse-v0
   episodes: 76

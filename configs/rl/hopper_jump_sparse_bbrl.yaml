@@ -4,6 +4,7 @@
 # goal x).
 base: hopper_jump_sparse_tce.yaml
 name: hopper_jump_sparse_bbrl
+algo: bbrl
 env:
   context: [3, 4, 5, 15]
 policy:

@@ -5,6 +5,7 @@
 # thousands of iterations.)
 base: hopper_jump_sparse_tce_cpu.yaml
 name: hopper_jump_sparse_bbrl_cpu
+algo: bbrl
 env:
   context: [3, 4, 5, 15]
 critic:

@@ -3,6 +3,7 @@
 # 2 CPU cores, 3,000 iterations. The reference's make_mdp_reward: the rewards from the take-off on are moved onto
 # the take-off step (train.reward_event), since the sparse env pays at the last step, which no TCE segment holds.
 name: hopper_jump_sparse_tce
+algo: tce
 env:
   id: mpil/HopperJumpSparse-v0
   pd: hopper_jump
@@ -38,7 +39,7 @@ train:
   iterations: 3000
   lr: 1.0e-4
   epochs: 50
-  lr_decay_iterations: 10000
+  decay_iterations: 10000
   num_points: 25
   gae_lambda: 0.95
   reward_event: take_off_step

@@ -7,6 +7,7 @@
 # make_mdp_reward (train.reward_event: the sparse reward moved to the take-off step, where the state predicts
 # it; as in the paper config); 40 iterations (CPU time).
 name: hopper_jump_sparse_tce_cpu
+algo: tce
 env:
   id: mpil/HopperJumpSparse-v0
   pd: hopper_jump

@@ -4,6 +4,7 @@
 # gradient steps on batches of 256 trajectories; both from the first iteration (once the buffer holds 256
 # episodes). For a GPU (device auto). No learning-rate decay; float32 without mixed precision.
 name: hopper_jump_sparse_top_erl
+algo: top_erl
 env:
   id: mpil/HopperJumpSparse-v0
   pd: hopper_jump
@@ -46,12 +47,12 @@ top_erl:
   n_embd: 128
   target_rate: 0.005
   target_update: step
-  old_policy_rate: 0.005
+  target_policy_rate: 0.005
   policy_loss: sum
 train:
   iterations: 15000
   lr: 1.0e-4
   weight_decay: 5.0e-5
-  lr_final_factor: 1.0
+  final_lr_fraction: 1.0
   device: auto
   dtype: float32

@@ -3,13 +3,14 @@
 # of 8 episodes instead of 40 of 32). Differences from the paper config (hopper_jump_sparse_top_erl.yaml) and why,
 # all CPU time: a 1-layer, 4-head, width-64 critic; batches of 32 trajectories; 8 critic and 20 policy steps per
 # iteration (with 4, as in the box preset, the mean moved 0.005 of its 0.1 KL bound per iteration); critic from
-# iteration 1, policy from 10 (once 80 episodes are stored) instead of 250; the old policy follows at rate 0.1
+# iteration 1, policy from 10 (once 80 episodes are stored) instead of 250; the target policy follows at rate 0.1
 # instead of 0.005 (with 0.005 and 160 iterations the trust region would hold the policy near its start); lr 3e-4
 # for the critic, 1e-3 for the policy; rewards scaled by 0.1 for the critic (returns ~3-15); and, as in the TCE
 # preset, the reference's make_mdp_reward (train.reward_event: the sparse reward moved to the take-off step).
 # Without the shift the critic's targets before the last segment need V to know a max height reached earlier,
 # which the state does not hold: a probe without it (4 policy steps) fell from train return 9.6 to 4.8 (docs/rl.md).
 name: hopper_jump_sparse_top_erl_cpu
+algo: top_erl
 env:
   id: mpil/HopperJumpSparse-v0
   pd: hopper_jump
@@ -40,13 +41,13 @@ top_erl:
   n_layer: 1
   n_head: 4
   n_embd: 64
-  old_policy_rate: 0.1
+  target_policy_rate: 0.1
   reward_scale: 0.1
 train:
   iterations: 160
   reward_event: take_off_step
   lr: 1.0e-3
   weight_decay: 1.0e-5
-  lr_final_factor: 1.0
+  final_lr_fraction: 1.0
   dtype: float32
   device: cpu

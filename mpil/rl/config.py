@@ -1,22 +1,27 @@
 """Typed episodic-RL experiment configs (loaded by `mpil.config.load_config` with `key.sub=value` overrides).
 
-One schema serves TCE, BBRL and TOP-ERL (its own section `top_erl`): sections the algorithm does not read are
-kept at their defaults. Defaults are TCE's box-pushing settings (episodic-rl.md Sec. 5.6 and the zipped
-reference configs of Sec. 11): ProDMP with 8 bases per joint, tau 2 s, alpha 10, alpha_x 3, bandwidth 3, scales
-0.3 / 0.3, auto-scaled basis, absolute goal; policy 128x2 leaky_relu, min_std 1e-4, state-independent full
-covariance; critic 256x2; KL bounds 0.05 / 0.0005; 50 / 50 epochs; lr 3e-4 / 1e-3 with the linear decay to 1 %
-over 10,000 iterations; float64.
+One schema serves TCE, BBRL and TOP-ERL (its own section `top_erl`); a config names its algorithm (`algo`), and
+the sections that algorithm does not read keep their defaults. Defaults are TCE's box-pushing settings (the
+dissertation's Table B.2 as the TCE reference code sets them): ProDMP with 8 bases per joint, tau 2 s, alpha 10,
+alpha_x 3, bandwidth 3, scales 0.3 / 0.3, auto-scaled basis, absolute goal; policy 128x2 leaky_relu, min_std
+1e-4, state-independent full covariance; critic 256x2; KL bounds 0.05 / 0.0005; 50 / 50 epochs; lr 3e-4 / 1e-3
+with the linear decay to 1 % over 10,000 iterations; float64.
+
+Keys renamed since an earlier release are listed in each section's `RENAMED` (old -> new): an old key is refused
+naming the new one, and `upgrade_run_config` renames them in the config a run folder recorded.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from collections.abc import Mapping
+from dataclasses import dataclass, field, fields
 from pathlib import Path
-from typing import Literal
+from typing import Any, ClassVar, Literal, get_args
 
 from mpil.config import load_config
 
-ALGOS = ("tce", "bbrl", "top_erl")
+Algo = Literal["tce", "bbrl", "top_erl"]
+ALGOS: tuple[str, ...] = get_args(Algo)
 MAX_INIT_STD = 100.0
 """Upper bound of policy.init_std (parameter units): a std of 100 already samples ProDMP weights and goals
 (x mp.weights_scale / mp.goal_scale, O(0.1-1)) tens of rad from the mean, and from ~710 on the softplus
@@ -147,25 +152,28 @@ class ProjectionConfig:
 
 @dataclass
 class TrainConfig:
-    """The loop. iterations: collect-update rounds (may grow on resume; 0 evaluates and saves the initial
-    policy only, e.g. an --init model as imitation left it). lr / weight_decay / epochs: the policy's
-    Adam and full-batch passes per iteration. lr_decay_iterations: the LinearLR horizon (1 -> lr_final_factor;
-    the reference leaves it at 10,000). num_points: TCE's time points per episode (num_points - 1 segments).
-    gae_lambda: TCE's critic targets (gamma = 1). reward_event (TCE and TOP-ERL; BBRL learns from the returns,
-    which it does not change): a numeric key of the env's last-step info holding the 1-based control step of an
-    event (0: it did not happen; the hopper's take_off_step); each episode's rewards from that step on are summed
-    onto it before the advantages and critic targets, or before TOP-ERL stores the episode (the reference's
-    make_mdp_reward, which makes a reward decided by the past predictable from the state; the returns are
-    unchanged); empty: the rewards as paid. normalize_advantages: over the batch. seed: in [0, 2**32). device:
-    auto (CUDA when present), cpu or cuda. dtype: float64 (the reference's box and hopper) or float32. threads:
-    torch CPU threads (0: torch's default)."""
+    """The loop. iterations: collect-update rounds (may grow on resume; 0 evaluates and saves the initial policy only,
+    e.g. an --init model as imitation left it). lr / weight_decay / epochs: the policy's Adam and full-batch passes per
+    iteration. final_lr_fraction / decay_iterations: both learning rates (policy and critic) fall linearly from lr to lr
+    x final_lr_fraction over the first decay_iterations iterations, then stay (1: no decay; the reference decays to 0.01
+    over 10,000). num_points: TCE's time points per episode (num_points - 1 segments). gae_lambda: TCE's critic targets
+    (gamma = 1). reward_event (TCE and TOP-ERL; BBRL learns from the returns, which it does not change): a numeric key
+    of the env's last-step info holding the 1-based control step of an event (0: it did not happen; the hopper's
+    take_off_step); each episode's rewards from that step on are summed onto it before the advantages and critic
+    targets, or before TOP-ERL stores the episode (the reference's make_mdp_reward, which makes a reward decided by the
+    past predictable from the state; the returns are unchanged); empty: the rewards as paid. normalize_advantages: over
+    the batch. seed: in [0, 2**32). device: auto (CUDA when present), cpu or cuda. dtype: float64 (the reference's box
+    and hopper) or float32. threads: torch CPU threads (0: torch's default)."""
+
+    RENAMED: ClassVar[dict[str, str]] = {"lr_final_factor": "final_lr_fraction",
+                                         "lr_decay_iterations": "decay_iterations"}
 
     iterations: int = 7500
     lr: float = 3e-4
     weight_decay: float = 0.0
     epochs: int = 50
-    lr_decay_iterations: int = 10000
-    lr_final_factor: float = 0.01
+    decay_iterations: int = 10000
+    final_lr_fraction: float = 0.01
     num_points: int = 25
     gae_lambda: float = 0.95
     reward_event: str = ""
@@ -178,37 +186,40 @@ class TrainConfig:
 
     def __post_init__(self) -> None:
         _at_least("train", self, 0, "iterations")  # 0: only evaluate the initial policy (an --init model as it is)
-        _at_least("train", self, 1, "epochs", "lr_decay_iterations")
+        _at_least("train", self, 1, "epochs", "decay_iterations")
         _at_least("train", self, 2, "num_points")
         _at_least("train", self, 0, "weight_decay", "threads")
         if not 0.0 < self.lr <= 1.0:
             raise ValueError(f"train.lr must be in (0, 1], got {self.lr}")
         if not 0 <= self.seed < 2**32:  # what every seed consumer takes (numpy's RandomState the narrowest)
             raise ValueError(f"train.seed must be in [0, 2**32), got {self.seed}")
-        if not 0.0 < self.lr_final_factor <= 1.0:
-            raise ValueError(f"train.lr_final_factor must be in (0, 1], got {self.lr_final_factor}")
+        if not 0.0 < self.final_lr_fraction <= 1.0:
+            raise ValueError(f"train.final_lr_fraction must be in (0, 1], got {self.final_lr_fraction}")
         if not 0.0 <= self.gae_lambda <= 1.0:
             raise ValueError(f"train.gae_lambda must be in [0, 1], got {self.gae_lambda}")
 
 
 @dataclass
 class TopERLConfig:
-    """TOP-ERL's replay, transformer critic and update schedule (`mpil.rl.top_erl`; episodic-rl.md Sec. 6).
-    Defaults: the reference's box-dense `shared_*.yaml` (Sec. 6.6-6.7, 11).
+    """TOP-ERL's replay, transformer critic and update schedule (`mpil.rl.top_erl`, dissertation Ch. 5). Defaults: the
+    reference code's box-dense config (where it differs from Table C.3 the code's values, which produced the published
+    curves).
 
-    buffer_size / batch_size: trajectories held (FIFO, at least a batch) / sampled with replacement per gradient
-    step. critic_steps / policy_steps: gradient steps per iteration. critic_start / policy_start: the first
-    iteration (1-based) with critic / policy updates (warm-up: collect only; critic_start <= policy_start); an
-    update also waits until the buffer holds batch_size trajectories, and a run must reach its first policy
-    update (`check_top_erl_schedule`). max_segments: segment counts n = 1..max_segments give the candidate
-    lengths T // n (Sec. 6.3). n_layer, n_head, n_embd, dropout, layer_norm: the critic transformer.
-    target_rate: Polyak rate of the target critic; target_update: "step" after every critic gradient step
-    (the code) or "iteration" once per iteration (Algorithm 4). old_policy_rate: Polyak rate of the old policy
-    the projection bounds against, once per iteration. policy_loss: "sum" of the L prefix Q values per segment,
-    averaged over trajectories and segments (the code), or "mean" over segments and steps (Eq. 5.9).
-    gamma: discount of the N-step targets. reward_scale: the critic learns the returns of reward_scale x r (1 in
-    the reference, which normalises nothing; short CPU runs shrink returns of O(100) so the critic, which starts
-    near 0, reaches their scale in few steps)."""
+    buffer_size / batch_size: trajectories held (FIFO, at least a batch) / sampled with replacement per gradient step.
+    critic_steps / policy_steps: gradient steps per iteration. critic_start / policy_start: the first iteration
+    (1-based) with critic / policy updates (warm-up: collect only; critic_start <= policy_start); an update also waits
+    until the buffer holds batch_size trajectories, and a run must reach its first policy update
+    (`check_top_erl_schedule`). max_segments: segment counts n = 1..max_segments give the candidate lengths T // n
+    (`mpil.rl.top_erl.segment_lengths`). n_layer, n_head, n_embd, dropout, layer_norm: the critic transformer.
+    target_rate: Polyak rate rho of the target critic, phi_tar <- (1 - rho) phi_tar + rho phi; target_update: "step"
+    after every critic gradient step (the code) or "iteration" once per iteration (Algorithm 4). target_policy_rate: the
+    same rate for the target policy, the reference the trust region bounds the policy against, once per iteration after
+    the policy steps. policy_loss: "sum" of the L prefix Q values per segment, averaged over trajectories and segments
+    (the code), or "mean" over segments and steps (Eq. 5.9). gamma: discount of the N-step targets (Eq. 5.8).
+    reward_scale: the critic learns the returns of reward_scale x r (1 in the reference, which normalises nothing; short
+    CPU runs shrink returns of O(100) so the critic, which starts near 0, reaches their scale in few steps)."""
+
+    RENAMED: ClassVar[dict[str, str]] = {"old_policy_rate": "target_policy_rate"}
 
     buffer_size: int = 5000
     batch_size: int = 512
@@ -224,7 +235,7 @@ class TopERLConfig:
     layer_norm: bool = True
     target_rate: float = 0.005
     target_update: Literal["step", "iteration"] = "step"
-    old_policy_rate: float = 0.005
+    target_policy_rate: float = 0.005
     policy_loss: Literal["sum", "mean"] = "sum"
     gamma: float = 1.0
     reward_scale: float = 1.0
@@ -241,16 +252,18 @@ class TopERLConfig:
                              f"({self.policy_start}): the policy would learn from an untrained critic")
         if self.n_embd % self.n_head:
             raise ValueError(f"top_erl.n_embd ({self.n_embd}) must be a multiple of top_erl.n_head ({self.n_head})")
-        for name in ("dropout", "target_rate", "old_policy_rate", "gamma"):
+        for name in ("dropout", "target_rate", "target_policy_rate", "gamma"):
             if not 0.0 <= getattr(self, name) <= 1.0:
                 raise ValueError(f"top_erl.{name} must be in [0, 1], got {getattr(self, name)}")
 
 
 @dataclass
 class RLConfig:
-    """One episodic-RL experiment."""
+    """One episodic-RL experiment. algo: the algorithm that trains it (`mpil.rl.tce`, `mpil.rl.bbrl` or
+    `mpil.rl.top_erl`); a config that varies another by its algorithm sets its own (algo is inherited)."""
 
     name: str = "rl"
+    algo: Algo = "tce"
     env: EnvConfig = field(default_factory=EnvConfig)
     mp: MPConfig = field(default_factory=MPConfig)
     policy: PolicyConfig = field(default_factory=PolicyConfig)
@@ -297,6 +310,19 @@ def check_top_erl_schedule(cfg: RLConfig) -> None:
     if filled > iterations:
         raise ValueError(f"top_erl.batch_size ({tc.batch_size}) needs {filled} iterations of env.episodes "
                          f"({cfg.env.episodes}) to fill, more than train.iterations ({iterations}): {hint}")
+
+
+def upgrade_run_config(config: Mapping[str, Any]) -> tuple[dict[str, Any], list[str]]:
+    """A run config as a run folder recorded it (config.yaml, a checkpoint's `config`) in today's key names:
+    each section's `RENAMED` keys renamed. Returns it and the dotted old keys it held (none for a current run)."""
+    out, renamed = dict(config), []
+    for f in fields(RLConfig):
+        section = out.get(f.name)
+        names = getattr(f.default_factory, "RENAMED", {}) if isinstance(section, dict) else {}
+        if any(old in section for old in names):
+            renamed += [f"{f.name}.{old}" for old in names if old in section]
+            out[f.name] = {names.get(k, k): v for k, v in section.items()}
+    return out, renamed
 
 
 def load_rl_config(path: Path | str | None = None, overrides: list[str] | tuple[str, ...] = ()) -> RLConfig:

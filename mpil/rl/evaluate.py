@@ -28,7 +28,7 @@ import yaml
 from mpil.config import convert
 from mpil.io import save_figure, write_json_atomic
 from mpil.metrics import iqm, jerk_metrics, stratified_bootstrap_ci
-from mpil.rl.config import RLConfig
+from mpil.rl.config import RLConfig, upgrade_run_config
 from mpil.rl.session import BOOKKEEPING, EVAL_SEED, make_collector, policy_for
 from mpil.runs import config_differences, load_checkpoint, read_metrics
 
@@ -40,8 +40,8 @@ SKIP = ("episode_end", "is_success", "num_steps", "simulation_failed")  # bookke
 class LoadedRun:
     """A finetune run folder, read and checked by `load_run`.
 
-    config: the resolved run config (algo, init and the `RLConfig` fields) its checkpoint was trained with;
-    cfg: its `RLConfig`; checkpoint: checkpoints/last.pt."""
+    config: the resolved run config (the `RLConfig` fields and init) its checkpoint was trained with, in today's key
+    names (`upgrade_run_config`); cfg: its `RLConfig`; checkpoint: checkpoints/last.pt."""
 
     path: Path
     config: dict[str, Any]
@@ -66,7 +66,7 @@ def load_run(run: Path) -> LoadedRun:
     from it (except in `BOOKKEEPING`, or by more train.iterations of a resume not yet checkpointed) is
     refused rather than ignored: an edit there means its author expects an evaluation the checkpoint cannot
     give, so silently evaluating something else is the less safe choice. Checkpoints written before the config
-    was stored in them fall back to config.yaml."""
+    was stored in them fall back to config.yaml; keys renamed since are read by their new names."""
     run = Path(run)
     last = run / "checkpoints" / "last.pt"
     if not last.exists():
@@ -80,13 +80,15 @@ def load_run(run: Path) -> LoadedRun:
     edited = _read_yaml(path) if path.exists() else None
     if edited is not None and not isinstance(edited, dict):
         raise ValueError(f"{path}: not a run config (a YAML mapping)")
+    if edited is not None:
+        edited = upgrade_run_config(edited)[0]
     stored = ckpt.get("config")
     if stored is None:
         if edited is None:
             raise ValueError(f"{run}: no config.yaml, and its checkpoint predates stored configs")
         stored, source = edited, path
     else:
-        source = last
+        stored, source = upgrade_run_config(stored)[0], last
         diffs = [] if edited is None else config_differences(stored, edited, ignore=BOOKKEEPING,
                                                              may_grow=("train.iterations",))
         if diffs:
@@ -94,7 +96,7 @@ def load_run(run: Path) -> LoadedRun:
                              f"; restore it (the checkpoint's config is what {run} evaluates)")
     if stored.get("algo") != ckpt["algo"]:
         raise ValueError(f"{source}: algo is {stored.get('algo')!r}, the checkpoint is a {ckpt['algo']} run")
-    raw = {k: v for k, v in stored.items() if k not in ("algo", "init")}
+    raw = {k: v for k, v in stored.items() if k != "init"}
     try:
         cfg = convert(RLConfig, raw, "")
     except ValueError as e:

@@ -30,12 +30,12 @@ import torch
 from torch import Tensor, nn
 from tqdm import tqdm
 
-from mpil.config import config_to_dict, convert
+from mpil.config import config_to_dict, convert, read_yaml
 from mpil.gaussian import entropy
 from mpil.io import lock_dir
 from mpil.models import ParamGaussian
 from mpil.models.config import ModelConfig, build_model
-from mpil.rl.config import RLConfig
+from mpil.rl.config import RLConfig, upgrade_run_config
 from mpil.rl.critic import ValueNet
 from mpil.rl.policy import EpisodicPolicy, build_policy, il_mean
 from mpil.rl.projections import distance, entropy_projection, entropy_target, project_cov, project_mean
@@ -136,7 +136,7 @@ class Session:
         self.opt = torch.optim.Adam(policy.parameters(), lr=tc.lr, weight_decay=tc.weight_decay)
         self.critic_opt = torch.optim.Adam(critic.parameters(), lr=cfg.critic.lr, weight_decay=cfg.critic.weight_decay)
         decay = lambda: torch.optim.lr_scheduler.LinearLR  # noqa: E731
-        self.schedulers = [decay()(o, 1.0, tc.lr_final_factor, tc.lr_decay_iterations)
+        self.schedulers = [decay()(o, 1.0, tc.final_lr_fraction, tc.decay_iterations)
                            for o in (self.opt, self.critic_opt)]
         self.guard = DivergenceGuard(factor=math.inf)  # RL losses wander by orders of magnitude: non-finite only
         self.iteration = 0
@@ -162,12 +162,17 @@ class Session:
         critic: builds the critic for the collector's task instead of the `ValueNet` of critic_inputs.
         extras: builds the algorithm's further state (objects with state_dict / load_state_dict: a replay
             buffer, target networks), saved in every checkpoint and restored on resume; in `Session.extras`.
+        algo: the calling algorithm; a config naming another is refused in one line.
         """
+        if cfg.algo != algo:
+            raise ValueError(f"--algo {algo} differs from the config's algo ({cfg.algo}); leave --algo out or set "
+                             f"algo: {algo}")
         held = ExitStack()
         held.enter_context(lock_dir(out, f"finetune --algo {algo}"))
         try:
-            run_config = {"algo": algo, "init": None if init is None else str(init), **config_to_dict(cfg)}
-            run = RunFolder(out, run_config, ignore=BOOKKEEPING)
+            _refuse_renamed_keys(Path(out))
+            run = RunFolder(out, {**config_to_dict(cfg), "init": None if init is None else str(init)},
+                            ignore=BOOKKEEPING)
             state = run.resume_state()
             if cfg.train.threads:
                 torch.set_num_threads(cfg.train.threads)
@@ -372,3 +377,16 @@ class Session:
             self.bar.close()
         self.run.close()
         self.held.close()
+
+
+def _refuse_renamed_keys(out: Path) -> None:
+    """ValueError in one line when `out` holds a run of an earlier release, whose config.yaml names keys renamed
+    since (`upgrade_run_config`): it evaluates, but it does not resume."""
+    recorded = out / "config.yaml"
+    if not (out / "checkpoints" / "last.pt").exists() or not recorded.exists():
+        return
+    tree = read_yaml(recorded)
+    renamed = upgrade_run_config(tree)[1] if isinstance(tree, dict) else []
+    if renamed:
+        raise ValueError(f"{out} holds a run of an earlier release (its config.yaml names {', '.join(renamed)}, "
+                         "renamed since); mpil eval rl evaluates it, but it does not resume: choose another --out")

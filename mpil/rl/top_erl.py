@@ -13,7 +13,7 @@ reference's order:
                    state at t (Fig. C.1); ' is the Polyak target network
     3. policy      `policy_steps` steps on -sum_k Q(s_t, a^_{t:t+k}) + L_TR (Eq. 5.9), a^ reparameterised from
                    the projection of the policy around the Polyak "old" policy, from the episode's start
-    4. old policy  Polyak step towards the policy (once per iteration)
+    4. old policy  Polyak step towards the policy (once per iteration, rate top_erl.target_policy_rate)
     5. evaluate    the mean policy every env.eval_every iterations
 Warm-up: the critic starts at top_erl.critic_start, the policy at top_erl.policy_start (and both wait for
 top_erl.batch_size stored episodes).
@@ -238,7 +238,7 @@ def train(cfg: RLConfig, out: Path | str, *, init: Path | str | None = None,
                 s.critic.eval().requires_grad_(False)
                 results = [policy_step(s, old_policy, buffer, mp, dt, it, gen) for _ in range(tc.policy_steps)]
                 s.critic.requires_grad_(True)
-                polyak(old_policy, s.policy, tc.old_policy_rate)
+                polyak(old_policy, s.policy, tc.target_policy_rate)
                 stats["policy_loss"] = sum(r[0] for r in results) / len(results)
                 stats["trust_region_loss"] = sum(r[1] for r in results) / len(results)
             t2 = time.perf_counter()
