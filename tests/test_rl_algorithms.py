@@ -15,6 +15,7 @@ from mpil.models.heads import MPSpec
 from mpil.mp import ProDMP
 from mpil.rl import trainer
 from mpil.rl.config import load_rl_config
+from mpil.rl.critic import ValueNet
 from mpil.rl.rollout import BanditCollector, episode_rewards, event_rewards
 from mpil.rl.session import Session
 from mpil.rl.tce import PAIR_JITTER, gae_returns, pair_log_prob, segment_advantages, time_points
@@ -170,6 +171,54 @@ def test_a_config_naming_another_algo_is_refused_in_one_line(tmp_path: Path) -> 
     assert not (tmp_path / "run").exists()
 
 
+# -- the learner's device ------------------------------------------------------------------------------------------
+CONFIGS = {"tce": BANDIT, "bbrl": BANDIT, "top_erl": ROOT / "configs" / "rl" / "bandit_top_erl.yaml"}
+SHORT = ["train.iterations=2", "env.episodes=16", "env.eval_episodes=8", "train.epochs=2", "critic.epochs=2",
+         "top_erl.critic_steps=1", "top_erl.policy_steps=1", "top_erl.batch_size=16", "top_erl.critic_start=1",
+         "top_erl.policy_start=1"]
+
+
+class Stop(Exception):
+    pass
+
+
+class DeviceProbe(BanditCollector):
+    """The bandit that notes the devices of its own ProDMP's tensors at every collect (`stop`: raise `Stop` then)."""
+
+    def __init__(self, mp, stop: bool = False) -> None:
+        super().__init__(mp)
+        self.devices: set[str] = set()
+        self.stop = stop
+
+    def collect(self, seeds, act):
+        self.devices |= {t.device.type for t in self.mp.buffers()}
+        if self.stop:
+            raise Stop
+        return super().collect(seeds, act)
+
+
+@pytest.mark.parametrize("algo", ["tce", "bbrl", "top_erl"])
+def test_a_learner_on_another_device_leaves_the_collectors_prodmp_on_the_cpu(algo, tmp_path, monkeypatch) -> None:
+    """With one worker the collector's ProDMP is the live env's: the learner works on its own copy on its device
+    (here `meta`, which holds no data: the run stops at its first collect, after the learner's setup)."""
+    monkeypatch.setattr("mpil.rl.session.resolve_device", lambda name: torch.device("meta"))
+    cfg = load_rl_config(CONFIGS[algo], ["train.progress=false", f"algo={algo}", *SHORT])
+    probe = DeviceProbe(cfg.mp, stop=True)
+    with pytest.raises(Stop):
+        trainer(algo)(cfg, tmp_path / "run", collector=probe)
+    assert probe.devices == {"cpu"}
+
+
+@pytest.mark.skipif(not torch.cuda.is_available(), reason="needs a CUDA device")
+@pytest.mark.parametrize("algo", ["tce", "bbrl", "top_erl"])
+def test_a_learner_on_cuda_trains_and_leaves_the_collectors_prodmp_on_the_cpu(algo, tmp_path) -> None:
+    cfg = load_rl_config(CONFIGS[algo], ["train.progress=false", f"algo={algo}", "train.device=cuda", *SHORT])
+    probe = DeviceProbe(cfg.mp)
+    rows = read_metrics(trainer(algo)(cfg, tmp_path / "run", collector=probe))
+    assert [r["iteration"] for r in rows] == [0, 1, 2] and rows[-1]["policy_loss"] is not None
+    assert probe.devices == {"cpu"}
+
+
 # -- bad input ----------------------------------------------------------------------------------------------------
 @pytest.mark.parametrize(("override", "match"), [
     ("train.iterationz=3", "iterationz.* is not a key of train"),
@@ -219,6 +268,12 @@ def test_nan_loss_stops_naming_the_iteration_and_keeps_the_last_good_checkpoint(
     assert load_checkpoint(tmp_path / "run" / "checkpoints" / "last.pt")["iteration"] == 2
 
 
+def open_session(out: Path, init: Path | None = None) -> Session:
+    cfg = bandit_config()
+    return Session.open(cfg, "tce", out, init=init,
+                        critic=lambda c: ValueNet(c.state_dim, cfg.critic.hidden, cfg.critic.activation))
+
+
 def il_checkpoint(run: Path, obs_dim: int, spec: MPSpec) -> None:
     cfg = ModelConfig(encoder="vector", mp=spec, latent_dim=8, encoder_hidden=[8], mean_hidden=[8],
                       chol_hidden=[8], dropout=0.0)
@@ -243,7 +298,7 @@ def bandit_spec(**changes) -> MPSpec:
 def test_init_from_an_il_model_of_another_shape_names_the_mismatch(obs_dim, changes, match, tmp_path) -> None:
     il_checkpoint(tmp_path / "il", obs_dim, bandit_spec(**changes))
     with pytest.raises(ValueError, match=r"--init .*il: the IL model's " + match):
-        Session.open(bandit_config(), "tce", tmp_path / "rl", init=tmp_path / "il")
+        open_session(tmp_path / "rl", init=tmp_path / "il")
     assert not (tmp_path / "rl" / "config.yaml").exists()
 
 
@@ -252,7 +307,7 @@ def test_init_from_a_fitting_il_model_starts_from_its_mean(tmp_path: Path) -> No
     from mpil.runs import load_model
 
     model, _ = load_model(tmp_path / "il")
-    s = Session.open(bandit_config(), "tce", tmp_path / "rl", init=tmp_path / "il")
+    s = open_session(tmp_path / "rl", init=tmp_path / "il")
     try:
         obs = torch.tensor([[0.3], [-0.7]], dtype=torch.float64)
         got = s.policy(obs).mean
@@ -263,13 +318,13 @@ def test_init_from_a_fitting_il_model_starts_from_its_mean(tmp_path: Path) -> No
 
 
 def test_a_second_run_into_a_busy_folder_is_refused(tmp_path: Path) -> None:
-    s = Session.open(bandit_config(), "tce", tmp_path / "run")
+    s = open_session(tmp_path / "run")
     try:
         with pytest.raises(OSError, match="run"):
-            Session.open(bandit_config(), "tce", tmp_path / "run")
+            open_session(tmp_path / "run")
     finally:
         s.close()
-    Session.open(bandit_config(), "tce", tmp_path / "run").close()  # released by close
+    open_session(tmp_path / "run").close()  # released by close
 
 
 @pytest.mark.parametrize("path", sorted((ROOT / "configs" / "rl").glob("*.yaml")), ids=lambda p: p.stem)

@@ -109,24 +109,28 @@ def test_a_failed_projection_stops_the_run_naming_train_lr(tmp_path) -> None:
     assert load_checkpoint(out / "checkpoints" / "last.pt")["iteration"] == 0  # the last good checkpoint is kept
 
 
-def test_a_non_finite_loss_or_a_failed_factorisation_names_the_likely_key(tmp_path) -> None:
+def test_a_non_finite_loss_or_a_failed_factorisation_names_the_likely_key() -> None:
     """The divergence guard's message names the setting to change (the critic's lr for its loss), and a numerical
-    failure inside an update (here a Cholesky factorisation) becomes the same one-line error."""
-    from mpil.rl.session import Session
+    failure inside an update (here a Cholesky factorisation, or a non-finite policy output before the trust-region
+    projection) becomes the same one-line error."""
+    from mpil.models import ParamGaussian
+    from mpil.rl.projections import project_policy
+    from mpil.rl.session import check, numerics
 
     cfg = load_rl_config(BANDIT, ["train.iterations=1", "train.progress=false"])
-    s = Session.open(cfg, "tce", tmp_path / "run")
-    try:
-        with pytest.raises(DivergedError, match=r"^iteration 3: the critic loss is nan.*critic\.lr"):
-            s.check("critic loss", float("nan"), 3)
-        with pytest.raises(DivergedError, match=r"^iteration 3: the policy loss is inf.*train\.lr"):
-            s.policy_step(torch.tensor(float("inf")), 3)
-        with pytest.raises(DivergedError, match=r"^iteration 4: the pair likelihood failed \(.*\); stopped, the last "
-                                                r"good checkpoint is kept \(likely cause: train\.lr = 0\.001\)$"):
-            with s.numerics(4, "the pair likelihood"):
-                torch.linalg.cholesky(-torch.eye(2))
-    finally:
-        s.close()
+    with pytest.raises(DivergedError, match=r"^iteration 3: the critic loss is nan.*critic\.lr"):
+        check(cfg, "critic loss", float("nan"), 3)
+    with pytest.raises(DivergedError, match=r"^iteration 3: the policy loss is inf.*train\.lr"):
+        check(cfg, "policy loss", float("inf"), 3)
+    with pytest.raises(DivergedError, match=r"^iteration 4: the pair likelihood failed \(.*\); stopped, the last "
+                                            r"good checkpoint is kept \(likely cause: train\.lr = 0\.001\)$"):
+        with numerics(cfg, 4, "the pair likelihood"):
+            torch.linalg.cholesky(-torch.eye(2))
+    old = ParamGaussian(torch.zeros(2, 3), torch.eye(3))
+    with pytest.raises(DivergedError, match=r"^iteration 5: the trust-region projection failed \(the policy's output "
+                                            r"is not finite\); stopped.*train\.lr = 0\.001\)$"):
+        with numerics(cfg, 5, "the trust-region projection"):
+            project_policy(ParamGaussian(torch.full((2, 3), float("nan")), torch.eye(3)), old, cfg.projection)
 
 
 # -- item 14: seeds numpy does not take --------------------------------------------------------------------------------

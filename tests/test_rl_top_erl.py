@@ -204,7 +204,7 @@ def test_a_killed_run_resumes_exactly_with_its_replay_buffer(tmp_path: Path, int
     with pytest.raises(KeyboardInterrupt):  # collects: eval 0, it 1, it 2, eval 2, it 3 <- killed there
         trainer("top_erl")(cfg, tmp_path / "resumed", collector=interrupted(cfg.mp, stop=5))
     state = load_checkpoint(tmp_path / "resumed" / "checkpoints" / "last.pt")
-    assert state["iteration"] == 2 and state["extras"]["buffer"]["size"] == 2 * cfg.env.episodes
+    assert state["iteration"] == 2 and state["buffer"]["size"] == 2 * cfg.env.episodes
     resumed = trainer("top_erl")(cfg, tmp_path / "resumed")
     drop = ("time_s", "sample_time_s", "update_time_s", "critic_time_s", "policy_time_s")
     strip = lambda rows: [{k: v for k, v in r.items() if k not in drop} for r in rows]  # noqa: E731
@@ -213,9 +213,9 @@ def test_a_killed_run_resumes_exactly_with_its_replay_buffer(tmp_path: Path, int
     b = load_checkpoint(resumed / "checkpoints" / "last.pt")
     for key in ("model", "critic"):
         assert all(torch.equal(a[key][k], b[key][k]) for k in a[key])
-    for name in ("buffer", "target_critic", "old_policy"):
-        assert all(torch.equal(a["extras"][name][k], b["extras"][name][k]) if torch.is_tensor(a["extras"][name][k])
-                   else a["extras"][name][k] == b["extras"][name][k] for k in a["extras"][name])
+    for name in ("buffer", "target_critic", "target_policy"):
+        assert all(torch.equal(a[name][k], b[name][k]) if torch.is_tensor(a[name][k]) else a[name][k] == b[name][k]
+                   for k in a[name])
 
 
 @pytest.mark.parametrize(("override", "match"), [

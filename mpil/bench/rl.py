@@ -26,13 +26,18 @@ import os
 import platform
 import statistics
 import time
+from collections.abc import Callable
 from pathlib import Path
+from typing import TYPE_CHECKING, Any
 
 import gymnasium as gym
 import numpy as np
 import torch
 
 from mpil.io import write_json_atomic
+
+if TYPE_CHECKING:
+    from mpil.rl.rollout import VectorCollector
 
 BOX = "mpil/BoxPushingDense-v0"
 PAPER_CONFIG = Path(__file__).resolve().parents[2] / "configs" / "rl" / "box_push_dense_tce.yaml"
@@ -56,7 +61,7 @@ def _raw_steps_per_s(episodes: int, seed: int) -> float:
     return steps / (time.perf_counter() - start)
 
 
-def _episodic_steps_per_s(collector, episodes: int, seed: int) -> float:
+def _episodic_steps_per_s(collector: VectorCollector, episodes: int, seed: int) -> float:
     rng = np.random.default_rng(seed)
     params = 0.3 * rng.normal(size=(episodes, collector.mp.num_params))
     start = time.perf_counter()
@@ -69,9 +74,8 @@ def time_tce_update(config: Path = PAPER_CONFIG, repeats: int = 1, seed: int = 0
     from mpil.rl.config import load_rl_config
     from mpil.rl.critic import ValueNet, fit_value
     from mpil.rl.policy import build_policy
-    from mpil.rl.projections import trust_region_loss
+    from mpil.rl.projections import entropy_bound, project_policy, trust_region_loss
     from mpil.rl.rollout import make_prodmp
-    from mpil.rl.session import Session
     from mpil.rl.tce import gae_returns, pair_log_prob, segment_advantages, time_points
 
     cfg = load_rl_config(config, ["train.device=cpu"])
@@ -87,15 +91,14 @@ def time_tce_update(config: Path = PAPER_CONFIG, repeats: int = 1, seed: int = 0
     critic = ValueNet(29, cfg.critic.hidden, cfg.critic.activation).to(dtype)
     opt = torch.optim.Adam(policy.parameters(), lr=cfg.train.lr)
     critic_opt = torch.optim.Adam(critic.parameters(), lr=cfg.critic.lr)
-    session = Session.__new__(Session)  # only its projection: no run folder or collector
-    session.cfg, session.policy, session.initial_entropy = cfg, policy, 80.0
+    beta = entropy_bound(cfg.projection, 1, cfg.train.iterations, 80.0, mp.num_params)  # iteration 1 from H_0 = 80
     times = (dt * torch.arange(1, t + 1)).to(dtype)
     init_pos, init_vel = randn(n, d), torch.zeros(n, d, dtype=dtype)
     with torch.no_grad():
         old = policy(contexts)
         params = old.mean + (old.chol @ randn(n, mp.num_params, 1)).squeeze(-1)
         pos = mp.trajectory(params, times, init_pos=init_pos, init_vel=init_vel).pos
-    totals = {"critic_s": [], "projection_s": [], "policy_s": [], "total_s": []}
+    totals: dict[str, list[float]] = {"critic_s": [], "projection_s": [], "policy_s": [], "total_s": []}
     for _ in range(repeats):
         start = time.perf_counter()
         points = time_points(t, cfg.train.num_points, g)
@@ -112,8 +115,9 @@ def time_tce_update(config: Path = PAPER_CONFIG, repeats: int = 1, seed: int = 0
         for _ in range(cfg.train.epochs):
             pred = policy(contexts)
             p0 = time.perf_counter()
-            proj = session.project(pred, old, 1)
+            proj = project_policy(pred, old, cfg.projection, beta)
             projection += time.perf_counter() - p0
+            assert proj.chol is not None  # the projection of a full-covariance policy
             logp = pair_log_prob(mp, pos, proj.mean, proj.chol, times, pairs, init_pos=init_pos, init_vel=init_vel)
             loss = -(torch.exp(logp - old_logp) * adv).mean() + trust_region_loss(
                 "kl", pred.mean, pred.chol, proj.mean, proj.chol)
@@ -136,10 +140,10 @@ def time_top_erl_update(config: Path = TOP_ERL_CONFIG, steps: int = 3, seed: int
     from mpil.rl.policy import build_policy
     from mpil.rl.replay import ReplayBuffer
     from mpil.rl.rollout import make_prodmp
-    from mpil.rl.session import Session, resolve_device
-    from mpil.rl.top_erl import critic_step, policy_step
+    from mpil.rl.projections import entropy_bound
+    from mpil.rl.session import resolve_device
+    from mpil.rl.top_erl import Learner, critic_step, policy_step
     from mpil.rl.transformer_critic import TransformerCritic, target_copy
-    from mpil.runs import DivergenceGuard
 
     cfg = load_rl_config(config, overrides)
     tc, t, d, dt, obs = cfg.top_erl, 100, 7, 0.02, 28
@@ -151,19 +155,17 @@ def time_top_erl_update(config: Path = TOP_ERL_CONFIG, steps: int = 3, seed: int
         value.copy_(torch.randn(value.shape, generator=g))
     buffer.size = tc.batch_size
     pc = cfg.policy
-    s = Session.__new__(Session)  # only what the two updates use: no run folder or collector
-    s.cfg, s.device, s.dtype, s.initial_entropy = cfg, device, dtype, 80.0
-    s.policy = build_policy(obs, mp.num_params, pc.hidden, pc.activation, min_std=pc.min_std, init_std=pc.init_std,
-                            contextual_cov=False).to(device, dtype)
-    s.critic = TransformerCritic(obs + 1, 2 * d, n_layer=tc.n_layer, n_head=tc.n_head, n_embd=tc.n_embd,
-                                 dropout=tc.dropout, layer_norm=tc.layer_norm).to(device, dtype)
-    s.opt = torch.optim.Adam(s.policy.parameters(), lr=cfg.train.lr)
-    s.critic_opt = torch.optim.Adam(s.critic.parameters(), lr=cfg.critic.lr)
-    s.guard = DivergenceGuard(factor=float("inf"))
-    target, old_policy = target_copy(s.critic), target_copy(s.policy)
+    policy = build_policy(obs, mp.num_params, pc.hidden, pc.activation, min_std=pc.min_std, init_std=pc.init_std,
+                          contextual_cov=False).to(device, dtype)
+    critic = TransformerCritic(obs + 1, 2 * d, n_layer=tc.n_layer, n_head=tc.n_head, n_embd=tc.n_embd,
+                               dropout=tc.dropout, layer_norm=tc.layer_norm).to(device, dtype)
+    learner = Learner(policy, critic, target_copy(policy), target_copy(critic),
+                      torch.optim.Adam(policy.parameters(), lr=cfg.train.lr),
+                      torch.optim.Adam(critic.parameters(), lr=cfg.critic.lr))
+    beta = entropy_bound(cfg.projection, 1, cfg.train.iterations, 80.0, mp.num_params)  # iteration 1 from H_0 = 80
     sync = torch.cuda.synchronize if device.type == "cuda" else (lambda: None)
 
-    def median_step(fn) -> float:
+    def median_step(fn: Callable[[], object]) -> float:
         times = []
         for _ in range(steps + 1):  # the first is a warm-up
             sync()
@@ -173,11 +175,11 @@ def time_top_erl_update(config: Path = TOP_ERL_CONFIG, steps: int = 3, seed: int
             times.append(time.perf_counter() - start)
         return statistics.median(times[1:])
 
-    critic = median_step(lambda: critic_step(s, target, old_policy, buffer, mp, dt, 1, g))
-    s.critic.requires_grad_(False)
-    policy = median_step(lambda: policy_step(s, old_policy, buffer, mp, dt, 1, g))
-    return {"device": str(device), "critic_step_s": critic, "policy_step_s": policy,
-            "critic_s": critic * tc.critic_steps, "policy_s": policy * tc.policy_steps}
+    critic_s = median_step(lambda: critic_step(cfg, learner, buffer, mp, dt, beta, 1, g))
+    critic.requires_grad_(False)
+    policy_s = median_step(lambda: policy_step(cfg, learner, buffer, mp, dt, beta, 1, g))
+    return {"device": str(device), "critic_step_s": critic_s, "policy_step_s": policy_s,
+            "critic_s": critic_s * tc.critic_steps, "policy_s": policy_s * tc.policy_steps}
 
 
 def run_rl_benchmark(out: Path, episodes: int = 8, repeats: int = 3, seed: int = 0) -> dict:
@@ -205,7 +207,7 @@ def run_rl_benchmark(out: Path, episodes: int = 8, repeats: int = 3, seed: int =
             c.close()
     rollouts = {k: statistics.median(v) for k, v in runs.items()}
     update = time_tce_update()
-    top_erl = {"rollout_s": top_erl_rollout, **time_top_erl_update()}
+    top_erl: dict[str, Any] = {"rollout_s": top_erl_rollout, **time_top_erl_update()}
     top_erl["total_s"] = top_erl["rollout_s"] + top_erl["critic_s"] + top_erl["policy_s"]
     payload = {
         "benchmark": "rl (episodic rollouts on box pushing; one TCE update and one TOP-ERL iteration of the "

@@ -1,4 +1,4 @@
-"""The episodic policy: context observation -> Gaussian N(mean, L L^T) over ProDMP parameters (episodic-rl.md Sec. 1).
+"""The episodic policy: context observation s -> Gaussian pi(w|s) = N(w | mu(s), L L^T) over ProDMP parameters w.
 
 It is the same kind of object as the IL model (`mpil.models`): observations -> a `ParamGaussian` over the
 flat, DoF-major ProDMP parameters [w_1..w_B, g] per DoF. The mean is any module `obs (N, F) -> (N, P)`: by
@@ -81,6 +81,16 @@ class EpisodicPolicy(nn.Module):
         excess = (raw[diag] - self.min_std).clamp_min(1e-12)
         raw[diag] = excess + torch.log(-torch.expm1(-excess))
         self.chol_raw.copy_(raw.to(self.chol_raw))
+
+
+def sample_params(dist: ParamGaussian, eps: Tensor) -> Tensor:
+    """Reparameterised samples w = mu + L eps of N(mu, L L^T) from standard normal draws eps (differentiable in mu
+    and L): dist over (N, P) (L (P, P) shared or (N, P, P)), eps (N, P), or (N, S, P) for S samples per context
+    -> w, eps's shape."""
+    extra = (1,) * (eps.dim() - dist.mean.dim())  # the sample dims between the batch and the parameters
+    mean = dist.mean.reshape(*dist.mean.shape[:1], *extra, -1)
+    chol = dist.chol if dist.chol.dim() == 2 else dist.chol.reshape(*dist.chol.shape[:1], *extra, *dist.chol.shape[1:])
+    return mean + (chol @ eps[..., None]).squeeze(-1)
 
 
 def build_policy(obs_dim: int, num_params: int, hidden: Sequence[int], activation: str, *, min_std: float,

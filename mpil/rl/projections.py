@@ -5,7 +5,8 @@ layer returns the Gaussian closest to p whose mean and covariance each lie withi
 decoupled per-state problems of Eq. 2.45 = Eq. 4.5 of the dissertation; Eq. 2.43 adds the entropy bound, applied
 afterwards by `entropy_projection`). Inside a bound a part passes through unchanged (the very same values), outside
 it is moved onto the bound. All maps are differentiable, batch-first (mean (..., n), lower Cholesky factors
-(..., n, n), results per element), pure torch on any device, float32 or float64.
+(..., n, n), results per element), pure torch on any device, float32 or float64. `project_policy` applies them
+to a policy's output (`ParamGaussian`) as the algorithms do, with the entropy bound of the config's schedule.
 
 | kind        | mean measure (bounded by `mean_bound`)             | covariance measure (bounded by `cov_bound`)    |
 |-------------|----------------------------------------------------|------------------------------------------------|
@@ -28,6 +29,8 @@ from torch import Tensor
 from torch.autograd.function import once_differentiable
 
 from mpil.gaussian import entropy, frobenius_sq, kl_cov, mahalanobis_sq, psd_sqrt, w2_commuting_cov
+from mpil.models import ParamGaussian
+from mpil.rl.config import ProjectionConfig
 
 Kind = Literal["kl", "w2", "frobenius"]
 KINDS: tuple[str, ...] = ("kl", "w2", "frobenius")
@@ -111,7 +114,7 @@ def _ball_projection(x: Tensor, old: Tensor, dist: Tensor, bound: float, event_d
     """old + (x - old) sqrt(bound / dist) where dist > bound, else x.
 
     For a squared norm dist = ||x - old||^2, this is argmin_y ||y - x||^2 s.t. ||y - old||^2 <= bound, i.e.
-    y = (x + omega old) / (1 + omega) with omega = sqrt(dist / bound) - 1 (reference notes Sec. 3.1, 3.3, 3.4).
+    y = (x + omega old) / (1 + omega) with omega = sqrt(dist / bound) - 1: the mean, W2 and Frobenius projections.
     """
     active = dist > bound
     scale = torch.sqrt(bound / torch.where(active, dist, bound))  # guarded: sqrt'(0) would poison the gradient
@@ -153,7 +156,7 @@ def w2_cov_projection(chol: Tensor, old_chol: Tensor, bound: float, *, scale_pre
 
     S~ = S_o + (S - S_o) / (1 + eta), eta = sqrt(c / bound) - 1 with c = ||S_o^-1 S - I||_F^2 (`scale_prec`) or
     ||S - S_o||_F^2: the exact minimiser of that squared norm of S~ - S subject to its bound around S_o, over
-    symmetric S~. It equals the W2 projection where Sigma and Sigma_o commute (reference notes Sec. 3.3).
+    symmetric S~. It equals the W2 projection where Sigma and Sigma_o commute.
     Returns the lower Cholesky factor of S~^2 (..., n, n).
     """
     _check_chols(chol, old_chol)
@@ -171,7 +174,7 @@ def w2_cov_projection(chol: Tensor, old_chol: Tensor, bound: float, *, scale_pre
 # solution family of Eq. 2.44 (without the entropy multiplier), Sigma~^-1 = (eta Sigma_o^-1 + Sigma^-1) / (eta + 1),
 # becomes Sigma~_w(eta) = (1 + eta) (I + eta A)^-1 A, whose eigenvalues are 1 + delta_i with
 # delta_i = (a_i - 1) / (1 + eta a_i) for the eigenvalues a_i of A. So the dual's stationarity condition
-# g'(eta) = bound - KL(Sigma~(eta) || Sigma_o) = 0 (reference notes Sec. 3.2) is one scalar equation per sample:
+# g'(eta) = bound - KL(Sigma~(eta) || Sigma_o) = 0 of Eq. 2.45's covariance part is one scalar equation per sample:
 #     KL(eta) = 1/2 sum_i (delta_i - log(1 + delta_i)) = bound,
 # with KL decreasing in eta from KL(0) = KL(Sigma || Sigma_o) to 0.
 
@@ -267,7 +270,7 @@ def kl_cov_projection(chol: Tensor, old_chol: Tensor, bound: float) -> Tensor:
 
     The solution Sigma~^-1 = (eta* Sigma_o^-1 + Sigma^-1) / (eta* + 1) (Eq. 2.44 without the entropy term) with
     the dual's root eta* per element, found in batched float64 torch from the eigenvalues of Sigma in Sigma_o's
-    whitened coordinates; gradients by implicit differentiation (reference notes Sec. 3.2, 11). It flows into both
+    whitened coordinates; gradients by implicit differentiation (`_KLDualEta`). It flows into both
     chol and old_chol, first order only (the implicit backward is not itself differentiable). Returns the lower
     Cholesky factor (..., n, n). A non-contextual covariance needs one call on its single (n, n) factor, not one per
     batch element.
@@ -310,7 +313,8 @@ def project(kind: Kind, mean: Tensor, chol: Tensor, old_mean: Tensor, old_chol: 
 
 def trust_region_loss(kind: Kind, mean: Tensor, chol: Tensor, proj_mean: Tensor, proj_chol: Tensor, *,
                       coeff: float = 1.0, scale_prec: bool = True, mean_only: bool = False) -> Tensor:
-    """coeff * batch mean of d_mean + d_cov between the raw policy p and its projection, held fixed (Sec. 3.5).
+    """L_TR = coeff * mean over the batch of d_mean(mu, sg(mu~)) + d_cov(Sigma, sg(Sigma~)): the raw policy p against
+    its projection, held fixed (sg: stop-gradient).
 
     The gradient pulls the network's raw output towards its own (stop-gradient) projection so that it does not
     drift away from the trust region. Distances are the `kind` layer's own measures (for "kl" the KL in nats).
@@ -321,7 +325,7 @@ def trust_region_loss(kind: Kind, mean: Tensor, chol: Tensor, proj_mean: Tensor,
     return coeff * (d_mean if mean_only else d_mean + d_cov).mean()
 
 
-# --- entropy control (Eq. 2.43's H >= beta; reference notes Sec. 3.6) ---------------------------------------------
+# --- entropy control (Eq. 2.43's H >= beta) ----------------------------------------------------------------------
 
 
 def entropy_target(step: int, total_steps: int, initial: float, final: float, *,
@@ -357,3 +361,39 @@ def entropy_projection(chol: Tensor, target: float | Tensor, *, equality: bool =
     if not equality:
         gap = gap.clamp_min(0)
     return chol * torch.exp(gap / chol.shape[-1])[..., None, None]
+
+
+# --- a policy's trust region, as the algorithms apply it ----------------------------------------------------------
+
+
+def entropy_bound(cfg: ProjectionConfig, iteration: int, iterations: int, initial: float, dim: int) -> float | None:
+    """beta of Eq. 2.43 at `iteration` of `iterations` (`entropy_target`, schedule cfg.entropy) from H_0 = `initial`
+    nats towards dim x cfg.entropy_target; None for cfg.entropy "none" (no bound)."""
+    if cfg.entropy == "none":
+        return None
+    return entropy_target(iteration, iterations, initial, dim * cfg.entropy_target, schedule=cfg.entropy,
+                          temperature=cfg.entropy_temperature if cfg.entropy == "exp" else None)
+
+
+def project_policy(pred: ParamGaussian, old: ParamGaussian, cfg: ProjectionConfig,
+                   beta: float | None = None) -> ParamGaussian:
+    """pi~: the policy output pi_theta = `pred` projected into the trust region around `old` (Eq. 2.45 = Eq. 4.5 with
+    cfg.kind's measures: d_mean(mu~, mu_old) <= cfg.mean_bound, d_cov(Sigma~, Sigma_old) <= cfg.cov_bound), then its
+    entropy raised to H(pi~) >= beta where it is below (Eq. 2.43; None: no bound).
+
+    mean (N, P); chol (P, P) shared, projected once, or (N, P, P). RuntimeError when `pred` is not finite or a
+    projection fails (a Cholesky factorisation, the KL dual's root).
+    """
+    if not bool(torch.isfinite(pred.mean).all() & torch.isfinite(pred.chol).all()):
+        raise RuntimeError("the policy's output is not finite")
+    old_chol = old.chol.expand(*old.mean.shape, old.mean.shape[-1])  # the mean measure's Sigma_old per context
+    mean = project_mean(cfg.kind, pred.mean, old.mean, old_chol, cfg.mean_bound)
+    chol = project_cov(cfg.kind, pred.chol, old.chol, cfg.cov_bound)
+    return ParamGaussian(mean, chol if beta is None else entropy_projection(chol, beta))
+
+
+def policy_distances(kind: Kind, new: ParamGaussian, old: ParamGaussian) -> dict[str, float]:
+    """The size of a policy update: batch means of the `kind` layer's mean and covariance measures between two outputs
+    of the policy, as {"mean_distance", "cov_distance"}."""
+    d_mean, d_cov = distance(kind, new.mean, new.chol, old.mean, old.chol)
+    return {"mean_distance": float(d_mean.mean()), "cov_distance": float(d_cov.mean())}

@@ -1,9 +1,12 @@
-"""What every episodic-RL trainer shares around its update: setup, seeds, sampling, projection, evaluation, books.
+"""The books of an episodic-RL run, the same for every algorithm: its folder, resume, episodes, evaluation, logs.
 
-The algorithm files (`mpil.rl.tce`, `mpil.rl.bbrl`, `mpil.rl.top_erl`) read top to bottom; they call a `Session`
-for the parts that are the same in each: build the collector, policy, critic and optimisers from the config (or
-an IL run with `init`), resume a run folder, draw an iteration's episodes from the behaviour policy, project a policy
-output against it, evaluate the mean policy, and log / checkpoint an iteration.
+The algorithm files (`mpil.rl.tce`, `mpil.rl.bbrl`, `mpil.rl.top_erl`) hold their whole update and read top to
+bottom: sampling, projection, losses, optimiser steps. A `Session` keeps what computes nothing of it: it builds the
+collector, the policy and the critic from the config (or an IL run with `init`), locks and resumes the run folder,
+runs an iteration's episodes on the iteration's reset seeds with the parameters the algorithm draws, evaluates the
+mean policy, and logs and checkpoints an iteration together with the state the algorithm registers
+(`Session.start`: its optimisers, learning-rate schedules, replay buffer, target networks). `check` and `numerics`
+stop a diverged run in one line.
 
 Exact resume: iteration i draws its reset seeds, parameter noise, time pairs and minibatch orders from
 generators seeded by (train.seed, i), so a run killed after iteration i and started again with the same `--out`
@@ -16,10 +19,10 @@ it never reads the IL run folder again (it may have been retrained or deleted).
 
 from __future__ import annotations
 
+import copy
 import logging
 import math
 import time
-import warnings
 from collections.abc import Callable, Iterator, Mapping, Sequence
 from contextlib import ExitStack, contextmanager
 from pathlib import Path
@@ -35,10 +38,9 @@ from mpil.gaussian import entropy
 from mpil.io import lock_dir
 from mpil.models import ParamGaussian
 from mpil.models.config import ModelConfig, build_model
+from mpil.mp import ProDMP
 from mpil.rl.config import RLConfig, upgrade_run_config
-from mpil.rl.critic import ValueNet
 from mpil.rl.policy import EpisodicPolicy, build_policy, il_mean
-from mpil.rl.projections import distance, entropy_projection, entropy_target, project_cov, project_mean
 from mpil.rl.rollout import BanditCollector, Collector, EpisodeBatch, VectorCollector
 from mpil.runs import DivergedError, DivergenceGuard, RunFolder, load_model
 
@@ -124,46 +126,80 @@ def _build_policy(cfg: RLConfig, collector: Collector, il: tuple[nn.Module, dict
                         mean_net=mean_net)
 
 
-class Session:
-    """One run of an episodic-RL algorithm: see the module doc. Built by `Session.open`."""
+def check(cfg: RLConfig, name: str, value: float, iteration: int) -> float:
+    """The divergence guard on a loss: a non-finite `value` stops the run in one line naming the iteration and the
+    setting that most likely caused it (`LIKELY_KEY`, else the policy's train.lr); the last good checkpoint (the
+    previous iteration's) is kept. Returns `value`."""
+    try:
+        DivergenceGuard(factor=math.inf).check(name, value, f"iteration {iteration}")  # RL losses wander: finite only
+    except DivergedError as e:
+        raise DivergedError(f"{e}; likely cause: {_setting(cfg, LIKELY_KEY.get(name, 'train.lr'))}") from None
+    return value
 
-    def __init__(self, cfg: RLConfig, algo: str, run: RunFolder, collector: Collector, policy: EpisodicPolicy,
-                 critic: nn.Module, stats: Sequence[str], device: torch.device, dtype: torch.dtype) -> None:
-        self.cfg, self.algo, self.run, self.collector = cfg, algo, run, collector
+
+@contextmanager
+def numerics(cfg: RLConfig, iteration: int, what: str, key: str = "train.lr") -> Iterator[None]:
+    """Turn a numerical failure of `what` inside the block (a RuntimeError: a Cholesky factorisation, the KL
+    projection's root search, a non-finite policy output) into a one-line DivergedError naming `key`, its likely
+    cause; the last good checkpoint is kept. Out of memory is no numerical failure: it passes."""
+    try:
+        yield
+    except torch.OutOfMemoryError:
+        raise
+    except RuntimeError as e:
+        raise DivergedError(f"iteration {iteration}: {what} failed ({str(e).splitlines()[0]}); stopped, the last "
+                            f"good checkpoint is kept (likely cause: {_setting(cfg, key)})") from e
+
+
+def _setting(cfg: RLConfig, key: str) -> str:
+    section, name = key.split(".")
+    return f"{key} = {getattr(getattr(cfg, section), name)}"
+
+
+def _state_dict(obj: Any) -> Any:
+    return [o.state_dict() for o in obj] if isinstance(obj, list) else obj.state_dict()
+
+
+def _load_state_dict(obj: Any, state: Any) -> None:
+    for o, sd in zip(obj, state) if isinstance(obj, list) else [(obj, state)]:
+        o.load_state_dict(sd)
+
+
+class Session:
+    """The books of one run: see the module doc. Built by `Session.open`, started by `Session.start`.
+
+    Attributes: cfg; run (the `RunFolder`); collector; policy and critic on (device, dtype); mp: the collector's
+    ProDMP copied onto the device (the collector keeps its own: with one worker it is the live env's);
+    initial_entropy: H_0, the mean entropy of the behaviour policy at the run's first iteration (nats), where the
+    entropy schedule starts."""
+
+    def __init__(self, cfg: RLConfig, run: RunFolder, collector: Collector, policy: EpisodicPolicy, critic: nn.Module,
+                 stats: Sequence[str], device: torch.device, dtype: torch.dtype) -> None:
+        self.cfg, self.run, self.collector = cfg, run, collector
         self.policy, self.critic, self.device, self.dtype = policy, critic, device, dtype
+        self.mp: ProDMP = copy.deepcopy(collector.mp).to(device)
         self.stats = tuple(stats)
-        tc = cfg.train
-        self.opt = torch.optim.Adam(policy.parameters(), lr=tc.lr, weight_decay=tc.weight_decay)
-        self.critic_opt = torch.optim.Adam(critic.parameters(), lr=cfg.critic.lr, weight_decay=cfg.critic.weight_decay)
-        decay = lambda: torch.optim.lr_scheduler.LinearLR  # noqa: E731
-        self.schedulers = [decay()(o, 1.0, tc.final_lr_fraction, tc.decay_iterations)
-                           for o in (self.opt, self.critic_opt)]
-        self.guard = DivergenceGuard(factor=math.inf)  # RL losses wander by orders of magnitude: non-finite only
         self.iteration = 0
         self.env_steps = 0
         self.initial_entropy: float | None = None
         self.elapsed = 0.0
+        self.sample_time = 0.0
         self.bar: tqdm | None = None
         self.held = ExitStack()  # the folder lock and the collector, released by close
-        self.extras: dict[str, Any] = {}
         self.il_model: dict[str, Any] | None = None  # what rebuilds an --init IL mean (`init_model`)
+        self.resumed: dict[str, Any] | None = None  # the checkpoint a resumed run continues from, until `start`
+        self.state: dict[str, Any] = {}  # the algorithm's, registered by `start`
 
     # -- setup ------------------------------------------------------------------------------------------------
     @classmethod
-    def open(cls, cfg: RLConfig, algo: str, out: Path | str, *, init: Path | str | None = None,
-             critic_inputs: str = "states", stats: Sequence[str] = (), collector: Collector | None = None,
-             critic: Callable[[Collector], nn.Module] | None = None,
-             extras: Callable[[Session], dict[str, Any]] | None = None) -> Session:
-        """Build everything for `cfg` and resume `out` if it holds a compatible run. The folder is locked
-        (`mpil.io.lock_dir`) until `close`: a second run into it is refused with one line.
+    def open(cls, cfg: RLConfig, algo: str, out: Path | str, *, critic: Callable[[Collector], nn.Module],
+             init: Path | str | None = None, stats: Sequence[str] = (), collector: Collector | None = None) -> Session:
+        """Lock the run folder `out` (`mpil.io.lock_dir`, until `close`: a second run into it is refused with one line),
+        check it holds nothing or a compatible run, and build the collector, the policy and `critic(collector)` (in
+        that order after seeding torch with train.seed: the initial weights). A resumed run is restored by `start`.
 
-        critic_inputs: "states" (V of every step state, TCE) or "contexts" (V of the context, BBRL).
-        collector: use this one instead of the config's (the tests' tasks).
-        critic: builds the critic for the collector's task instead of the `ValueNet` of critic_inputs.
-        extras: builds the algorithm's further state (objects with state_dict / load_state_dict: a replay
-            buffer, target networks), saved in every checkpoint and restored on resume; in `Session.extras`.
-        algo: the calling algorithm; a config naming another is refused in one line.
-        """
+        algo: the calling algorithm; a config naming another is refused in one line. collector: use this one instead
+        of the config's (the tests' tasks)."""
         if cfg.algo != algo:
             raise ValueError(f"--algo {algo} differs from the config's algo ({cfg.algo}); leave --algo out or set "
                              f"algo: {algo}")
@@ -183,24 +219,26 @@ class Session:
             # a resumed run rebuilds the IL model from its own checkpoint: the IL folder may have changed since
             il = init_model(init, None if state is None else state.get("il_model"))
             policy = _build_policy(cfg, collector, il, init)
-            if critic is None:
-                features = collector.state_dim if critic_inputs == "states" else collector.context_dim
-                value_net = ValueNet(features, cfg.critic.hidden, cfg.critic.activation)
-            else:
-                value_net = critic(collector)
-            session = cls(cfg, algo, run, collector, policy.to(device, dtype), value_net.to(device, dtype),
-                          stats, device, dtype)
+            session = cls(cfg, run, collector, policy.to(device, dtype), critic(collector).to(device, dtype), stats,
+                          device, dtype)
             session.il_model = None if il is None else il[1]
-            if extras is not None:
-                session.extras = extras(session)
-            if state is not None:
-                session._restore(state)
-            run.start()
+            session.resumed = state
         except BaseException:
             held.close()
             raise
         session.held = held
         return session
+
+    def start(self, **state: Any) -> None:
+        """Register the algorithm's state under these names (objects with state_dict / load_state_dict, or lists of
+        them: its optimisers, learning-rate schedules, replay buffer, target networks), saved in every checkpoint;
+        in a resumed run restore it, the policy, the critic and the books from the last checkpoint; then start the
+        books (config.yaml, git.txt, TensorBoard)."""
+        self.state = state
+        if self.resumed is not None:
+            self._restore(self.resumed)
+            self.resumed = None
+        self.run.start()
 
     def _restore(self, state: dict[str, Any]) -> None:
         try:
@@ -209,24 +247,20 @@ class Session:
             raise ValueError(f"{self.run.last}: the policy weights do not fit the policy of the config "
                              f"({str(e).splitlines()[0]})") from None
         self.critic.load_state_dict(state["critic"])
-        self.opt.load_state_dict(state["optimizer"])
-        self.critic_opt.load_state_dict(state["critic_optimizer"])
-        for scheduler, sd in zip(self.schedulers, state["schedulers"]):
-            scheduler.load_state_dict(sd)
+        for name, obj in self.state.items():
+            _load_state_dict(obj, state[name])
         self.iteration, self.env_steps = state["iteration"], state["env_steps"]
         self.initial_entropy, self.elapsed = state["initial_entropy"], state["elapsed"]
-        for name, obj in self.extras.items():
-            obj.load_state_dict(state["extras"][name])
         for row in self.run.history:
             for name in self.stats:
                 if row.get(name) is not None:
-                    self.guard.check(name.replace("_", " "), row[name], f"iteration {row['iteration']}")
+                    check(self.cfg, name.replace("_", " "), row[name], row["iteration"])
         log.info("resuming %s after iteration %d", self.run.path, self.iteration)
 
     def tensor(self, array: np.ndarray) -> Tensor:
         return torch.as_tensor(array, dtype=self.dtype, device=self.device)
 
-    # -- the loop's shared steps ------------------------------------------------------------------------------
+    # -- an iteration's books ---------------------------------------------------------------------------------
     def iterations(self) -> range:
         """The iterations still to run (1-based); evaluates the initial policy first in a fresh run."""
         if self.iteration == 0:
@@ -234,90 +268,31 @@ class Session:
             self._save()
         if self.cfg.train.progress:
             self.bar = tqdm(total=self.cfg.train.iterations, initial=self.iteration, unit="it",
-                            desc=f"{self.algo} {self.cfg.name}")
+                            desc=f"{self.cfg.algo} {self.cfg.name}")
         return range(self.iteration + 1, self.cfg.train.iterations + 1)
 
-    def sample(self, iteration: int, generator: torch.Generator) -> tuple[EpisodeBatch, ParamGaussian]:
-        """Run the iteration's training episodes with parameters drawn from the current (behaviour) policy.
+    def collect(self, iteration: int, draw: Callable[[ParamGaussian], Tensor]) -> tuple[EpisodeBatch, ParamGaussian]:
+        """Run the iteration's env.episodes training episodes on their reset seeds (`episode_seeds`), each with the
+        ProDMP parameters draw(pi) picks from the policy's Gaussian pi on the episodes' contexts (N, P).
 
-        Returns the batch and the behaviour policy's Gaussian (mean (N, P), chol) on the batch's contexts."""
+        Returns the batch and pi, detached: the behaviour policy. Counts the env steps and the sampling time, and
+        records H_0 at the run's first iteration."""
         n = self.cfg.env.episodes
         behaviour: list[ParamGaussian] = []
-        eps = torch.randn(n, self.policy.num_params, generator=generator, dtype=torch.float64)
 
         @torch.no_grad()
         def act(contexts: np.ndarray) -> np.ndarray:
             pred = self.policy(self.tensor(contexts))
             behaviour.append(ParamGaussian(pred.mean.detach(), pred.chol.detach()))
-            noise = (pred.chol @ eps.to(pred.chol)[..., None]).squeeze(-1)
-            return (pred.mean + noise).double().cpu().numpy()
+            return draw(pred).double().cpu().numpy()
 
         start = time.perf_counter()
         batch = self.collector.collect(episode_seeds(self.cfg.train.seed, iteration, n), act)
         self.sample_time = time.perf_counter() - start
         self.env_steps += n * self.collector.steps
-        if self.initial_entropy is None:  # H_0 of the entropy schedule: the policy at the first update
+        if self.initial_entropy is None:
             self.initial_entropy = float(entropy(behaviour[0].chol).mean())
         return batch, behaviour[0]
-
-    def project(self, pred: ParamGaussian, old: ParamGaussian, iteration: int) -> ParamGaussian:
-        """The trust-region projection of `pred` around `old`, then the entropy bound of the schedule. A
-        non-finite `pred` or a failed projection stops the run (`numerics`)."""
-        pc = self.cfg.projection
-        if not bool(torch.isfinite(pred.mean).all() & torch.isfinite(pred.chol).all()):
-            raise self._diverged(iteration, "the policy's output is not finite", "train.lr")
-        with self.numerics(iteration, "the trust-region projection"):
-            old_chol_b = old.chol.expand(*old.mean.shape, old.mean.shape[-1])
-            mean = project_mean(pc.kind, pred.mean, old.mean, old_chol_b, pc.mean_bound)
-            chol = project_cov(pc.kind, pred.chol, old.chol, pc.cov_bound)  # once for a shared factor
-            if pc.entropy != "none":
-                final = self.policy.num_params * pc.entropy_target
-                beta = entropy_target(iteration, self.cfg.train.iterations, self.initial_entropy, final,
-                                      schedule="linear" if pc.entropy == "linear" else "exp",
-                                      temperature=pc.entropy_temperature if pc.entropy == "exp" else None)
-                chol = entropy_projection(chol, beta)
-        return ParamGaussian(mean, chol)
-
-    def trust_region_distances(self, pred: ParamGaussian, old: ParamGaussian) -> dict[str, float]:
-        """Batch means of the mean and covariance distance (kind's units) between `pred` and `old`."""
-        d_mean, d_cov = distance(self.cfg.projection.kind, pred.mean, pred.chol, old.mean, old.chol)
-        return {"mean_distance": float(d_mean.mean()), "cov_distance": float(d_cov.mean())}
-
-    def check(self, name: str, value: float, iteration: int) -> float:
-        """The divergence guard on a loss: a non-finite value stops the run naming the iteration and the setting
-        that most likely caused it (`LIKELY_KEY`, else the policy's train.lr)."""
-        try:
-            self.guard.check(name, value, f"iteration {iteration}")
-        except DivergedError as e:
-            raise DivergedError(f"{e}; likely cause: {self._setting(LIKELY_KEY.get(name, 'train.lr'))}") from None
-        return value
-
-    @contextmanager
-    def numerics(self, iteration: int, what: str, key: str = "train.lr") -> Iterator[None]:
-        """Turn a numerical failure of `what` inside the block (a RuntimeError: a Cholesky factorisation, the KL
-        projection's root search) into a one-line DivergedError naming `key`, its likely cause; the last good
-        checkpoint (the previous iteration's) is kept. Out of memory is no numerical failure: it passes."""
-        try:
-            yield
-        except torch.OutOfMemoryError:
-            raise
-        except RuntimeError as e:
-            raise self._diverged(iteration, f"{what} failed ({str(e).splitlines()[0]})", key) from e
-
-    def _diverged(self, iteration: int, what: str, key: str) -> DivergedError:
-        return DivergedError(f"iteration {iteration}: {what}; stopped, the last good checkpoint is kept (likely "
-                             f"cause: {self._setting(key)})")
-
-    def _setting(self, key: str) -> str:
-        section, name = key.split(".")
-        return f"{key} = {getattr(getattr(self.cfg, section), name)}"
-
-    def policy_step(self, loss: Tensor, iteration: int) -> None:
-        """One Adam step of the policy on `loss`, after the divergence guard."""
-        self.check("policy loss", loss.item(), iteration)
-        self.opt.zero_grad(set_to_none=True)
-        loss.backward()
-        self.opt.step()
 
     @torch.no_grad()
     def evaluate(self) -> dict[str, float]:
@@ -331,11 +306,7 @@ class Session:
         return out
 
     def end_iteration(self, iteration: int, batch: EpisodeBatch, stats: dict[str, float], update_time: float) -> None:
-        """Log the iteration (evaluating when due), step the lr schedules and checkpoint."""
-        with warnings.catch_warnings():  # TOP-ERL's warm-up iterations step no optimizer, by design
-            warnings.filterwarnings("ignore", message="Detected call of `lr_scheduler.step", category=UserWarning)
-            for scheduler in self.schedulers:
-                scheduler.step()
+        """Log the iteration (evaluating when due) and checkpoint it."""
         self.iteration = iteration
         due = iteration % self.cfg.env.eval_every == 0 or iteration == self.cfg.train.iterations
         self.elapsed += self.sample_time + update_time
@@ -362,13 +333,11 @@ class Session:
 
     def _save(self) -> None:
         self.run.save({"model": self.policy.state_dict(), "critic": self.critic.state_dict(),
-                       "optimizer": self.opt.state_dict(), "critic_optimizer": self.critic_opt.state_dict(),
-                       "schedulers": [s.state_dict() for s in self.schedulers], "iteration": self.iteration,
+                       **{name: _state_dict(obj) for name, obj in self.state.items()}, "iteration": self.iteration,
                        "env_steps": self.env_steps, "initial_entropy": self.initial_entropy,
-                       "elapsed": self.elapsed, "algo": self.algo, "config": self.run.config,
+                       "elapsed": self.elapsed, "algo": self.cfg.algo, "config": self.run.config,
                        "il_model": self.il_model,
-                       "context_dim": self.collector.context_dim, "num_params": self.policy.num_params,
-                       "extras": {name: obj.state_dict() for name, obj in self.extras.items()}},
+                       "context_dim": self.collector.context_dim, "num_params": self.policy.num_params},
                       best=False)
 
     def close(self) -> None:

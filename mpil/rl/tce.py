@@ -1,50 +1,51 @@
-"""TCE: temporally-correlated episodic RL (Li et al., ICLR 2024; dissertation Ch. 4, App. B; episodic-rl.md Sec. 5).
+"""TCE: temporally-correlated episodic RL (Li et al., ICLR 2024; dissertation Ch. 4, Algorithm 3, App. B).
 
-One ProDMP parameter vector per episode is sampled from N(mu(s_0), L L^T) and executed whole, as in BBRL; the
-update, however, uses the per-step information: the episode is cut into K = num_points - 1 segments between
-time points a_0 < a_1 < ... (a fixed interval with a random phase, redrawn every iteration), each segment gets
-its own advantage from a learned V, and its likelihood is the joint Gaussian of the sampled trajectory's
-positions at its two boundary times (the pair likelihood, Eq. 4.4 / Sec. 5.2).
-
-An iteration, in the reference's order (Sec. 5.5):
-    1. collect     N episodes from the behaviour policy; keep (mu_old, L_old)
-    2. advantages  A_k = sum_{t=a_k}^{a_{k+1}-1} r_t + V(s_{a_{k+1}}) - V(s_{a_k})  (gamma = 1, V before its
-                   update), normalised over the batch; with train.reward_event the rewards after an event are
-                   first moved onto its step (`event_rewards`)
+One ProDMP parameter vector per episode, w = mu(s) + L eps with eps ~ N(0, I), is sampled from the policy
+pi(w|s) = N(mu(s), L L^T) on the episode's context s and executed whole, as in BBRL; the update, however, uses the
+per-step information: the episode is cut into K = num_points - 1 segments between time points t_0 < t_1 < ... (a
+fixed interval with a random phase, redrawn every iteration), each segment gets its own advantage from a learned V,
+and its likelihood is the joint Gaussian of the executed trajectory's positions at its two boundary times
+(Eq. 4.4 / 4.7, the pair likelihood). An iteration, in the reference's order:
+    1. sample      N episodes from the behaviour policy pi_old; the pair log-likelihoods under it
+    2. advantages  A_k = sum_{t=t_k}^{t_{k+1}-1} r_t + V(s_{t_{k+1}}) - V(s_{t_k})  (Eq. 4.8 with gamma = 1, V
+                   before its update), normalised over the batch; with train.reward_event the rewards after an
+                   event are first moved onto its step (`mpil.rl.rollout.event_rewards`)
     3. critic      V regressed onto GAE(lambda) returns, no bootstrap at the horizon
-    4. policy      `epochs` full-batch steps on -mean[exp(log pi~ - log pi_old) A] + L_TR, pi~ the projection
-                   of the network's output around the behaviour policy (no ratio clipping)
-    5. evaluate    the mean policy every env.eval_every iterations
+    4. policy      `epochs` Adam steps on -J(theta) + L_TR, J(theta) = mean_k[exp(log p~_k - log p_old,k) A_k]
+                   (Eq. 4.9, no ratio clipping) with p~ the pair likelihood under pi~, the network's output projected
+                   into the trust region around pi_old (Eq. 4.5) and its entropy bound (Eq. 2.43)
+    5. books       the learning rates decay; the mean policy is evaluated every env.eval_every iterations
 """
 
 from __future__ import annotations
 
-import copy
 import time
 from pathlib import Path
 
 import torch
 from torch import Tensor
+from torch.optim.lr_scheduler import LinearLR
 
 from mpil.gaussian import gaussian_log_prob
 from mpil.mp import ProDMP
 from mpil.mp.linear import take_times
 from mpil.rl.config import RLConfig
-from mpil.rl.critic import fit_value
-from mpil.rl.projections import trust_region_loss
+from mpil.rl.critic import ValueNet, fit_value
+from mpil.rl.policy import sample_params
+from mpil.rl.projections import entropy_bound, policy_distances, project_policy, trust_region_loss
 from mpil.rl.rollout import Collector, episode_rewards
-from mpil.rl.session import Session, iteration_generator
+from mpil.rl.session import Session, check, iteration_generator, numerics
 
 PAIR_JITTER = 1e-4
-"""Regulariser of a pair covariance: 1e-4 x its mean diagonal, per element (the reference uses 1e-4 x the
-largest diagonal of the whole batch, which couples the likelihoods of a batch; Sec. 8.3)."""
+"""Regulariser of a pair covariance: 1e-4 x its mean diagonal, per element (the sigma_a^2 I of Eq. 4.3; the
+reference uses 1e-4 x the largest diagonal of the whole batch, which couples the likelihoods of a batch)."""
 
 STATS = ("policy_loss", "critic_loss", "trust_region_loss", "mean_distance", "cov_distance")
 
 
 def time_points(num_steps: int, num_points: int, generator: torch.Generator) -> Tensor:
-    """`num_points` action indices at a fixed interval T // num_points from a random first index in
-    [0, interval + T % num_points): (num_points,) longs, all < T (Sec. 5.2)."""
+    """`num_points` action indices t_k at a fixed interval T // num_points from a random first index in
+    [0, interval + T % num_points): (num_points,) longs, all < T; consecutive pairs bound the segments."""
     interval = num_steps // num_points
     if interval < 1:
         raise ValueError(f"train.num_points ({num_points}) must not exceed the episode's steps ({num_steps})")
@@ -54,7 +55,8 @@ def time_points(num_steps: int, num_points: int, generator: torch.Generator) -> 
 
 def pair_log_prob(mp: ProDMP, positions: Tensor, mean: Tensor, chol: Tensor, times: Tensor, pairs: Tensor, *,
                   init_pos: Tensor, init_vel: Tensor) -> Tensor:
-    """log N([y(t_a); y(t_b)] | pair marginal of the ProDMP under N(mean, chol chol^T)), per episode and pair.
+    """log N([y(t_a); y(t_b)] | pair marginal of the ProDMP under N(mean, chol chol^T)), per episode and pair: the
+    segment likelihood of Eq. 4.7, the ProDMP's Eq. 4.3 at the two boundary times.
 
     Args:
         positions: (N, T, D) the executed desired trajectory (its action times `times` (T,), s).
@@ -69,8 +71,8 @@ def pair_log_prob(mp: ProDMP, positions: Tensor, mean: Tensor, chol: Tensor, tim
 
 
 def segment_advantages(rewards: Tensor, values: Tensor, points: Tensor) -> Tensor:
-    """A_k = sum of r over [a_k, a_{k+1}) + V(s_{a_{k+1}}) - V(s_{a_k}) (gamma = 1): rewards (N, T), values
-    (N, T+1), points (K+1,) -> (N, K)."""
+    """Eq. 4.8 with gamma = 1: A_k = sum of r over [t_k, t_{k+1}) + V(s_{t_{k+1}}) - V(s_{t_k}). rewards (N, T),
+    values (N, T+1), points (K+1,) -> (N, K)."""
     cumulative = torch.cat([rewards.new_zeros(rewards.shape[0], 1), rewards.cumsum(-1)], -1)
     start, end = points[:-1], points[1:]
     return cumulative[:, end] - cumulative[:, start] + values[:, end] - values[:, start]
@@ -92,24 +94,30 @@ def gae_returns(rewards: Tensor, values: Tensor, lam: float) -> Tensor:
 def train(cfg: RLConfig, out: Path | str, *, init: Path | str | None = None,
           collector: Collector | None = None) -> Path:
     """Train TCE on `cfg` into the run folder `out` (resuming it), optionally from an IL run `init`."""
-    s = Session.open(cfg, "tce", out, init=init, critic_inputs="states", stats=STATS, collector=collector)
+    s = Session.open(cfg, "tce", out, init=init, stats=STATS, collector=collector,
+                     critic=lambda c: ValueNet(c.state_dim, cfg.critic.hidden, cfg.critic.activation))
     tc, pc = cfg.train, cfg.projection
-    mp = copy.deepcopy(s.collector.mp).to(s.device)  # its basis tables next to the batch (CUDA when present)
-    times = s.collector.dt * torch.arange(1, s.collector.steps + 1, dtype=s.dtype, device=s.device)  # action times
     try:
+        # Adam for the policy and V; both learning rates fall linearly to final_lr_fraction over decay_iterations
+        opt = torch.optim.Adam(s.policy.parameters(), lr=tc.lr, weight_decay=tc.weight_decay)
+        critic_opt = torch.optim.Adam(s.critic.parameters(), lr=cfg.critic.lr, weight_decay=cfg.critic.weight_decay)
+        lr_decay = [LinearLR(o, 1.0, tc.final_lr_fraction, tc.decay_iterations) for o in (opt, critic_opt)]
+        s.start(optimizer=opt, critic_optimizer=critic_opt, schedulers=lr_decay)
+        times = s.collector.dt * torch.arange(1, s.collector.steps + 1, dtype=s.dtype, device=s.device)  # actions' (s)
         for it in s.iterations():
             gen = iteration_generator(tc.seed, it)
-            # 1. collect
-            batch, old = s.sample(it, gen)
+            # 1. sample w = mu(s) + L eps from the behaviour policy pi_old; segment likelihoods under it
+            eps = torch.randn(cfg.env.episodes, s.policy.num_params, generator=gen, dtype=torch.float64)
+            batch, old = s.collect(it, lambda pi: sample_params(pi, eps.to(pi.mean)))
             t0 = time.perf_counter()
             b = batch.tensors(s.dtype, s.device)
             points = time_points(s.collector.steps, tc.num_points, gen).to(s.device)
             pairs = torch.stack([points[:-1], points[1:]], -1)
             init = {"init_pos": b["init_pos"], "init_vel": b["init_vel"]}
-            with torch.no_grad(), s.numerics(it, "the pair likelihood"):  # a Cholesky of the pair covariances
-                old_logp = pair_log_prob(mp, b["desired_pos"], old.mean, old.chol, times, pairs, **init)
+            with torch.no_grad(), numerics(cfg, it, "the pair likelihood"):  # a Cholesky of the pair covariances
+                old_logp = pair_log_prob(s.mp, b["desired_pos"], old.mean, old.chol, times, pairs, **init)
 
-            # 2. segment advantages from V before its update
+            # 2. segment advantages (Eq. 4.8) from V before its update
             rewards = episode_rewards(batch, b["rewards"], tc.reward_event)
             s.critic.norm.update(b["states"])
             with torch.no_grad():
@@ -121,28 +129,35 @@ def train(cfg: RLConfig, out: Path | str, *, init: Path | str | None = None,
 
             # 3. critic on GAE(lambda) returns
             returns = gae_returns(rewards, values, tc.gae_lambda)
-            critic_loss = fit_value(s.critic, s.critic_opt, b["states"][:, :-1].flatten(0, 1), returns.flatten(),
+            critic_loss = fit_value(s.critic, critic_opt, b["states"][:, :-1].flatten(0, 1), returns.flatten(),
                                     epochs=cfg.critic.epochs, minibatches=cfg.critic.minibatches, generator=gen)
-            s.check("critic loss", critic_loss, it)
+            check(cfg, "critic loss", critic_loss, it)
 
-            # 4. policy under the trust-region projection
+            # 4. policy: Adam steps on -J(theta) (Eq. 4.9) + L_TR, pi~ the projection around pi_old (Eq. 4.5)
+            beta = entropy_bound(pc, it, tc.iterations, s.initial_entropy, s.policy.num_params)
             for _ in range(tc.epochs):
                 pred = s.policy(b["contexts"])
-                proj = s.project(pred, old, it)
-                with s.numerics(it, "the pair likelihood"):
-                    logp = pair_log_prob(mp, b["desired_pos"], proj.mean, proj.chol, times, pairs, **init)
+                with numerics(cfg, it, "the trust-region projection"):
+                    proj = project_policy(pred, old, pc, beta)
+                with numerics(cfg, it, "the pair likelihood"):
+                    logp = pair_log_prob(s.mp, b["desired_pos"], proj.mean, proj.chol, times, pairs, **init)
                 surrogate = -(torch.exp(logp - old_logp) * adv).mean()
                 tr_loss = trust_region_loss(pc.kind, pred.mean, pred.chol, proj.mean, proj.chol,
                                             coeff=pc.trust_region_coeff)
-                s.policy_step(surrogate + tr_loss, it)
+                loss = surrogate + tr_loss
+                check(cfg, "policy loss", loss.item(), it)
+                opt.zero_grad(set_to_none=True)
+                loss.backward()
+                opt.step()
 
-            # 5. evaluate, log, checkpoint
+            # 5. decay the learning rates; evaluate, log, checkpoint
+            for scheduler in lr_decay:
+                scheduler.step()
             with torch.no_grad():
-                distances = s.trust_region_distances(s.policy(b["contexts"]), old)
+                distances = policy_distances(pc.kind, s.policy(b["contexts"]), old)
             stats = {"policy_loss": surrogate.item(), "critic_loss": critic_loss, "trust_region_loss": tr_loss.item(),
                      **distances}
             s.end_iteration(it, batch, stats, time.perf_counter() - t0)
     finally:
         s.close()
     return s.run.path
-

@@ -1,42 +1,46 @@
-"""TOP-ERL: transformer-based off-policy episodic RL (Li et al., ICLR 2025; dissertation Ch. 5, App. C;
-episodic-rl.md Sec. 6).
+"""TOP-ERL: transformer-based off-policy episodic RL (Li et al., ICLR 2025; dissertation Ch. 5, Algorithm 4, App. C).
 
-Episodes are sampled as in TCE (one ProDMP parameter vector per episode, executed whole) and stored whole in a
-replay buffer. A causal transformer critic (`mpil.rl.transformer_critic`) rates a segment's action sequence
-from the state at its start: out[0] = V(s_t), out[k] = Q(s_t, a_t..a_{t+k-1}). An iteration, in the
-reference's order:
-    1. collect     N episodes from the current policy; store them
-    2. critic      `critic_steps` gradient steps, each on a fresh batch and a fresh random segmentation
-                   (`draw_segments`): MSE of the replayed actions' [V, Q_1..Q_L] against the N-step targets
-                   G_k = sum_{j<k} gamma^j r_{t+j} + gamma^k V'(s_{t+k}) (Eq. 5.6), G_0 = Q'(s_t, a~) on an
-                   action sequence a~ of the current (projected) policy re-conditioned on the replayed
-                   state at t (Fig. C.1); ' is the Polyak target network
-    3. policy      `policy_steps` steps on -sum_k Q(s_t, a^_{t:t+k}) + L_TR (Eq. 5.9), a^ reparameterised from
-                   the projection of the policy around the Polyak "old" policy, from the episode's start
-    4. old policy  Polyak step towards the policy (once per iteration, rate top_erl.target_policy_rate)
-    5. evaluate    the mean policy every env.eval_every iterations
+Episodes are sampled as in TCE (one ProDMP parameter vector w = mu(s) + L eps per episode, executed whole) and
+stored whole in a replay buffer. A causal transformer critic (`mpil.rl.transformer_critic`) rates a segment's
+action sequence from the state at its start: out[0] = V(s_t), out[k] = Q(s_t, a_t..a_{t+k-1}). Two Polyak
+averages follow the networks, phi_tar <- (1 - rho) phi_tar + rho phi: the target critic, which gives the targets,
+and the target policy, the reference the trust region bounds the policy against (TCE's and BBRL's reference, pi_old,
+is the behaviour policy). An iteration, in the reference's order:
+    1. sample      N episodes from the policy; store them
+    2. critic      `critic_steps` Adam steps on Eq. 5.7, each on a fresh batch and random segmentation
+                   (`draw_segments`): the replayed actions' [V, Q_1..Q_L] against the N-step targets
+                   G_k = sum_{j<k} gamma^j r_{t+j} + gamma^k V_tar(s_{t+k}) (Eq. 5.8) and G_0 = Q_tar(s_t, a~), a~
+                   the actions of w~ drawn from pi~ and re-conditioned on the replayed state at t (Fig. 5.3)
+    3. policy      `policy_steps` Adam steps on -J(theta) + L_TR (Eq. 5.9): the critic's Q of the actions of the
+                   reparameterised w~ = mu~ + L~ eps, from the episode's start; pi~ is the policy's output projected
+                   into the trust region around the target policy (Eq. 4.5) with its entropy bound (Eq. 2.43)
+    4. target      the target policy follows the policy (once per iteration)
+    5. books       the learning rates decay; the mean policy is evaluated every env.eval_every iterations
 Warm-up: the critic starts at top_erl.critic_start, the policy at top_erl.policy_start (and both wait for
 top_erl.batch_size stored episodes).
 
-Time alignment (Sec. 8.2): action a_t is the desired state at (t + 1) dt; a segment starting at step t is
-conditioned at init_time t dt on the buffer's `cond_pos/cond_vel[t]` (the measured start state for t = 0).
+Time alignment: action a_t is the desired state at (t + 1) dt; a segment starting at step t is conditioned at
+init_time t dt on the buffer's `cond_pos/cond_vel[t]` (the measured start state for t = 0).
 """
 
 from __future__ import annotations
 
 import time
+import warnings
+from dataclasses import dataclass
 from pathlib import Path
 
 import torch
-from torch import Tensor
+from torch import Tensor, nn
+from torch.optim.lr_scheduler import LinearLR
 
-from mpil.models import ParamGaussian
 from mpil.mp import ProDMP
 from mpil.rl.config import RLConfig, check_top_erl_schedule
-from mpil.rl.projections import trust_region_loss
+from mpil.rl.policy import EpisodicPolicy, sample_params
+from mpil.rl.projections import entropy_bound, policy_distances, project_policy, trust_region_loss
 from mpil.rl.replay import ReplayBuffer
 from mpil.rl.rollout import Collector
-from mpil.rl.session import Session, iteration_generator
+from mpil.rl.session import Session, check, iteration_generator, numerics
 from mpil.rl.transformer_critic import TransformerCritic, polyak, target_copy
 
 STATS = ("critic_loss", "policy_loss", "trust_region_loss", "mean_distance", "cov_distance", "buffer_episodes",
@@ -45,7 +49,7 @@ STATS = ("critic_loss", "policy_loss", "trust_region_loss", "mean_distance", "co
 
 # -- segmentation and targets --------------------------------------------------------------------------------------
 def segment_lengths(steps: int, max_segments: int) -> list[int]:
-    """The candidate segment lengths: the distinct T // n for n = 1..max_segments, longest first (Sec. 6.3)."""
+    """The candidate segment lengths: the distinct T // n for n = 1..max_segments, longest first."""
     return sorted({steps // n for n in range(1, min(max_segments, steps) + 1)}, reverse=True)
 
 
@@ -54,7 +58,7 @@ def draw_segments(steps: int, max_segments: int, generator: torch.Generator, *, 
 
     A length is drawn uniformly over the distinct candidates, n = T // length, L = T // n; the first segment
     starts at a uniform phase in [0, L) (0 when n = 1) and the segments follow back to back. With `pad` one more
-    segment runs past T (if it starts before T): its actions beyond T are masked (Sec. 6.3, pad_additional).
+    segment runs past T (if it starts before T): its actions beyond T are masked (the reference's pad_additional).
     """
     lengths = segment_lengths(steps, max_segments)
     length = steps // (steps // lengths[int(torch.randint(len(lengths), (1,), generator=generator))])
@@ -72,13 +76,14 @@ def valid_tokens(starts: Tensor, length: int, steps: int) -> Tensor:
 
 def nstep_targets(rewards: Tensor, dones: Tensor, values: Tensor, v_target: Tensor, starts: Tensor, length: int,
                   gamma: float) -> Tensor:
-    """Targets of the critic's L+1 outputs for segments starting at `starts` (Eq. 5.6, vectorised):
+    """Targets of the critic's L+1 outputs for segments starting at `starts` (Eq. 5.8, vectorised):
 
-        G_0 = v_target,   G_k = sum_{j<k} gamma^j r_{t+j} + gamma^k V'(s_{t+k}),  k = 1..L,
+        G_0 = v_target,   G_k = sum_{j<k} gamma^j r_{t+j} + gamma^k V_tar(s_{t+k}),  k = 1..L,
 
-    with rewards and V' zero past T and cut after a done (V'(s_T) = 0: no bootstrap at the horizon).
+    with rewards and V_tar zero past T and cut after a done (V_tar(s_T) = 0: no bootstrap at the horizon); v_target is
+    the V target of Eq. 5.7, Q_tar of a new action sequence.
 
-    Args: rewards, dones, values (B, T): r_t, done_t, V'(s_t); v_target (B, S); starts (S,). Returns (B, S, L+1).
+    Args: rewards, dones, values (B, T): r_t, done_t, V_tar(s_t); v_target (B, S); starts (S,). Returns (B, S, L+1).
     """
     b, t = rewards.shape
     pad = lambda x: torch.cat([x, x.new_zeros(b, length + 1)], -1)  # noqa: E731
@@ -92,21 +97,17 @@ def nstep_targets(rewards: Tensor, dones: Tensor, values: Tensor, v_target: Tens
     return torch.cat([v_target[..., None], targets[..., 1:]], -1)
 
 
-def sample_params(dist: ParamGaussian, eps: Tensor) -> Tensor:
-    """Reparameterised samples mean + L eps: dist over (B, P), eps (B, S, P) -> (B, S, P)."""
-    chol = dist.chol if dist.chol.dim() == 2 else dist.chol[:, None]
-    return dist.mean[:, None] + (chol @ eps[..., None]).squeeze(-1)
-
-
 def segment_actions(mp: ProDMP, params: Tensor, starts: Tensor, length: int, dt: float, *, cond_pos: Tensor,
                     cond_vel: Tensor, episode_pos: Tensor | None = None) -> Tensor:
     """The desired (pos, vel) (B, S, L+1, 2D) of `params` (B, S, P) at steps t..t+L of each segment, the ProDMP
     conditioned at init_time t dt on (cond_pos, cond_vel) (B, S, D): point 0 is that state itself, points 1..L
-    the segment's actions (times past the ProDMP's duration are clamped; such actions are masked).
+    the segment's actions (times past the ProDMP's duration are clamped; such actions are masked). Re-conditioning
+    the ProDMP's initial condition (Eq. 5.4) at the replayed state makes the new sequence start where the replayed
+    one was (Fig. 5.3, App. C.1.2).
 
     With a relative goal, g_eff = s_g g + y_b moves with the start y_b: the goal parameter is shifted by
     -(y_b - y_0) / s_g (s_g the goal's fixed scale) so the re-conditioned primitive keeps the episode's goal
-    (`episode_pos` (B, D) = y_0; exact, unlike the reference's unscaled shift, Sec. 8.4).
+    (`episode_pos` (B, D) = y_0; exact, unlike the reference's unscaled shift).
     """
     if mp.relative_goal:
         if episode_pos is None:
@@ -130,62 +131,90 @@ def gather_segments(x: Tensor, starts: Tensor, length: int) -> Tensor:
 
 
 # -- the two updates (used by `train` and `mpil bench rl`) ----------------------------------------------------------
-def critic_step(s: Session, target: TransformerCritic, old_policy: torch.nn.Module, buffer: ReplayBuffer, mp: ProDMP,
-                dt: float, iteration: int, generator: torch.Generator) -> float:
-    """One critic gradient step on a fresh batch and segmentation (Sec. 6.4); returns the loss."""
-    tc = s.cfg.top_erl
+@dataclass
+class Learner:
+    """What TOP-ERL's two gradient steps change: the policy pi_theta and the critic, their Polyak targets (frozen
+    copies) and their Adam optimisers."""
+
+    policy: EpisodicPolicy
+    critic: TransformerCritic
+    target_policy: nn.Module
+    target_critic: nn.Module
+    opt: torch.optim.Optimizer
+    critic_opt: torch.optim.Optimizer
+
+
+def critic_step(cfg: RLConfig, learner: Learner, buffer: ReplayBuffer, mp: ProDMP, dt: float, beta: float | None,
+                iteration: int, generator: torch.Generator) -> float:
+    """One Adam step of the critic on Eq. 5.7 for a fresh replay batch and random segmentation; returns the loss.
+
+    The targets come from the target critic (`nstep_targets`, Eq. 5.8); the V target G_0 is its Q of the actions of
+    w~ = mu~ + L~ eps, pi~ the policy projected around the target policy (entropy bound `beta`), re-conditioned on
+    the replayed state at the segment start (`segment_actions`) and read at the segment's last real action. With
+    top_erl.target_update "step" the target critic then follows at rate top_erl.target_rate. mp: the ProDMP on the
+    buffer's device; dt: the control step (s)."""
+    tc = cfg.top_erl
     b = buffer.sample(tc.batch_size, generator)
-    n, steps = b["rewards"].shape
+    (n, steps), device, dtype = b["rewards"].shape, b["rewards"].device, b["rewards"].dtype
     starts, length = draw_segments(steps, tc.max_segments, generator, pad=True)
-    starts = starts.to(s.device)
-    valid = valid_tokens(starts, length, steps).to(s.dtype)
+    starts = starts.to(device)
+    valid = valid_tokens(starts, length, steps).to(dtype)
     seg_states, seg_starts = b["states"][:, starts], starts.expand(n, -1)
     with torch.no_grad():
-        # V target: the target critic on a new action sequence of the projected current policy, conditioned on
-        # the replayed state at the segment start (Fig. C.1), read at its last real action
-        proj = s.project(s.policy(b["contexts"]), old_policy(b["contexts"]), iteration)
-        eps = torch.randn(n, len(starts), mp.num_params, generator=generator, dtype=torch.float64).to(s.device, s.dtype)
+        with numerics(cfg, iteration, "the trust-region projection"):
+            proj = project_policy(learner.policy(b["contexts"]), learner.target_policy(b["contexts"]), cfg.projection,
+                                  beta)
+        eps = torch.randn(n, len(starts), mp.num_params, generator=generator, dtype=torch.float64).to(device, dtype)
         new = segment_actions(mp, sample_params(proj, eps), starts, length, dt, cond_pos=b["cond_pos"][:, starts],
                               cond_vel=b["cond_vel"][:, starts], episode_pos=b["cond_pos"][:, 0])[..., 1:, :]
-        q_new = target(seg_states, seg_starts, new * valid[:, 1:, None])
+        q_new = learner.target_critic(seg_states, seg_starts, new * valid[:, 1:, None])
         last = (steps - starts).clamp_max(length)
-        v_target = q_new[:, torch.arange(len(starts), device=s.device), last]
-        values = target.value(b["states"], torch.arange(steps, device=s.device).expand(n, -1))
+        v_target = q_new[:, torch.arange(len(starts), device=device), last]
+        values = learner.target_critic.value(b["states"], torch.arange(steps, device=device).expand(n, -1))
         targets = nstep_targets(tc.reward_scale * b["rewards"], b["dones"], values, v_target, starts, length,
                                 tc.gamma)
-    pred = s.critic(seg_states, seg_starts, gather_segments(b["actions"], starts, length))
+    pred = learner.critic(seg_states, seg_starts, gather_segments(b["actions"], starts, length))
     loss = ((pred - targets) * valid).pow(2).mean()  # padded tokens are zero in both and still counted
-    s.check("critic loss", loss.item(), iteration)
-    s.critic_opt.zero_grad(set_to_none=True)
+    check(cfg, "critic loss", loss.item(), iteration)
+    learner.critic_opt.zero_grad(set_to_none=True)
     loss.backward()
-    s.critic_opt.step()
+    learner.critic_opt.step()
     if tc.target_update == "step":
-        polyak(target, s.critic, tc.target_rate)
+        polyak(learner.target_critic, learner.critic, tc.target_rate)
     return loss.item()
 
 
-def policy_step(s: Session, old_policy: torch.nn.Module, buffer: ReplayBuffer, mp: ProDMP, dt: float,
+def policy_step(cfg: RLConfig, learner: Learner, buffer: ReplayBuffer, mp: ProDMP, dt: float, beta: float | None,
                 iteration: int, generator: torch.Generator) -> tuple[float, float]:
-    """One policy gradient step through the frozen critic (Sec. 6.5); returns (Q loss, trust-region loss)."""
-    tc, pc = s.cfg.top_erl, s.cfg.projection
+    """One Adam step of the policy on -J(theta) + L_TR through the frozen critic; returns (-J(theta), L_TR).
+
+    J(theta) (Eq. 5.9): the critic's Q of the action prefixes of the reparameterised w~ = mu~ + L~ eps (the gradient
+    flows through pi~, the policy's output projected around the target policy with entropy bound `beta`) on the
+    segments of a fresh replay batch and random segmentation, the ProDMP conditioned on the episode's start state
+    (the reference: "worked better" than the segment's); top_erl.policy_loss "sum" over a segment's L prefixes (the
+    code) or "mean" (Eq. 5.9), averaged over trajectories and segments."""
+    tc, pc = cfg.top_erl, cfg.projection
     b = buffer.sample(tc.batch_size, generator)
-    n, steps = b["rewards"].shape
+    (n, steps), device, dtype = b["rewards"].shape, b["rewards"].device, b["rewards"].dtype
     starts, length = draw_segments(steps, tc.max_segments, generator, pad=False)
-    starts = starts.to(s.device)
-    pred = s.policy(b["contexts"])
+    starts = starts.to(device)
+    pred = learner.policy(b["contexts"])
     with torch.no_grad():
-        old = old_policy(b["contexts"])
-    proj = s.project(pred, old, iteration)
-    eps = torch.randn(n, len(starts), mp.num_params, generator=generator, dtype=torch.float64).to(s.device, s.dtype)
-    # from the episode's own start state (the reference: "worked better" than the segment's)
+        target = learner.target_policy(b["contexts"])
+    with numerics(cfg, iteration, "the trust-region projection"):
+        proj = project_policy(pred, target, pc, beta)
+    eps = torch.randn(n, len(starts), mp.num_params, generator=generator, dtype=torch.float64).to(device, dtype)
     params = sample_params(proj, eps)
-    offsets = torch.arange(1, length + 1, device=s.device)
-    times = dt * (starts[:, None] + offsets).to(s.dtype)
+    times = dt * (starts[:, None] + torch.arange(1, length + 1, device=device)).to(dtype)
     traj = mp.trajectory(params, times, init_pos=b["cond_pos"][:, None, 0], init_vel=b["cond_vel"][:, None, 0])
-    q = s.critic(b["states"][:, starts], starts.expand(n, -1), torch.cat([traj.pos, traj.vel], -1))[..., 1:]
+    q = learner.critic(b["states"][:, starts], starts.expand(n, -1), torch.cat([traj.pos, traj.vel], -1))[..., 1:]
     q_loss = -(q.sum(-1).mean() if tc.policy_loss == "sum" else q.mean())
     tr_loss = trust_region_loss(pc.kind, pred.mean, pred.chol, proj.mean, proj.chol, coeff=pc.trust_region_coeff)
-    s.policy_step(q_loss + tr_loss, iteration)
+    loss = q_loss + tr_loss
+    check(cfg, "policy loss", loss.item(), iteration)
+    learner.opt.zero_grad(set_to_none=True)
+    loss.backward()
+    learner.opt.step()
     return q_loss.item(), tr_loss.item()
 
 
@@ -202,51 +231,62 @@ def train(cfg: RLConfig, out: Path | str, *, init: Path | str | None = None,
     """Train TOP-ERL on `cfg` into the run folder `out` (resuming it), optionally from an IL run `init`.
     A schedule without one policy update is refused first (`check_top_erl_schedule`), before the folder."""
     check_top_erl_schedule(cfg)
-    tc = cfg.top_erl
-
-    def extras(s: Session) -> dict:
-        c = s.collector
-        return {"buffer": ReplayBuffer(tc.buffer_size, c.steps, context_dim=c.context_dim, state_dim=c.state_dim,
-                                       num_dof=c.num_dof, dtype=s.dtype, device=s.device),
-                "target_critic": target_copy(s.critic), "old_policy": target_copy(s.policy)}
-
+    tc, pc = cfg.top_erl, cfg.projection
     s = Session.open(cfg, "top_erl", out, init=init, stats=STATS, collector=collector,
-                     critic=lambda c: build_critic(cfg, c), extras=extras)
-    buffer, target, old_policy = s.extras["buffer"], s.extras["target_critic"], s.extras["old_policy"]
-    mp, dt = s.collector.mp.to(s.device), s.collector.dt
+                     critic=lambda c: build_critic(cfg, c))
     try:
+        # Adam for the policy and the critic, both learning rates falling linearly to final_lr_fraction over
+        # decay_iterations; the Polyak targets start as copies; the replay buffer
+        learner = Learner(s.policy, s.critic, target_copy(s.policy), target_copy(s.critic),
+                          torch.optim.Adam(s.policy.parameters(), lr=cfg.train.lr, weight_decay=cfg.train.weight_decay),
+                          torch.optim.Adam(s.critic.parameters(), lr=cfg.critic.lr,
+                                           weight_decay=cfg.critic.weight_decay))
+        lr_decay = [LinearLR(o, 1.0, cfg.train.final_lr_fraction, cfg.train.decay_iterations)
+                    for o in (learner.opt, learner.critic_opt)]
+        c = s.collector
+        buffer = ReplayBuffer(tc.buffer_size, c.steps, context_dim=c.context_dim, state_dim=c.state_dim,
+                              num_dof=c.num_dof, dtype=s.dtype, device=s.device)
+        s.start(optimizer=learner.opt, critic_optimizer=learner.critic_opt, schedulers=lr_decay, buffer=buffer,
+                target_critic=learner.target_critic, target_policy=learner.target_policy)
         for it in s.iterations():
             gen = iteration_generator(cfg.train.seed, it)
-            # 1. collect and store
-            batch, _ = s.sample(it, gen)
+            # 1. sample w = mu(s) + L eps from the policy; store the episodes
+            eps = torch.randn(cfg.env.episodes, s.policy.num_params, generator=gen, dtype=torch.float64)
+            batch, _ = s.collect(it, lambda pi: sample_params(pi, eps.to(pi.mean)))
             buffer.add(batch, cfg.train.reward_event)
             t0 = time.perf_counter()
             stats: dict[str, float | None] = {"buffer_episodes": len(buffer)}
             ready = len(buffer) >= tc.batch_size
+            beta = entropy_bound(pc, it, cfg.train.iterations, s.initial_entropy, s.policy.num_params)
 
-            # 2. critic: fresh batch and segmentation every step, Polyak target
+            # 2. critic: Adam steps on Eq. 5.7, a fresh batch and segmentation each; the target critic follows
             if ready and it >= tc.critic_start:
                 s.critic.train()
-                losses = [critic_step(s, target, old_policy, buffer, mp, dt, it, gen) for _ in range(tc.critic_steps)]
+                losses = [critic_step(cfg, learner, buffer, s.mp, c.dt, beta, it, gen) for _ in range(tc.critic_steps)]
                 if tc.target_update == "iteration":
-                    polyak(target, s.critic, tc.target_rate)
+                    polyak(learner.target_critic, s.critic, tc.target_rate)
                 stats["critic_loss"] = sum(losses) / len(losses)
             t1 = time.perf_counter()
 
-            # 3. policy through the frozen critic, 4. the old policy follows by Polyak averaging
+            # 3. policy: Adam steps on -J(theta) (Eq. 5.9) + L_TR through the frozen critic; 4. the target policy
             if ready and it >= tc.policy_start:
                 s.critic.eval().requires_grad_(False)
-                results = [policy_step(s, old_policy, buffer, mp, dt, it, gen) for _ in range(tc.policy_steps)]
+                results = [policy_step(cfg, learner, buffer, s.mp, c.dt, beta, it, gen) for _ in range(tc.policy_steps)]
                 s.critic.requires_grad_(True)
-                polyak(old_policy, s.policy, tc.target_policy_rate)
+                polyak(learner.target_policy, s.policy, tc.target_policy_rate)
                 stats["policy_loss"] = sum(r[0] for r in results) / len(results)
                 stats["trust_region_loss"] = sum(r[1] for r in results) / len(results)
             t2 = time.perf_counter()
 
-            # 5. evaluate, log, checkpoint
+            # 5. decay the learning rates (a warm-up iteration steps no optimiser, which torch warns of); evaluate,
+            # log, checkpoint
+            with warnings.catch_warnings():
+                warnings.filterwarnings("ignore", message="Detected call of `lr_scheduler.step", category=UserWarning)
+                for scheduler in lr_decay:
+                    scheduler.step()
             with torch.no_grad():
                 contexts = s.tensor(batch.contexts)
-                stats.update(s.trust_region_distances(s.policy(contexts), old_policy(contexts)))
+                stats.update(policy_distances(pc.kind, s.policy(contexts), learner.target_policy(contexts)))
             stats.update(critic_time_s=t1 - t0, policy_time_s=t2 - t1)
             s.end_iteration(it, batch, stats, time.perf_counter() - t0)
     finally:
