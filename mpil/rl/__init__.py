@@ -1,5 +1,9 @@
 """Episodic reinforcement learning with movement-primitive policies: trust-region projection layers (TRPL), the
-ProDMP policy, critics, rollouts, and the algorithms (`mpil.rl.tce`, `mpil.rl.bbrl`; `ALGORITHMS` by name)."""
+ProDMP policy, critics, rollouts, and the algorithms (`mpil.rl.tce`, `mpil.rl.bbrl`, `mpil.rl.top_erl`; `trainer`
+by name, one of `mpil.rl.config.ALGOS`)."""
+
+from collections.abc import Callable
+from pathlib import Path
 
 from mpil.rl.projections import (
     KINDS,
@@ -24,8 +28,9 @@ __all__ = [
 ]
 
 
-def trainer(algo: str):
-    """The `train(cfg, out, *, init=None, collector=None) -> run folder` of algorithm `algo` (one of ALGOS)."""
+def trainer(algo: str) -> Callable[..., Path]:
+    """The `train(cfg, out, *, init=None, collector=None) -> run folder` of algorithm `algo` (one of ALGOS); it
+    refuses a config that names another algo."""
     import importlib
 
     from mpil.rl.config import ALGOS

@@ -1,4 +1,4 @@
-"""State-value critic and its input normalisation, shared by the episodic-RL algorithms (episodic-rl.md Sec. 5.4).
+"""State-value critic V_phi(s) and its input normalisation, shared by TCE (Eq. 4.8) and BBRL (Eq. 4.1).
 
 `ValueNet`: V(s) as an orthogonally initialised MLP (gain sqrt 2 hidden, 1 output). `RunningNorm`: the
 running mean / variance of the critic's inputs (SB3-style parallel update, no clipping), updated once per

@@ -1,4 +1,4 @@
-"""Trajectory replay buffer for off-policy episodic RL (TOP-ERL; episodic-rl.md Sec. 6.1).
+"""Trajectory replay buffer for off-policy episodic RL (TOP-ERL: the buffer B of Algorithm 4).
 
 Whole episodes of T steps are stored in a preallocated FIFO ring and sampled with replacement. Per episode:
 

@@ -1,8 +1,9 @@
 """Episodic rollouts: one ProDMP parameter vector per episode, executed through the env's joint PD tracking.
 
-What the reference MP wrapper does (environments.md Sec. 1.8, episodic-rl.md Sec. 7): reset, show the policy
-the context, map its parameter vector to desired joint positions and velocities at t = dt..T dt from the
-measured start state (t_0 = 0, q_0, qdot_0), track them with the PD and step the env; the per-step record is
+What the reference code's MP wrapper does: reset, show the policy the context, map its parameter vector w to
+desired joint positions and velocities at t = dt..T dt from the measured start state (t_0 = 0, q_0, qdot_0; the
+ProDMP's a = Psi^T w of Eq. 4.2 with its initial condition), track them with the PD and step the env; the per-step
+record is
 what TCE and TOP-ERL learn from. The execution itself is `mpil.rollout.sim.execute_prodmp`; this module only
 batches it.
 
@@ -96,7 +97,7 @@ def event_rewards(rewards: Tensor, event_step: Tensor) -> Tensor:
     rewards (N, T); event_step (N,) the 1-based control step of the event (reward index event_step - 1), 0 where
     it did not happen (that episode is unchanged) -> (N, T) with zeros after the event and the same returns.
     E.g. the sparse hopper reward, paid at the last step from the jump's max height, moves to the take-off step,
-    where the state (and so V) can predict it (episodic-rl.md Sec. 5.1).
+    where the state (and so V) can predict it.
     """
     num_steps = rewards.shape[-1]
     if event_step.shape != rewards.shape[:1] or bool(((event_step < 0) | (event_step > num_steps)).any()):

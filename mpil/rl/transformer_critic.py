@@ -1,5 +1,4 @@
-"""TOP-ERL's critic: a small causal transformer over a segment's actions (episodic-rl.md Sec. 6.2; dissertation
-Sec. 5.3, Fig. 5.2).
+"""TOP-ERL's critic: a small causal transformer over a segment's actions (dissertation Sec. 5.4.2, Fig. 5.2).
 
 Tokens: token 0 is a linear embedding (no bias) of the state s_t at the segment start (observation plus time);
 tokens 1..L embed the actions a_t..a_{t+L-1}, each the desired (position, velocity) pair (2D,) the ProDMP
@@ -7,7 +6,7 @@ commands at (t + j + 1) dt. A learned absolute position table is indexed by [t, 
 and the first action share step t). Pre-LayerNorm blocks (causal self-attention, MLP n_embd -> 4 n_embd ->
 n_embd with GELU), a final LayerNorm and a linear head (no bias) give L+1 outputs:
 
-    out[0] = V(s_t),      out[k] = Q(s_t, a_t, ..., a_{t+k-1}),  k = 1..L       (Eq. 5.5)
+    out[0] = V(s_t),      out[k] = Q(s_t, a_t, ..., a_{t+k-1}),  k = 1..L       (V_phi, Q_phi of Eq. 5.7)
 
 The causal mask makes out[k] depend on the first k actions only. Initialisation as nanoGPT: weights N(0, 0.02),
 biases 0, the residual output projections N(0, 0.02 / sqrt(2 n_layer)).
@@ -79,7 +78,7 @@ class TransformerCritic(nn.Module):
 
 
 def target_copy(net: nn.Module) -> nn.Module:
-    """A frozen copy of `net` (the Polyak target network or old policy)."""
+    """A frozen copy of `net` (a Polyak target: of the critic or of the policy)."""
     target = copy.deepcopy(net)
     target.requires_grad_(False)
     return target
