@@ -209,9 +209,9 @@ def _replanning_figure() -> Figure:
     for d in range(mp.num_dof):
         for row, (name, unit) in enumerate([("position", "a.u."), ("velocity", "a.u./s")]):
             ax = axes[row, d]
-            for i, plan in enumerate(plans):
-                y = (plan.traj.pos if row == 0 else plan.traj.vel)[:, d].numpy()
-                _plot_plan(ax, t[plan.k:], y, plan, i)
+            for i, segment in enumerate(plans):
+                y = (segment.traj.pos if row == 0 else segment.traj.vel)[:, d].numpy()
+                _plot_plan(ax, t[segment.k:], y, segment, i)
             for t_b in REPLAN_TIMES:
                 ax.axvline(t_b, color="grey", lw=0.8, ls=":")
             symbol = "y" if row == 0 else r"\dot y"
@@ -220,9 +220,9 @@ def _replanning_figure() -> Figure:
     axes[0, 0].legend(fontsize=8)
 
     ax = axes[2, 0]
-    for i, plan in enumerate(plans):
-        _plot_plan(ax, plan.traj.pos[:, 0].numpy(), plan.traj.pos[:, 1].numpy(), plan, i)
-        ax.plot(*plan.traj.pos[0].numpy(), "o", color=f"C{i}", ms=5)
+    for i, segment in enumerate(plans):
+        _plot_plan(ax, segment.traj.pos[:, 0].numpy(), segment.traj.pos[:, 1].numpy(), segment, i)
+        ax.plot(*segment.traj.pos[0].numpy(), "o", color=f"C{i}", ms=5)
     ax.set(xlabel="$y_0$ (a.u.)", ylabel="$y_1$ (a.u.)", title="2-D path (dots: start and replanning states)")
     ax.set_aspect("equal", adjustable="datalim")
     ax.grid(alpha=0.3)

@@ -19,7 +19,7 @@ import math
 import subprocess
 from collections.abc import Iterable, Mapping
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import torch
 import yaml
@@ -28,6 +28,9 @@ from mpil.config import convert, read_yaml
 from mpil.io import write_atomic
 from mpil.models.config import ModelConfig, build_model
 from mpil.models.models import TrajectoryModel
+
+if TYPE_CHECKING:
+    from torch.utils.tensorboard import SummaryWriter
 
 
 class DivergedError(ValueError):
@@ -113,7 +116,7 @@ class RunFolder:
         self.last = self.path / "checkpoints" / "last.pt"
         self.best = self.path / "checkpoints" / "best.pt"
         self.history: list[dict[str, Any]] = []
-        self._writer = None
+        self._writer: SummaryWriter | None = None  # opened by `start`
 
     def resume_state(self) -> dict[str, Any] | None:
         """The last checkpoint when the folder holds a compatible run, else None (a fresh run).

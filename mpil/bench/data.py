@@ -13,6 +13,7 @@ import statistics
 import tempfile
 import time
 from pathlib import Path
+from typing import Any
 
 from mpil.bench.timing import finish_machine_info, machine_info, pinned_threads
 from mpil.builders.mnist import MnistConfig, build_mnist
@@ -27,7 +28,7 @@ def run_data_benchmark(out: Path, *, per_digit: int = 2000, workers: tuple[int, 
         raise ValueError(f"rounds must be >= 1, got {rounds}")
     cfg = MnistConfig(per_digit=per_digit, seed=seed)
     seconds: dict[int, list[float]] = {w: [] for w in workers}
-    builds = {}
+    builds: dict[tuple[int, int], dict[str, Any]] = {}  # (workers, round) -> the build's facts
     with pinned_threads(threads), tempfile.TemporaryDirectory(prefix="mpil-bench-data-") as tmp:
         info = machine_info()  # timings mean little on a busy machine: record how busy it was
         for r in range(rounds):

@@ -21,6 +21,7 @@ import statistics
 import tempfile
 import time
 from pathlib import Path
+from typing import Any
 
 import mujoco
 import numpy as np
@@ -133,7 +134,7 @@ def run_envs_benchmark(out: Path, steps: int = 20_000, seed: int = 0, build_demo
         demo_builds = _demo_build_times(build_demos, seed) if build_demos else None
         info = finish_machine_info(info)
     results = {name: statistics.median(values) for name, values in per_round.items()}
-    payload = {
+    payload: dict[str, Any] = {
         "benchmark": "envs (box pushing, no rendering)",
         "config": {"control_steps": steps, "substeps": 10, "episode_steps": env.episode_steps, "seed": seed,
                    "rounds": rounds, "raw_baseline": "mj_step replaying the env's torques from its states"},

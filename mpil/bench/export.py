@@ -28,6 +28,7 @@ import tempfile
 import time
 from collections.abc import Sequence
 from pathlib import Path
+from typing import Any
 
 from mpil.bench.timing import finish_machine_info, machine_info, pinned_threads
 from mpil.data.lerobot_export import export_lerobot, load_lerobot
@@ -44,7 +45,7 @@ def _cpu_s() -> float:
     return own.ru_utime + own.ru_stime + children.ru_utime + children.ru_stime
 
 
-def _timed_export(source: Path, out: Path, **options) -> tuple[float, float]:
+def _timed_export(source: Path, out: Path, **options: Any) -> tuple[float, float]:
     """Wall and CPU seconds of one export of `source` into the new folder `out` (removed afterwards)."""
     start, start_cpu = time.perf_counter(), _cpu_s()
     export_lerobot(source, out, progress=False, **options)
@@ -59,7 +60,8 @@ def run_export_benchmark(out: Path | str, *, box_push: Path | str = "datasets/bo
     """Time the cases of the module docstring; print a table, write JSON to `out` and return it."""
     if episodes < 1 or rounds < 1 or not workers or min(workers) < 1:
         raise ValueError(f"episodes, rounds and workers must be >= 1, got {episodes}, {rounds}, {list(workers)}")
-    sets = {"box_push": (Path(box_push), {}), "digits": (Path(digits), {"arrays": DIGIT_ARRAYS})}
+    sets: dict[str, tuple[Path, dict[str, Any]]] = {"box_push": (Path(box_push), {}),
+                                                    "digits": (Path(digits), {"arrays": DIGIT_ARRAYS})}
     cases = []
     for name, (source, options) in sets.items():
         with open_dataset(source) as ds:
@@ -97,7 +99,7 @@ def run_export_benchmark(out: Path | str, *, box_push: Path | str = "datasets/bo
                     checks[i] = _check(target, count)
                 shutil.rmtree(target)
         info = finish_machine_info(info)
-    results = []
+    results: list[dict[str, Any]] = []
     for i, (name, writer, w, count, _) in enumerate(cases):
         if i in refused:
             results.append({"set": name, "writer": writer, "workers": w, "episodes": count, "refused": refused[i]})
@@ -108,11 +110,11 @@ def run_export_benchmark(out: Path | str, *, box_push: Path | str = "datasets/bo
                         "wall_s_rounds": samples[i]["wall_s"], "cpu_s_rounds": samples[i]["cpu_s"],
                         "episodes_per_s": count / wall, "loaded": checks[i]})
     timed = [r for r in results if "refused" not in r]
-    for r in timed:  # speed-ups against the baseline of the same set and size
-        base = next((b for b in timed if b["set"] == r["set"] and b["writer"] == "save_episode"
-                     and b["episodes"] == r["episodes"]), None)
-        r["speedup_wall"] = base["wall_s"] / r["wall_s"] if base else None
-        r["speedup_cpu"] = base["cpu_s"] / r["cpu_s"] if base else None
+    for row in timed:  # speed-ups against the baseline of the same set and size
+        base = next((b for b in timed if b["set"] == row["set"] and b["writer"] == "save_episode"
+                     and b["episodes"] == row["episodes"]), None)
+        row["speedup_wall"] = base["wall_s"] / row["wall_s"] if base else None
+        row["speedup_cpu"] = base["cpu_s"] / row["cpu_s"] if base else None
     payload = {"benchmark": "export", "rounds": rounds, "machine": info, "digit_arrays": list(DIGIT_ARRAYS),
                "sources": {k: str(v[0]) for k, v in sets.items()}, "results": results}
     write_json_atomic(Path(out), payload)

@@ -39,6 +39,7 @@ from mpil.il.train import load_run, shuffle_views, train, validate
 from mpil.io import write_json_atomic
 from mpil.models.config import build_model
 from mpil.models.decoders import ParamGaussian
+from mpil.models.encoders import ImageEncoder
 from mpil.models.heads import MPHead
 from mpil.models.nets import LatentGaussian
 from mpil.runs import read_metrics
@@ -87,6 +88,7 @@ def step_profile(cfg: ILConfig, *, repeats: int = 5, seed: int = 0) -> dict[str,
     samples: dict[str, dict[str, list[float]]] = {layout: {part: [] for part in (*STEP_PARTS, "total")}
                                                   for layout in ("contiguous", "channels_last")}
     order = torch.randperm(len(train_set), generator=generator)
+    assert isinstance(model.encoder, ImageEncoder)  # a digit config
     for step in range(2 * repeats + 2):  # the first step of each layout is a warm-up
         layout = ("contiguous", "channels_last")[step % 2]
         model.encoder.set_channels_last(layout == "channels_last")

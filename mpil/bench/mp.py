@@ -44,6 +44,7 @@ import os
 import time
 from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
 import torch
 from torch import nn
@@ -51,9 +52,10 @@ from torch import nn
 from mpil.bench.timing import finish_machine_info, interleave, load_average, machine_info, pinned_threads
 from mpil.bench.timing import median_ms  # noqa: F401  (re-exported: other benchmarks import it from here)
 from mpil.io import write_json_atomic
-from mpil.mp import DMP, ProDMP, validation
+from mpil.mp import DMP, ProDMP, TimeBasis, validation
 
-HYPERPARAMS = dict(num_dof=2, num_basis=10, tau=6.0, alpha=25.0, alpha_phase=2.0, duration=6.0, basis_width=2.0)
+HYPERPARAMS: dict[str, Any] = dict(num_dof=2, num_basis=10, tau=6.0, alpha=25.0, alpha_phase=2.0, duration=6.0,
+                                   basis_width=2.0)
 TIME_STEPS = 6001
 PASSES = ("fp", "fp_ic", "bp", "bp_ic")
 MP_PYTORCH_DT = 0.01
@@ -96,8 +98,9 @@ def _mpil_pipelines(inputs: _Inputs, times: torch.Tensor, compiled: bool = False
     basis = prodmp.basis(times)
     net, x = inputs.net, inputs.x
 
-    def run_prodmp(grid, mp: ProDMP = prodmp) -> Pipeline:
+    def run_prodmp(grid: torch.Tensor | TimeBasis, mp: ProDMP = prodmp) -> Pipeline:
         def run(new_ic: bool) -> Outputs:
+            t_b: torch.Tensor | float
             t_b, y_b, v_b = inputs.initial(new_ic)
             if not new_ic:
                 t_b = 0.0  # the fixed boundary is at the start
@@ -145,7 +148,7 @@ def _mp_pytorch_pipelines(inputs: _Inputs, times: torch.Tensor, reference: Pipel
     dmp = MPFactory.init_mp("dmp", args, num_dof=hp["num_dof"], tau=hp["tau"])
     net, x = inputs.net, inputs.x
 
-    def runner(mp, with_time: bool) -> Pipeline:
+    def runner(mp: Any, with_time: bool) -> Pipeline:
         mp.update_inputs(times=times, params=net(x).detach(), init_time=inputs.fixed[0], init_pos=inputs.fixed[1],
                          init_vel=inputs.fixed[2])
 
@@ -167,7 +170,7 @@ def _mp_pytorch_pipelines(inputs: _Inputs, times: torch.Tensor, reference: Pipel
     return pipelines
 
 
-def _case(run: Pipeline, pass_name: str, grads: Outputs) -> Callable[[], None]:
+def _case(run: Pipeline, pass_name: str, grads: tuple[torch.Tensor, ...]) -> Callable[[], None]:
     new_ic, backward = pass_name.endswith("_ic"), pass_name.startswith("bp")
 
     def step() -> None:
@@ -263,7 +266,7 @@ def _ratios(ms: dict, p: str, b: int) -> dict[str, float]:
              "mp_pytorch_prodmp_over_prodmp_basis": ("mp_pytorch_prodmp", "prodmp_basis"),
              "mp_pytorch_prodmp_over_prodmp_times": ("mp_pytorch_prodmp", "prodmp_times"),
              "mp_pytorch_dmp_over_prodmp_basis": ("mp_pytorch_dmp", "prodmp_basis")}
-    return {name: get(a) / get(c) for name, (a, c) in pairs.items() if get(a) is not None and get(c) is not None}
+    return {name: x / y for name, (a, c) in pairs.items() if (x := get(a)) is not None and (y := get(c)) is not None}
 
 
 def format_table(payload: dict) -> str:
@@ -339,8 +342,8 @@ def profile_backward(batch: int = 64, *, rounds: int = 3, repeats: int = 10, see
                 for _ in range(repeats):
                     cases[name]()
             tables[name] = prof.key_averages().table(sort_by="self_cpu_time_total", row_limit=10)
-    result = {"batch": batch, "load_average_after": load,
-              "cpu_median_ms": {name: t["cpu_median_ms"] for name, t in timings.items()}}
+    result: dict[str, Any] = {"batch": batch, "load_average_after": load,
+                              "cpu_median_ms": {name: t["cpu_median_ms"] for name, t in timings.items()}}
     for name, ms in result["cpu_median_ms"].items():
         print(f"{name:>32} {ms:8.3f} ms CPU")
     for name, table in tables.items():
@@ -361,6 +364,7 @@ def compare_prodmp(before: Path, *, rounds: int = 10, repeats: int = 10, seed: i
     before, after]}.
     """
     spec = importlib.util.spec_from_file_location("prodmp_before", before)
+    assert spec is not None and spec.loader is not None, f"{before}: not loadable as a Python module"
     module = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(module)
     use_mp_pytorch = has_mp_pytorch() if mp_pytorch is None else mp_pytorch

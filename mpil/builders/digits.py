@@ -8,12 +8,15 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import cv2
 import numpy as np
 
 from mpil.builders.strokes import digit_waypoints, minimum_jerk_path
+
+if TYPE_CHECKING:
+    from mpil.mp import ProDMP
 
 IMAGE_SIZE = 40
 PX_PER_UNIT = IMAGE_SIZE / 7.0
@@ -94,7 +97,7 @@ class MnistConfig:
         """The shared time grid (T,) in s."""
         return np.linspace(0.0, self.duration, round(self.duration * self.rate) + 1)
 
-    def prodmp(self):  # -> mpil.mp.ProDMP, imported lazily so workers never load torch
+    def prodmp(self) -> ProDMP:  # imported lazily so workers never load torch
         """The ProDMP whose parameters `prodmp_params` are (parameter layout: [x0, y0, w_x.., g_x, w_y.., g_y])."""
         from mpil.mp import ProDMP
 
