@@ -33,7 +33,7 @@ def test_version() -> None:
 
 def test_finetune_runs_the_bandit_and_eval_rl_summarises_it(tmp_path) -> None:
     run = tmp_path / "bandit"
-    result = run_cli("finetune", "--algo", "bbrl", "--config", "configs/rl/bandit.yaml", "--out", str(run),
+    result = run_cli("finetune", "--algo", "bbrl", "--config", "configs/rl/bandit_bbrl.yaml", "--out", str(run),
                      "--set", "train.iterations=2", "--set", "train.progress=false")
     assert result.returncode == 0, result.stderr
     assert result.stdout.strip() == str(run)

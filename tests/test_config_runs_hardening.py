@@ -183,8 +183,8 @@ def test_every_shipped_config_still_resolves(tmp_path) -> None:
 
 # -- mpil config show -------------------------------------------------------------------------------------------
 def test_config_show_prints_what_a_run_records(tmp_path, capsys) -> None:
-    """The resolved config printed equals the config.yaml a finetune run writes (less the run's own algo and
-    init entries), and the printed YAML of an IL variant equals its loaded config."""
+    """The resolved config printed equals the config.yaml a finetune run writes (less the run's own init
+    entry), and the printed YAML of an IL variant equals its loaded config."""
     import yaml
 
     from cli.main import main
@@ -195,7 +195,7 @@ def test_config_show_prints_what_a_run_records(tmp_path, capsys) -> None:
                  "--set", "train.iterations=2"]) == 0
     capsys.readouterr()
     recorded = yaml.safe_load((tmp_path / "rl" / "config.yaml").read_text())
-    assert {k: v for k, v in recorded.items() if k not in ("algo", "init")} == shown
+    assert {k: v for k, v in recorded.items() if k != "init"} == shown
 
     assert main(["config", "show", "configs/il/box_push_cnmp.yaml"]) == 0
     assert yaml.safe_load(capsys.readouterr().out) == config_to_dict(load_il_config("configs/il/box_push_cnmp.yaml"))

@@ -127,8 +127,8 @@ def test_eval_il_on_an_rl_run_points_to_eval_rl(tmp_path, capsys):
     from mpil.rl import trainer
     from mpil.rl.config import load_rl_config
 
-    run = trainer("bbrl")(load_rl_config("configs/rl/bandit.yaml", ["train.iterations=1", "train.progress=false"]),
-                          tmp_path / "rl")
+    cfg = load_rl_config("configs/rl/bandit_bbrl.yaml", ["train.iterations=1", "train.progress=false"])
+    run = trainer("bbrl")(cfg, tmp_path / "rl")
     err = _error_line(capsys, ["eval", "il", str(run)])
     assert "RL run" in err and "mpil eval rl" in err and str(run) in err
 
