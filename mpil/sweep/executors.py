@@ -99,7 +99,9 @@ def run_local(jobs: Sequence[Job], parallel: int, cpus: int, report: Report, sta
                 report(job, outcome)
             if broken:  # a dead worker breaks the whole pool: the others' jobs failed with it; start a new one
                 pool.shutdown(wait=False, cancel_futures=True)
-                pool = worker_pool(parallel)
+                fresh = worker_pool(parallel)
+                assert fresh is not None  # parallel > 1 here: worker_pool gave a pool above
+                pool = fresh
     except BaseException:
         # an interrupt: end the workers now (their steps die with them; the run folders resume next time)
         for process in list(getattr(pool, "_processes", {}).values()):

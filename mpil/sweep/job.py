@@ -31,7 +31,7 @@ import time
 from dataclasses import dataclass
 from datetime import UTC, datetime
 from pathlib import Path
-from typing import Any
+from typing import IO, Any
 
 from mpil.io import FolderLockedError, lock_dir, write_json_atomic
 
@@ -129,7 +129,7 @@ def step_env(threads: int) -> dict[str, str]:
     return env
 
 
-def _run_step(job: Job, argv: tuple[str, ...], log) -> tuple[int, float, float]:
+def _run_step(job: Job, argv: tuple[str, ...], log: IO[bytes]) -> tuple[int, float, float]:
     """Run one mpil command line as a subprocess of this job; (returncode, wall s, CPU s)."""
     before = resource.getrusage(resource.RUSAGE_CHILDREN)
     clock = time.perf_counter()

@@ -31,11 +31,12 @@ import itertools
 import json
 import re
 import string
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Literal
 
-from mpil.sweep.spec import Block, Resources, Spec, load_spec
+from mpil.sweep.spec import Block, Figure, Resources, Spec, Table, load_spec
 
 _FORMATTER = string.Formatter()
 _SAFE = re.compile(r"[^A-Za-z0-9._+-]+")
@@ -123,7 +124,8 @@ class _Shared:
     """`{shared.NAME}` in a template: the output folder of shared step NAME; records which ones were used."""
 
     def __init__(self, outputs: dict[str, str], where: str) -> None:
-        self._outputs, self._where, self.used = outputs, where, set()
+        self._outputs, self._where = outputs, where
+        self.used: set[str] = set()
 
     def __getattr__(self, name: str) -> str:
         if name.startswith("_"):
@@ -425,7 +427,9 @@ def _check_groups(plan: Plan) -> None:
     """The groups and labels that tables and figures name must be groups of the cells (a typo shows before
     anything runs, not in the report hours later)."""
     groups = {u.group for u in plan.cells}
-    for kind, items in (("tables", plan.spec.tables), ("figures", plan.spec.figures)):
+    aggregates: tuple[tuple[str, Sequence[Table | Figure]], ...] = (("tables", plan.spec.tables),
+                                                                    ("figures", plan.spec.figures))
+    for kind, items in aggregates:
         for i, item in enumerate(items):
             for key, names in (("groups", item.groups), ("labels", list(item.labels))):
                 unknown = [g for g in names if g not in groups]

@@ -32,7 +32,7 @@ from mpil.io import save_figure, write_atomic, write_json_atomic
 from mpil.metrics import stratified_bootstrap_ci
 from mpil.sweep.job import read_state
 from mpil.sweep.plan import Plan, Unit, build_plan
-from mpil.sweep.spec import Metric, Table
+from mpil.sweep.spec import Figure, Metric, Table
 
 PACKAGES = ("torch", "numpy", "mujoco", "lerobot", "submitit", "mpil")
 CURVE_REPETITIONS = 2000  # as `mpil eval rl`'s curves
@@ -137,7 +137,7 @@ def _table(plan: Plan, table: Table, cells: dict[str, dict]) -> dict[str, Any]:
             "columns": columns, "rows": rows}
 
 
-def _curves(plan: Plan, figure, cells: dict[str, dict]) -> dict[str, Any]:
+def _curves(plan: Plan, figure: Figure, cells: dict[str, dict]) -> dict[str, Any]:
     out: dict[str, Any] = {}
     for y in figure.y:
         out[y] = {}
@@ -167,7 +167,7 @@ def environment(plan: Plan) -> dict[str, Any]:
     """Versions, git commits and the machine, for results.json."""
     from mpil.runs import git_commit
 
-    versions = {"python": platform.python_version()}
+    versions: dict[str, str | None] = {"python": platform.python_version()}
     for name in PACKAGES:
         try:
             versions[name] = version(name)
@@ -302,7 +302,7 @@ def format_markdown(results: dict[str, Any], figures: list[str]) -> str:
     return "\n".join(lines)
 
 
-def _plot(name: str, figure, curves: dict[str, Any], path: Path) -> Path | None:
+def _plot(name: str, figure: Figure, curves: dict[str, Any], path: Path) -> Path | None:
     import matplotlib
 
     matplotlib.use("Agg")

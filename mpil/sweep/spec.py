@@ -33,6 +33,7 @@ from __future__ import annotations
 
 import dataclasses
 import re
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Literal
@@ -256,7 +257,8 @@ def _check_spec(spec: Spec) -> None:
         metrics[key] = convert(Metric, value, f"metrics.{key}")
     spec.metrics = metrics
     names: set[str] = set()
-    for kind, items in (("tables", spec.tables), ("figures", spec.figures)):
+    aggregates: tuple[tuple[str, Sequence[Table | Figure]], ...] = (("tables", spec.tables), ("figures", spec.figures))
+    for kind, items in aggregates:
         for i, item in enumerate(items):
             if item.name in names or not _NAME.fullmatch(item.name):
                 raise ValueError(f"{kind}[{i}].name {item.name!r}: names must be unique and valid (letters, digits, _)")
