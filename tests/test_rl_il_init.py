@@ -136,3 +136,31 @@ def test_zero_iterations_evaluate_and_save_the_initial_policy(tmp_path: Path) ->
     rows = read_metrics(run)
     assert [r["iteration"] for r in rows] == [0] and rows[0]["eval_success"] is not None
     assert load_checkpoint(run / "checkpoints" / "last.pt")["iteration"] == 0
+
+
+def test_an_il_policy_with_the_episode_time_feature_is_the_policy_mean(il_run: Path, push_set: Path,
+                                                                        tmp_path: Path) -> None:
+    """With data.episode_time the IL observations end in two time features (t_b and the stamp), both 0 at the
+    episode start: the RL mean must append both (it appended one, so the model refused or misread the context)."""
+    from mpil.policies import load as load_policy
+
+    il_cfg = load_il_config("configs/il/box_push_episodic.yaml", [f"data.path={push_set}", "train.epochs=1",
+                                                                  "train.progress=false", "data.episode_time=true"])
+    run = train(il_cfg, tmp_path / "il_time")
+    assert load_policy(run).processor.time_features == ["episode_time", "stamp"]
+    cfg = load_rl_config(RL_CONFIG, ["env.episodes=2", "env.eval_episodes=2", "env.workers=1"])
+    collector = make_collector(cfg)
+    try:
+        policy = policy_for(cfg, collector, run)
+        scale = collector.mp.param_scale.repeat(collector.num_dof)
+    finally:
+        collector.close()
+    model, _ = load_model(run)
+    with open_dataset(push_set) as ds:
+        steps, _ = ds.episode(0, ["obs/state"])
+    context = torch.as_tensor(steps["obs/state"][0, cfg.env.context], dtype=torch.float32)
+    with torch.no_grad():
+        il_obs = torch.cat([context, torch.zeros(2)])  # t_b = 0 and the stamp 0, by hand
+        expected = model(il_obs[None, None]).mean / scale
+        got = policy(context[None]).mean
+    torch.testing.assert_close(got.double(), expected.double(), rtol=1e-6, atol=1e-7)

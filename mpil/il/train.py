@@ -333,10 +333,7 @@ def _train(cfg: ILConfig, out: Path) -> Path:
                 policy.epoch = epoch + 1  # before the checkpoints: a resume from the last one writes it again
                 policy.save(run.path / POLICY_FILE)
             run.save({"model": model.state_dict(), "optimizer": opt.state_dict(), "epoch": epoch + 1, "best": best,
-                      "model_config": config_to_dict(cfg.model), "obs_shape": list(obs_shape), "task": task,
-                      # segment observations end in their time stamp (s, relative to t_b): what `mpil.rl`'s --init
-                      # reads until it reads the policy file (its processor's time_features)
-                      "obs_time_stamp": train_set.is_segments},
+                      "model_config": config_to_dict(cfg.model), "obs_shape": list(obs_shape), "task": task},
                      best=best["epoch"] == epoch + 1)
             if cfg.train.progress:
                 tqdm.write(f"epoch {epoch + 1}: train {row['train_loss']:.4f}  valid {valid['loss']:.4f}  "

@@ -20,6 +20,7 @@ from torch import Tensor, nn
 
 from mpil.models import MPModel, ParamGaussian, VectorEncoder, tril_from_vector
 from mpil.models.nets import mlp, num_tril
+from mpil.policies import ObservationProcessor
 
 
 def orthogonal_mlp(in_features: int, hidden: Sequence[int], out_features: int, act: str,
@@ -87,6 +88,7 @@ def sample_params(dist: ParamGaussian, eps: Tensor) -> Tensor:
     """Reparameterised samples w = mu + L eps of N(mu, L L^T) from standard normal draws eps (differentiable in mu
     and L): dist over (N, P) (L (P, P) shared or (N, P, P)), eps (N, P), or (N, S, P) for S samples per context
     -> w, eps's shape."""
+    assert dist.chol is not None  # a policy's Gaussian has a factor
     extra = (1,) * (eps.dim() - dist.mean.dim())  # the sample dims between the batch and the parameters
     mean = dist.mean.reshape(*dist.mean.shape[:1], *extra, -1)
     chol = dist.chol if dist.chol.dim() == 2 else dist.chol.reshape(*dist.chol.shape[:1], *extra, *dist.chol.shape[1:])
@@ -107,40 +109,37 @@ class ILMean(nn.Module):
     """The mean path of an IL `MPModel` as a policy mean: obs (N, F) -> its parameter mean divided by the RL
     ProDMP's fixed parameter scale (N, P), since the IL head predicts unscaled parameters.
 
-    time_stamp: the model was trained on episode segments (`mpil.il.data`), whose observations end in their
-    time stamp relative to the replanning time (s); the context is the observation at the episode start, t_b
-    = 0, so its stamp is 0."""
+    processor: the IL policy's observation processor; the context is the observation at the episode start
+    (t_b = 0), which it turns into the one-observation set the model was trained on (its time features 0)."""
 
-    def __init__(self, model: MPModel, param_scale: Tensor, time_stamp: bool = False) -> None:
+    def __init__(self, model: MPModel, param_scale: Tensor, processor: ObservationProcessor) -> None:
         super().__init__()
-        self.model, self.time_stamp = model, bool(time_stamp)
+        self.model, self.processor = model, processor
         self.register_buffer("inv_scale", 1.0 / param_scale)
 
     def forward(self, obs: Tensor) -> Tensor:
-        if self.time_stamp:
-            obs = torch.cat([obs, obs.new_zeros(*obs.shape[:-1], 1)], -1)
-        return self.model(obs[..., None, :]).mean * self.inv_scale
+        return self.model(self.processor.episode_start(obs)).mean * self.inv_scale
 
 
 def il_mean(model: nn.Module, *, obs_dim: int, num_dof: int, mp_settings: dict[str, float | int | bool],
-            param_scale: Tensor, source: str, time_stamp: bool = False) -> ILMean:
+            param_scale: Tensor, source: str, processor: ObservationProcessor) -> ILMean:
     """Check that an IL model fits the task and wrap its mean (`ILMean`); ValueError naming the mismatch.
 
     Args:
-        model: an IL model (from `mpil.runs.load_model`).
+        model: an IL model (of an `mpil.policies` policy file).
         obs_dim: the task's context size F; num_dof: its joints D.
         mp_settings: the RL ProDMP's num_basis, tau, alpha, alpha_phase, basis_width, relative_goal.
         param_scale: (P,) the RL ProDMP's fixed parameter scale, flat layout.
         source: how to name the model in messages (the --init run).
-        time_stamp: its observations end in a segment time stamp (`ILMean`), one feature more than the context.
+        processor: the IL policy's observation processor (its time features follow the context's F values).
     """
     if not isinstance(model, MPModel):
         raise ValueError(f"--init {source}: a {type(model).__name__} has no ProDMP parameter mean; need an MP model")
     spec = model.head.spec
-    if not isinstance(model.encoder, VectorEncoder):
+    if not isinstance(model.encoder, VectorEncoder) or processor.kind != "vectors":
         raise ValueError(f"--init {source}: the model has an image encoder; the task's context is a vector of "
                          f"{obs_dim} values")
-    checks = [("observation size", model.encoder.in_features - int(time_stamp), obs_dim),
+    checks = [("observation size", model.encoder.in_features - len(processor.time_features), obs_dim),
               ("mp.kind", spec.kind, "prodmp"), ("mp.init", spec.init, "given"), ("mp.num_dof", spec.num_dof, num_dof)]
     checks += [(f"mp.{key}", getattr(spec, key), mp_settings[key])
                for key in ("num_basis", "tau", "alpha", "alpha_phase", "basis_width")]
@@ -149,5 +148,4 @@ def il_mean(model: nn.Module, *, obs_dim: int, num_dof: int, mp_settings: dict[s
             raise ValueError(f"--init {source}: the IL model's {name} is {have!r}, the task needs {need!r}")
     if mp_settings["relative_goal"]:
         raise ValueError(f"--init {source}: the IL model predicts absolute goals; set mp.relative_goal=false")
-    return ILMean(model, param_scale, time_stamp)
-
+    return ILMean(model, param_scale, processor)

@@ -20,13 +20,14 @@ it never reads the IL run folder again (it may have been retrained or deleted).
 from __future__ import annotations
 
 import copy
+import dataclasses
 import logging
 import math
 import time
 from collections.abc import Callable, Iterator, Mapping, Sequence
 from contextlib import ExitStack, contextmanager
 from pathlib import Path
-from typing import Any
+from typing import Any, Generic, TypeVar
 
 import numpy as np
 import torch
@@ -39,12 +40,16 @@ from mpil.io import lock_dir
 from mpil.models import ParamGaussian
 from mpil.models.config import ModelConfig, build_model
 from mpil.mp import ProDMP
+from mpil.policies import ObservationProcessor
+from mpil.policies import load as load_policy
 from mpil.rl.config import RLConfig, upgrade_run_config
 from mpil.rl.policy import EpisodicPolicy, build_policy, il_mean
 from mpil.rl.rollout import BanditCollector, Collector, EpisodeBatch, VectorCollector
-from mpil.runs import DivergedError, DivergenceGuard, RunFolder, load_model
+from mpil.runs import DivergedError, DivergenceGuard, RunFolder
 
 log = logging.getLogger(__name__)
+
+Critic = TypeVar("Critic", bound=nn.Module)
 
 EVAL_SEED = 1_000_000_000  # evaluation episode k resets with seed EVAL_SEED + k, in every run
 # config fields that do not change what a run computes (the worker count does not: see mpil.rl.rollout)
@@ -86,19 +91,22 @@ def make_collector(cfg: RLConfig) -> Collector:
 def init_model(init: Path | str | None, stored: Mapping[str, Any] | None = None
                ) -> tuple[nn.Module, dict[str, Any]] | None:
     """The IL model a policy mean starts from, and what rebuilds it without the IL run: {"model_config",
-    "obs_shape", "obs_time_stamp"}, which every RL checkpoint keeps as `il_model`.
+    "obs_shape", "processor"}, which every RL checkpoint keeps as `il_model`.
 
     With `stored` (a checkpoint's `il_model`) the model is rebuilt from it and the IL run is not read: its
     weights are in the RL checkpoint, and the IL folder may have been retrained or deleted since. Else the
-    IL run `init` is loaded (its weights, from its best checkpoint); None when there is neither."""
+    policy file `init` (or a train-il run folder's policy.pt) is loaded (`mpil.policies.load`); None when there
+    is neither."""
     if stored is not None:
+        if "processor" not in stored:
+            raise ValueError("the checkpoint's il_model predates policy files (no processor); start the run again")
         model_cfg = convert(ModelConfig, stored["model_config"], "model")
         return build_model(model_cfg, tuple(stored["obs_shape"])), dict(stored)
     if init is None:
         return None
-    model, ckpt = load_model(init)
-    return model, {"model_config": ckpt["model_config"], "obs_shape": list(ckpt["obs_shape"]),
-                   "obs_time_stamp": bool(ckpt.get("obs_time_stamp", False))}
+    il = load_policy(init)
+    return il.model, {"model_config": config_to_dict(il.model_config), "obs_shape": list(il.obs_shape),
+                      "processor": dataclasses.asdict(il.processor)}
 
 
 def policy_for(cfg: RLConfig, collector: Collector, init: Path | str | None = None, *,
@@ -117,9 +125,9 @@ def _build_policy(cfg: RLConfig, collector: Collector, il: tuple[nn.Module, dict
         settings = {k: getattr(cfg.mp, k) for k in ("num_basis", "tau", "alpha", "alpha_phase", "basis_width",
                                                     "relative_goal")}
         scale = collector.mp.param_scale.repeat(collector.num_dof)
+        processor = convert(ObservationProcessor, description["processor"], "il_model.processor")
         mean_net = il_mean(model.train(), obs_dim=collector.context_dim, num_dof=collector.num_dof,
-                           mp_settings=settings, param_scale=scale, source=str(init),
-                           time_stamp=bool(description["obs_time_stamp"]))
+                           mp_settings=settings, param_scale=scale, source=str(init), processor=processor)
     pc = cfg.policy
     return build_policy(collector.context_dim, collector.mp.num_params, pc.hidden, pc.activation,
                         min_std=pc.min_std, init_std=pc.init_std, contextual_cov=pc.contextual_cov,
@@ -165,7 +173,7 @@ def _load_state_dict(obj: Any, state: Any) -> None:
         o.load_state_dict(sd)
 
 
-class Session:
+class Session(Generic[Critic]):
     """The books of one run: see the module doc. Built by `Session.open`, started by `Session.start`.
 
     Attributes: cfg; run (the `RunFolder`); collector; policy and critic on (device, dtype); mp: the collector's
@@ -173,7 +181,7 @@ class Session:
     initial_entropy: H_0, the mean entropy of the behaviour policy at the run's first iteration (nats), where the
     entropy schedule starts."""
 
-    def __init__(self, cfg: RLConfig, run: RunFolder, collector: Collector, policy: EpisodicPolicy, critic: nn.Module,
+    def __init__(self, cfg: RLConfig, run: RunFolder, collector: Collector, policy: EpisodicPolicy, critic: Critic,
                  stats: Sequence[str], device: torch.device, dtype: torch.dtype) -> None:
         self.cfg, self.run, self.collector = cfg, run, collector
         self.policy, self.critic, self.device, self.dtype = policy, critic, device, dtype
@@ -192,8 +200,9 @@ class Session:
 
     # -- setup ------------------------------------------------------------------------------------------------
     @classmethod
-    def open(cls, cfg: RLConfig, algo: str, out: Path | str, *, critic: Callable[[Collector], nn.Module],
-             init: Path | str | None = None, stats: Sequence[str] = (), collector: Collector | None = None) -> Session:
+    def open(cls, cfg: RLConfig, algo: str, out: Path | str, *, critic: Callable[[Collector], Critic],
+             init: Path | str | None = None, stats: Sequence[str] = (),
+             collector: Collector | None = None) -> Session[Critic]:
         """Lock the run folder `out` (`mpil.io.lock_dir`, until `close`: a second run into it is refused with one line),
         check it holds nothing or a compatible run, and build the collector, the policy and `critic(collector)` (in
         that order after seeding torch with train.seed: the initial weights). A resumed run is restored by `start`.
@@ -291,6 +300,7 @@ class Session:
         self.sample_time = time.perf_counter() - start
         self.env_steps += n * self.collector.steps
         if self.initial_entropy is None:
+            assert behaviour[0].chol is not None  # a policy's Gaussian has a factor
             self.initial_entropy = float(entropy(behaviour[0].chol).mean())
         return batch, behaviour[0]
 
@@ -322,7 +332,7 @@ class Session:
             self.bar.update(1)
 
     def _log_row(self, row: dict[str, Any], evaluate: bool) -> None:
-        full = {k: None for k in (*COMMON_STATS, *self.stats)}
+        full: dict[str, Any] = {k: None for k in (*COMMON_STATS, *self.stats)}
         if self.run.history:
             full.update({k: None for k in self.run.history[0]})
         full.update(row)
