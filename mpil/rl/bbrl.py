@@ -53,6 +53,7 @@ def train(cfg: RLConfig, out: Path | str, *, init: Path | str | None = None,
             b = batch.tensors(s.dtype, s.device)
             contexts, params = b["contexts"], b["params"]
             returns = b["rewards"].sum(-1)
+            assert old.chol is not None  # a policy's Gaussian has a factor
             with torch.no_grad():
                 old_logp = gaussian_log_prob(params, old.mean, old.chol)
 
@@ -69,11 +70,13 @@ def train(cfg: RLConfig, out: Path | str, *, init: Path | str | None = None,
             check(cfg, "critic loss", critic_loss, it)
 
             # 4. policy: Adam steps on -J(theta) + L_TR, pi~ the projection around pi_old (Eq. 4.5)
+            assert s.initial_entropy is not None  # H_0, recorded by the run's first collect
             beta = entropy_bound(pc, it, tc.iterations, s.initial_entropy, s.policy.num_params)
             for _ in range(tc.epochs):
                 pred = s.policy(contexts)
                 with numerics(cfg, it, "the trust-region projection"):
                     proj = project_policy(pred, old, pc, beta)
+                assert proj.chol is not None  # a policy's Gaussian has a factor
                 surrogate = -(torch.exp(gaussian_log_prob(params, proj.mean, proj.chol) - old_logp) * adv).mean()
                 tr_loss = trust_region_loss(pc.kind, pred.mean, pred.chol, proj.mean, proj.chol,
                                             coeff=pc.trust_region_coeff, mean_only=pc.set_variance)
@@ -85,7 +88,9 @@ def train(cfg: RLConfig, out: Path | str, *, init: Path | str | None = None,
             with torch.no_grad():
                 if pc.set_variance:
                     with numerics(cfg, it, "the trust-region projection"):
-                        s.policy.set_chol(project_policy(s.policy(contexts), old, pc, beta).chol)
+                        projected = project_policy(s.policy(contexts), old, pc, beta).chol
+                        assert projected is not None  # a policy's Gaussian has a factor
+                        s.policy.set_chol(projected)
                 distances = policy_distances(pc.kind, s.policy(contexts), old)
 
             # 5. decay the learning rates; evaluate, log, checkpoint

@@ -318,7 +318,9 @@ def upgrade_run_config(config: Mapping[str, Any]) -> tuple[dict[str, Any], list[
     out, renamed = dict(config), []
     for f in fields(RLConfig):
         section = out.get(f.name)
-        names = getattr(f.default_factory, "RENAMED", {}) if isinstance(section, dict) else {}
+        if not isinstance(section, dict):
+            continue
+        names = getattr(f.default_factory, "RENAMED", {})
         if any(old in section for old in names):
             renamed += [f"{f.name}.{old}" for old in names if old in section]
             out[f.name] = {names.get(k, k): v for k, v in section.items()}

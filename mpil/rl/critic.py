@@ -18,6 +18,10 @@ from mpil.rl.policy import orthogonal_mlp
 class RunningNorm(nn.Module):
     """Running mean and variance of feature vectors (F,), as buffers (saved in checkpoints)."""
 
+    mean: Tensor
+    var: Tensor
+    count: Tensor
+
     def __init__(self, features: int, eps: float = 1e-8) -> None:
         super().__init__()
         self.eps = float(eps)
@@ -59,7 +63,7 @@ def fit_value(critic: ValueNet, opt: torch.optim.Optimizer, states: Tensor, targ
     Returns the mean loss of the last pass."""
     m = states.shape[0]
     size = -(-m // minibatches)
-    losses = []
+    losses: list[float] = []
     for _ in range(epochs):
         order = torch.randperm(m, generator=generator).to(states.device)
         losses = []

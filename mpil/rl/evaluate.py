@@ -194,11 +194,8 @@ def evaluate_runs(runs: list[Path], out: Path | None = None, *, episodes: int = 
     for key in CURVES:
         if any(row.get(key) is not None for row in histories[0]):
             summary["curves"][key] = curves(histories, key)
-    finals, correlation = [], None
-    for r in loaded:
-        values, corr = final_episodes(r, episodes)
-        finals.append(values)
-        correlation = corr if correlation is None else correlation
+    results = [final_episodes(run, episodes) for run in loaded]
+    finals, correlation = [values for values, _ in results], results[0][1]  # the first run's correlation
     for key in finals[0]:
         per_run = np.array([f[key] for f in finals])
         estimate, low, high = stratified_bootstrap_ci(per_run)

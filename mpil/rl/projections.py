@@ -22,7 +22,7 @@ from __future__ import annotations
 
 import math
 import numbers
-from typing import Literal
+from typing import Any, Literal
 
 import torch
 from torch import Tensor
@@ -47,7 +47,7 @@ def _check_kind(kind: str) -> None:
         raise ValueError(f"kind must be one of {KINDS}, got {kind!r}")
 
 
-def _check_bound(name: str, value: float) -> float:
+def _check_bound(name: str, value: object) -> float:
     if isinstance(value, bool) or not isinstance(value, numbers.Real) or not math.isfinite(value) or value <= 0:
         raise ValueError(f"{name} must be a finite number > 0, got {value!r}")
     return float(value)
@@ -245,7 +245,7 @@ class _KLDualEta(torch.autograd.Function):
     """
 
     @staticmethod
-    def forward(ctx, m: Tensor, bound: float) -> Tensor:
+    def forward(ctx: Any, m: Tensor, bound: float) -> Tensor:
         # svdvals: the small eigenvalues of M M^T more accurately than eigvalsh
         eta, slope, _ = _kl_dual_root(torch.linalg.svdvals(m) ** 2, bound)
         eta = eta.to(m.dtype)
@@ -254,7 +254,7 @@ class _KLDualEta(torch.autograd.Function):
 
     @staticmethod
     @once_differentiable
-    def backward(ctx, grad_eta: Tensor) -> tuple[Tensor, None]:
+    def backward(ctx: Any, grad_eta: Tensor) -> tuple[Tensor, None]:
         m, eta, slope = ctx.saved_tensors
         active = eta > 0
         weight = torch.where(active, -grad_eta / torch.where(active, slope, 1.0), 0.0)
@@ -384,6 +384,7 @@ def project_policy(pred: ParamGaussian, old: ParamGaussian, cfg: ProjectionConfi
     mean (N, P); chol (P, P) shared, projected once, or (N, P, P). RuntimeError when `pred` is not finite or a
     projection fails (a Cholesky factorisation, the KL dual's root).
     """
+    assert pred.chol is not None and old.chol is not None  # a policy's Gaussian has a factor (no mean-only one)
     if not bool(torch.isfinite(pred.mean).all() & torch.isfinite(pred.chol).all()):
         raise RuntimeError("the policy's output is not finite")
     old_chol = old.chol.expand(*old.mean.shape, old.mean.shape[-1])  # the mean measure's Sigma_old per context
@@ -395,5 +396,6 @@ def project_policy(pred: ParamGaussian, old: ParamGaussian, cfg: ProjectionConfi
 def policy_distances(kind: Kind, new: ParamGaussian, old: ParamGaussian) -> dict[str, float]:
     """The size of a policy update: batch means of the `kind` layer's mean and covariance measures between two outputs
     of the policy, as {"mean_distance", "cov_distance"}."""
+    assert new.chol is not None and old.chol is not None  # a policy's Gaussian has a factor (no mean-only one)
     d_mean, d_cov = distance(kind, new.mean, new.chol, old.mean, old.chol)
     return {"mean_distance": float(d_mean.mean()), "cov_distance": float(d_cov.mean())}

@@ -23,7 +23,7 @@ import warnings
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field, fields
 from functools import partial
-from typing import Any, Protocol
+from typing import Any, Protocol, cast
 
 import gymnasium as gym
 import numpy as np
@@ -31,6 +31,7 @@ import torch
 from torch import Tensor
 
 from mpil.builders.teleop import TELEOP_PD
+from mpil.envs.base import TaskEnv
 from mpil.envs.control import BOX_PUSHING_PD, HOPPER_JUMP_PD, JointPD
 from mpil.mp import ProDMP
 from mpil.rl.config import MPConfig
@@ -142,6 +143,12 @@ def _numeric(info: dict[str, Any]) -> dict[str, float]:
             if isinstance(v, (bool, int, float, np.number)) and not isinstance(v, np.ndarray)}
 
 
+class _BatchTaskEnv(TaskEnv, Protocol):
+    """What `EpisodicBatchEnv` reads of an unwrapped mpil env: a `TaskEnv` with a box observation space."""
+
+    observation_space: gym.spaces.Box
+
+
 class EpisodicBatchEnv(gym.Env):
     """Up to `per_env` whole episodes of a registered env per `step`: the unit a vector-env worker runs.
 
@@ -150,6 +157,9 @@ class EpisodicBatchEnv(gym.Env):
     `step(params (per_env, P))` executes them with `execute_prodmp` and returns the per-step record in `info`
     (padded to per_env rows); it never reports an end, so the vector env never auto-resets.
     """
+
+    observation_space: gym.spaces.Box
+    action_space: gym.spaces.Box
 
     def __init__(self, env_id: str, mp: MPConfig, pd: str, context: Sequence[int], index: int, per_env: int) -> None:
         import mpil.envs  # noqa: F401  (registers the ids in this worker)
@@ -160,9 +170,12 @@ class EpisodicBatchEnv(gym.Env):
         # one env per episode of the share: each keeps its reset state until the batch is executed
         self.envs = [gym.make(env_id, disable_env_checker=True) for _ in range(per_env)]
         self.env = self.envs[0]
-        base = self.env.unwrapped
+        base = cast(_BatchTaskEnv, self.env.unwrapped)
         self.pd = PD_GAINS[pd]
-        self.steps = int(self.env.spec.max_episode_steps)
+        spec = self.env.spec
+        if spec is None or spec.max_episode_steps is None:
+            raise ValueError(f"{env_id} is registered without max_episode_steps (the episode's length)")
+        self.steps = int(spec.max_episode_steps)
         self.dt = float(base.dt)
         self.num_dof = int(base.action_space.shape[0])
         self.mp = make_prodmp(mp, self.num_dof, self.steps * self.dt)
@@ -192,14 +205,15 @@ class EpisodicBatchEnv(gym.Env):
         if self._share is None:
             raise ValueError("step needs a reset with seeds first (one batch of episodes per reset)")
         t, d = self.steps, self.num_dof
-        obs_dim = self.env.unwrapped.observation_space.shape[0]
+        obs_dim = cast(_BatchTaskEnv, self.env.unwrapped).observation_space.shape[0]
         k = self.per_env
-        rec = {"states": np.zeros((k, t + 1, obs_dim + 1)), "desired_pos": np.zeros((k, t, d)),
+        rec: dict[str, Any] = {"states": np.zeros((k, t + 1, obs_dim + 1)), "desired_pos": np.zeros((k, t, d)),
                "desired_vel": np.zeros((k, t, d)), "rewards": np.zeros((k, t)), "q": np.zeros((k, t + 1, d)),
                "init_pos": np.zeros((k, d)), "init_vel": np.zeros((k, d)), "success": np.zeros(k, dtype=bool)}
         finals: list[dict[str, float]] = []
         for j, (env, obs) in enumerate(zip(self.envs, self._share)):
-            rec["init_pos"][j], rec["init_vel"][j] = env.unwrapped.q, env.unwrapped.qdot
+            base = cast(_BatchTaskEnv, env.unwrapped)
+            rec["init_pos"][j], rec["init_vel"][j] = base.q, base.qdot
             r = execute_prodmp(env, self.mp, torch.as_tensor(params[j], dtype=torch.float64), obs=obs,
                                pd=self.pd)
             n = r.rewards.shape[0]  # < T only if the env ended early (a failed simulation): pad with the last
@@ -254,7 +268,7 @@ class VectorCollector:
         probe = EpisodicBatchEnv(*shares[0])  # the task's sizes, and a bad id or config fails here, not in a worker
         self.mp, self.dt, self.steps, self.num_dof = probe.mp, probe.dt, probe.steps, probe.num_dof
         self.context_dim = probe.observation_space.shape[1]
-        self.state_dim = probe.env.unwrapped.observation_space.shape[0] + 1
+        self.state_dim = cast(_BatchTaskEnv, probe.env.unwrapped).observation_space.shape[0] + 1
         if self.workers == 1:
             self.envs: gym.vector.VectorEnv = gym.vector.SyncVectorEnv([lambda: probe])
         else:
@@ -284,9 +298,9 @@ class VectorCollector:
         padded[:n] = params
         _, _, _, _, info = self.envs.step(padded.reshape(self.workers, self.per_env, -1))
         flat = lambda a: a.reshape(-1, *a.shape[2:])[:n]  # noqa: E731  (workers x per_env -> episodes)
-        return EpisodeBatch(contexts, params, *(flat(info[k]) for k in
-                                                ("init_pos", "init_vel", "states", "desired_pos", "desired_vel",
-                                                 "rewards", "q", "success")),
+        return EpisodeBatch(contexts, params, **{k: flat(info[k]) for k in
+                                                 ("init_pos", "init_vel", "states", "desired_pos", "desired_vel",
+                                                  "rewards", "q", "success")},
                             final={k: flat(v) for k, v in info["final"].items() if not k.startswith("_")})
 
     def _terminate(self) -> None:

@@ -113,9 +113,10 @@ def train(cfg: RLConfig, out: Path | str, *, init: Path | str | None = None,
             b = batch.tensors(s.dtype, s.device)
             points = time_points(s.collector.steps, tc.num_points, gen).to(s.device)
             pairs = torch.stack([points[:-1], points[1:]], -1)
-            init = {"init_pos": b["init_pos"], "init_vel": b["init_vel"]}
+            start_state = {"init_pos": b["init_pos"], "init_vel": b["init_vel"]}
+            assert old.chol is not None  # a policy's Gaussian has a factor
             with torch.no_grad(), numerics(cfg, it, "the pair likelihood"):  # a Cholesky of the pair covariances
-                old_logp = pair_log_prob(s.mp, b["desired_pos"], old.mean, old.chol, times, pairs, **init)
+                old_logp = pair_log_prob(s.mp, b["desired_pos"], old.mean, old.chol, times, pairs, **start_state)
 
             # 2. segment advantages (Eq. 4.8) from V before its update
             rewards = episode_rewards(batch, b["rewards"], tc.reward_event)
@@ -134,13 +135,15 @@ def train(cfg: RLConfig, out: Path | str, *, init: Path | str | None = None,
             check(cfg, "critic loss", critic_loss, it)
 
             # 4. policy: Adam steps on -J(theta) (Eq. 4.9) + L_TR, pi~ the projection around pi_old (Eq. 4.5)
+            assert s.initial_entropy is not None  # H_0, recorded by the run's first collect
             beta = entropy_bound(pc, it, tc.iterations, s.initial_entropy, s.policy.num_params)
             for _ in range(tc.epochs):
                 pred = s.policy(b["contexts"])
                 with numerics(cfg, it, "the trust-region projection"):
                     proj = project_policy(pred, old, pc, beta)
+                assert proj.chol is not None  # a policy's Gaussian has a factor
                 with numerics(cfg, it, "the pair likelihood"):
-                    logp = pair_log_prob(s.mp, b["desired_pos"], proj.mean, proj.chol, times, pairs, **init)
+                    logp = pair_log_prob(s.mp, b["desired_pos"], proj.mean, proj.chol, times, pairs, **start_state)
                 surrogate = -(torch.exp(logp - old_logp) * adv).mean()
                 tr_loss = trust_region_loss(pc.kind, pred.mean, pred.chol, proj.mean, proj.chol,
                                             coeff=pc.trust_region_coeff)

@@ -31,7 +31,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import torch
-from torch import Tensor, nn
+from torch import Tensor
 from torch.optim.lr_scheduler import LinearLR
 
 from mpil.mp import ProDMP
@@ -138,8 +138,8 @@ class Learner:
 
     policy: EpisodicPolicy
     critic: TransformerCritic
-    target_policy: nn.Module
-    target_critic: nn.Module
+    target_policy: EpisodicPolicy
+    target_critic: TransformerCritic
     opt: torch.optim.Optimizer
     critic_opt: torch.optim.Optimizer
 
@@ -209,6 +209,7 @@ def policy_step(cfg: RLConfig, learner: Learner, buffer: ReplayBuffer, mp: ProDM
     traj = mp.trajectory(params, times, init_pos=b["cond_pos"][:, None, 0], init_vel=b["cond_vel"][:, None, 0])
     q = learner.critic(b["states"][:, starts], starts.expand(n, -1), torch.cat([traj.pos, traj.vel], -1))[..., 1:]
     q_loss = -(q.sum(-1).mean() if tc.policy_loss == "sum" else q.mean())
+    assert proj.chol is not None  # a policy's Gaussian has a factor
     tr_loss = trust_region_loss(pc.kind, pred.mean, pred.chol, proj.mean, proj.chol, coeff=pc.trust_region_coeff)
     loss = q_loss + tr_loss
     check(cfg, "policy loss", loss.item(), iteration)
@@ -255,8 +256,9 @@ def train(cfg: RLConfig, out: Path | str, *, init: Path | str | None = None,
             batch, _ = s.collect(it, lambda pi: sample_params(pi, eps.to(pi.mean)))
             buffer.add(batch, cfg.train.reward_event)
             t0 = time.perf_counter()
-            stats: dict[str, float | None] = {"buffer_episodes": len(buffer)}
+            stats: dict[str, float] = {"buffer_episodes": len(buffer)}
             ready = len(buffer) >= tc.batch_size
+            assert s.initial_entropy is not None  # H_0, recorded by the run's first collect
             beta = entropy_bound(pc, it, cfg.train.iterations, s.initial_entropy, s.policy.num_params)
 
             # 2. critic: Adam steps on Eq. 5.7, a fresh batch and segmentation each; the target critic follows

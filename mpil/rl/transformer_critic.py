@@ -16,9 +16,12 @@ from __future__ import annotations
 
 import copy
 import math
+from typing import TypeVar
 
 import torch
 from torch import Tensor, nn
+
+Net = TypeVar("Net", bound=nn.Module)
 
 
 class TransformerCritic(nn.Module):
@@ -42,7 +45,8 @@ class TransformerCritic(nn.Module):
             block = nn.TransformerEncoderLayer(n_embd, n_head, 4 * n_embd, dropout, activation="gelu",
                                                batch_first=True, norm_first=True)
             if not layer_norm:
-                block.norm1, block.norm2 = nn.Identity(), nn.Identity()
+                # torch annotates norm1 / norm2 as LayerNorm; any module of the same shapes serves
+                block.norm1, block.norm2 = nn.Identity(), nn.Identity()  # type: ignore[assignment]
             self.blocks.append(block)
         self.final_norm = nn.LayerNorm(n_embd) if layer_norm else nn.Identity()
         self.head = nn.Linear(n_embd, 1, bias=False)
@@ -52,12 +56,14 @@ class TransformerCritic(nn.Module):
         for m in self.modules():
             if isinstance(m, (nn.Linear, nn.Embedding)):
                 nn.init.normal_(m.weight, std=0.02)
-                if getattr(m, "bias", None) is not None:
-                    nn.init.zeros_(m.bias)
+                bias = getattr(m, "bias", None)  # an Embedding has none
+                if bias is not None:
+                    nn.init.zeros_(bias)
             elif isinstance(m, nn.MultiheadAttention):
                 nn.init.normal_(m.in_proj_weight, std=0.02)
                 nn.init.zeros_(m.in_proj_bias)
         for block in self.blocks:  # residual projections (nanoGPT's c_proj)
+            assert isinstance(block, nn.TransformerEncoderLayer)
             for m in (block.self_attn.out_proj, block.linear2):
                 nn.init.normal_(m.weight, std=0.02 / math.sqrt(2 * n_layer))
 
@@ -77,7 +83,7 @@ class TransformerCritic(nn.Module):
         return self(states, starts, states.new_zeros(*states.shape[:-1], 0, self.action_embed.in_features))[..., 0]
 
 
-def target_copy(net: nn.Module) -> nn.Module:
+def target_copy(net: Net) -> Net:
     """A frozen copy of `net` (a Polyak target: of the critic or of the policy)."""
     target = copy.deepcopy(net)
     target.requires_grad_(False)
