@@ -26,6 +26,7 @@ demo: venv
 lint: venv
 	$(VENV)/bin/ruff check mpil cli tests
 	$(VENV)/bin/lint-imports
+	$(VENV)/bin/mypy
 
 test: lint
 	$(PY) -m pytest $(PYTEST_ARGS)
