@@ -9,17 +9,19 @@ import pytest
 import torch
 from scipy.stats import multivariate_normal
 
-from mpil.config import config_to_dict, read_yaml
+from mpil.config import read_yaml
 from mpil.models.config import ModelConfig, build_model
 from mpil.models.heads import MPSpec
+from mpil.models.models import TrajectoryModel
 from mpil.mp import ProDMP
+from mpil.policies import POLICY_FILE, ActionSpace, ObservationProcessor, TrajectoryPolicy
 from mpil.rl import trainer
 from mpil.rl.config import load_rl_config
 from mpil.rl.critic import ValueNet
 from mpil.rl.rollout import BanditCollector, episode_rewards, event_rewards
 from mpil.rl.session import Session
 from mpil.rl.tce import PAIR_JITTER, gae_returns, pair_log_prob, segment_advantages, time_points
-from mpil.runs import DivergedError, load_checkpoint, read_metrics, save_checkpoint
+from mpil.runs import DivergedError, load_checkpoint, read_metrics
 
 ROOT = Path(__file__).resolve().parents[1]
 BANDIT = ROOT / "configs" / "rl" / "bandit.yaml"
@@ -274,12 +276,16 @@ def open_session(out: Path, init: Path | None = None) -> Session:
                         critic=lambda c: ValueNet(c.state_dim, cfg.critic.hidden, cfg.critic.activation))
 
 
-def il_checkpoint(run: Path, obs_dim: int, spec: MPSpec) -> None:
+def il_checkpoint(run: Path, obs_dim: int, spec: MPSpec) -> TrajectoryModel:
+    """An IL policy file (RUN/policy.pt, as train-il writes it) whose observations are `obs_dim` context values
+    and a segment's time stamp; returns its model."""
     cfg = ModelConfig(encoder="vector", mp=spec, latent_dim=8, encoder_hidden=[8], mean_hidden=[8],
                       chol_hidden=[8], dropout=0.0)
-    model = build_model(cfg, (obs_dim,))
-    save_checkpoint(run / "checkpoints" / "best.pt",
-                    {"model": model.state_dict(), "model_config": config_to_dict(cfg), "obs_shape": [obs_dim]})
+    model = build_model(cfg, (obs_dim + 1,))
+    processor = ObservationProcessor("vectors", ["context"], time_features=["stamp"])
+    TrajectoryPolicy(model, cfg, (obs_dim + 1,), processor, ActionSpace("joint", dt=0.02, horizon_steps=50),
+                     task=None, data_path="", data_fingerprint=None, epoch=1, config={}).save(run / POLICY_FILE)
+    return model.eval()
 
 
 def bandit_spec(**changes) -> MPSpec:
@@ -303,15 +309,13 @@ def test_init_from_an_il_model_of_another_shape_names_the_mismatch(obs_dim, chan
 
 
 def test_init_from_a_fitting_il_model_starts_from_its_mean(tmp_path: Path) -> None:
-    il_checkpoint(tmp_path / "il", 1, bandit_spec())
-    from mpil.runs import load_model
-
-    model, _ = load_model(tmp_path / "il")
+    model = il_checkpoint(tmp_path / "il", 1, bandit_spec())
     s = open_session(tmp_path / "rl", init=tmp_path / "il")
     try:
         obs = torch.tensor([[0.3], [-0.7]], dtype=torch.float64)
         got = s.policy(obs).mean
-        expected = model(obs.float()[:, None]).mean.double() / s.collector.mp.param_scale.repeat(1)
+        at_start = torch.cat([obs, torch.zeros(2, 1, dtype=obs.dtype)], -1)  # the stamp of t_b = 0, by hand
+        expected = model(at_start.float()[:, None]).mean.double() / s.collector.mp.param_scale.repeat(1)
         assert torch.allclose(got, expected, rtol=1e-5, atol=1e-6)
     finally:
         s.close()
