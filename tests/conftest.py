@@ -9,6 +9,7 @@ import ctypes
 import functools
 import importlib.util
 import os
+import signal
 import subprocess
 import sys
 from collections.abc import Callable
@@ -49,6 +50,13 @@ def dmp_ode_reference(mp, params: torch.Tensor, t_b: float, y_b, v_b, times) -> 
                     method="DOP853", rtol=1e-11, atol=1e-13, t_eval=times, dense_output=False)
     assert sol.success, sol.message
     return sol.y[:d].T, sol.y[d:].T
+
+
+def default_sigint() -> None:
+    """`preexec_fn` for a child a test interrupts: SIGINT back to its default action. A test run started in the
+    background of a shell (`make test &`) inherits SIGINT ignored, and Python then installs no KeyboardInterrupt
+    handler, so the child would never see the Ctrl-C the test sends."""
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
 
 
 @pytest.fixture

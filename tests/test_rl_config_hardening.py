@@ -13,6 +13,7 @@ import pytest
 import torch
 
 from cli.main import main
+from conftest import default_sigint
 from mpil.rl import top_erl
 from mpil.rl.config import check_top_erl_schedule, load_rl_config
 from mpil.rl.tce import train as train_tce
@@ -151,7 +152,7 @@ def test_ctrl_c_with_rollout_workers_is_one_line(tmp_path) -> None:
     for item in (*TINY_BOX, "env.episodes=8", "env.workers=2"):  # collects much longer than the updates
         args += ["--set", item]
     proc = subprocess.Popen(args, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                            start_new_session=True)
+                            start_new_session=True, preexec_fn=default_sigint)
     try:
         deadline = time.monotonic() + 300
         while not (out / "checkpoints" / "last.pt").exists() and proc.poll() is None and time.monotonic() < deadline:

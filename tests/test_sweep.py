@@ -14,6 +14,7 @@ from pathlib import Path
 import pytest
 
 from cli.main import main
+from conftest import default_sigint
 from mpil.sweep import build_plan
 from mpil.sweep.executors import check_executor, sbatch_script, slurm_parameters
 from mpil.sweep.job import lock_owner, read_state
@@ -220,7 +221,8 @@ def test_submitit_local_gives_the_same_results(local1, tmp_path):
 
 def _start(out: Path) -> subprocess.Popen:
     return subprocess.Popen([sys.executable, "-m", "cli", "sweep", "run", str(SMOKE), "--smoke", "--out", str(out),
-                             "--jobs", "2", "--quiet"], cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
+                             "--jobs", "2", "--quiet"], cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+                            preexec_fn=default_sigint)
 
 
 def _wait_for_done(out: Path, count: int, proc: subprocess.Popen, timeout: float = 240) -> None:
