@@ -98,6 +98,11 @@ def process_alive(pid: int) -> bool:
     return state != "Z"
 
 
+def is_temporary(name: str) -> bool:
+    """Whether a file or folder name is one `temporary_sibling` makes (``.<name>.<pid>.<8 hex>.tmp``)."""
+    return name.startswith(".") and _TEMPORARY.search(name) is not None and name.endswith(".tmp")
+
+
 class Temporary(NamedTuple):
     """A temporary file or folder beside a final path (`temporary_sibling`) and whether its writer still runs."""
 

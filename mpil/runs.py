@@ -25,7 +25,7 @@ import torch
 import yaml
 
 from mpil.config import convert, read_yaml
-from mpil.io import write_atomic
+from mpil.io import is_temporary, write_atomic
 from mpil.models.config import ModelConfig, build_model
 from mpil.models.models import TrajectoryModel
 
@@ -165,7 +165,11 @@ class RunFolder:
             return
         if not self.path.is_dir():
             raise ValueError(f"{self.path} is a file, not a run folder; choose another --out")
-        entries = {p.name for p in self.path.iterdir()}
+        # what a writer killed mid-write left (the folder is locked: no live writer is in it) is not the user's
+        entries = {p.name for p in self.path.iterdir() if not is_temporary(p.name)}
+        checkpoints = self.path / "checkpoints"
+        if checkpoints.is_dir() and all(is_temporary(p.name) for p in checkpoints.iterdir()):
+            entries.discard("checkpoints")
         results = sorted(entries & {"metrics.jsonl", "metrics.csv", "checkpoints"})
         if results:
             raise ValueError(f"{self.path} holds results of a run ({', '.join(results)}) but no "

@@ -244,3 +244,20 @@ def test_model_regularisers_are_checked_where_they_are_set(override, needle) -> 
     """A negative noise variance used to surface as "min_var" from inside the pairwise NLL (issue 27, item 18)."""
     with pytest.raises(ValueError, match=f"--set {override}: {needle}"):
         load_il_config(CONFIG, [override])
+
+
+def test_a_run_killed_while_writing_its_first_files_starts_afresh(tmp_path) -> None:
+    """A kill inside `start` or the first checkpoint leaves hidden temporaries of dead writers: not a user's
+    files (a SIGKILLed sweep cell must resume)."""
+    config = {"name": "x", "train": {"epochs": 3}}
+    first = RunFolder(tmp_path / "run", config)
+    assert first.resume_state() is None
+    first.start()
+    first.close()
+    (tmp_path / "run" / ".git.txt.999999.2ded9274.tmp").write_text("half")
+    (tmp_path / "run" / "checkpoints").mkdir()
+    (tmp_path / "run" / "checkpoints" / ".last.pt.999999.0123abcd.tmp").write_bytes(b"half")
+    assert RunFolder(tmp_path / "run", config).resume_state() is None
+    (tmp_path / "run" / "notes.txt").write_text("mine")
+    with pytest.raises(ValueError, match=r"not a run folder \(it holds notes.txt\)"):
+        RunFolder(tmp_path / "run", config).resume_state()
