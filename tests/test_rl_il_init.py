@@ -23,7 +23,7 @@ from mpil.envs.box_pushing import BoxPushingEnv
 from mpil.envs.control import BOX_PUSHING_PD, JointPD
 from mpil.il.config import load_il_config
 from mpil.il.train import train
-from mpil.rl.config import load_rl_config
+from mpil.rl.config import RLConfig, load_rl_config
 from mpil.bench.replay import replay_prodmp
 from mpil.rl.session import make_collector, policy_for
 from mpil.rl.tce import train as train_tce
@@ -97,14 +97,18 @@ def il_run(push_set: Path, tmp_path_factory) -> Path:
     return train(cfg, tmp_path_factory.mktemp("il") / "run")
 
 
-def test_the_episodic_il_model_is_the_policy_mean(il_run: Path, push_set: Path, tmp_path: Path) -> None:
+def _rl_policy_from(run: Path) -> tuple[RLConfig, torch.nn.Module, torch.Tensor]:
+    """The box-push RL config, the policy started from the IL run `run` (--init) and the RL ProDMP's scale."""
     cfg = load_rl_config(RL_CONFIG, ["env.episodes=2", "env.eval_episodes=2", "env.workers=1"])
     collector = make_collector(cfg)
     try:
-        policy = policy_for(cfg, collector, il_run)
-        scale = collector.mp.param_scale.repeat(collector.num_dof)
+        return cfg, policy_for(cfg, collector, run), collector.mp.param_scale.repeat(collector.num_dof)
     finally:
         collector.close()
+
+
+def test_the_episodic_il_model_is_the_policy_mean(il_run: Path, push_set: Path, tmp_path: Path) -> None:
+    cfg, policy, scale = _rl_policy_from(il_run)
     model, _ = load_model(il_run)
     with open_dataset(push_set) as ds:  # the IL observation keys at t = 0 are the RL context, in its order
         steps, _ = ds.episode(0, ["obs/state", "obs/box_pos", "obs/box_quat", "obs/joint_pos"])
@@ -148,13 +152,7 @@ def test_an_il_policy_with_the_episode_time_feature_is_the_policy_mean(il_run: P
                                                                   "train.progress=false", "data.episode_time=true"])
     run = train(il_cfg, tmp_path / "il_time")
     assert load_policy(run).processor.time_features == ["episode_time", "stamp"]
-    cfg = load_rl_config(RL_CONFIG, ["env.episodes=2", "env.eval_episodes=2", "env.workers=1"])
-    collector = make_collector(cfg)
-    try:
-        policy = policy_for(cfg, collector, run)
-        scale = collector.mp.param_scale.repeat(collector.num_dof)
-    finally:
-        collector.close()
+    cfg, policy, scale = _rl_policy_from(run)
     model, _ = load_model(run)
     with open_dataset(push_set) as ds:
         steps, _ = ds.episode(0, ["obs/state"])
