@@ -100,7 +100,7 @@ def _check_key(schema: type, dotted: str, item: str) -> None:
         if key in renames:
             raise ValueError(f"--set {item}: {'.'.join([*where, key])} is now called "
                              f"{'.'.join([*where, renames[key]])}")
-        if key not in hints or key not in {f.name for f in dataclasses.fields(tp)}:
+        if key not in {f.name for f in dataclasses.fields(tp)}:  # hints also hold ClassVars (RENAMED)
             section = ".".join(where) or "the top level"
             known = ", ".join(sorted(f.name for f in dataclasses.fields(tp)))
             raise ValueError(f"--set {item}: {key!r} is not a key of {section} (known: {known})")
