@@ -48,7 +48,9 @@ def convert(tp: Any, value: Any, where: str) -> Any:
         if unknown:
             raise ValueError(f"unknown key(s) {', '.join(unknown)} in {where or 'the top level'}; known: "
                              f"{', '.join(sorted(names))}")
-        return tp(**{k: convert(hints[k], v, f"{where}.{k}".lstrip(".")) for k, v in value.items()})
+        defaults = _section_defaults(tp)
+        return tp(**{k: convert(hints[k], _merge(defaults[k], v) if k in defaults and isinstance(v, dict) else v,
+                                f"{where}.{k}".lstrip(".")) for k, v in value.items()})
     if origin is Literal:
         if value not in typing.get_args(tp):
             raise ValueError(f"{where} must be one of {list(typing.get_args(tp))}, got {value!r}")
@@ -76,6 +78,19 @@ def convert(tp: Any, value: Any, where: str) -> Any:
     if isinstance(tp, type) and isinstance(value, tp) and not (tp is int and isinstance(value, bool)):
         return value
     raise ValueError(f"{where} must be of type {getattr(tp, '__name__', tp)}, got {value!r}")
+
+
+def _section_defaults(tp: type) -> dict[str, dict]:
+    """The default of each section (a dataclass field holding a dataclass) of `tp` as a plain tree: a config's
+    section changes its field's default key by key, so a schema may give a section other defaults than its class
+    (the RL config's `mp` is the box-pushing ProDMP, the IL config's the class defaults)."""
+    out = {}
+    for f in dataclasses.fields(tp):
+        if f.default_factory is not dataclasses.MISSING:
+            default = f.default_factory()
+            if dataclasses.is_dataclass(default) and not isinstance(default, type):
+                out[f.name] = config_to_dict(default)
+    return out
 
 
 def _set(tree: dict, dotted: str, value: Any) -> None:

@@ -31,7 +31,8 @@ from matplotlib.figure import Figure
 
 from mpil.io import save_figure
 from mpil.mp import ProDMP, Trajectory
-from mpil.rollout import ExecutedState, replan
+from mpil.mp import BoundaryState
+from mpil.rollout import replan
 
 DTYPE = torch.float64
 # A 3 s movement with the usual ProDMP settings (alpha = 25, beta = alpha / 4: critically damped).
@@ -190,14 +191,14 @@ def _replanning_figure() -> Figure:
     params = torch.randn(mp.num_dof, mp.num_basis + 1, generator=g, dtype=DTYPE)
     params[:, -1] = torch.tensor([1.0, 0.5], dtype=DTYPE)  # goals
     params = params.flatten()
-    starts = [0, *(round(t_b / STEP) for t_b in REPLAN_TIMES)]  # t_b = times[k]
+    starts = [0, *(round(t / STEP) for t in REPLAN_TIMES)]  # REPLAN_TIMES[i - 1] = times[starts[i]]
     plans: list[_Plan] = []
 
-    def plan(i: int, at: ExecutedState | None) -> torch.Tensor:
+    def plan(i: int, at: BoundaryState | None) -> torch.Tensor:
         k = starts[i]
         p = params if at is None else plans[-1].params + 0.7 * torch.randn(mp.num_params, generator=g, dtype=DTYPE)
         traj = (mp.trajectory(p, times, init_pos=init_pos) if at is None else
-                mp.trajectory(p, times[k:], init_time=at.time, init_pos=at.pos, init_vel=at.vel))
+                mp.trajectory(p, times[k:], **at._asdict()))
         plans.append(_Plan(float(times[k]), k, p, traj))
         return traj.pos
 
@@ -212,8 +213,8 @@ def _replanning_figure() -> Figure:
             for i, segment in enumerate(plans):
                 y = (segment.traj.pos if row == 0 else segment.traj.vel)[:, d].numpy()
                 _plot_plan(ax, t[segment.k:], y, segment, i)
-            for t_b in REPLAN_TIMES:
-                ax.axvline(t_b, color="grey", lw=0.8, ls=":")
+            for replan_time in REPLAN_TIMES:
+                ax.axvline(replan_time, color="grey", lw=0.8, ls=":")
             symbol = "y" if row == 0 else r"\dot y"
             ax.set(xlabel="time t (s)", ylabel=f"{name} ${symbol}_{d}$ ({unit})", title=f"DoF {d}: {name}")
             ax.grid(alpha=0.3)
@@ -235,7 +236,7 @@ def _replanning_figure() -> Figure:
 
 def _plot_plan(ax: Axes, x: np.ndarray, y: np.ndarray, plan: _Plan, i: int) -> None:
     """Plot a plan solid while it is active and dashed after the next replanning time."""
-    later = [t_b for t_b in REPLAN_TIMES if t_b > plan.start]
+    later = [t for t in REPLAN_TIMES if t > plan.start]
     n = len(x) if not later else round((later[0] - plan.start) / STEP) + 1  # samples up to the switch
     label = "initial plan" if plan.start == 0.0 else f"replanned at {plan.start:g} s"
     ax.plot(x[:n], y[:n], color=f"C{i}", label=label)

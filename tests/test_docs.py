@@ -344,14 +344,17 @@ def test_cli_reference_is_current() -> None:
     assert set(sections) <= known, f"docs/reference/cli.md documents no-longer-existing {sorted(set(sections) - known)}"
 
 
-def config_rows(cls: type, prefix: str = "") -> list[tuple[str, str]]:
-    """(dotted key, default as the page writes it) of every field of a config schema."""
+def config_rows(cls: type, prefix: str = "", defaults: object | None = None) -> list[tuple[str, str]]:
+    """(dotted key, default as the page writes it) of every field of a config schema; a section's defaults are
+    its field's default (the RL `mp` is not the class defaults of `MPSpec`)."""
     rows, hints = [], typing.get_type_hints(cls)
     for f in dataclasses.fields(cls):
-        if dataclasses.is_dataclass(hints[f.name]):
-            rows += config_rows(hints[f.name], f"{prefix}{f.name}.")
-            continue
         value = f.default_factory() if f.default is dataclasses.MISSING else f.default
+        if defaults is not None:
+            value = getattr(defaults, f.name)
+        if dataclasses.is_dataclass(hints[f.name]):
+            rows += config_rows(hints[f.name], f"{prefix}{f.name}.", value)
+            continue
         shown = f'"{value}"' if isinstance(value, str) else str(value).lower() if isinstance(value, bool) \
             else repr(value).replace("'", '"')
         rows.append((f"{prefix}{f.name}", shown))

@@ -17,7 +17,6 @@ import yaml
 
 from cli.main import main
 from mpil.models.config import ModelConfig, build_model
-from mpil.models.heads import MPSpec
 from mpil.policies import POLICY_FILE, ActionSpace, ObservationProcessor, TrajectoryPolicy
 from mpil.rl import trainer
 from mpil.rl.config import load_rl_config
@@ -174,11 +173,8 @@ def test_a_truncated_metrics_file_is_one_line_naming_it(runs, tmp_path, capsys) 
 def il_checkpoint(run: Path, hidden: int) -> None:
     """An IL policy file (what `mpil train-il` saves as RUN/policy.pt) of an episodic ProDMP model that fits the
     bandit (its one-value context and the time stamp of a training segment)."""
-    mp = bandit_config().mp
-    spec = MPSpec(kind="prodmp", num_dof=1, num_basis=mp.num_basis, tau=mp.tau, alpha=mp.alpha,
-                  alpha_phase=mp.alpha_phase, basis_width=mp.basis_width, init="given")
-    cfg = ModelConfig(encoder="vector", mp=spec, latent_dim=hidden, encoder_hidden=[hidden], mean_hidden=[hidden],
-                      chol_hidden=[hidden], dropout=0.0)
+    cfg = ModelConfig(encoder="vector", mp=bandit_config().mp, latent_dim=hidden, encoder_hidden=[hidden],
+                      mean_hidden=[hidden], chol_hidden=[hidden], dropout=0.0)
     processor = ObservationProcessor("vectors", ["context"], time_features=["stamp"])
     policy = TrajectoryPolicy(build_model(cfg, (2,)), cfg, (2,), processor,
                               ActionSpace("joint", dt=0.02, horizon_steps=50), task=None, data_path="",

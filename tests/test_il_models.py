@@ -5,8 +5,8 @@ from __future__ import annotations
 import pytest
 import torch
 
-from mpil.mp import ProDMP
-from mpil.models import (CNMP, BayesianAggregator, BoundaryState, GaussianDecoder, ImageEncoder, MPHead,
+from mpil.mp import BoundaryState, ProDMP
+from mpil.models import (CNMP, BayesianAggregator, GaussianDecoder, ImageEncoder, MPHead,
                          MPModel, MPSpec, ParamGaussian, VectorEncoder, tril_from_vector)
 from mpil.models.nets import LatentGaussian
 

@@ -160,7 +160,7 @@ def test_the_demos_arm_with_the_scripted_gripper_picks_and_closes_only_at_the_cu
 def test_the_arm_only_spaces_on_the_pick_need_a_gripper_rule(space):
     env = closed_loop.make_env("pick", {})
     obs, _ = env.reset(seed=0)
-    hold = lambda step, o, y0, v0, times: (np.repeat(y0[None], len(times), 0), np.zeros((len(times), len(y0))))  # noqa: E731
+    hold = lambda step, o, pos, vel, times: (np.repeat(pos[None], len(times), 0), np.zeros((len(times), len(pos))))  # noqa: E731
     with pytest.raises(ValueError, match=f"space '{space}' on an env with a gripper action needs gripper="):
         execute_plans(env, hold, obs=obs, space=space, pd=closed_loop.TASK_PD["pick"], replan_every=50)
     ro = execute_plans(env, hold, obs=obs, space=space, pd=closed_loop.TASK_PD["pick"], replan_every=50,

@@ -112,9 +112,9 @@ def test_a_policy_file_plans_as_its_run_folder_bit_for_bit(push_run, tmp_path):
     assert from_file.processor == from_run.processor and from_file.action == from_run.action
     assert from_file.epoch == ckpt["epoch"] and from_file.task == "box_push"
     _, history = _history(from_run.data_path, "test")
-    y0, v0, times = np.array([0.4, -0.1]), np.array([0.01, 0.02]), np.arange(26) * 0.02
+    init_pos, init_vel, times = np.array([0.4, -0.1]), np.array([0.01, 0.02]), np.arange(26) * 0.02
     for mode in ("mean", "sample"):
-        plans = [p.plan(history[:40], y0, v0, times, mode=mode, generator=torch.Generator().manual_seed(3),
+        plans = [p.plan(history[:40], init_pos, init_vel, times, mode=mode, generator=torch.Generator().manual_seed(3),
                         std_samples=8) for p in (from_run, from_file)]
         for a, b in zip(*plans):
             np.testing.assert_array_equal(a, b)

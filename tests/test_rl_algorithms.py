@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import dataclasses
+
 from pathlib import Path
 
 import numpy as np
@@ -270,8 +272,8 @@ def test_nan_loss_stops_naming_the_iteration_and_keeps_the_last_good_checkpoint(
     assert load_checkpoint(tmp_path / "run" / "checkpoints" / "last.pt")["iteration"] == 2
 
 
-def open_session(out: Path, init: Path | None = None) -> Session:
-    cfg = bandit_config()
+def open_session(out: Path, init: Path | None = None, *overrides: str) -> Session:
+    cfg = bandit_config(*overrides)
     return Session.open(cfg, "tce", out, init=init,
                         critic=lambda c: ValueNet(c.state_dim, cfg.critic.hidden, cfg.critic.activation))
 
@@ -289,10 +291,8 @@ def il_checkpoint(run: Path, obs_dim: int, spec: MPSpec) -> TrajectoryModel:
 
 
 def bandit_spec(**changes) -> MPSpec:
-    mp = bandit_config().mp
-    fields = dict(kind="prodmp", num_dof=1, num_basis=mp.num_basis, tau=mp.tau, alpha=mp.alpha,
-                  alpha_phase=mp.alpha_phase, basis_width=mp.basis_width, init="given")
-    return MPSpec(**{**fields, **changes})
+    """The bandit's `mp` (one `MPSpec` for IL and RL), with `changes`."""
+    return dataclasses.replace(bandit_config().mp, **changes)
 
 
 @pytest.mark.parametrize(("obs_dim", "changes", "match"), [
@@ -314,9 +314,28 @@ def test_init_from_a_fitting_il_model_starts_from_its_mean(tmp_path: Path) -> No
     try:
         obs = torch.tensor([[0.3], [-0.7]], dtype=torch.float64)
         got = s.policy(obs).mean
-        at_start = torch.cat([obs, torch.zeros(2, 1, dtype=obs.dtype)], -1)  # the stamp of t_b = 0, by hand
+        at_start = torch.cat([obs, torch.zeros(2, 1, dtype=obs.dtype)], -1)  # the stamp of init_time 0, by hand
         expected = model(at_start.float()[:, None]).mean.double() / s.collector.mp.param_scale.repeat(1)
         assert torch.allclose(got, expected, rtol=1e-5, atol=1e-6)
+    finally:
+        s.close()
+
+
+def test_an_il_model_with_other_parameter_scales_starts_the_policy_on_its_own_trajectory(tmp_path: Path) -> None:
+    """The IL and RL ProDMPs may scale their parameters differently (here the IL head auto-scales its basis and
+    the RL task does not): the policy mean is the IL mean in the RL parametrisation, so both ProDMPs draw the
+    same trajectory from the episode's start."""
+    model = il_checkpoint(tmp_path / "il", 1, bandit_spec(weights_scale=0.4, goal_scale=2.5, auto_scale_basis=True))
+    s = open_session(tmp_path / "rl", tmp_path / "il", "mp.weights_scale=1.0", "mp.goal_scale=1.0")
+    try:
+        obs = torch.tensor([[0.3], [-0.7]], dtype=torch.float64)
+        times = torch.linspace(0.0, 1.0, 51, dtype=torch.float64)
+        rest = {"init_pos": torch.zeros(2, 1, dtype=torch.float64), "init_vel": torch.zeros(2, 1, dtype=torch.float64)}
+        rl_traj = s.collector.mp.trajectory(s.policy(obs).mean, times, **rest).pos
+        il_params = model(torch.cat([obs, torch.zeros(2, 1, dtype=obs.dtype)], -1).float()[:, None]).mean.double()
+        il_traj = model.head.mp.double().trajectory(il_params, times, **rest).pos
+        assert not torch.allclose(s.collector.mp.param_scale, model.head.mp.param_scale)
+        assert torch.allclose(rl_traj, il_traj, rtol=1e-5, atol=1e-6)
     finally:
         s.close()
 

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from itertools import product
 
@@ -11,7 +12,7 @@ import torch
 from scipy.stats import trim_mean
 
 from mpil.metrics import iqm, jerk_metrics, stratified_bootstrap_ci
-from mpil.rl.config import MPConfig
+from mpil.rl.config import BOX_PUSHING_MP
 from mpil.rl.critic import RunningNorm
 from mpil.rl.policy import build_policy
 from mpil.rl.rollout import VectorCollector
@@ -19,7 +20,7 @@ from mpil.rl.rollout import VectorCollector
 
 def test_rollouts_do_not_depend_on_the_number_of_workers() -> None:
     """Three box-pushing episodes (an uneven split over two workers), random parameters from the contexts."""
-    mp = MPConfig(relative_goal=True)
+    mp = dataclasses.replace(BOX_PUSHING_MP, relative_goal=True)
     results = []
     for workers in (1, 2):
         collector = VectorCollector("mpil/BoxPushingDense-v0", mp, capacity=3, workers=workers)

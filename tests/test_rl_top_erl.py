@@ -106,23 +106,23 @@ def test_reconditioned_sequences_start_at_the_stored_state_and_keep_the_primitiv
     times = dt * torch.arange(1, t + 1, dtype=torch.float64)
     traj = mp.trajectory(params, times, init_pos=init_pos, init_vel=init_vel)
     # the buffer's segment initial conditions: row 0 the start state, row k the desired state at k dt
-    cond_pos = torch.cat([init_pos[:, None], traj.pos[:, :-1]], 1)
-    cond_vel = torch.cat([init_vel[:, None], traj.vel[:, :-1]], 1)
+    seg_pos = torch.cat([init_pos[:, None], traj.pos[:, :-1]], 1)
+    seg_vel = torch.cat([init_vel[:, None], traj.vel[:, :-1]], 1)
     starts, length = torch.tensor([0, 6, 12, 18]), 6
     same = params[:, None].expand(n, 4, -1)
-    seq = segment_actions(mp, same, starts, length, dt, cond_pos=cond_pos[:, starts], cond_vel=cond_vel[:, starts],
+    seq = segment_actions(mp, same, starts, length, dt, init_pos=seg_pos[:, starts], init_vel=seg_vel[:, starts],
                           episode_pos=init_pos)
     assert seq.shape == (n, 4, length + 1, 4)
     for s, start in enumerate(starts.tolist()):
-        assert torch.allclose(seq[:, s, 0, :2], cond_pos[:, start], atol=1e-10, rtol=0)
-        assert torch.allclose(seq[:, s, 0, 2:], cond_vel[:, start], atol=1e-9, rtol=0)
+        assert torch.allclose(seq[:, s, 0, :2], seg_pos[:, start], atol=1e-10, rtol=0)
+        assert torch.allclose(seq[:, s, 0, 2:], seg_vel[:, start], atol=1e-9, rtol=0)
         stop = min(start + length, t)
         assert torch.allclose(seq[:, s, 1:stop - start + 1, :2], traj.pos[:, start:stop], atol=1e-8)
         assert torch.allclose(seq[:, s, 1:stop - start + 1, 2:], traj.vel[:, start:stop], atol=1e-7)
     # new parameters from perturbed stored states start at those states, not at the old trajectory
     other = torch.randn(n, 4, mp.num_params, dtype=torch.float64)
-    pos, vel = cond_pos[:, starts] + 0.1, cond_vel[:, starts] - 0.2
-    seq = segment_actions(mp, other, starts, length, dt, cond_pos=pos, cond_vel=vel, episode_pos=init_pos)
+    pos, vel = seg_pos[:, starts] + 0.1, seg_vel[:, starts] - 0.2
+    seq = segment_actions(mp, other, starts, length, dt, init_pos=pos, init_vel=vel, episode_pos=init_pos)
     assert torch.allclose(seq[..., 0, :2], pos, atol=1e-10, rtol=0)
     assert torch.allclose(seq[..., 0, 2:], vel, atol=1e-9, rtol=0)
 
@@ -134,8 +134,8 @@ def test_the_buffer_stores_the_segment_initial_conditions_and_actions() -> None:
     buffer.add(batch)  # 3 episodes into 2 slots: the last two are kept
     assert len(buffer) == 2
     d = buffer.data
-    assert torch.equal(d["cond_pos"][:, 0], torch.as_tensor(batch.init_pos[1:]))
-    assert torch.equal(d["cond_pos"][:, 1:], torch.as_tensor(batch.desired_pos[1:, :-1]))
+    assert torch.equal(d["init_pos"][:, 0], torch.as_tensor(batch.init_pos[1:]))
+    assert torch.equal(d["init_pos"][:, 1:], torch.as_tensor(batch.desired_pos[1:, :-1]))
     assert torch.equal(d["actions"][:, :, 1], torch.as_tensor(batch.desired_vel[1:, :, 0]))
     assert torch.equal(d["states"], torch.as_tensor(batch.states[1:, :-1]))
     assert d["dones"][:, -1].eq(1).all() and d["dones"][:, :-1].eq(0).all()

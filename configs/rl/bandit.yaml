@@ -11,6 +11,7 @@ env:
   eval_episodes: 64
   eval_every: 5
 mp:
+  num_dof: 1
   num_basis: 4
   tau: 1.0
   weights_scale: 1.0

@@ -9,6 +9,7 @@ env:
   eval_episodes: 152
   eval_every: 25
 mp:
+  num_dof: 7
   num_basis: 8
   tau: 2.0
   alpha: 10.0

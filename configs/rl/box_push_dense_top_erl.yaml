@@ -13,6 +13,7 @@ env:
   eval_episodes: 152
   eval_every: 100
 mp:
+  num_dof: 7
   num_basis: 8
   tau: 2.0
   alpha: 10.0

@@ -16,6 +16,7 @@ env:
   eval_episodes: 32
   eval_every: 10
 mp:
+  num_dof: 7
   num_basis: 8
   tau: 3.0
   relative_goal: true

@@ -18,6 +18,7 @@ env:
   eval_episodes: 32
   eval_every: 20
 mp:
+  num_dof: 7
   num_basis: 8
   tau: 3.0
   relative_goal: true

@@ -20,6 +20,7 @@ env:
   eval_episodes: 32
   eval_every: 5
 mp:
+  num_dof: 7
   num_basis: 25
   tau: 3.0
   alpha: 25.0

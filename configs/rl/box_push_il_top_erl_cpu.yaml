@@ -14,6 +14,7 @@ env:
   eval_episodes: 32
   eval_every: 10
 mp:
+  num_dof: 7
   num_basis: 25
   tau: 3.0
   alpha: 25.0

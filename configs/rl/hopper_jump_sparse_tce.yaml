@@ -11,6 +11,7 @@ env:
   eval_episodes: 64
   eval_every: 25
 mp:
+  num_dof: 3
   num_basis: 3
   tau: 0.8
   alpha: 10.0

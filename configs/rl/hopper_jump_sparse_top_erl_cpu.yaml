@@ -20,6 +20,7 @@ env:
 policy:
   init_std: 3.0
 mp:
+  num_dof: 3
   num_basis: 3
   tau: 0.8
   weights_scale: 1.0

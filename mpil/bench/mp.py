@@ -3,9 +3,9 @@
 Workload: 2 DoF, 6 s at 1000 Hz (6001 time steps), 22 ProDMP parameters (10 basis functions + goal per DoF)
 predicted by a 10-128-22 MLP from a random input. Passes, each timed with autograd recording as in training:
 
-* fp     forward, initial conditions fixed (t_b = 0, one position and velocity per batch element);
-* fp_ic  forward with new initial conditions every call: a random t_b in [0, 6) s, position and velocity per
-         batch element (the grid stays [0, 6] s: before t_b the closed form continues backwards, which costs
+* fp     forward, boundary states fixed (init_time 0, one position and velocity per batch element);
+* fp_ic  forward with new boundary states every call: a random init_time in [0, 6) s, position and velocity
+         per batch element (the grid stays [0, 6] s: before init_time the closed form continues backwards, which costs
          the same);
 * bp     forward + backward to the MLP weights of fixed upstream gradients dL/dpos, dL/dvel (drawn once per
          batch size): what a loss hands the trajectory layer, without the loss itself. A loss over the 1.5 M
@@ -52,7 +52,7 @@ from torch import nn
 from mpil.bench.timing import finish_machine_info, interleave, load_average, machine_info, pinned_threads
 from mpil.bench.timing import median_ms  # noqa: F401  (re-exported: other benchmarks import it from here)
 from mpil.io import write_json_atomic
-from mpil.mp import DMP, ProDMP, TimeBasis, validation
+from mpil.mp import DMP, BoundaryState, ProDMP, TimeBasis, validation
 
 HYPERPARAMS: dict[str, Any] = dict(num_dof=2, num_basis=10, tau=6.0, alpha=25.0, alpha_phase=2.0, duration=6.0,
                                    basis_width=2.0)
@@ -78,18 +78,18 @@ class _Inputs:
         self.batch, self.generator = batch, generator
         self.net = nn.Sequential(nn.Linear(10, 128), nn.ReLU(), nn.Linear(128, num_params))
         self.x = torch.randn(batch, 10, generator=generator)
-        self.fixed = (torch.zeros(batch), torch.randn(batch, 2, generator=generator),
-                      torch.randn(batch, 2, generator=generator))
+        self.fixed = BoundaryState(torch.zeros(batch), torch.randn(batch, 2, generator=generator),
+                                   torch.randn(batch, 2, generator=generator))
         # the upstream gradients of the backward passes, of the scale of an MSE's (2 y / N)
         scale = 1.0 / (batch * TIME_STEPS * 2)
         self.grads = tuple(scale * torch.randn(batch, TIME_STEPS, 2, generator=generator) for _ in range(2))
 
-    def initial(self, new: bool) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    def initial(self, new: bool) -> BoundaryState:
         if not new:
             return self.fixed
         g, b, duration = self.generator, self.batch, HYPERPARAMS["duration"]
-        return (torch.rand(b, generator=g) * duration, torch.randn(b, 2, generator=g),
-                torch.randn(b, 2, generator=g))
+        return BoundaryState(torch.rand(b, generator=g) * duration, torch.randn(b, 2, generator=g),
+                             torch.randn(b, 2, generator=g))
 
 
 def _mpil_pipelines(inputs: _Inputs, times: torch.Tensor, compiled: bool = False,
@@ -100,17 +100,16 @@ def _mpil_pipelines(inputs: _Inputs, times: torch.Tensor, compiled: bool = False
 
     def run_prodmp(grid: torch.Tensor | TimeBasis, mp: ProDMP = prodmp) -> Pipeline:
         def run(new_ic: bool) -> Outputs:
-            t_b: torch.Tensor | float
-            t_b, y_b, v_b = inputs.initial(new_ic)
-            if not new_ic:
-                t_b = 0.0  # the fixed boundary is at the start
-            traj = mp.trajectory(net(x), grid, init_time=t_b, init_pos=y_b, init_vel=v_b)
+            state = inputs.initial(new_ic)
+            # the fixed boundary is at the start (a number: ProDMP's cheaper path)
+            init_time: torch.Tensor | float = state.init_time if new_ic else 0.0
+            traj = mp.trajectory(net(x), grid, init_time=init_time, init_pos=state.init_pos, init_vel=state.init_vel)
             return traj.pos, traj.vel
         return run
 
     def run_dmp(new_ic: bool) -> Outputs:
-        _, y_b, v_b = inputs.initial(new_ic)
-        traj = dmp.trajectory(net(x), times, init_pos=y_b, init_vel=v_b, method="euler")
+        state = inputs.initial(new_ic)
+        traj = dmp.trajectory(net(x), times, init_pos=state.init_pos, init_vel=state.init_vel, method="euler")
         return traj.pos, traj.vel
 
     # floor: the [pos; vel] basis rows (2, T, K), contracted with the parameters in one einsum that writes the
@@ -149,14 +148,14 @@ def _mp_pytorch_pipelines(inputs: _Inputs, times: torch.Tensor, reference: Pipel
     net, x = inputs.net, inputs.x
 
     def runner(mp: Any, with_time: bool) -> Pipeline:
-        mp.update_inputs(times=times, params=net(x).detach(), init_time=inputs.fixed[0], init_pos=inputs.fixed[1],
-                         init_vel=inputs.fixed[2])
+        mp.update_inputs(times=times, params=net(x).detach(), **inputs.fixed._asdict())
 
         def run(new_ic: bool) -> Outputs:
             if new_ic:
-                t_b, y_b, v_b = inputs.initial(True)
-                t_b = t_b if with_time else torch.zeros_like(t_b)  # its DMP starts at the grid start
-                mp.update_inputs(times=times, params=net(x), init_time=t_b, init_pos=y_b, init_vel=v_b)
+                state = inputs.initial(True)
+                if not with_time:  # its DMP starts at the grid start
+                    state = state._replace(init_time=torch.zeros_like(state.init_time))
+                mp.update_inputs(times=times, params=net(x), **state._asdict())
             else:  # times and initial conditions stay set: only the parameters change
                 mp.update_inputs(params=net(x))
             return mp.get_traj_pos(), mp.get_traj_vel()

@@ -75,12 +75,12 @@ def time_tce_update(config: Path = PAPER_CONFIG, repeats: int = 1, seed: int = 0
     from mpil.rl.critic import ValueNet, fit_value
     from mpil.rl.policy import build_policy
     from mpil.rl.projections import entropy_bound, project_policy, trust_region_loss
-    from mpil.rl.rollout import make_prodmp
+    from mpil.models import make_prodmp
     from mpil.rl.tce import gae_returns, pair_log_prob, segment_advantages, time_points
 
     cfg = load_rl_config(config, ["train.device=cpu"])
-    n, t, d, dt = cfg.env.episodes, 100, 7, 0.02
-    mp = make_prodmp(cfg.mp, d, t * dt)
+    n, t, d, dt = cfg.env.episodes, 100, cfg.mp.num_dof, 0.02
+    mp = make_prodmp(cfg.mp, duration=t * dt)
     dtype = getattr(torch, cfg.train.dtype)
     g = torch.Generator().manual_seed(seed)
     randn = lambda *shape: torch.randn(*shape, generator=g, dtype=torch.float64).to(dtype)  # noqa: E731
@@ -139,16 +139,16 @@ def time_top_erl_update(config: Path = TOP_ERL_CONFIG, steps: int = 3, seed: int
     from mpil.rl.config import load_rl_config
     from mpil.rl.policy import build_policy
     from mpil.rl.replay import ReplayBuffer
-    from mpil.rl.rollout import make_prodmp
+    from mpil.models import make_prodmp
     from mpil.rl.projections import entropy_bound
     from mpil.rl.session import resolve_device
     from mpil.rl.top_erl import Learner, critic_step, policy_step
     from mpil.rl.transformer_critic import TransformerCritic, target_copy
 
     cfg = load_rl_config(config, overrides)
-    tc, t, d, dt, obs = cfg.top_erl, 100, 7, 0.02, 28
+    tc, t, d, dt, obs = cfg.top_erl, 100, cfg.mp.num_dof, 0.02, 28
     device, dtype = resolve_device(cfg.train.device), getattr(torch, cfg.train.dtype)
-    mp = make_prodmp(cfg.mp, d, t * dt).to(device)
+    mp = make_prodmp(cfg.mp, duration=t * dt).to(device)
     g = torch.Generator().manual_seed(seed)
     buffer = ReplayBuffer(tc.batch_size, t, context_dim=obs, state_dim=obs + 1, num_dof=d, dtype=dtype, device=device)
     for value in buffer.data.values():
@@ -185,12 +185,12 @@ def time_top_erl_update(config: Path = TOP_ERL_CONFIG, steps: int = 3, seed: int
 def run_rl_benchmark(out: Path, episodes: int = 8, repeats: int = 3, seed: int = 0) -> dict:
     """Time rollouts, one TCE update and one TOP-ERL iteration; print a table and write JSON to `out`. Threads
     pinned to 1 per process."""
-    from mpil.rl.config import MPConfig
+    from mpil.rl.config import BOX_PUSHING_MP
     from mpil.rl.rollout import VectorCollector
 
     torch.set_num_threads(1)
     os.environ.setdefault("OMP_NUM_THREADS", "1")
-    collectors = {w: VectorCollector(BOX, MPConfig(), capacity=episodes, workers=w) for w in (1, 2)}
+    collectors = {w: VectorCollector(BOX, BOX_PUSHING_MP, capacity=episodes, workers=w) for w in (1, 2)}
     runs: dict[str, list[float]] = {"raw_env_step": [], "episodic_1_worker": [], "episodic_2_workers": []}
     try:
         for c in collectors.values():  # warm-up: the first reset of every env is slow (its first IK solve)

@@ -134,9 +134,9 @@ def scripted_grip(env: gym.Env) -> float:
 class Policy(Protocol):
     """Observations in, a command trajectory out.
 
-    `plan(history, y0, v0, times)`: history of observed steps (the last entry is the current step b), the
-    current command state y0, v0 (D,) (the last executed command and its velocity, per s), times (n + 1,) s
-    (times[0] = t_b); returns the command positions and velocities (n + 1, D) at `times`. `reset(rng)` is
+    `plan(history, init_pos, init_vel, times)`: history of observed steps (the last entry is the current step b), the
+    current command state init_pos, init_vel (D,) (the last executed command and its velocity, per s), times (n + 1,) s
+    (times[0] = init_time); returns the command positions and velocities (n + 1, D) at `times`. `reset(rng)` is
     called before each rollout with its own generator. `info` holds what the last plan reports (e.g. the
     predicted std for Fig. 3.11b), or None.
     """
@@ -145,7 +145,7 @@ class Policy(Protocol):
 
     def reset(self, rng: np.random.Generator) -> None: ...
 
-    def plan(self, history: History, y0: np.ndarray, v0: np.ndarray,
+    def plan(self, history: History, init_pos: np.ndarray, init_vel: np.ndarray,
              times: np.ndarray) -> tuple[np.ndarray, np.ndarray]: ...
 
 
@@ -161,14 +161,14 @@ class ReplayPolicy:
     def reset(self, rng: np.random.Generator) -> None:
         pass
 
-    def plan(self, history: History, y0: np.ndarray, v0: np.ndarray,
+    def plan(self, history: History, init_pos: np.ndarray, init_vel: np.ndarray,
              times: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         b, n = len(history) - 1, len(times) - 1
         rows = np.arange(b, b + n).clip(max=len(self.pos) - 1)
-        pos = np.concatenate([y0[None], self.pos[rows]])
+        pos = np.concatenate([init_pos[None], self.pos[rows]])
         if self.vel is None:
-            return pos, step_velocity(pos, y0, float(times[1] - times[0]))
-        return pos, np.concatenate([v0[None], self.vel[rows]])
+            return pos, step_velocity(pos, init_pos, float(times[1] - times[0]))
+        return pos, np.concatenate([init_vel[None], self.vel[rows]])
 
 
 class ModelPolicy:
@@ -185,9 +185,9 @@ class ModelPolicy:
     def reset(self, rng: np.random.Generator) -> None:
         self.generator.manual_seed(int(rng.integers(2**62)))
 
-    def plan(self, history: History, y0: np.ndarray, v0: np.ndarray,
+    def plan(self, history: History, init_pos: np.ndarray, init_vel: np.ndarray,
              times: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        plan = self.policy.plan(history, y0, v0, times, mode=self.mode, generator=self.generator,
+        plan = self.policy.plan(history, init_pos, init_vel, times, mode=self.mode, generator=self.generator,
                                 std_samples=self.std_samples)
         if plan.std is not None:
             self.info = {"std": plan.std}
@@ -208,9 +208,9 @@ def rollout(policy: Policy, task: str, start: Start, *, space: Space, replan_eve
     plans: list[dict[str, Any]] = []
     policy.reset(np.random.default_rng(np.random.SeedSequence([seed, index])))
 
-    def plan(step: int, _obs: np.ndarray, y0: np.ndarray, v0: np.ndarray,
+    def plan(step: int, _obs: np.ndarray, init_pos: np.ndarray, init_vel: np.ndarray,
              times: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        out = policy.plan(history, np.asarray(y0, float), np.asarray(v0, float), times)
+        out = policy.plan(history, np.asarray(init_pos, float), np.asarray(init_vel, float), times)
         if keep:
             plans.append({"step": step, **(policy.info or {})})
         return out

@@ -37,7 +37,7 @@ class DataConfig:
     columns a..b-1 of an array (e.g. [desired/joint_pos, "operator/command[3:4]"] for the pick's joints and
     gripper); target_vel: their velocity arrays, one per target entry (empty = finite differences);
     horizon_steps: predicted steps after the replanning time. episode_time: also give every observation the
-    replanning time t_b (s since the episode start) as a feature, in front of its time stamp, so that a model
+    replanning time init_time (s since the episode start) as a feature, in front of its time stamp, so that a model
     predicting "to the end" knows how much of the episode is left.
     A split is read into memory once (the digits: ~120 MB for 14,000 samples with noisy views).
     """

@@ -4,11 +4,11 @@ Both loaders return a `TrainingSet`: per-sample tensors indexed along dim 0 and 
 trajectories live on.
 * Digit samples (samples layout, Sec. 3.5.2): obs (N, M views, H, W), trajectories (N, T, D), labels (N,).
 * Episode segments (episodes layout, the robot demos, Sec. 3.5.3-3.5.4): one sample per replanning step b of
-  an episode (t_b = b dt), as the closed loop (`mpil.il.closed_loop`) meets it: before the action of step b it
+  an episode (init_time = b dt), as the closed loop (`mpil.il.closed_loop`) meets it: before the action of step b it
   has seen the observations up to step b and executed the commands up to step b - 1.
   obs (N, M, F + 1), mask (N, M): the observation window at b (`mpil.policies.ObservationProcessor.window`,
   the closed loop's too): the observation vectors of the last M steps up to b, each with its time stamp
-  relative to t_b (s, <= 0) as the last feature (with data.episode_time, t_b itself before it), one
+  relative to init_time (s, <= 0) as the last feature (with data.episode_time, init_time itself before it), one
   observation each for the Bayesian aggregation, masked before the episode start; state_pos / state_vel
   (N, D): the last executed command c_{b-1} and its velocity (the boundary state the prediction starts from;
   before the first step, c_0 at rest);

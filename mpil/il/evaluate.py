@@ -34,10 +34,11 @@ from mpil.il.config import ILConfig
 from mpil.il.data import load_split
 from mpil.il.train import LoadedPolicy, check_trained_data, load_policy
 from mpil.io import save_figure, write_json_atomic
-from mpil.models import BoundaryState, TrajectoryModel, losses
+from mpil.models import TrajectoryModel, losses
 from mpil.models.losses import draw_pairs
 from mpil.mp import finite_difference_velocity
-from mpil.rollout import ExecutedState, replan
+from mpil.mp import BoundaryState
+from mpil.rollout import replan
 
 
 CORRELATION_LAGS_S = (0.1, 0.3, 0.5, 1.0)
@@ -76,11 +77,11 @@ def execute_replanning(model: TrajectoryModel, obs: Tensor, times: Tensor, count
     """
     starts = [round(f * (times.shape[0] - 1)) for f in fractions]
 
-    def plan(i: int, at: ExecutedState | None) -> Tensor:
+    def plan(i: int, at: BoundaryState | None) -> Tensor:
         pred = model(obs, _views_mask(obs, counts[i]))
         if at is None:
             return model.mean_trajectory(pred, times)
-        state = BoundaryState(at.time.expand(obs.shape[0]), at.pos, at.vel)
+        state = at._replace(init_time=at.init_time.expand(obs.shape[0]))
         return model.mean_trajectory(pred, times[starts[i]:], state)
 
     done = replan(plan, times, starts)

@@ -60,7 +60,7 @@ class DiffusionPolicy:
         self.generator.manual_seed(int(rng.integers(2**62)))
 
     @torch.no_grad()
-    def plan(self, history: History, y0: np.ndarray, v0: np.ndarray,
+    def plan(self, history: History, init_pos: np.ndarray, init_vel: np.ndarray,
              times: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         b, n, m = len(history) - 1, len(times) - 1, int(self.config.n_obs_steps)
         frames = []
@@ -74,8 +74,8 @@ class DiffusionPolicy:
         noise = torch.randn(1, self.config.horizon, action_dim, generator=self.generator)
         chunk = self.post(self.policy.predict_action_chunk(batch, noise=noise))[0].double().numpy()
         rows = np.arange(n).clip(max=len(chunk) - 1)  # a plan longer than the chunk holds its last command
-        pos = np.concatenate([y0[None], chunk[rows]])
-        return pos, step_velocity(pos, y0, float(times[1] - times[0]))
+        pos = np.concatenate([init_pos[None], chunk[rows]])
+        return pos, step_velocity(pos, init_pos, float(times[1] - times[0]))
 
 
 def diffusion_policy(pretrained: str) -> DiffusionPolicy:

@@ -34,7 +34,8 @@ from mpil.il.config import DataConfig, ILConfig, check_horizon, load_il_config
 from mpil.il.data import TrainingSet, load_split, observation_processor
 from mpil.il.schedule import learning_rate
 from mpil.io import lock_dir
-from mpil.models import BoundaryState, ParamGaussian, TrajectoryModel, losses
+from mpil.models import ParamGaussian, TrajectoryModel, losses
+from mpil.mp import BoundaryState
 from mpil.models.config import build_model
 from mpil.mp import finite_difference_velocity
 from mpil.policies import POLICY_FILE, ActionSpace, TrajectoryPolicy, array_columns, gripper_rule, load

@@ -3,12 +3,12 @@
 from mpil.models.aggregation import BayesianAggregator, MeanAggregator
 from mpil.models.decoders import GaussianDecoder, ParamGaussian
 from mpil.models.encoders import ImageEncoder, VectorEncoder
-from mpil.models.heads import BoundaryState, MPHead, MPSpec
+from mpil.models.heads import MPHead, MPSpec, make_prodmp
 from mpil.models.models import CNMP, MPModel, StepBC, TrajectoryModel
 from mpil.models.nets import LatentGaussian, tril_from_vector
 
 __all__ = [
-    "BayesianAggregator", "BoundaryState", "CNMP", "GaussianDecoder", "ImageEncoder", "LatentGaussian",
+    "BayesianAggregator", "CNMP", "GaussianDecoder", "ImageEncoder", "LatentGaussian",
     "MPHead", "MPModel", "MPSpec", "MeanAggregator", "ParamGaussian", "StepBC", "TrajectoryModel", "VectorEncoder",
-    "tril_from_vector",
+    "make_prodmp", "tril_from_vector",
 ]

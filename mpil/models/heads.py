@@ -4,23 +4,24 @@ Decoders work in normalised units; the head maps them to the primitive's paramet
 theta = loc + scale * raw (buffers, saved in checkpoints, set from the training data with `fit_normalization`),
 so a 54-dim ProDMP vector whose weights are O(10^3) px is O(1) for the network.
 
-Initial conditions (the boundary state at t_b):
-* ``init="predicted"`` (digits): the start point y_b is part of the parameters, [y_b (D), (w, g) per DoF], the
-  layout of ``ProDMP(..., init_pos_in_params=True)``; it starts at rest at t = 0.
-* ``init="given"`` (robots): the current state (t_b, y_b, dy_b/dt) is passed in as a `BoundaryState`.
+Where a trajectory starts (its boundary state, `mpil.mp.BoundaryState`):
+* ``init="predicted"`` (digits): the start position is part of the parameters, [init_pos (D), (w, g) per DoF],
+  the layout of ``ProDMP(..., init_pos_in_params=True)``; it starts at rest at t = 0.
+* ``init="given"`` (robots): the current state (init_time, init_pos, init_vel) is passed in.
 A predicted-start model can still replan from a given state: the head then uses the marginal of the
-(w, g) block and a ProDMP conditioned on that state, so position and velocity are continuous at t_b.
+(w, g) block and a ProDMP conditioned on that state, so position and velocity are continuous at init_time.
 """
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
-from typing import Any, Literal, NamedTuple
+from typing import Any, Literal
 
 import torch
 from torch import Tensor, nn
 
-from mpil.mp import DMP, LinearMP, ProDMP, ProMP, Trajectory
+from mpil.mp import DMP, BoundaryState, LinearMP, ProDMP, ProMP, Trajectory
 from mpil.gaussian import add_jitter
 from mpil.models.decoders import ParamGaussian
 
@@ -28,21 +29,18 @@ from mpil.models.decoders import ParamGaussian
 Primitive = ProMP | ProDMP | DMP
 
 
-class BoundaryState(NamedTuple):
-    """State the trajectory must start from: time (...,) in s, position and velocity (..., D)."""
-
-    time: Tensor
-    pos: Tensor
-    vel: Tensor
-
-
 @dataclass(frozen=True)
 class MPSpec:
-    """Which movement primitive, with its hyperparameters (digits: Sec. 3.5.2 / Table A.1).
+    """Which movement primitive, with its hyperparameters: the `mp` section of the IL and the RL configs (digits:
+    Sec. 3.5.2 / Table A.1; box pushing and hopper: Tables B.1, C.2).
 
     kind: "prodmp" (closed form), "promp" (no dynamics, no initial conditions) or "dmp" (numerically
-    integrated, NN-DMP baseline; mean only). init: "predicted" or "given" (see module doc; ProMP only
-    "predicted": its start is whatever its weights give). dmp_method: "euler" or "rk4" for kind "dmp".
+    integrated, NN-DMP baseline; mean only). num_dof: the primitive's DoF (the RL task's actuated joints).
+    num_basis, tau (s), alpha, alpha_phase, basis_width: `mpil.mp.ProDMP`'s. init: "predicted" or "given"
+    (see module doc; ProMP only "predicted": its start is whatever its weights give; RL: "given"). dmp_method:
+    "euler" or "rk4" for kind "dmp". weights_scale, goal_scale, auto_scale_basis, relative_goal: the parameter
+    scaling and goal convention of `mpil.mp.ProDMP` (the RL policy's O(1) outputs; off for IL, whose head
+    normalises its parameters with the data's statistics).
     """
 
     kind: Literal["prodmp", "promp", "dmp"] = "prodmp"
@@ -54,6 +52,10 @@ class MPSpec:
     basis_width: float = 2.0
     init: Literal["predicted", "given"] = "predicted"
     dmp_method: Literal["euler", "rk4"] = "euler"
+    weights_scale: float = 1.0
+    goal_scale: float = 1.0
+    auto_scale_basis: bool = False
+    relative_goal: bool = False
 
     def __post_init__(self) -> None:
         if self.kind not in ("prodmp", "promp", "dmp"):
@@ -62,11 +64,27 @@ class MPSpec:
             raise ValueError(f"mp init must be 'predicted' or 'given', got {self.init!r}")
         if self.kind == "promp" and self.init == "given":
             raise ValueError("mp init='given' needs initial-condition terms, which a ProMP lacks; use 'prodmp'")
+        for name in ("num_dof", "num_basis"):
+            if getattr(self, name) < 1:
+                raise ValueError(f"mp.{name} must be >= 1, got {getattr(self, name)}")
+        for name in ("tau", "alpha", "alpha_phase", "basis_width", "weights_scale", "goal_scale"):
+            if not (math.isfinite(getattr(self, name)) and getattr(self, name) > 0):
+                raise ValueError(f"mp.{name} must be > 0, got {getattr(self, name)}")
+        if self.kind != "prodmp" and self.auto_scale_basis:
+            raise ValueError(f"mp.auto_scale_basis is for kind 'prodmp', got kind {self.kind!r}")
+        if self.kind == "promp" and (self.relative_goal or self.goal_scale != 1.0):
+            raise ValueError("mp.relative_goal and mp.goal_scale need a goal, which a ProMP lacks")
 
 
-def _prodmp(spec: MPSpec, init_pos_in_params: bool) -> ProDMP:
+def make_prodmp(spec: MPSpec, *, duration: float | None = None, init_pos_in_params: bool = False) -> ProDMP:
+    """The ProDMP of `spec` (whatever its kind: a DMP head fits its parameters with it) covering `duration` s
+    (default: tau); `init_pos_in_params` puts the start position in front of the parameters."""
+    if duration is not None and spec.tau > duration + 1e-9:
+        raise ValueError(f"mp.tau ({spec.tau} s) must not exceed the episode's duration ({duration} s)")
     return ProDMP(spec.num_dof, spec.num_basis, tau=spec.tau, alpha=spec.alpha, alpha_phase=spec.alpha_phase,
-                  basis_width=spec.basis_width, init_pos_in_params=init_pos_in_params)
+                  duration=duration, basis_width=spec.basis_width, weights_scale=spec.weights_scale,
+                  goal_scale=spec.goal_scale, auto_scale_basis=spec.auto_scale_basis,
+                  relative_goal=spec.relative_goal, init_pos_in_params=init_pos_in_params)
 
 
 class MPHead(nn.Module):
@@ -84,17 +102,20 @@ class MPHead(nn.Module):
         predicted = spec.init == "predicted"
         self.predicts_start = predicted and spec.kind != "promp"
         if spec.kind == "promp":
-            self.mp = ProMP(spec.num_dof, spec.num_basis, tau=spec.tau, basis_width=spec.basis_width)
+            self.mp = ProMP(spec.num_dof, spec.num_basis, tau=spec.tau, basis_width=spec.basis_width,
+                            weights_scale=spec.weights_scale)
             self.fitter = self.mp
         elif spec.kind == "prodmp":
-            self.mp = _prodmp(spec, predicted)
+            self.mp = make_prodmp(spec, init_pos_in_params=predicted)
             self.fitter = self.mp
         else:  # same ODE and parameter layout as ProDMP, so ProDMP fits give DMP parameters
             self.mp = DMP(spec.num_dof, spec.num_basis, tau=spec.tau, alpha=spec.alpha,
-                          alpha_phase=spec.alpha_phase, basis_width=spec.basis_width)
-            self.fitter = _prodmp(spec, predicted)
+                          alpha_phase=spec.alpha_phase, basis_width=spec.basis_width,
+                          weights_scale=spec.weights_scale, goal_scale=spec.goal_scale,
+                          relative_goal=spec.relative_goal)
+            self.fitter = make_prodmp(spec, init_pos_in_params=predicted)
         # a ProDMP without the start point in its parameters, for replanning from a given state
-        self.mp_state = _prodmp(spec, False) if spec.kind == "prodmp" and predicted else None
+        self.mp_state = make_prodmp(spec) if spec.kind == "prodmp" and predicted else None
         self.num_params = self.fitter.num_params
         self.register_buffer("loc", torch.zeros(self.num_params))
         self.register_buffer("scale", torch.ones(self.num_params))
@@ -134,7 +155,7 @@ class MPHead(nn.Module):
             return self.mp, params, {}
         if self.spec.kind == "promp":  # no initial-condition terms: a replan switches to the new prediction
             return self.mp, params, {}
-        init = {"init_time": state.time, "init_pos": state.pos, "init_vel": state.vel}
+        init: dict[str, Any] = state._asdict()
         if not self.predicts_start:
             return self.mp, params, init
         d = self.num_dof
@@ -153,7 +174,7 @@ class MPHead(nn.Module):
         if self.spec.kind == "dmp":
             assert isinstance(mp, DMP)
             mean = params.mean
-            if state is None:  # [y_b, (w, g)...] or, with init="given", handled by resolve
+            if state is None:  # [init_pos, (w, g)...] or, with init="given", handled by resolve
                 init = {"init_pos": mean[..., :self.num_dof]}
                 mean = mean[..., self.num_dof:]
             return mp.trajectory(mean, times, init_pos=init["init_pos"], init_vel=init.get("init_vel"),

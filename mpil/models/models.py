@@ -23,7 +23,8 @@ from mpil.models import losses
 from mpil.models.aggregation import MeanAggregator
 from mpil.models.decoders import GaussianDecoder, ParamGaussian
 from mpil.models.encoders import VectorEncoder
-from mpil.models.heads import BoundaryState, MPHead
+from mpil.models.heads import MPHead
+from mpil.mp import BoundaryState
 from mpil.models.nets import LatentGaussian, mlp, positive
 
 LossKind = Literal["pairwise_nll", "step_nll", "trajectory_nll", "mse"]

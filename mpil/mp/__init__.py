@@ -8,12 +8,13 @@ from mpil.mp._checks import set_validation, validation
 from mpil.mp.basis import NormalizedRBF
 from mpil.mp.differences import finite_difference_velocity
 from mpil.mp.dmp import DMP
-from mpil.mp.linear import Features, LinearMP, Trajectory, combine, random_time_pairs
+from mpil.mp.linear import BoundaryState, Features, LinearMP, Trajectory, combine, random_time_pairs
 from mpil.mp.phase import ExponentialPhase, LinearPhase
 from mpil.mp.prodmp import ProDMP, TimeBasis
 from mpil.mp.promp import ProMP
 
 __all__ = [
-    "DMP", "ExponentialPhase", "Features", "LinearMP", "LinearPhase", "NormalizedRBF", "ProDMP", "ProMP", "TimeBasis",
-    "Trajectory", "combine", "finite_difference_velocity", "random_time_pairs", "set_validation", "validation",
+    "BoundaryState", "DMP", "ExponentialPhase", "Features", "LinearMP", "LinearPhase", "NormalizedRBF", "ProDMP",
+    "ProMP", "TimeBasis", "Trajectory", "combine", "finite_difference_velocity", "random_time_pairs",
+    "set_validation", "validation",
 ]

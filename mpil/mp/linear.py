@@ -34,6 +34,18 @@ class Trajectory(NamedTuple):
     acc: Tensor | None = None
 
 
+class BoundaryState(NamedTuple):
+    """The state a ProDMP starts from, the boundary condition (t_b, y_b, dy_b/dt) of Eqs. (3.16, 3.17): time
+    init_time in s (a number or (...,)), position init_pos and velocity init_vel (..., D) in units and units/s.
+
+    Its fields are the keyword arguments of the primitives' methods, so `mp.trajectory(params, times,
+    **state._asdict())` starts the trajectory there; a replanning step starts from the executed state."""
+
+    init_time: Tensor
+    init_pos: Tensor
+    init_vel: Tensor
+
+
 class Features(NamedTuple):
     """The affine map from per-DoF parameters to positions and velocities at T times.
 

@@ -19,6 +19,9 @@ homogeneous solutions matched to the boundary state (Eq. 3.18):
   From a boundary at the number 0 the same columns with s_r = 0, E_0 = e^{-h s}, F_0 = s E_0, join the
   float32 contraction of plain times (`BasisTable.contracted`), so that the whole trajectory is one contraction.
 
+The boundary state (t_b, y_b, dy_b/dt) is what the public methods take as init_time, init_pos and init_vel
+(`BoundaryState`); the code keeps the equations' symbols.
+
 Parameter layout (flat, DoF-major): [w_1..w_B, g] for DoF 1, then DoF 2, ...; with `init_pos_in_params` the
 D initial positions come first: [y_b (D), blocks...]. Units follow the space (rad, m, px); times in s.
 """

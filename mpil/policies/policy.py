@@ -3,7 +3,7 @@
 A `TrajectoryPolicy` holds any `mpil.models` model (ProDMP, ProMP, NN-DMP, CNMP, per-step BC; the ProDMP
 settings are in its `ModelConfig`), the `ObservationProcessor` that forms its inputs and the `ActionSpace` it
 plans in. `predict(obs, mask)` gives the model's prediction for a set of observations (for an MP model the
-Gaussian over the primitive's parameters); `plan(history, y0, v0, times)` the command trajectory of the next
+Gaussian over the primitive's parameters); `plan(history, init_pos, init_vel, times)` the command trajectory of the next
 segment for the closed loop. `save(path)` writes it as one file, `load(path)` reads it back.
 
 The policy file (torch.save of plain types and tensors, read with weights_only=True; written atomically):
@@ -28,7 +28,8 @@ from torch import Tensor
 
 from mpil.config import config_to_dict, convert
 from mpil.envs.control import ARM_ONLY_SPACES, Space
-from mpil.models import BoundaryState, MPModel, TrajectoryModel
+from mpil.models import MPModel, TrajectoryModel
+from mpil.mp import BoundaryState
 from mpil.models.config import ModelConfig, build_model
 from mpil.policies.processor import ObservationProcessor
 from mpil.runs import save_checkpoint
@@ -83,10 +84,10 @@ class Plan(NamedTuple):
     std: np.ndarray | None
 
 
-def step_velocity(pos: np.ndarray, y0: np.ndarray, dt: float) -> np.ndarray:
+def step_velocity(pos: np.ndarray, init_pos: np.ndarray, dt: float) -> np.ndarray:
     """Velocities (n + 1, D) of a plan without its own: backward differences of the commands, starting from
-    the executed command y0, and the first step's difference at the plan's start."""
-    steps = np.diff(np.concatenate([y0[None], pos[1:]]), axis=0) / dt
+    the executed command init_pos, and the first step's difference at the plan's start."""
+    steps = np.diff(np.concatenate([init_pos[None], pos[1:]]), axis=0) / dt
     return np.concatenate([steps[:1], steps])
 
 
@@ -129,15 +130,15 @@ class TrajectoryPolicy:
         return self.model(obs, mask)
 
     @torch.no_grad()
-    def plan(self, history: History, y0: np.ndarray, v0: np.ndarray, times: np.ndarray, *, mode: Mode = "mean",
-             generator: torch.Generator | None = None, std_samples: int = 0) -> Plan:
-        """The command trajectory at `times` (n + 1,) s (times[0] = t_b) from the observed steps `history` (its
-        last entry the current step b) and the command state y0, v0 (D,) (the last executed command and its
-        velocity, per s), as the boundary state at local time 0.
+    def plan(self, history: History, init_pos: np.ndarray, init_vel: np.ndarray, times: np.ndarray, *,
+             mode: Mode = "mean", generator: torch.Generator | None = None, std_samples: int = 0) -> Plan:
+        """The command trajectory at `times` (n + 1,) s (times[0] the replanning time) from the observed steps
+        `history` (its last entry the current step b) and the command state init_pos, init_vel (D,) (the last
+        executed command and its velocity, per s), the boundary state at local time 0.
 
         Executes the mean or, with mode "sample", one sample of the prediction (drawn from `generator`). Models
-        with a linear MP head (ProDMP, ProMP) give analytic velocities, and a ProDMP starts exactly at (y0, v0)
-        (Eq. 3.14's initial conditions); the others take backward differences (`step_velocity`). With
+        with a linear MP head (ProDMP, ProMP) give analytic velocities, and a ProDMP starts exactly at
+        (init_pos, init_vel) (Eqs. 3.16, 3.17); the others take backward differences (`step_velocity`). With
         `std_samples`, also the predicted std over the whole horizon from that many samples (drawn first)."""
         self.check_mode(mode)
         model, dt, dtype = self.model, float(times[1] - times[0]), self.dtype
@@ -147,8 +148,8 @@ class TrajectoryPolicy:
         obs, mask = self.processor.window(steps, b, dt, first)
         pred = self.predict(torch.as_tensor(obs, dtype=dtype)[None], torch.from_numpy(mask)[None])
         local = torch.as_tensor(times - times[0], dtype=dtype)
-        state = BoundaryState(torch.zeros(1, dtype=dtype), torch.as_tensor(y0, dtype=dtype)[None],
-                              torch.as_tensor(v0, dtype=dtype)[None])
+        state = BoundaryState(torch.zeros(1, dtype=dtype), torch.as_tensor(init_pos, dtype=dtype)[None],
+                              torch.as_tensor(init_vel, dtype=dtype)[None])
         std = None
         if std_samples and model.has_distribution:
             grid = torch.arange(self.action.horizon_steps + 1, dtype=dtype) * dt
@@ -166,7 +167,7 @@ class TrajectoryPolicy:
             pos = model.sample(pred, local, 1, state=state, generator=generator)[0, 0].numpy()
         else:
             pos = model.mean_trajectory(pred, local, state)[0].numpy()
-        return Plan(pos, step_velocity(pos, y0, dt), std)
+        return Plan(pos, step_velocity(pos, init_pos, dt), std)
 
     @property
     def dtype(self) -> torch.dtype:

@@ -1,7 +1,7 @@
 """What a policy observes: `ObservationProcessor` turns the per-step arrays of an episode, as the dataset stores
 them or as the closed loop observes them, into the set of observations a model reads.
 
-Vector observations (the robot demos, Sec. 3.5.3-3.5.4): at a replanning step b (t_b = b dt) the set holds the
+Vector observations (the robot demos, Sec. 3.5.3-3.5.4): at a replanning step b (init_time = b dt) the set holds the
 observation vectors of the last M = history_steps steps b - M + 1 .. b (the arrays `keys`, their columns
 concatenated), each followed by its time features, one observation each for the Bayesian aggregation (Eq. 3.21),
 with a mask that is False for steps before the episode start. Training (`mpil.il.data`) and the closed loop
@@ -52,8 +52,8 @@ class ObservationProcessor:
     keys: vectors: the per-step arrays concatenated into one observation vector, "name" or "name[a:b]" (columns
         a..b-1), in this order; images: the one image array (e.g. "noisy_images").
     history_steps: vectors: the steps per set (M); images: the most views the model aggregates.
-    time_features: what follows each observation vector: ["stamp"] (the step's time relative to t_b, s, <= 0) or
-        ["episode_time", "stamp"] (t_b itself, s since the episode start, first); images: none.
+    time_features: what follows each observation vector: ["stamp"] (the step's time relative to init_time, s, <= 0)
+        or ["episode_time", "stamp"] (init_time itself, s since the episode start, first); images: none.
     """
 
     kind: Literal["vectors", "images"]
@@ -108,7 +108,7 @@ class ObservationProcessor:
 
     def episode_start(self, obs: Tensor) -> Tensor:
         """The set (..., 1, F + len(time_features)) of observation vectors `obs` (..., F) at the episode start
-        (t_b = 0): their time features are 0. The steps before the start are masked in a window, so the one
+        (init_time = 0): their time features are 0. The steps before the start are masked in a window, so the one
         observation gives the same aggregation (an episodic policy's context, e.g. an RL policy's mean)."""
         if self.kind != "vectors":
             raise ValueError("processor: image observations have no episode start")

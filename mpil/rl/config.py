@@ -19,6 +19,7 @@ from pathlib import Path
 from typing import Any, ClassVar, Literal, get_args
 
 from mpil.config import load_config
+from mpil.models import MPSpec
 
 Algo = Literal["tce", "bbrl", "top_erl"]
 ALGOS: tuple[str, ...] = get_args(Algo)
@@ -69,24 +70,10 @@ class EnvConfig:
             raise ValueError(f"env.context must hold observation indices >= 0, got {self.context}")
 
 
-@dataclass
-class MPConfig:
-    """The ProDMP the policy's parameters drive, in joint space (`mpil.mp.ProDMP` arguments). The duration
-    is the episode's (steps x dt); tau must not exceed it."""
-
-    num_basis: int = 8
-    tau: float = 2.0
-    alpha: float = 10.0
-    alpha_phase: float = 3.0
-    basis_width: float = 3.0
-    weights_scale: float = 0.3
-    goal_scale: float = 0.3
-    auto_scale_basis: bool = True
-    relative_goal: bool = False
-
-    def __post_init__(self) -> None:
-        _at_least("mp", self, 1, "num_basis")
-        _positive("mp", self, "tau", "alpha", "alpha_phase", "basis_width", "weights_scale", "goal_scale")
+BOX_PUSHING_MP = MPSpec(kind="prodmp", num_dof=7, num_basis=8, tau=2.0, alpha=10.0, alpha_phase=3.0,
+                        basis_width=3.0, init="given", weights_scale=0.3, goal_scale=0.3, auto_scale_basis=True)
+"""The RL default `mp`: the joint-space ProDMP of TCE's box pushing (Table B.2). A config's `mp` section
+changes it key by key; its duration is the episode's (steps x dt), which tau must not exceed."""
 
 
 @dataclass
@@ -265,12 +252,18 @@ class RLConfig:
     name: str = "rl"
     algo: Algo = "tce"
     env: EnvConfig = field(default_factory=EnvConfig)
-    mp: MPConfig = field(default_factory=MPConfig)
+    mp: MPSpec = field(default_factory=lambda: BOX_PUSHING_MP)
     policy: PolicyConfig = field(default_factory=PolicyConfig)
     critic: CriticConfig = field(default_factory=CriticConfig)
     projection: ProjectionConfig = field(default_factory=ProjectionConfig)
     train: TrainConfig = field(default_factory=TrainConfig)
     top_erl: TopERLConfig = field(default_factory=TopERLConfig)
+
+    def __post_init__(self) -> None:
+        # the policy's parameters drive a closed-form ProDMP from the measured start state of each episode
+        if self.mp.kind != "prodmp" or self.mp.init != "given":
+            raise ValueError(f"episodic RL drives a ProDMP from the measured start state: mp.kind must be 'prodmp' "
+                             f"and mp.init 'given', got {self.mp.kind!r} and {self.mp.init!r}")
 
 
 def check_env_id(env_id: str) -> None:

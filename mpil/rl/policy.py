@@ -18,8 +18,9 @@ from collections.abc import Sequence
 import torch
 from torch import Tensor, nn
 
-from mpil.models import MPModel, ParamGaussian, VectorEncoder, tril_from_vector
+from mpil.models import MPModel, MPSpec, ParamGaussian, VectorEncoder, tril_from_vector
 from mpil.models.nets import mlp, num_tril
+from mpil.mp import ProDMP
 from mpil.policies import ObservationProcessor
 
 
@@ -106,46 +107,51 @@ def build_policy(obs_dim: int, num_params: int, hidden: Sequence[int], activatio
 
 
 class ILMean(nn.Module):
-    """The mean path of an IL `MPModel` as a policy mean: obs (N, F) -> its parameter mean divided by the RL
-    ProDMP's fixed parameter scale (N, P), since the IL head predicts unscaled parameters.
+    """The mean path of an IL `MPModel` as a policy mean: obs (N, F) -> its parameter mean in the RL ProDMP's
+    parameters (N, P): times the IL ProDMP's fixed parameter scale, divided by the RL one's (`inv_scale`; the
+    IL head usually predicts unscaled parameters, the RL policy scaled ones).
 
     processor: the IL policy's observation processor; the context is the observation at the episode start
-    (t_b = 0), which it turns into the one-observation set the model was trained on (its time features 0)."""
+    (init_time = 0), which it turns into the one-observation set the model was trained on (its time features 0)."""
 
-    def __init__(self, model: MPModel, param_scale: Tensor, processor: ObservationProcessor) -> None:
+    def __init__(self, model: MPModel, inv_scale: Tensor, processor: ObservationProcessor) -> None:
         super().__init__()
         self.model, self.processor = model, processor
-        self.register_buffer("inv_scale", 1.0 / param_scale)
+        self.register_buffer("inv_scale", inv_scale)
 
     def forward(self, obs: Tensor) -> Tensor:
         return self.model(self.processor.episode_start(obs)).mean * self.inv_scale
 
 
-def il_mean(model: nn.Module, *, obs_dim: int, num_dof: int, mp_settings: dict[str, float | int | bool],
-            param_scale: Tensor, source: str, processor: ObservationProcessor) -> ILMean:
+SHARED_MP_KEYS = ("num_dof", "num_basis", "tau", "alpha", "alpha_phase", "basis_width", "relative_goal")
+"""The `mp` settings an IL model must share with the RL task to start its policy (the scales may differ)."""
+
+
+def il_mean(model: nn.Module, *, obs_dim: int, spec: MPSpec, prodmp: ProDMP, source: str,
+            processor: ObservationProcessor) -> ILMean:
     """Check that an IL model fits the task and wrap its mean (`ILMean`); ValueError naming the mismatch.
 
     Args:
         model: an IL model (of an `mpil.policies` policy file).
-        obs_dim: the task's context size F; num_dof: its joints D.
-        mp_settings: the RL ProDMP's num_basis, tau, alpha, alpha_phase, basis_width, relative_goal.
-        param_scale: (P,) the RL ProDMP's fixed parameter scale, flat layout.
+        obs_dim: the task's context size F.
+        spec, prodmp: the RL config's `mp` and the task's ProDMP built from it.
         source: how to name the model in messages (the --init run).
         processor: the IL policy's observation processor (its time features follow the context's F values).
     """
     if not isinstance(model, MPModel):
         raise ValueError(f"--init {source}: a {type(model).__name__} has no ProDMP parameter mean; need an MP model")
-    spec = model.head.spec
+    il = model.head.spec
     if not isinstance(model.encoder, VectorEncoder) or processor.kind != "vectors":
         raise ValueError(f"--init {source}: the model has an image encoder; the task's context is a vector of "
                          f"{obs_dim} values")
+    if spec.relative_goal:
+        raise ValueError(f"--init {source}: the IL model predicts absolute goals; set mp.relative_goal=false")
     checks = [("observation size", model.encoder.in_features - len(processor.time_features), obs_dim),
-              ("mp.kind", spec.kind, "prodmp"), ("mp.init", spec.init, "given"), ("mp.num_dof", spec.num_dof, num_dof)]
-    checks += [(f"mp.{key}", getattr(spec, key), mp_settings[key])
-               for key in ("num_basis", "tau", "alpha", "alpha_phase", "basis_width")]
+              ("mp.kind", il.kind, "prodmp"), ("mp.init", il.init, "given")]
+    checks += [(f"mp.{key}", getattr(il, key), getattr(spec, key)) for key in SHARED_MP_KEYS]
     for name, have, need in checks:
         if have != need:
             raise ValueError(f"--init {source}: the IL model's {name} is {have!r}, the task needs {need!r}")
-    if mp_settings["relative_goal"]:
-        raise ValueError(f"--init {source}: the IL model predicts absolute goals; set mp.relative_goal=false")
-    return ILMean(model, param_scale, processor)
+    assert isinstance(model.head.mp, ProDMP)  # kind "prodmp", checked above
+    d = spec.num_dof
+    return ILMean(model, model.head.mp.param_scale.repeat(d) / prodmp.param_scale.repeat(d), processor)

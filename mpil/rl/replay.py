@@ -4,8 +4,8 @@ Whole episodes of T steps are stored in a preallocated FIFO ring and sampled wit
 
 * `contexts` (F,): what the policy saw at the reset (its input s_0);
 * `states` (T, S): s_0..s_{T-1}, observation plus time (s); V(s_T) is 0 (fixed-length episodes, no bootstrap);
-* `cond_pos`, `cond_vel` (T, D): the initial condition of a segment starting at step t, i.e. the state at
-  time t dt: row 0 the measured start state, row t > 0 the commanded (desired) state at t dt;
+* `init_pos`, `init_vel` (T, D): the boundary state of a segment starting at step t (init_time t dt): row 0
+  the measured start state, row t > 0 the commanded (desired) state at t dt;
 * `actions` (T, 2D): the sampled ProDMP's desired (position, velocity) at (t + 1) dt, the critic's "action";
 * `rewards` (T,), `dones` (T,) (1 at the last step).
 
@@ -19,7 +19,7 @@ from torch import Tensor
 
 from mpil.rl.rollout import EpisodeBatch, episode_rewards
 
-FIELDS = ("contexts", "states", "cond_pos", "cond_vel", "actions", "rewards", "dones")
+FIELDS = ("contexts", "states", "init_pos", "init_vel", "actions", "rewards", "dones")
 
 
 class ReplayBuffer:
@@ -30,8 +30,8 @@ class ReplayBuffer:
         if capacity < 1:
             raise ValueError(f"top_erl.buffer_size must be >= 1, got {capacity}")
         self.capacity, self.steps, self.num_dof = int(capacity), int(steps), int(num_dof)
-        shapes = {"contexts": (context_dim,), "states": (steps, state_dim), "cond_pos": (steps, num_dof),
-                  "cond_vel": (steps, num_dof), "actions": (steps, 2 * num_dof), "rewards": (steps,),
+        shapes = {"contexts": (context_dim,), "states": (steps, state_dim), "init_pos": (steps, num_dof),
+                  "init_vel": (steps, num_dof), "actions": (steps, 2 * num_dof), "rewards": (steps,),
                   "dones": (steps,)}
         self.data = {k: torch.zeros(self.capacity, *shape, dtype=dtype, device=device) for k, shape in shapes.items()}
         self.size = 0  # episodes held
@@ -49,11 +49,11 @@ class ReplayBuffer:
         n, t = b["rewards"].shape
         if t != self.steps:
             raise ValueError(f"episodes of {t} steps do not fit a buffer of {self.steps}-step episodes")
-        cond_pos = torch.cat([b["init_pos"][:, None], b["desired_pos"][:, :-1]], 1)
-        cond_vel = torch.cat([b["init_vel"][:, None], b["desired_vel"][:, :-1]], 1)
+        init_pos = torch.cat([b["init_pos"][:, None], b["desired_pos"][:, :-1]], 1)
+        init_vel = torch.cat([b["init_vel"][:, None], b["desired_vel"][:, :-1]], 1)
         dones = torch.zeros(n, t, dtype=some.dtype, device=some.device)
         dones[:, -1] = 1.0
-        new = {"contexts": b["contexts"], "states": b["states"][:, :-1], "cond_pos": cond_pos, "cond_vel": cond_vel,
+        new = {"contexts": b["contexts"], "states": b["states"][:, :-1], "init_pos": init_pos, "init_vel": init_vel,
                "actions": torch.cat([b["desired_pos"], b["desired_vel"]], -1), "rewards": b["rewards"],
                "dones": dones}
         n = min(n, self.capacity)  # a batch larger than the ring keeps its last episodes
@@ -74,6 +74,10 @@ class ReplayBuffer:
         return {"size": self.size, "next": self.next, **{k: v[:self.size].clone() for k, v in self.data.items()}}
 
     def load_state_dict(self, state: dict) -> None:
+        missing = [k for k in FIELDS if k not in state]
+        if missing:
+            raise ValueError(f"the checkpoint's replay buffer lacks {', '.join(missing)} (saved by another version "
+                             f"of mpil? it holds {', '.join(sorted(state))})")
         self.size, self.next = int(state["size"]), int(state["next"])
         for key in FIELDS:
             self.data[key][:self.size] = state[key].to(self.data[key])

@@ -33,8 +33,8 @@ from torch import Tensor
 from mpil.builders.teleop import TELEOP_PD
 from mpil.envs.base import TaskEnv
 from mpil.envs.control import BOX_PUSHING_PD, HOPPER_JUMP_PD, JointPD
+from mpil.models import MPSpec, make_prodmp
 from mpil.mp import ProDMP
-from mpil.rl.config import MPConfig
 from mpil.workers import die_with_parent, ignore_interrupts, ignoring_interrupts
 
 PD_GAINS: dict[str, JointPD] = {"box_pushing": BOX_PUSHING_PD, "hopper_jump": HOPPER_JUMP_PD, "teleop": TELEOP_PD}
@@ -43,15 +43,6 @@ box-push operator's stiff gains the demos were recorded with (the IL -> RL confi
 
 Act = Callable[[np.ndarray], np.ndarray]
 """contexts (N, F) -> ProDMP parameters (N, P)."""
-
-
-def make_prodmp(cfg: MPConfig, num_dof: int, duration: float) -> ProDMP:
-    """The joint-space ProDMP of `cfg` covering `duration` s (the episode)."""
-    if cfg.tau > duration + 1e-9:
-        raise ValueError(f"mp.tau ({cfg.tau} s) must not exceed the episode's duration ({duration} s)")
-    return ProDMP(num_dof, cfg.num_basis, tau=cfg.tau, alpha=cfg.alpha, alpha_phase=cfg.alpha_phase,
-                  duration=duration, basis_width=cfg.basis_width, weights_scale=cfg.weights_scale,
-                  goal_scale=cfg.goal_scale, auto_scale_basis=cfg.auto_scale_basis, relative_goal=cfg.relative_goal)
 
 
 @dataclass
@@ -161,7 +152,7 @@ class EpisodicBatchEnv(gym.Env):
     observation_space: gym.spaces.Box
     action_space: gym.spaces.Box
 
-    def __init__(self, env_id: str, mp: MPConfig, pd: str, context: Sequence[int], index: int, per_env: int) -> None:
+    def __init__(self, env_id: str, mp: MPSpec, pd: str, context: Sequence[int], index: int, per_env: int) -> None:
         import mpil.envs  # noqa: F401  (registers the ids in this worker)
 
         torch.set_num_threads(1)
@@ -178,7 +169,10 @@ class EpisodicBatchEnv(gym.Env):
         self.steps = int(spec.max_episode_steps)
         self.dt = float(base.dt)
         self.num_dof = int(base.action_space.shape[0])
-        self.mp = make_prodmp(mp, self.num_dof, self.steps * self.dt)
+        if mp.num_dof != self.num_dof:
+            raise ValueError(f"mp.num_dof is {mp.num_dof}, but {env_id} has {self.num_dof} actuated joints; set "
+                             f"mp.num_dof: {self.num_dof}")
+        self.mp = make_prodmp(mp, duration=self.steps * self.dt)
         obs_dim = int(base.observation_space.shape[0])
         self.context = np.arange(obs_dim) if not context else np.asarray(context)
         if self.context.max() >= obs_dim:
@@ -257,7 +251,7 @@ class VectorCollector:
     for one worker); a call runs at most `capacity` episodes. The worker processes ignore Ctrl-C and die with
     this one; an interrupted collect ends them at once."""
 
-    def __init__(self, env_id: str, mp: MPConfig, pd: str = "box_pushing", context: Sequence[int] = (), *,
+    def __init__(self, env_id: str, mp: MPSpec, pd: str = "box_pushing", context: Sequence[int] = (), *,
                  capacity: int, workers: int = 0) -> None:
         if capacity < 1 or workers < 0:
             raise ValueError(f"capacity must be >= 1 and workers >= 0, got {capacity}, {workers}")
@@ -323,9 +317,11 @@ class BanditCollector:
     (return 0); `success` is an RMS error below `tolerance`. States are (c, y_t).
     """
 
-    def __init__(self, mp: MPConfig, steps: int = 25, dt: float = 0.04, tolerance: float = 0.05) -> None:
+    def __init__(self, mp: MPSpec, steps: int = 25, dt: float = 0.04, tolerance: float = 0.05) -> None:
         self.steps, self.dt, self.tolerance = int(steps), float(dt), float(tolerance)
-        self.mp = make_prodmp(mp, 1, self.steps * self.dt)
+        if mp.num_dof != 1:
+            raise ValueError(f"mp.num_dof is {mp.num_dof}, but the bandit task has 1 DoF; set mp.num_dof: 1")
+        self.mp = make_prodmp(mp, duration=self.steps * self.dt)
         self.context_dim, self.state_dim, self.num_dof = 1, 2, 1
         k = self.mp.num_basis + 1
         self.optimum_direction = torch.linspace(1.0, -1.0, k, dtype=torch.float64)  # theta_f

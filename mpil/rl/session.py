@@ -122,12 +122,9 @@ def _build_policy(cfg: RLConfig, collector: Collector, il: tuple[nn.Module, dict
     mean_net = None
     if il is not None:
         model, description = il
-        settings = {k: getattr(cfg.mp, k) for k in ("num_basis", "tau", "alpha", "alpha_phase", "basis_width",
-                                                    "relative_goal")}
-        scale = collector.mp.param_scale.repeat(collector.num_dof)
         processor = convert(ObservationProcessor, description["processor"], "il_model.processor")
-        mean_net = il_mean(model.train(), obs_dim=collector.context_dim, num_dof=collector.num_dof,
-                           mp_settings=settings, param_scale=scale, source=str(init), processor=processor)
+        mean_net = il_mean(model.train(), obs_dim=collector.context_dim, spec=cfg.mp, prodmp=collector.mp,
+                           source=str(init), processor=processor)
     pc = cfg.policy
     return build_policy(collector.context_dim, collector.mp.num_params, pc.hidden, pc.activation,
                         min_std=pc.min_std, init_std=pc.init_std, contextual_cov=pc.contextual_cov,

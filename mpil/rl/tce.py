@@ -55,7 +55,7 @@ def time_points(num_steps: int, num_points: int, generator: torch.Generator) -> 
 
 def pair_log_prob(mp: ProDMP, positions: Tensor, mean: Tensor, chol: Tensor, times: Tensor, pairs: Tensor, *,
                   init_pos: Tensor, init_vel: Tensor) -> Tensor:
-    """log N([y(t_a); y(t_b)] | pair marginal of the ProDMP under N(mean, chol chol^T)), per episode and pair: the
+    """log N([y(t_k); y(t'_k)] | pair marginal of the ProDMP under N(mean, chol chol^T)), per episode and pair: the
     segment likelihood of Eq. 4.7, the ProDMP's Eq. 4.3 at the two boundary times.
 
     Args:

@@ -20,7 +20,7 @@ Warm-up: the critic starts at top_erl.critic_start, the policy at top_erl.policy
 top_erl.batch_size stored episodes).
 
 Time alignment: action a_t is the desired state at (t + 1) dt; a segment starting at step t is conditioned at
-init_time t dt on the buffer's `cond_pos/cond_vel[t]` (the measured start state for t = 0).
+init_time t dt on the buffer's `init_pos/init_vel[t]` (the measured start state for t = 0).
 """
 
 from __future__ import annotations
@@ -97,29 +97,30 @@ def nstep_targets(rewards: Tensor, dones: Tensor, values: Tensor, v_target: Tens
     return torch.cat([v_target[..., None], targets[..., 1:]], -1)
 
 
-def segment_actions(mp: ProDMP, params: Tensor, starts: Tensor, length: int, dt: float, *, cond_pos: Tensor,
-                    cond_vel: Tensor, episode_pos: Tensor | None = None) -> Tensor:
+def segment_actions(mp: ProDMP, params: Tensor, starts: Tensor, length: int, dt: float, *, init_pos: Tensor,
+                    init_vel: Tensor, episode_pos: Tensor | None = None) -> Tensor:
     """The desired (pos, vel) (B, S, L+1, 2D) of `params` (B, S, P) at steps t..t+L of each segment, the ProDMP
-    conditioned at init_time t dt on (cond_pos, cond_vel) (B, S, D): point 0 is that state itself, points 1..L
+    conditioned at init_time t dt on (init_pos, init_vel) (B, S, D): point 0 is that state itself, points 1..L
     the segment's actions (times past the ProDMP's duration are clamped; such actions are masked). Re-conditioning
     the ProDMP's initial condition (Eq. 5.4) at the replayed state makes the new sequence start where the replayed
     one was (Fig. 5.3, App. C.1.2).
 
-    With a relative goal, g_eff = s_g g + y_b moves with the start y_b: the goal parameter is shifted by
-    -(y_b - y_0) / s_g (s_g the goal's fixed scale) so the re-conditioned primitive keeps the episode's goal
-    (`episode_pos` (B, D) = y_0; exact, unlike the reference's unscaled shift).
+    With a relative goal, g_eff = s_g g + init_pos moves with the segment's start: the goal parameter is
+    shifted by -(init_pos - episode_pos) / s_g (s_g the goal's fixed scale; `episode_pos` (B, D) the episode's
+    start position) so the re-conditioned primitive keeps the episode's goal (exact, unlike the reference's
+    unscaled shift).
     """
     if mp.relative_goal:
         if episode_pos is None:
             raise ValueError("a relative-goal ProDMP needs episode_pos to re-condition a segment")
-        shift = (cond_pos - episode_pos[:, None]) / mp.param_scale[-1].to(params)
+        shift = (init_pos - episode_pos[:, None]) / mp.param_scale[-1].to(params)
         goal = torch.zeros(mp.num_basis + 1, dtype=params.dtype, device=params.device)
         goal[-1] = 1.0
         params = params - (shift[..., None] * goal).flatten(-2)
     steps = starts[:, None] + torch.arange(length + 1, device=starts.device)
     times = (dt * steps.to(params.dtype)).clamp_max(mp.duration)
-    traj = mp.trajectory(params, times, init_time=dt * starts.to(params.dtype), init_pos=cond_pos,
-                         init_vel=cond_vel)
+    traj = mp.trajectory(params, times, init_time=dt * starts.to(params.dtype), init_pos=init_pos,
+                         init_vel=init_vel)
     return torch.cat([traj.pos, traj.vel], -1)
 
 
@@ -165,8 +166,8 @@ def critic_step(cfg: RLConfig, learner: Learner, buffer: ReplayBuffer, mp: ProDM
             proj = project_policy(learner.policy(b["contexts"]), learner.target_policy(b["contexts"]), cfg.projection,
                                   beta)
         eps = torch.randn(n, len(starts), mp.num_params, generator=generator, dtype=torch.float64).to(device, dtype)
-        new = segment_actions(mp, sample_params(proj, eps), starts, length, dt, cond_pos=b["cond_pos"][:, starts],
-                              cond_vel=b["cond_vel"][:, starts], episode_pos=b["cond_pos"][:, 0])[..., 1:, :]
+        new = segment_actions(mp, sample_params(proj, eps), starts, length, dt, init_pos=b["init_pos"][:, starts],
+                              init_vel=b["init_vel"][:, starts], episode_pos=b["init_pos"][:, 0])[..., 1:, :]
         q_new = learner.target_critic(seg_states, seg_starts, new * valid[:, 1:, None])
         last = (steps - starts).clamp_max(length)
         v_target = q_new[:, torch.arange(len(starts), device=device), last]
@@ -206,7 +207,7 @@ def policy_step(cfg: RLConfig, learner: Learner, buffer: ReplayBuffer, mp: ProDM
     eps = torch.randn(n, len(starts), mp.num_params, generator=generator, dtype=torch.float64).to(device, dtype)
     params = sample_params(proj, eps)
     times = dt * (starts[:, None] + torch.arange(1, length + 1, device=device)).to(dtype)
-    traj = mp.trajectory(params, times, init_pos=b["cond_pos"][:, None, 0], init_vel=b["cond_vel"][:, None, 0])
+    traj = mp.trajectory(params, times, init_pos=b["init_pos"][:, None, 0], init_vel=b["init_vel"][:, None, 0])
     q = learner.critic(b["states"][:, starts], starts.expand(n, -1), torch.cat([traj.pos, traj.vel], -1))[..., 1:]
     q_loss = -(q.sum(-1).mean() if tc.policy_loss == "sum" else q.mean())
     assert proj.chol is not None  # a policy's Gaussian has a factor

@@ -14,15 +14,7 @@ from typing import NamedTuple
 import torch
 from torch import Tensor
 
-from mpil.mp import finite_difference_velocity
-
-
-class ExecutedState(NamedTuple):
-    """Where the executed path is at a replanning step: time (s), position (..., D), velocity (..., D) /s."""
-
-    time: Tensor
-    pos: Tensor
-    vel: Tensor
+from mpil.mp import BoundaryState, finite_difference_velocity
 
 
 class Replanned(NamedTuple):
@@ -36,7 +28,7 @@ class Replanned(NamedTuple):
     vel_jumps: Tensor
 
 
-def replan(plan: Callable[[int, ExecutedState | None], Tensor], times: Tensor, starts: list[int]) -> Replanned:
+def replan(plan: Callable[[int, BoundaryState | None], Tensor], times: Tensor, starts: list[int]) -> Replanned:
     """Execute `plan(i, state)` for i = 0, 1, ...: plan i covers times[starts[i]:] and is executed until the
     next start. The first plan gets no state (it starts where the primitive says); each later one gets the
     executed path's state at its start, with the velocity from past steps only (causal second-order
@@ -50,7 +42,7 @@ def replan(plan: Callable[[int, ExecutedState | None], Tensor], times: Tensor, s
     plans, pos_jumps, vel_jumps = [executed], [], []
     for i, k in enumerate(starts[1:], 1):
         vel = finite_difference_velocity(executed[..., :k + 1, :], times[:k + 1])[..., -1, :]
-        new = plan(i, ExecutedState(times[k], executed[..., k, :], vel))
+        new = plan(i, BoundaryState(times[k], executed[..., k, :], vel))
         new_vel = finite_difference_velocity(new[..., :3, :], times[k:k + 3])[..., 0, :]
         pos_jumps.append((new[..., 0, :] - executed[..., k, :]).norm(dim=-1))
         vel_jumps.append((new_vel - vel).norm(dim=-1))

@@ -74,8 +74,8 @@ class Rollout:
 
 
 ParamSource = torch.Tensor | np.ndarray | Callable[[np.ndarray, float], torch.Tensor | np.ndarray]
-# plan(step, obs, y0, v0, times) -> desired positions and velocities (n + 1, D) at times (n + 1,) s, of which
-# times[0] = step dt is the plan's own initial time (where y0, v0 hold) and times[1:] the control steps
+# plan(step, obs, init_pos, init_vel, times) -> desired positions and velocities (n + 1, D) at times (n + 1,) s, of
+# which times[0] = step dt is the plan's init_time (where init_pos, init_vel hold) and times[1:] the control steps
 Plan = Callable[[int, np.ndarray, np.ndarray, np.ndarray, np.ndarray], tuple[np.ndarray, np.ndarray]]
 
 
@@ -103,12 +103,12 @@ def execute_prodmp(env: gym.Env, mp: ProDMP, params: ParamSource, *, obs: np.nda
         raise ValueError(f"mp.duration ({mp.duration} s) must cover {limit} steps of {base.dt} s")
     policy = params if callable(params) else (lambda _obs, _t: params)
 
-    def plan(step: int, last_obs: np.ndarray, y0: np.ndarray, v0: np.ndarray,
+    def plan(step: int, last_obs: np.ndarray, init_pos: np.ndarray, init_vel: np.ndarray,
              times: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         p = torch.as_tensor(np.asarray(policy(last_obs, float(times[0]))), dtype=torch.float64)
         traj = mp.trajectory(p, torch.as_tensor(times), init_time=float(times[0]),
-                             init_pos=torch.as_tensor(y0, dtype=torch.float64),
-                             init_vel=torch.as_tensor(v0, dtype=torch.float64))
+                             init_pos=torch.as_tensor(init_pos, dtype=torch.float64),
+                             init_vel=torch.as_tensor(init_vel, dtype=torch.float64))
         return traj.pos.numpy(), traj.vel.numpy()
 
     return execute_plans(env, plan, obs=obs, space=space, pd=pd, replan_every=replan_every,
@@ -167,9 +167,9 @@ def execute_plans(env: gym.Env, plan: Plan, *, obs: np.ndarray, space: Space = "
         if observe is not None:
             observe(env)
         # plan a segment from the initial condition at t = step dt
-        y0, v0 = desired if (desired is not None and condition_on_desired) else measured_state(env, space)
+        init_pos, init_vel = desired if (desired is not None and condition_on_desired) else measured_state(env, space)
         n = min(segment, limit - step)
-        plan_pos, plan_vel = plan(step, observations[-1], y0, v0, np.arange(step, step + n + 1) * dt)
+        plan_pos, plan_vel = plan(step, observations[-1], init_pos, init_vel, np.arange(step, step + n + 1) * dt)
         if np.shape(plan_pos) != (n + 1, dof) or np.shape(plan_vel) != (n + 1, dof):
             raise ValueError(f"a plan must give positions and velocities of shape ({n + 1}, {dof}), got "
                              f"{np.shape(plan_pos)} and {np.shape(plan_vel)}")
