@@ -149,6 +149,22 @@ def _export_lerobot(args: argparse.Namespace) -> int:
     return 0
 
 
+def _import_lerobot(args: argparse.Namespace) -> int:
+    from mpil.data.lerobot_import import import_lerobot
+
+    print(import_lerobot(Path(args.dir), Path(args.out), state=args.state, action=args.action, force=args.force,
+                         progress=not args.quiet))
+    return 0
+
+
+def _import_robomimic(args: argparse.Namespace) -> int:
+    from mpil.data.robomimic_import import import_robomimic
+
+    print(import_robomimic(Path(args.file), Path(args.out), state=args.state, fps=args.fps, splits=args.splits,
+                           force=args.force, progress=not args.quiet))
+    return 0
+
+
 def _train_il(args: argparse.Namespace) -> int:
     from mpil.il.config import load_il_config
     from mpil.il.train import train
@@ -387,6 +403,7 @@ GROUPS: dict[str, str] = {
     "build-dataset": "Build a dataset (mnist, box-push, pick).",
     "dataset": "Inspect a built dataset (info, quality, preview).",
     "export": "Export a dataset (lerobot).",
+    "import": "Import a dataset in another format into mpil's episode store (lerobot, robomimic).",
     "eval": "Evaluate a run (metrics, figures).",
     "config": "Inspect experiment configs (show).",
     "bench": "Run benchmarks.",
@@ -425,6 +442,24 @@ COMMANDS: list[tuple] = [
       _opt("--workers", type=_positive_int, default=1, metavar="W",
            help="processes, each exporting a range of the episodes, merged by lerobot's aggregate_datasets "
                 "(default: %(default)s; the frames do not depend on it)"), "quiet"]),
+    (("import", "lerobot"), "Import a LeRobot v3.0 dataset folder as an mpil episode dataset.", _import_lerobot,
+     [_opt("dir", metavar="DIR", help="LeRobot dataset folder (holding meta/info.json)"),
+      _out(None, "new dataset folder", required=True),
+      _opt("--state", default="observation.state", metavar="FEATURE",
+           help="feature with the role state (default: %(default)s)"),
+      _opt("--action", default="action", metavar="FEATURE", help="feature with the role action (default: %(default)s)"),
+      _opt("--force", action="store_true", help="replace a dataset already in --out"), "quiet"]),
+    (("import", "robomimic"), "Import a robomimic HDF5 file as an mpil episode dataset.", _import_robomimic,
+     [_opt("file", metavar="FILE", help="robomimic HDF5 file (data/demo_N/obs/..., actions, rewards, dones)"),
+      _out(None, "new dataset folder", required=True),
+      _opt("--state", default=None, metavar="KEY", help="array with the role state, e.g. obs/robot0_eef_pos "
+           "(default: states, where the file has it)"),
+      _opt("--fps", type=float, default=None, metavar="HZ",
+           help="control rate (default: env_args' env_kwargs.control_freq)"),
+      _opt("--splits", type=_name_list, default=None, metavar="A,B",
+           help="filter keys (mask/<key>) that become the splits; they must not share demos "
+                "(default: those of train, valid, test the file has)"),
+      _opt("--force", action="store_true", help="replace a dataset already in --out"), "quiet"]),
     (("train-il",), "Train an imitation-learning model from a config.", _train_il,
      [_opt("--config", required=True, metavar="YAML", help="e.g. configs/il/one_digit.yaml"),
       _opt("--set", action="append", default=[], metavar="KEY=VALUE",

@@ -9,6 +9,7 @@ values: ``intensity``), its description names the source feature or key, and the
 from __future__ import annotations
 
 import contextlib
+import re
 from collections.abc import Iterable, Mapping, Sequence
 from datetime import UTC, datetime
 from pathlib import Path
@@ -22,6 +23,13 @@ from mpil.io import package_version
 
 UNIT = "unspecified"  # what an imported array's unit is when the source does not say (LeRobot, robomimic never do)
 IMPORT_VERSION = 1  # builder_version of imported datasets: bumped when the mapping of a source changes
+
+
+def identifier(text: str) -> str:
+    """`text` as a name part the store accepts (`ArraySpec`): characters other than ASCII letters, digits and
+    ``_`` become ``_``, and a leading digit gets a ``_`` before it."""
+    text = re.sub(r"\W", "_", text, flags=re.ASCII)
+    return f"_{text}" if not text or text[0].isdigit() else text
 
 
 def imported_info(builder: str, *, params: dict[str, Any], arrays: Sequence[ArraySpec], splits: Sequence[str],

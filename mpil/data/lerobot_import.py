@@ -40,7 +40,7 @@ from typing import Any
 import numpy as np
 from tqdm import tqdm
 
-from mpil.data.importers import UNIT, imported_info, write_imported
+from mpil.data.importers import UNIT, identifier, imported_info, write_imported
 from mpil.data.schema import ArraySpec, Role
 
 log = logging.getLogger(__name__)
@@ -57,20 +57,15 @@ def array_name(feature: str) -> str:
     if feature in _SPECIAL:
         return _SPECIAL[feature]
     if feature.startswith("observation.images."):
-        return f"obs/{_identifier(feature.removeprefix('observation.images.'))}_image"
+        return f"obs/{identifier(feature.removeprefix('observation.images.'))}_image"
     for prefix, group in (("next.observation.", "next_obs"), ("next.", "info"), ("observation.", "obs")):
         if feature.startswith(prefix):
             rest = feature.removeprefix(prefix)
             if group == "obs" and "." in rest:
                 group, rest = rest.split(".", 1)
-            return f"{_identifier(group)}/{_identifier(rest)}"
+            return f"{identifier(group)}/{identifier(rest)}"
     group, _, rest = feature.partition(".")
-    return f"{_identifier(group)}/{_identifier(rest)}" if rest else _identifier(group)
-
-
-def _identifier(text: str) -> str:
-    text = re.sub(r"\W", "_", text, flags=re.ASCII)
-    return f"_{text}" if not text or text[0].isdigit() else text
+    return f"{identifier(group)}/{identifier(rest)}" if rest else identifier(group)
 
 
 @dataclass(frozen=True)
@@ -174,7 +169,7 @@ def _plan(source: _Source, state: str, action: str) -> tuple[list[_Column], list
         ft = features[feature]
         dtype = ft.get("dtype")
         if feature.startswith("episode."):
-            columns.append(_Column(feature, "attribute", attr=_identifier(feature.removeprefix("episode."))))
+            columns.append(_Column(feature, "attribute", attr=identifier(feature.removeprefix("episode."))))
         elif dtype in ("image", "video"):
             columns.append(_Column(feature, dtype, _camera_spec(feature, ft)))
         elif dtype == "string" or dtype not in np.sctypeDict:  # per-step text, language annotations
