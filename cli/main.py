@@ -225,6 +225,15 @@ def _bench_export(args: argparse.Namespace) -> int:
     return 0
 
 
+def _bench_import(args: argparse.Namespace) -> int:
+    from mpil.bench.imports import run_import_benchmark
+
+    run_import_benchmark(Path(args.out), box_push=Path(args.box_push), lerobot=Path(args.lerobot) if args.lerobot
+                         else None, rounds=args.rounds, threads=args.threads)
+    print(args.out)
+    return 0
+
+
 def _bench_il(args: argparse.Namespace) -> int:
     from mpil.bench.il import speed
 
@@ -550,6 +559,16 @@ COMMANDS: list[tuple] = [
            help="with --full: only the first N digits (default: all)"),
       _opt("--rounds", type=_positive_int, default=1, metavar="N",
            help="rounds over the cases, medians reported (default: %(default)s)"),
+      _opt("--threads", type=_positive_int, default=1, metavar="N",
+           help="torch threads, recorded with the load average (default: %(default)s)")]),
+    (("bench", "import"), "Benchmark the LeRobot import of the box-push demos' export (and check it is exact).",
+     _bench_import,
+     [_out("runs/bench/import.json", "JSON result file", metavar="FILE"),
+      _opt("--box-push", default="datasets/box_push/data", metavar="DIR",
+           help="box-push demo set, exported first (untimed) (default: %(default)s)"),
+      _opt("--lerobot", default=None, metavar="DIR", help="an existing LeRobot export of --box-push to import instead"),
+      _opt("--rounds", type=_positive_int, default=3, metavar="N", help="timed imports, medians reported "
+           "(default: %(default)s)"),
       _opt("--threads", type=_positive_int, default=1, metavar="N",
            help="torch threads, recorded with the load average (default: %(default)s)")]),
     (("bench", "il"), "Benchmark IL training: time to 1 px; ProDMP vs NN-DMP, both MSE.", _bench_il,

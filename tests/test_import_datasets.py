@@ -312,3 +312,16 @@ def test_robomimic_bad_input_is_one_clear_line(tmp_path: Path, capsys: pytest.Ca
         f.create_group("data")
     with pytest.raises(ValueError, match="missing attribute env_args of group 'data'"):
         import_robomimic(tmp_path / "ragged.hdf5", tmp_path / "t", progress=False)
+
+
+def test_import_benchmark_writes_json(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    from mpil.bench.imports import run_import_benchmark
+
+    info, eps = robot_episodes()
+    write_episodes(tmp_path / "robot", info, eps, {"train": [0, 2], "test": [1]})
+    payload = run_import_benchmark(tmp_path / "import.json", box_push=tmp_path / "robot", rounds=2)
+    result = json.loads((tmp_path / "import.json").read_text())["result"]
+    assert result == payload["result"]
+    assert (result["episodes"], result["frames"], result["arrays"], result["exact"]) == (3, 12 + 9 + 15, 10, True)
+    assert len(result["wall_s_rounds"]) == 2 and result["cpu_s"] > 0 and result["within_target"]
+    assert "LeRobot import" in capsys.readouterr().out

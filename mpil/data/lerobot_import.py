@@ -4,9 +4,11 @@ lerobot's own readers load the metadata (`load_info`, `load_tasks`) and decode v
 (`decode_video_frames`, PyAV, which needs no system FFmpeg); the frames are read from the data parquet files
 with pyarrow, one file at a time, whole columns at once (lerobot's `LeRobotDataset` hands out one frame per
 call, which takes minutes for a few hundred episodes). Every LeRobot episode becomes one store episode, in
-episode order; the mapping of features is the inverse of `mpil export lerobot`'s, so an export imports back
-under the array names it came from (the one exception: a role-``time`` array such as the demos' ``time``,
-exported as ``observation.time``, comes back as ``obs/time``):
+episode order; the mapping of features is the inverse of `mpil export lerobot`'s, so an export of the
+robot demos imports back under the array names it came from, except where the export names a feature by the
+array's role alone: the state array comes back as ``obs/state`` (the demos' own name), the action as
+``actions``, a camera as ``obs/<camera>_image`` and a role-``time`` array such as the demos' ``time``
+(exported as ``observation.time``) as ``obs/time``:
 
 * ``observation.images.<cam>`` (image or video) -> ``obs/<cam>_image``, uint8 (H, W, C), camera ``<cam>``;
 * ``observation.<key>`` -> ``obs/<key>``; ``observation.<group>.<key>`` -> ``<group>/<key>``;
