@@ -60,6 +60,8 @@ TINY: dict[tuple[str, ...], list[str]] = {
     ("dataset", "quality"): [],
     ("dataset", "preview"): ["--count", "6"],
     ("export", "lerobot"): ["--quiet"],
+    ("import", "lerobot"): ["--quiet"],
+    ("import", "robomimic"): ["--quiet"],
     ("train-il",): ["--set", "train.epochs=1", "--set", "train.threads=1", "--set", "train.progress=false"],
     ("eval", "il"): [],  # by run kind, in the driver: robot runs 2 rollouts on 1 worker, digit runs 2 samples
     ("eval", "rl"): ["--episodes", "2"],
