@@ -16,7 +16,7 @@ from test_lerobot_export import robot_episodes
 from cli.main import main
 from mpil.data import open_dataset, write_episodes
 from mpil.data.lerobot_export import export_lerobot, load_lerobot
-from mpil.data.lerobot_import import CONVERTER, import_lerobot
+from mpil.data.lerobot_import import CONVERTER, array_name, import_lerobot
 from mpil.data.robomimic_import import import_robomimic
 
 FPS = 10
@@ -79,9 +79,11 @@ def write_lerobot(root: Path, episodes: list[dict[str, np.ndarray]], camera: str
 def test_a_dataset_written_by_lerobot_imports_exactly(tmp_path: Path) -> None:
     episodes = motions()
     root = write_lerobot(tmp_path / "lr", episodes)
+    (root / "README.md").write_text("---\nlicense: apache-2.0\ntags:\n- LeRobot\n---\n# a card\n")  # as the Hub's
     path = import_lerobot(root, tmp_path / "store", progress=False)
     with open_dataset(path, verify=True) as ds:  # every checksum written and matching
         info = ds.info
+        assert info.license == "apache-2.0"
         assert len(ds) == 3 and info.fps == FPS and info.layout == "episodes" and info.builder == "lerobot"
         assert info.splits == ("train",) and ds.split("train").tolist() == [0, 1, 2]  # lerobot's {"train": "0:3"}
         assert [s.name for s in info.arrays] == ["obs/state", "actions", "rewards", "dones", "obs/wrist_image"]
@@ -100,6 +102,16 @@ def test_a_dataset_written_by_lerobot_imports_exactly(tmp_path: Path) -> None:
             np.testing.assert_array_equal(steps["obs/wrist_image"], ep["frames"])  # PNG: lossless
             assert attrs["task"] == TASKS[e] and attrs["seed"] == 100 + e
         assert info.task.format(**ds.episode(1, [])[1]) == TASKS[1]
+
+
+def test_feature_names_map_to_store_names() -> None:
+    expected = {"observation.state": "obs/state", "action": "actions", "next.reward": "rewards",
+                "next.done": "dones", "next.success": "success", "observation.images.cam-high": "obs/cam_high_image",
+                "observation.environment_state": "obs/environment_state",
+                "observation.operator.command": "operator/command", "observation.a.b.c": "a/b_c",
+                "next.observation.box_pos": "next_obs/box_pos", "next.truncated": "info/truncated",
+                "action.gripper": "action/gripper", "3d.points": "_3d/points", "velocity": "velocity"}
+    assert {feature: array_name(feature) for feature in expected} == expected
 
 
 def test_a_video_camera_decodes_to_the_right_frames(tmp_path: Path) -> None:
