@@ -152,8 +152,8 @@ def _export_lerobot(args: argparse.Namespace) -> int:
 def _import_lerobot(args: argparse.Namespace) -> int:
     from mpil.data.lerobot_import import import_lerobot
 
-    print(import_lerobot(Path(args.dir), Path(args.out), state=args.state, action=args.action, force=args.force,
-                         progress=not args.quiet))
+    print(import_lerobot(Path(args.dir), Path(args.out), state=args.state, action=args.action,
+                         splits=dict(args.splits) if args.splits else None, force=args.force, progress=not args.quiet))
     return 0
 
 
@@ -457,6 +457,8 @@ COMMANDS: list[tuple] = [
       _opt("--state", default="observation.state", metavar="FEATURE",
            help="feature with the role state (default: %(default)s)"),
       _opt("--action", default="action", metavar="FEATURE", help="feature with the role action (default: %(default)s)"),
+      _opt("--splits", type=_pair_list, default=None, metavar="NAME=A:B,...",
+           help="episode ranges of the splits, e.g. train=0:40,valid=40:50 (default: meta/info.json's splits)"),
       _opt("--force", action="store_true", help="replace a dataset already in --out"), "quiet"]),
     (("import", "robomimic"), "Import a robomimic HDF5 file as an mpil episode dataset.", _import_robomimic,
      [_opt("file", metavar="FILE", help="robomimic HDF5 file (data/demo_N/obs/..., actions, rewards, dones)"),

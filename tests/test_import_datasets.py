@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import importlib.util
 import json
+from collections.abc import Callable
 from pathlib import Path
 
 import h5py
@@ -49,8 +50,9 @@ def motions(camera: tuple[int, int] = (8, 10)) -> list[dict[str, np.ndarray]]:
 
 
 def write_lerobot(root: Path, episodes: list[dict[str, np.ndarray]], camera: str = "image",
-                  extra: dict | None = None) -> Path:
-    """A LeRobot v3.0 dataset written by lerobot's own create / add_frame / save_episode / finalize."""
+                  extra: dict | None = None, task: Callable[[int, int], str] = lambda e, t: TASKS[e]) -> Path:
+    """A LeRobot v3.0 dataset written by lerobot's own create / add_frame / save_episode / finalize; `task`
+    gives frame t of episode e its task."""
     from lerobot.datasets import LeRobotDataset
 
     h, w = episodes[0]["frames"].shape[1:3]
@@ -68,7 +70,7 @@ def write_lerobot(root: Path, episodes: list[dict[str, np.ndarray]], camera: str
             frame = {"observation.state": ep["state"][t], "action": ep["action"][t],
                      "next.reward": ep["reward"][t:t + 1], "next.done": ep["done"][t:t + 1],
                      "observation.images.wrist": ep["frames"][t], "episode.seed": ep["seed"][t:t + 1],
-                     "task": TASKS[e]}
+                     "task": task(e, t)}
             frame.update({k: ep[k.removeprefix("episode.")][t:t + 1] for k in (extra or {})})
             ds.add_frame(frame)
         ds.save_episode()
@@ -102,6 +104,26 @@ def test_a_dataset_written_by_lerobot_imports_exactly(tmp_path: Path) -> None:
             np.testing.assert_array_equal(steps["obs/wrist_image"], ep["frames"])  # PNG: lossless
             assert attrs["task"] == TASKS[e] and attrs["seed"] == 100 + e
         assert info.task.format(**ds.episode(1, [])[1]) == TASKS[1]
+
+
+def test_splits_given_at_import_and_several_tasks_in_an_episode(tmp_path: Path,
+                                                               capsys: pytest.CaptureFixture[str]) -> None:
+    root = write_lerobot(tmp_path / "lr", motions(), task=lambda e, t: "reach the cup" if e == 1 and t < 3
+                         else TASKS[e])
+    path = import_lerobot(root, tmp_path / "store", splits={"train": "0:2", "valid": "2:3"}, progress=False)
+    with open_dataset(path) as ds:
+        assert ds.info.splits == ("train", "valid")
+        assert ds.split("train").tolist() == [0, 1] and ds.split("valid").tolist() == [2]
+        tasks = ds.info.extra["lerobot"]["tasks"]
+        for e in range(3):
+            steps, attrs = ds.episode(e, ["task_index"])
+            frame_tasks = [tasks[i] for i in steps["task_index"]]
+            assert frame_tasks == ["reach the cup" if e == 1 and t < 3 else TASKS[e] for t in range(LENGTHS[e])]
+            assert attrs["task"] == frame_tasks[0]
+    capsys.readouterr()
+    assert main(["import", "lerobot", str(root), "--out", str(tmp_path / "s"), "--splits", "train=0:9",
+                 "--quiet"]) == 1
+    assert "split 'train' is '0:9' in --splits, not an episode range start:end within 0:3" in capsys.readouterr().err
 
 
 def test_feature_names_map_to_store_names() -> None:

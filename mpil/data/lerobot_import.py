@@ -23,7 +23,8 @@ array's role alone: the state array comes back as ``obs/state`` (the demos' own 
   are checked (timestamp = frame_index / fps within lerobot's 1e-4 s), not stored; each episode's task string
   is its attribute ``task`` (the metadata's task is ``"{task}"``), and where an episode has several tasks a
   per-step ``task_index`` array indexes ``extra["lerobot"]["tasks"]``;
-* ``meta/info.json``'s ``splits`` ("start:end" episode ranges) become the store's splits;
+* ``meta/info.json``'s ``splits`` ("start:end" episode ranges), or the ranges given instead, become the store's
+  splits;
 * per-step string features other than ``episode.*`` (and lerobot's language columns) are left out, listed in
   ``extra["lerobot"]["skipped"]``.
 """
@@ -34,7 +35,7 @@ import io
 import json
 import logging
 import re
-from collections.abc import Iterator, Sequence
+from collections.abc import Iterator, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -189,20 +190,21 @@ def _plan(source: _Source, state: str, action: str) -> tuple[list[_Column], list
     return columns, skipped
 
 
-def _splits(source: _Source) -> dict[str, list[int]]:
-    """meta/info.json's splits ("start:end" episode ranges) as episode indices."""
+def _splits(source: _Source, ranges: Mapping[str, str] | None) -> dict[str, list[int]]:
+    """The splits as episode indices: `ranges` (split -> "start:end"), else meta/info.json's."""
+    where = "--splits" if ranges is not None else "meta/info.json"
     total, splits = source.info.total_episodes, {}
-    for name, text in (source.info.splits or {}).items():
+    for name, text in (source.info.splits or {} if ranges is None else ranges).items():
         match = re.fullmatch(r"(\d+):(\d+)", str(text))
         if match is None or not int(match[1]) <= int(match[2]) <= total:
-            raise ValueError(f"{source.root}: split {name!r} is {text!r} in meta/info.json, not an episode range "
+            raise ValueError(f"{source.root}: split {name!r} is {text!r} in {where}, not an episode range "
                              f"start:end within 0:{total}")
         splits[name] = list(range(int(match[1]), int(match[2])))
     owner: dict[int, str] = {}
     for name, members in splits.items():
         for e in members:
             if e in owner:
-                raise ValueError(f"{source.root}: splits {owner[e]!r} and {name!r} in meta/info.json share episode {e}")
+                raise ValueError(f"{source.root}: splits {owner[e]!r} and {name!r} in {where} share episode {e}")
             owner[e] = name
     return splits
 
@@ -356,12 +358,14 @@ def _episodes(source: _Source, columns: Sequence[_Column], per_step_tasks: bool,
 
 
 def import_lerobot(source: Path | str, out: Path | str, *, state: str = "observation.state", action: str = "action",
-                   force: bool = False, progress: bool = True) -> Path:
+                   splits: Mapping[str, str] | None = None, force: bool = False, progress: bool = True) -> Path:
     """Import the LeRobot v3.0 dataset folder `source` into a new episode store at `out`; return its file.
 
     Args:
         state / action: the LeRobot features that get the roles ``state`` and ``action`` (refused, naming the
             features there are, when the dataset lacks one).
+        splits: split -> episode range "start:end", instead of meta/info.json's splits (lerobot's writer
+            records only {"train": "0:N"}; `mpil train-il` needs a train and a valid split).
         force: replace a dataset already at `out` (refused otherwise).
     """
     # lerobot warns at length at import when torchcodec finds no system FFmpeg; videos decode with PyAV anyway
@@ -375,13 +379,14 @@ def import_lerobot(source: Path | str, out: Path | str, *, state: str = "observa
     if per_step_tasks:
         arrays.append(ArraySpec("task_index", "int64", (), "1", "the frame's task, an index into "
                                 "extra['lerobot']['tasks']"))
-    splits = _splits(src)
+    chosen = _splits(src, splits)
     extra = {"lerobot": {"codebase_version": src.info.codebase_version, "robot_type": src.info.robot_type,
                          "features": {c.target: c.feature for c in columns}, "skipped": skipped,
                          "tasks": [src.tasks[i] for i in sorted(src.tasks)]}}
-    info = imported_info("lerobot", params={"source": str(source), "state": state, "action": action},
-                         arrays=arrays, splits=list(splits), fps=src.info.fps, task="{task}",
+    info = imported_info("lerobot", params={"source": str(source), "state": state, "action": action,
+                                            "splits": None if splits is None else dict(splits)},
+                         arrays=arrays, splits=list(chosen), fps=src.info.fps, task="{task}",
                          license=_license(src.root),
                          attribution=f"imported by `mpil import lerobot` from the LeRobot dataset at {src.root}",
                          extra=extra)
-    return write_imported(out, info, _episodes(src, columns, per_step_tasks, progress), splits, force=force)
+    return write_imported(out, info, _episodes(src, columns, per_step_tasks, progress), chosen, force=force)
