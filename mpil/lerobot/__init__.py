@@ -8,3 +8,5 @@ LeRobot imports this package when told to discover it, so that no second distrib
 
 Importing it registers the policy and the environments with LeRobot's registries.
 """
+
+from mpil.lerobot import configuration_prodmp  # noqa: E402,F401  (registers --policy.type=prodmp)

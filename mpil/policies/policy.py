@@ -53,14 +53,15 @@ def gripper_rule(task: str | None, space: str) -> Literal["none", "planned", "sc
 class ActionSpace:
     """What a policy's plans command.
 
-    space: "image" (digit strokes, px) or a command space of `mpil.rollout.sim` ("xy": the rod tip's x-y, m;
-    "xyz": the TCP's x-y-z, m; "joint": the 7 arm joints, rad; "joint_gripper": those and the gripper; ...).
+    space: "image" (digit strokes, px), a command space of `mpil.rollout.sim` ("xy": the rod tip's x-y, m;
+    "xyz": the TCP's x-y-z, m; "joint": the 7 arm joints, rad; "joint_gripper": those and the gripper; ...), or
+    "lerobot" (a LeRobot dataset's `action` vector, whatever it commands: `mpil.lerobot`).
     gripper: `gripper_rule`.
     dt: the control step (s). horizon_steps: control steps a plan covers after its start. replan_every: control
     steps between plans in closed loop (None: the policy plans once per input, the digits).
     """
 
-    space: Literal["image"] | Space
+    space: Literal["image", "lerobot"] | Space
     dt: float
     horizon_steps: int
     replan_every: int | None = None

@@ -100,11 +100,31 @@ class ObservationProcessor:
             raise ValueError("processor: image observations are views of one sample, not a window of steps")
         b = np.asarray(b)
         rows = b[..., None] + np.arange(1 - self.history_steps, 1)
-        stamps = ((rows - b[..., None]) * dt)[..., None]
-        features = [stamps]
-        if self.time_features[0] == "episode_time":
-            features.insert(0, np.broadcast_to((b * dt)[..., None, None], stamps.shape))
+        features = self._time_features(rows - b[..., None], b, dt)
         return np.concatenate([concat_columns(steps, self.keys)[rows.clip(0) - first], *features], -1), rows >= 0
+
+    def frames_window(self, frames: Tensor, pad: Tensor, dt: float) -> tuple[Tensor, Tensor]:
+        """The observation sets of stacked frames, as LeRobot's loaders and queues give them: `frames`
+        (..., M, F) the observation vectors of steps b - M + 1 .. b (the keys' columns concatenated), `pad`
+        (..., M) True for the copies standing in for steps before the start. Returns obs and mask as `window`.
+        Only the ["stamp"] time features: the frames do not say how far into the episode b is."""
+        if self.kind != "vectors" or self.time_features != ["stamp"]:
+            raise ValueError(f"processor: stacked frames need vector observations with time_features ['stamp'], "
+                             f"got {self.kind!r}, {self.time_features}")
+        if frames.shape[-2] != self.history_steps or pad.shape != frames.shape[:-1]:
+            raise ValueError(f"processor: frames (..., {self.history_steps}, F) and pad (..., {self.history_steps}) "
+                             f"expected, got {tuple(frames.shape)} and {tuple(pad.shape)}")
+        offsets = np.arange(1 - self.history_steps, 1)
+        (stamps,) = self._time_features(offsets, np.zeros(()), dt)
+        stamps = torch.as_tensor(stamps, dtype=frames.dtype, device=frames.device).expand(*frames.shape[:-1], 1)
+        return torch.cat([frames, stamps], -1), ~pad.bool()
+
+    def _time_features(self, offsets: np.ndarray, b: np.ndarray, dt: float) -> list[np.ndarray]:
+        """The time features (..., M, 1) each of window rows `offsets` steps from the replanning step b."""
+        stamps = (offsets * dt)[..., None]
+        if self.time_features[0] == "episode_time":
+            return [np.broadcast_to((b * dt)[..., None, None], stamps.shape), stamps]
+        return [stamps]
 
     def episode_start(self, obs: Tensor) -> Tensor:
         """The set (..., 1, F + len(time_features)) of observation vectors `obs` (..., F) at the episode start
