@@ -15,9 +15,12 @@ venv: $(VENV)/.installed
 $(PY):
 	$$($(FIND_PYTHON)) -m venv $(VENV)
 
-# Reinstall whenever pyproject.toml changes.
-$(VENV)/.installed: pyproject.toml | $(PY)
+# Reinstall whenever pyproject.toml or this file changes. Meta-World comes after, without its dependencies: it declares
+# mujoco==3.3.0 but runs on mpil's MuJoCo 4 (README), and its other dependencies are mpil's.
+METAWORLD := metaworld==3.1.2
+$(VENV)/.installed: pyproject.toml Makefile | $(PY)
 	$(VENV)/bin/pip install -e ".[dev]"
+	$(VENV)/bin/pip install --no-deps "$(METAWORLD)"
 	touch $@
 
 demo: venv

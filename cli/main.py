@@ -115,6 +115,19 @@ def _build_robot(builder: str, args: argparse.Namespace) -> int:
     return 0
 
 
+def _build_metaworld(args: argparse.Namespace) -> int:
+    from mpil.builders.metaworld_demos import build_metaworld_demos, describe_attempts
+    from mpil.data import open_dataset
+
+    path = build_metaworld_demos(args.task, Path(args.out or f"datasets/metaworld/{args.task}"),
+                                 num_demos=args.num_demos, seed=args.seed, workers=_workers(args),
+                                 progress=not args.quiet)
+    with open_dataset(path) as ds:
+        print(describe_attempts(ds.info.extra), file=sys.stderr)
+    print(path)
+    return 0
+
+
 def _dataset_info(args: argparse.Namespace) -> int:
     from mpil.data.inspect import format_summary, summarize
 
@@ -243,6 +256,17 @@ def _bench_envs(args: argparse.Namespace) -> int:
 
     run_envs_benchmark(Path(args.out), steps=args.steps, seed=args.seed, build_demos=args.build_demos,
                        rounds=args.rounds, threads=args.threads)
+    print(args.out)
+    return 0
+
+
+def _bench_metaworld(args: argparse.Namespace) -> int:
+    from mpil.bench.metaworld import REFERENCE, run_metaworld_benchmark
+
+    run_metaworld_benchmark(Path(args.out), tasks=list(args.tasks) if args.tasks else None, episodes=args.episodes,
+                            seed=args.seed, workers=_workers(args),
+                            reference=None if args.no_reference else Path(args.reference or REFERENCE),
+                            progress=not args.quiet)
     print(args.out)
     return 0
 
@@ -384,7 +408,7 @@ def _sweep_options(executor: bool = False) -> list:
 
 
 GROUPS: dict[str, str] = {
-    "build-dataset": "Build a dataset (mnist, box-push, pick).",
+    "build-dataset": "Build a dataset (mnist, box-push, pick, metaworld).",
     "dataset": "Inspect a built dataset (info, quality, preview).",
     "export": "Export a dataset (lerobot).",
     "eval": "Evaluate a run (metrics, figures).",
@@ -403,6 +427,12 @@ COMMANDS: list[tuple] = [
            help="scale of the shape variability of the strokes (default: %(default)s)"), *_BUILD]),
     _robot_build("box-push", "box_push", "box-pushing", 225),
     _robot_build("pick", "pick", "pick-with-shift", 100),
+    (("build-dataset", "metaworld"), "Build demos of a Meta-World task by its scripted expert (kept where it "
+                                     "succeeds at the last step).", _build_metaworld,
+     [_opt("--task", required=True, metavar="NAME", help="MT50 task, e.g. reach-v3"),
+      _out(None, "dataset folder (default: datasets/metaworld/<task>)"),
+      _opt("--num-demos", type=_positive_int, default=50, metavar="N",
+           help="successful demos to keep (default: %(default)s)"), *_BUILD]),
     (("dataset", "info"), "Print a summary of a dataset.", _dataset_info,
      ["dir", "json", _opt("--no-verify", action="store_true", help="skip the checksum verification")]),
     (("dataset", "quality"), "Demo quality of a box-push or pick set: final errors, shifts, smoothness.",
@@ -563,6 +593,18 @@ COMMANDS: list[tuple] = [
            help="interleaved rounds of the three timings, medians reported (default: %(default)s)"),
       _opt("--threads", type=_positive_int, default=1, metavar="N",
            help="torch threads, recorded with the load average (default: %(default)s)")]),
+    (("bench", "metaworld"), "Check metaworld's scripted experts on the MT50 tasks against the stored reference "
+                             "run (success at the last and at any step, steps to success).", _bench_metaworld,
+     [_out("runs/bench/metaworld.json", "JSON result file", metavar="FILE"),
+      _opt("--tasks", type=_name_list, default=None, metavar="T,T", help="tasks, e.g. reach-v3,push-v3 "
+           "(default: all 50)"),
+      _opt("--episodes", type=_positive_int, default=3, metavar="N",
+           help="episodes per task, in metaworld's MT1 contexts (at most 50) (default: %(default)s)"),
+      _opt("--seed", type=int, default=42, metavar="S", help="seed of the MT1 contexts (default: %(default)s)"),
+      _opt("--reference", default=None, metavar="FILE",
+           help="reference run to compare with (default: the one stored in mpil/bench/reference)"),
+      _opt("--no-reference", action="store_true", help="no comparison (e.g. to write a new reference file)"),
+      "workers", "quiet"]),
     (("sweep", "run"), "Run or continue the cells of an experiment spec; writes the report when all are done.",
      _sweep_run, _sweep_options(executor=True) + ["quiet"]),
     (("sweep", "status"), "Cells done / running / failed / pending of a sweep, with their folders.", _sweep_status,

@@ -11,6 +11,7 @@ and the rejection rate is recorded in the metadata (`extra`). Per-step arrays ar
 
 from __future__ import annotations
 
+import functools
 import json
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass
@@ -199,7 +200,7 @@ def splits(num_demos: int, seed: int) -> dict[str, list[int]]:
     return {name: sorted(int(i) for i in part) for name, part in zip(("train", "valid", "test"), parts)}
 
 
-def _check_splits(num_demos: int) -> None:
+def check_splits(num_demos: int) -> None:
     """Refuse a set with an empty split before any demo runs: train-il (or eval il) would refuse it only later."""
     empty = [name for name, size in zip(("train", "valid", "test"), split_sizes(num_demos)) if size == 0]
     if empty:
@@ -231,21 +232,46 @@ def build_robot_demos(builder: str, out_dir: Path | str, *, num_demos: int, seed
     if max_attempts < num_demos:
         raise ValueError(f"max_attempts must be >= num_demos ({num_demos}), got {max_attempts}")
     if not allow_empty_splits:
-        _check_splits(num_demos)
+        check_splits(num_demos)
+    extra: dict[str, Any] = {"mpil_version": package_version(), "camera_size": list(CAMERA_SIZE) if cameras else None,
+                             "seed_rule": "demo seed = SeedSequence([seed, attempt]).generate_state(1)[0]"}
+    info = DatasetInfo(builder=builder, builder_version=BUILDER_VERSION, layout="episodes", seed=seed,
+                       params=dict(num_demos=num_demos, seed=seed, cameras=cameras, max_attempts=max_attempts),
+                       arrays=array_specs(task, cameras), splits=("train", "valid", "test"), fps=50.0,
+                       task=task.task, license=LICENSE, attribution=ATTRIBUTION,
+                       created=datetime.now(UTC).isoformat(timespec="seconds"), extra=extra)
+    return write_success_filtered(out_dir, info, functools.partial(attempt, builder, seed, cameras=cameras),
+                                  num_demos=num_demos, max_attempts=max_attempts, workers=workers,
+                                  progress=progress, what=f"{builder} demos")
+
+
+Attempt = tuple[dict[str, Any], dict[str, Any] | None]
+
+
+def write_success_filtered(out_dir: Path | str, info: DatasetInfo, attempt: Callable[[int], Attempt], *,
+                           num_demos: int, max_attempts: int, workers: int, progress: bool, what: str,
+                           failure_facts: tuple[str, ...] = ()) -> Path:
+    """Run attempts 0, 1, ... of `attempt` (index -> (facts with "seed" and "success", the stored episode or
+    None)) in `workers` spawned processes, in batches, until `num_demos` succeeded, and write the first
+    `num_demos` successes (in attempt order, so the set does not depend on `workers`) into `out_dir/dataset.h5`
+    with `splits(num_demos, info.seed)`. The attempt counts and the rejected seeds go into `info.extra`, with
+    the `failure_facts` of each rejected attempt; more than `max_attempts` attempts raise a RuntimeError.
+    `out_dir` is locked for the build and what killed builds left in it is removed
+    (`mpil.data.store.dataset_output`)."""
     facts: list[dict[str, Any]] = []
 
     def episodes() -> Iterator[tuple[dict[str, np.ndarray], dict[str, Any]]]:
         kept = 0
-        bar = tqdm(total=num_demos, desc=f"{builder} demos", unit="demo", disable=not progress)
+        bar = tqdm(total=num_demos, desc=what, unit="demo", disable=not progress)
         pool = worker_pool(workers)
         try:
             while kept < num_demos:
                 start = len(facts)
                 if start >= max_attempts:
-                    raise RuntimeError(f"{builder}: only {kept} of {num_demos} demos succeeded in {start} attempts")
+                    raise RuntimeError(f"{what}: only {kept} of {num_demos} demos succeeded in {start} attempts"
+                                       f"{_failure_text(facts, failure_facts)}")
                 batch = range(start, min(start + max(2 * workers, num_demos - kept), max_attempts))
-                args = ([builder] * len(batch), [seed] * len(batch), batch, [cameras] * len(batch))
-                results = pool.map(attempt, *args) if pool else map(attempt, *args)
+                results = pool.map(attempt, batch) if pool else map(attempt, batch)
                 for fact, episode in results:
                     if kept == num_demos:
                         break  # later attempts of the batch are not part of the dataset
@@ -255,28 +281,34 @@ def build_robot_demos(builder: str, out_dir: Path | str, *, num_demos: int, seed
                         bar.update(1)
                         yield episode["steps"], episode["attrs"]
             # write_episodes stores `info` only after the last episode, so the summary still gets in
-            extra.update(_attempt_summary(facts))
+            info.extra.update(_attempt_summary(facts, failure_facts))
         finally:
             if pool:
                 pool.shutdown(cancel_futures=True)
             bar.close()
 
-    extra: dict[str, Any] = {"mpil_version": package_version(), "camera_size": list(CAMERA_SIZE) if cameras else None,
-                             "seed_rule": "demo seed = SeedSequence([seed, attempt]).generate_state(1)[0]"}
-    info = DatasetInfo(builder=builder, builder_version=BUILDER_VERSION, layout="episodes", seed=seed,
-                       params=dict(num_demos=num_demos, seed=seed, cameras=cameras, max_attempts=max_attempts),
-                       arrays=array_specs(task, cameras), splits=("train", "valid", "test"), fps=50.0,
-                       task=task.task, license=LICENSE, attribution=ATTRIBUTION,
-                       created=datetime.now(UTC).isoformat(timespec="seconds"), extra=extra)
     with dataset_output(out_dir):
-        return write_episodes(out_dir, info, episodes(), splits(num_demos, seed))
+        return write_episodes(out_dir, info, episodes(), splits(num_demos, info.seed))
 
 
-def _attempt_summary(facts: list[dict[str, Any]]) -> dict[str, Any]:
-    """What the metadata records about the attempts: counts, rejection rate, the rejected seeds."""
-    rejected = [f["seed"] for f in facts if not f["success"]]
-    return {"attempts": len(facts), "rejected": len(rejected), "rejection_rate": len(rejected) / len(facts),
-            "rejected_seeds": rejected}
+def _failure_text(facts: list[dict[str, Any]], failure_facts: tuple[str, ...]) -> str:
+    """'; rejected: seed S (k=v, ...), ...' for the error of a build that ran out of attempts."""
+    if not failure_facts:
+        return ""
+    rejected = [f for f in facts if not f["success"]]
+    return "; rejected: " + ", ".join(f"seed {f['seed']} ({', '.join(f'{k}={f[k]}' for k in failure_facts)})"
+                                      for f in rejected)
+
+
+def _attempt_summary(facts: list[dict[str, Any]], failure_facts: tuple[str, ...] = ()) -> dict[str, Any]:
+    """What the metadata records about the attempts: counts, rejection rate, the rejected seeds, and with
+    `failure_facts` those facts of each rejected attempt."""
+    rejected = [f for f in facts if not f["success"]]
+    summary = {"attempts": len(facts), "rejected": len(rejected), "rejection_rate": len(rejected) / len(facts),
+               "rejected_seeds": [f["seed"] for f in rejected]}
+    if failure_facts:
+        summary["rejected_attempts"] = [{k: f[k] for k in ("index", "seed", *failure_facts)} for f in rejected]
+    return summary
 
 
 def build_box_push(out_dir: Path | str, num_demos: int = 225, seed: int = 0, workers: int = 1,

@@ -1,0 +1,166 @@
+"""Meta-World (MT50) tasks on the installed MuJoCo: lazy import, task names, seeded contexts, expert episodes.
+
+metaworld 3.1.2 declares `mujoco==3.3.0` but runs beside mpil's MuJoCo 4.x; the project installs it with
+`--no-deps` (README, Makefile), which a pip extra cannot express. Nothing here imports metaworld before it is
+used, so the rest of mpil works without it; where it is missing `metaworld_module` says how to install it.
+
+Contexts (the object and goal positions of an episode, metaworld's `rand_vec`) come from metaworld's own
+sampler in two seeded ways:
+
+* `seeded_reset(env, seed)`: the env draws a fresh context from its reset space with its generator seeded by
+  `seed` (metaworld's `seeded_rand_vec` route) -- one new context per episode, as the dissertation's protocol
+  has it (Sec. 4.5.1: "each episode is initialized with a randomly generated context");
+* `mt1_tasks(name, seed)`: metaworld's MT1 benchmark, 50 contexts drawn with `seed` (what `metaworld.MT1`
+  gives every user), for comparisons with figures measured that way.
+
+Both give the same context for the same seed on any machine and in any process, so results do not depend on
+how episodes are spread over workers.
+"""
+
+from __future__ import annotations
+
+import time
+import warnings
+from collections.abc import Callable
+from dataclasses import dataclass
+from types import ModuleType
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+if TYPE_CHECKING:
+    from metaworld.policies.policy import Policy
+    from metaworld.sawyer_xyz_env import SawyerXYZEnv
+    from metaworld.types import Task
+
+METAWORLD_VERSION = "3.1.2"  # 3.1.1 and older crash on MuJoCo >= 3.17 (integrations.md, Meta-World)
+INSTALL = f"pip install --no-deps metaworld=={METAWORLD_VERSION}"
+EPISODE_STEPS = 500  # metaworld's max_path_length; T = 500 in Tables B.1 and C.2
+OBS_OBJECT = slice(4, 7)  # observation: hand xyz, gripper opening, object 1 xyz + quat, object 2 xyz + quat, ...
+OBS_OBJECT2 = slice(11, 14)
+OBS_GOAL = slice(36, 39)  # ... the previous 18 values, goal xyz (39 in all)
+
+
+def metaworld_module() -> ModuleType:
+    """The `metaworld` package; a ValueError with the install command where it is not installed."""
+    try:
+        import metaworld
+    except ModuleNotFoundError as exc:
+        if exc.name != "metaworld":
+            raise
+        raise ValueError(f"Meta-World is not installed: {INSTALL} (it declares mujoco==3.3.0 but runs on mpil's "
+                         "MuJoCo; `make venv` installs it)") from None
+    return metaworld
+
+
+def task_names() -> list[str]:
+    """The 50 MT50 task names (e.g. "reach-v3"), in metaworld's order."""
+    return list(metaworld_module().env_dict.ALL_V3_ENVIRONMENTS)
+
+
+def check_task(name: str) -> str:
+    """`name` if it is an MT50 task, else a ValueError listing the valid ones."""
+    names = task_names()
+    if name not in names:
+        raise ValueError(f"task must be a Meta-World MT50 task, got {name!r}; valid: {', '.join(names)}")
+    return name
+
+
+def make_env(name: str) -> SawyerXYZEnv:
+    """A goal-observable env of task `name` (the goal is in the observation, as the experts and MT1 need)."""
+    envs = metaworld_module().env_dict.ALL_V3_ENVIRONMENTS_GOAL_OBSERVABLE
+    return envs[f"{check_task(name)}-goal-observable"]()
+
+
+def expert(name: str) -> Policy:
+    """metaworld's scripted expert policy of task `name` (`get_action(obs) -> (4,)`)."""
+    metaworld_module()
+    from metaworld.policies import ENV_POLICY_MAP
+
+    policy: Callable[[], Policy] = ENV_POLICY_MAP[check_task(name)]  # typed as the abstract base; each is concrete
+    return policy()
+
+
+def seeded_reset(env: SawyerXYZEnv, seed: int) -> np.ndarray:
+    """Reset `env` into a fresh context drawn by metaworld's sampler seeded with `seed`; the observation."""
+    env._freeze_rand_vec = False  # a new context at every reset ...
+    env.seeded_rand_vec = True  # ... drawn from env.np_random, not numpy's global generator
+    env.seed(seed)
+    obs, _ = env.reset()
+    return obs
+
+
+def mt1_tasks(name: str, seed: int) -> list[Task]:
+    """metaworld's MT1 contexts of task `name` drawn with `seed` (50 of them; `env.set_task` then reset)."""
+    return metaworld_module().MT1(check_task(name), seed=seed).train_tasks
+
+
+@dataclass(frozen=True)
+class Episode:
+    """One episode of T steps: observations (T + 1, 39) from the reset on, actions (T, 4), rewards (T,) and
+    metaworld's `info["success"]` after each step (T,), plus the context (`context`)."""
+
+    observations: np.ndarray
+    actions: np.ndarray
+    rewards: np.ndarray
+    success: np.ndarray
+    context: dict[str, np.ndarray]
+
+    @property
+    def success_last(self) -> bool:
+        """Success at the last step: the papers' criterion (Sec. 4.5.1, 5.5)."""
+        return bool(self.success[-1])
+
+    @property
+    def success_any(self) -> bool:
+        """Success at any step: metaworld's original criterion."""
+        return bool(self.success.any())
+
+    @property
+    def first_success(self) -> int | None:
+        """Steps until the first success (the length of an episode that ends on success), None without one."""
+        return int(np.argmax(self.success)) + 1 if self.success_any else None
+
+
+def context(env: SawyerXYZEnv, obs: np.ndarray) -> dict[str, np.ndarray]:
+    """The context of the episode `env` was just reset into: metaworld's sampled `rand_vec` (its meaning is
+    the task's; mostly object then goal xyz) and, read off the observation, object 1 and 2 and goal positions
+    (m; zeros where the task has no second object)."""
+    return {"rand_vec": np.asarray(env._last_rand_vec, dtype=np.float64).copy(),
+            "object_pos": obs[OBS_OBJECT].copy(), "object2_pos": obs[OBS_OBJECT2].copy(),
+            "goal_pos": obs[OBS_GOAL].copy()}
+
+
+def run_expert(env: SawyerXYZEnv, policy: Policy, obs: np.ndarray, steps: int = EPISODE_STEPS) -> Episode:
+    """Let `policy` drive `env` (just reset, at observation `obs`) for `steps` steps, whatever success does
+    (the episode has a fixed length, as in the papers' protocol)."""
+    ctx = context(env, obs)
+    observations = np.empty((steps + 1, len(obs)))
+    actions = np.empty((steps, 4))
+    rewards, success = np.empty(steps), np.empty(steps, bool)
+    observations[0] = obs
+    with warnings.catch_warnings():
+        # metaworld's experts warn whenever a P-gain times the error exceeds the action bound the env clips to
+        warnings.filterwarnings("ignore", message=r"Constant\(s\) may be too high")
+        for t in range(steps):
+            actions[t] = policy.get_action(observations[t])
+            observations[t + 1], rewards[t], _, _, info = env.step(actions[t])
+            success[t] = bool(info["success"])
+    return Episode(observations, actions, rewards, success, ctx)
+
+
+def expert_episodes(name: str, seed: int, episodes: int) -> dict[str, Any]:
+    """Run the expert of task `name` in the first `episodes` MT1 contexts drawn with `seed`: per episode its
+    success at the last and at any step, steps to the first success and return, their counts, the CPU s."""
+    start = time.process_time()
+    env, policy = make_env(name), expert(name)
+    rows = []
+    for task in mt1_tasks(name, seed)[:episodes]:
+        env.set_task(task)
+        obs, _ = env.reset()
+        episode = run_expert(env, policy, obs)
+        rows.append({"success_last": episode.success_last, "success_any": episode.success_any,
+                     "first_success": episode.first_success, "return": float(episode.rewards.sum())})
+    env.close()
+    return {"episodes": rows, "success_last": sum(r["success_last"] for r in rows),
+            "success_any": sum(r["success_any"] for r in rows), "cpu_s": time.process_time() - start}
