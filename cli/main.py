@@ -119,7 +119,7 @@ def _build_metaworld(args: argparse.Namespace) -> int:
     from mpil.builders.metaworld_demos import build_metaworld_demos, describe_attempts
     from mpil.data import open_dataset
 
-    path = build_metaworld_demos(args.task, Path(args.out or f"datasets/metaworld/{args.task}"),
+    path = build_metaworld_demos(args.task, Path(args.out or f"datasets/metaworld/data/{args.task}"),
                                  num_demos=args.num_demos, seed=args.seed, workers=_workers(args),
                                  progress=not args.quiet)
     with open_dataset(path) as ds:
@@ -267,6 +267,14 @@ def _bench_metaworld(args: argparse.Namespace) -> int:
                             seed=args.seed, workers=_workers(args),
                             reference=None if args.no_reference else Path(args.reference or REFERENCE),
                             progress=not args.quiet)
+    print(args.out)
+    return 0
+
+
+def _bench_metaworld_env(args: argparse.Namespace) -> int:
+    from mpil.bench.metaworld import run_metaworld_env_benchmark
+
+    run_metaworld_env_benchmark(Path(args.out), task=args.task, episodes=args.episodes, seed=args.seed)
     print(args.out)
     return 0
 
@@ -430,7 +438,7 @@ COMMANDS: list[tuple] = [
     (("build-dataset", "metaworld"), "Build demos of a Meta-World task by its scripted expert (kept where it "
                                      "succeeds at the last step).", _build_metaworld,
      [_opt("--task", required=True, metavar="NAME", help="MT50 task, e.g. reach-v3"),
-      _out(None, "dataset folder (default: datasets/metaworld/<task>)"),
+      _out(None, "dataset folder (default: datasets/metaworld/data/<task>)"),
       _opt("--num-demos", type=_positive_int, default=50, metavar="N",
            help="successful demos to keep (default: %(default)s)"), *_BUILD]),
     (("dataset", "info"), "Print a summary of a dataset.", _dataset_info,
@@ -605,6 +613,12 @@ COMMANDS: list[tuple] = [
            help="reference run to compare with (default: the one stored in mpil/bench/reference)"),
       _opt("--no-reference", action="store_true", help="no comparison (e.g. to write a new reference file)"),
       "workers", "quiet"]),
+    (("bench", "metaworld-env"), "Benchmark the episodic Meta-World env (ProDMP + P-controller) against the raw "
+                                 "metaworld env with the same actions, in steps per CPU second.", _bench_metaworld_env,
+     [_out("runs/bench/metaworld_env.json", "JSON result file", metavar="FILE"),
+      _opt("--task", default="pick-place-v3", metavar="NAME", help="MT50 task (default: %(default)s)"),
+      _opt("--episodes", type=_positive_int, default=10, metavar="N",
+           help="episodes of 500 steps per timing (default: %(default)s)"), "seed"]),
     (("sweep", "run"), "Run or continue the cells of an experiment spec; writes the report when all are done.",
      _sweep_run, _sweep_options(executor=True) + ["quiet"]),
     (("sweep", "status"), "Cells done / running / failed / pending of a sweep, with their folders.", _sweep_status,

@@ -24,8 +24,8 @@ from mpil.builders.metaworld_demos import build_metaworld_demos, describe_attemp
 from mpil.builders.robot_demos import demo_seed
 from mpil.data import open_dataset
 from mpil.data.lerobot_export import export_lerobot, load_lerobot
-from mpil.envs.meta_world import (EPISODE_STEPS, METAWORLD_VERSION, OBS_GOAL, check_task, expert, make_env,
-                                  run_expert, seeded_reset, task_names)
+from mpil.envs.meta_world import (EPISODE_STEPS, METAWORLD_VERSION, MT50_TASKS, OBS_GOAL, check_task, expert,
+                                  make_env, run_expert, seeded_reset, task_names)
 
 ROOT = Path(__file__).resolve().parents[1]
 os.environ["HF_HUB_OFFLINE"] = "1"  # a broken export must fail here, not turn into a Hub download
@@ -170,3 +170,72 @@ def test_bench_all_tasks_match_the_reference(tmp_path: Path) -> None:
     assert payload["comparison"]["changed"] == []
     assert {n: r["episodes"] for n, r in payload["results"].items()} == \
         {n: r["episodes"] for n, r in ref["results"].items()}
+
+
+def test_task_list_and_ids_match_metaworld() -> None:
+    import gymnasium as gym
+    import metaworld
+
+    import mpil.envs  # noqa: F401  (registers the ids)
+
+    assert MT50_TASKS == tuple(metaworld.env_dict.ALL_V3_ENVIRONMENTS)
+    assert all(gym.registry[f"mpil/MetaWorld-{t}-v0"].max_episode_steps == EPISODE_STEPS for t in MT50_TASKS)
+
+
+def test_episodic_env_tracks_a_prodmp_with_the_p_controller() -> None:
+    """A ProDMP to reach-v3's goal, tracked by the collectors' PD law with METAWORLD_P: the actions are the
+    reference's P-controller on metaworld's mocap target (100 per m, clipped; finger passed through), and the
+    episode succeeds by metaworld's flag at its last step only."""
+    import gymnasium as gym
+    import torch
+
+    from mpil.envs.control import METAWORLD_P
+    from mpil.mp import ProDMP
+    from mpil.rollout.sim import execute_prodmp
+
+    env = gym.make("mpil/MetaWorld-reach-v3-v0")
+    obs, context = env.reset(seed=1)
+    again, _ = env.reset(seed=1)
+    assert np.array_equal(obs, again) and np.array_equal(context["goal_pos"], obs[OBS_GOAL])
+    mp = ProDMP(num_dof=4, num_basis=8, duration=EPISODE_STEPS * env.unwrapped.dt, tau=5.0)
+    goal_cm = 100 * context["goal_pos"]
+    params = np.concatenate([np.full(9, goal_cm[0]), np.full(9, goal_cm[1]), np.full(9, goal_cm[2]),
+                             np.full(9, 0.5)])
+    # q: metaworld's mocap target in cm, 0 for the finger
+    assert np.array_equal(env.unwrapped.q, np.r_[100 * env.unwrapped.metaworld_env.data.mocap_pos[0], 0.0])
+    rollout = execute_prodmp(env, mp, torch.as_tensor(params), obs=obs, pd=METAWORLD_P)
+    expected = np.clip(rollout.desired_pos[:, :3] - rollout.q[:-1, :3], -1, 1)
+    np.testing.assert_allclose(rollout.actions[:, :3], expected, atol=1e-12)
+    np.testing.assert_allclose(rollout.actions[:, 3], np.clip(rollout.desired_pos[:, 3], -1, 1))
+    assert len(rollout.actions) == EPISODE_STEPS and rollout.truncated and not rollout.terminated
+    flags = [info["success"] for info in rollout.infos]
+    assert flags[-1] and rollout.success  # metaworld's flag at the last step
+    assert not any(info["is_success"] for info in rollout.infos[:-1])
+
+
+def test_rl_collector_drives_the_episodic_env() -> None:
+    from mpil.rl.config import MPConfig, check_env_id
+    from mpil.rl.rollout import VectorCollector
+
+    check_env_id("mpil/MetaWorld-reach-v3-v0")
+    mp = MPConfig(num_basis=4, tau=5.0, basis_width=5.0, weights_scale=0.1, goal_scale=0.1, relative_goal=True)
+    collector = VectorCollector("mpil/MetaWorld-reach-v3-v0", mp, pd="metaworld", context=list(range(36, 39)),
+                                capacity=2, workers=1)
+    try:
+        batch = collector.collect([3, 4], lambda c: np.zeros((len(c), collector.mp.num_params)))
+    finally:
+        collector.close()
+    assert batch.rewards.shape == (2, EPISODE_STEPS) and batch.contexts.shape == (2, 3)
+    env = make_env("reach-v3")
+    for k, seed in enumerate((3, 4)):
+        obs = seeded_reset(env, seed)  # the collector's context is the goal of metaworld's seeded context
+        assert np.array_equal(batch.contexts[k], obs[OBS_GOAL])
+        np.testing.assert_allclose(batch.init_pos[k], np.r_[100 * env.data.mocap_pos[0], 0.0])
+
+
+def test_episodic_env_passes_gymnasiums_checker() -> None:
+    import gymnasium as gym
+    from gymnasium.utils.env_checker import check_env
+
+    with pytest.warns(UserWarning, match="infinity"):  # the observation is unbounded, as in the other mpil envs
+        check_env(gym.make("mpil/MetaWorld-push-v3-v0").unwrapped, skip_render_check=True)

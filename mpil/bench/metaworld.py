@@ -20,8 +20,11 @@ import importlib.metadata
 import json
 import statistics
 import time
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
+
+import numpy as np
 
 from tqdm import tqdm
 
@@ -150,3 +153,79 @@ def format_table(payload: dict[str, Any]) -> str:
         lines.append(f"no comparison: {cmp['why']}")
     return "\n".join(lines)
 
+
+
+def _cpu(fn: Callable[[], Any]) -> tuple[Any, float]:
+    """`fn()` and the CPU seconds of this process it took."""
+    start = time.process_time()
+    result = fn()
+    return result, time.process_time() - start
+
+
+def run_metaworld_env_benchmark(out: Path, *, task: str = "pick-place-v3", episodes: int = 10,
+                                seed: int = 0) -> dict[str, Any]:
+    """Env steps per CPU second of the episodic Meta-World env against the raw metaworld env, with the same
+    actions; print a table and write JSON to `out`. Returns the JSON payload.
+
+    Per episode k (reset seed `seed` + k), interleaved so that a load change hits all three alike:
+    `episodic`: `execute_prodmp` of a random ProDMP (8 basis functions per DoF, tau 5 s; the policy's
+    whole episode: trajectory, P-controller, `mpil/MetaWorld-<task>-v0` through gym.make); `wrapper_step`: that
+    env's `step` replaying the actions it sent; `raw_step`: metaworld's own env `step` replaying them from the
+    same context (the floor). The raw replay must reproduce the episodic run's observations exactly (same
+    actions, same physics), else a RuntimeError. Resets are not timed. One torch thread.
+    """
+    import gymnasium as gym
+    import mujoco
+    import torch
+
+    from mpil.bench.timing import pinned_threads
+    from mpil.envs.control import METAWORLD_P
+    from mpil.envs.meta_world import make_env, seeded_reset
+    from mpil.mp import ProDMP
+    from mpil.rollout.sim import execute_prodmp
+
+    if episodes < 1:
+        raise ValueError(f"episodes must be >= 1, got {episodes}")
+    check_task(task)
+    cpu: dict[str, float] = {"episodic": 0.0, "wrapper_step": 0.0, "raw_step": 0.0}
+    with pinned_threads(1):
+        info = machine_info()
+        env = gym.make(f"mpil/MetaWorld-{task}-v0", disable_env_checker=True)
+        raw = make_env(task)
+        mp = ProDMP(num_dof=4, num_basis=8, duration=EPISODE_STEPS * raw.dt, tau=5.0)
+        rng = np.random.default_rng(seed)
+        for k in range(episodes):
+            obs, _ = env.reset(seed=seed + k)
+            start = env.unwrapped.q  # type: ignore[attr-defined]
+            # weights and goal scattered 5 cm around the start, finger commands in [-1, 1]
+            params = np.repeat(start, 9) + rng.normal(0.0, 5.0, 36)
+            params[27:] = rng.uniform(-1.0, 1.0, 9)
+            rollout, cpu_s = _cpu(lambda: execute_prodmp(env, mp, torch.as_tensor(params), obs=obs, pd=METAWORLD_P))
+            cpu["episodic"] += cpu_s
+            env.reset(seed=seed + k)
+            _, cpu_s = _cpu(lambda: [env.step(a) for a in rollout.actions])
+            cpu["wrapper_step"] += cpu_s
+            seeded_reset(raw, seed + k)
+            replay, cpu_s = _cpu(lambda: [raw.step(a)[0] for a in rollout.actions])
+            cpu["raw_step"] += cpu_s
+            if not np.array_equal(np.asarray(replay), rollout.observations[1:]):
+                raise RuntimeError(f"episode {k}: the raw env's replay differs from the episodic run")
+        info = finish_machine_info(info)
+    steps = episodes * EPISODE_STEPS
+    rates = {name: steps / s for name, s in cpu.items()}
+    payload: dict[str, Any] = {
+        "benchmark": "metaworld episodic env vs raw metaworld env, same actions (steps per CPU second)",
+        "config": {"task": task, "episodes": episodes, "steps": steps, "seed": seed,
+                   "prodmp": {"num_basis": 8, "tau": 5.0}, "controller": "METAWORLD_P (Kp 1 per cm)"},
+        "machine": {**info, "mujoco": mujoco.__version__, "metaworld": importlib.metadata.version("metaworld")},
+        "cpu_s": cpu, "steps_per_cpu_s": rates,
+        "vs_raw": {name: rates[name] / rates["raw_step"] for name in ("episodic", "wrapper_step")},
+        "target_vs_raw": 0.8,
+    }
+    write_json_atomic(out, payload)
+    load = "/".join(f"{x:.1f}" for x in info["load_average_before"]) or "n/a"
+    lines = [f"{task}, {episodes} episodes x {EPISODE_STEPS} steps, load {load}; CPU time of this process",
+             "| timing | steps per CPU s | vs raw |", "|---|---|---|"]
+    lines += [f"| {name} | {rate:.0f} | {rate / rates['raw_step']:.2f} |" for name, rate in rates.items()]
+    print("\n".join(lines))
+    return payload

@@ -41,6 +41,10 @@ class JointPD:
 # 5 3], times the env's torque scale 10 (environments.md Sec. 1.8)
 BOX_PUSHING_PD = JointPD(kp=np.array([12.0, 12.0, 12.0, 12.0, 5.0, 3.0, 1.0]),
                          kd=np.array([1.0, 1.0, 1.0, 1.0, 0.6, 0.5, 0.3]))
+# Meta-World's P-controller (environments.md Sec. 1.8: [(xyz_des - xyz) 100, gripper_des], x in m): on the cm
+# coordinates of `MetaWorldEpisodicEnv.q` Kp 1, no damping, no torque scale; its finger coordinate reads 0, so
+# the finger command passes through
+METAWORLD_P = JointPD(kp=np.ones(4), kd=np.zeros(4), torque_scale=1.0)
 # hopper gains p 1.0, d 0.1 in normalised action on the 3 joints (environments.md Sec. 1.8), in Nm via the gear
 HOPPER_JUMP_PD = JointPD(kp=np.full(3, PD_KP * GEAR), kd=np.full(3, PD_KD * GEAR), torque_scale=GEAR)
 

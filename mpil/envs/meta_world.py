@@ -26,7 +26,10 @@ from dataclasses import dataclass
 from types import ModuleType
 from typing import TYPE_CHECKING, Any
 
+import gymnasium as gym
 import numpy as np
+
+from mpil.envs.base import MujocoTaskEnv
 
 if TYPE_CHECKING:
     from metaworld.policies.policy import Policy
@@ -36,6 +39,19 @@ if TYPE_CHECKING:
 METAWORLD_VERSION = "3.1.2"  # 3.1.1 and older crash on MuJoCo >= 3.17 (integrations.md, Meta-World)
 INSTALL = f"pip install --no-deps metaworld=={METAWORLD_VERSION}"
 EPISODE_STEPS = 500  # metaworld's max_path_length; T = 500 in Tables B.1 and C.2
+# the MT50 tasks in metaworld's order (tests check it against the installed metaworld): the gymnasium ids are
+# registered from it when mpil.envs is imported, without importing metaworld
+MT50_TASKS = (
+    "assembly-v3", "basketball-v3", "bin-picking-v3", "box-close-v3", "button-press-topdown-v3",
+    "button-press-topdown-wall-v3", "button-press-v3", "button-press-wall-v3", "coffee-button-v3", "coffee-pull-v3",
+    "coffee-push-v3", "dial-turn-v3", "disassemble-v3", "door-close-v3", "door-lock-v3", "door-open-v3",
+    "door-unlock-v3", "hand-insert-v3", "drawer-close-v3", "drawer-open-v3", "faucet-open-v3", "faucet-close-v3",
+    "hammer-v3", "handle-press-side-v3", "handle-press-v3", "handle-pull-side-v3", "handle-pull-v3", "lever-pull-v3",
+    "pick-place-wall-v3", "pick-out-of-hole-v3", "pick-place-v3", "plate-slide-v3", "plate-slide-side-v3",
+    "plate-slide-back-v3", "plate-slide-back-side-v3", "peg-insert-side-v3", "peg-unplug-side-v3", "soccer-v3",
+    "stick-push-v3", "stick-pull-v3", "push-v3", "push-wall-v3", "push-back-v3", "reach-v3", "reach-wall-v3",
+    "shelf-place-v3", "sweep-into-v3", "sweep-v3", "window-open-v3", "window-close-v3",
+)
 OBS_OBJECT = slice(4, 7)  # observation: hand xyz, gripper opening, object 1 xyz + quat, object 2 xyz + quat, ...
 OBS_OBJECT2 = slice(11, 14)
 OBS_GOAL = slice(36, 39)  # ... the previous 18 values, goal xyz (39 in all)
@@ -55,14 +71,13 @@ def metaworld_module() -> ModuleType:
 
 def task_names() -> list[str]:
     """The 50 MT50 task names (e.g. "reach-v3"), in metaworld's order."""
-    return list(metaworld_module().env_dict.ALL_V3_ENVIRONMENTS)
+    return list(MT50_TASKS)
 
 
 def check_task(name: str) -> str:
     """`name` if it is an MT50 task, else a ValueError listing the valid ones."""
-    names = task_names()
-    if name not in names:
-        raise ValueError(f"task must be a Meta-World MT50 task, got {name!r}; valid: {', '.join(names)}")
+    if name not in MT50_TASKS:
+        raise ValueError(f"task must be a Meta-World MT50 task, got {name!r}; valid: {', '.join(MT50_TASKS)}")
     return name
 
 
@@ -147,6 +162,63 @@ def run_expert(env: SawyerXYZEnv, policy: Policy, obs: np.ndarray, steps: int = 
             observations[t + 1], rewards[t], _, _, info = env.step(actions[t])
             success[t] = bool(info["success"])
     return Episode(observations, actions, rewards, success, ctx)
+
+
+class MetaWorldEpisodicEnv(MujocoTaskEnv):
+    """A Meta-World task in the papers' episodic form (Sec. 4.5.1, 5.5; Tables B.1, C.2): registered as
+    `mpil/MetaWorld-<task>-v0` for the episodic RL collectors.
+
+    Every reset draws a random context (`seeded_reset`: from `seed`, else from the env's generator); an episode
+    has 500 steps whatever happens (truncated at the end, never terminated) and `info["is_success"]` is
+    metaworld's success flag at the last step, False before it (`info["success"]` is the flag of every step).
+    Observation: metaworld's 39 values (goal included). Action (4,): metaworld's own, x-y-z hand displacement
+    command (1 = 1 cm per step, clipped to [-1, 1]) and finger command.
+
+    The ProDMP plans the controlled coordinates `q` (4,): the hand's mocap target x-y-z in cm (metaworld's
+    action unit, 1 / action_scale, as in the reference's wrapper) and 0 for the finger; `qdot` is zero (the
+    reference's current_vel). Tracked with `METAWORLD_P` (Kp 1 per cm, Kd 0, no torque scale), the collectors'
+    PD law gives the reference's P-controller: action = [clip(x_des - x), clip(finger_des)].
+    """
+
+    metadata = {"render_modes": ["rgb_array"], "render_fps": 80}
+
+    def __init__(self, task: str, render_mode: str | None = None, width: int = 480, height: int = 480,
+                 camera: str | int = -1) -> None:
+        self.task = check_task(task)
+        self.metaworld_env = make_env(task)
+        model = self.metaworld_env.model
+        super().__init__(model, frame_skip=self.metaworld_env.frame_skip, control_dt=self.metaworld_env.dt,
+                         render_mode=render_mode, width=width, height=height, camera=camera)
+        self.data = self.metaworld_env.data  # metaworld steps its own MjData (the base's new one goes unused)
+        self.episode_steps = EPISODE_STEPS
+        self.observation_space = gym.spaces.Box(-np.inf, np.inf, (39,), np.float64)
+        self.action_space = gym.spaces.Box(-1.0, 1.0, (4,), np.float64)
+        self._mocap = int(model.body_mocapid[model.body("mocap").id])
+        self._steps = 0
+
+    @property
+    def q(self) -> np.ndarray:
+        """The controlled coordinates (4,): the hand's mocap target x-y-z (cm) and 0 for the finger command."""
+        return np.append(self.data.mocap_pos[self._mocap] / self.metaworld_env.action_scale, 0.0)
+
+    @property
+    def qdot(self) -> np.ndarray:
+        """Zeros (4,): the P-controller has no velocity term."""
+        return np.zeros(4)
+
+    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None) -> tuple[np.ndarray, dict]:
+        super().reset(seed=seed)
+        obs = seeded_reset(self.metaworld_env, int(self.np_random.integers(2**32)) if seed is None else seed)
+        self._steps = 0
+        return obs, context(self.metaworld_env, obs)
+
+    def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
+        a = self.check_action(action)
+        obs, reward, _, _, info = self.metaworld_env.step(a)
+        self._steps += 1
+        end = self._steps >= self.episode_steps
+        success = bool(info["success"])
+        return obs, float(reward), False, end, {**info, "success": success, "is_success": end and success}
 
 
 def expert_episodes(name: str, seed: int, episodes: int) -> dict[str, Any]:

@@ -9,6 +9,7 @@
 | mpil/PickShift-v0 | picking with one object shift (Sec. 3.5.4) | shaped | 200 (4 s) |
 | mpil/HopperJump-v0 | gymnasium's hopper jumping to a random goal (environments.md Sec. 2) | dense | 250 (2 s) |
 | mpil/HopperJumpSparse-v0 | same | sparse (paid at the last step; TCE/TOP-ERL) | 250 |
+| mpil/MetaWorld-<task>-v0 | a Meta-World MT50 task, random context each episode (needs metaworld) | dense | 500 |
 """
 
 from __future__ import annotations
@@ -17,6 +18,8 @@ from typing import Any
 
 import numpy as np
 from gymnasium.envs.registration import register, registry
+
+from mpil.envs.meta_world import EPISODE_STEPS, MT50_TASKS
 
 # target of the imitation variant (x m, y m, yaw rad); boxes start >= 0.15 m away, yaw within 45 deg of it
 FIXED_TARGET = (0.5, 0.0, 0.0)
@@ -36,8 +39,14 @@ ENV_IDS: dict[str, tuple[str, dict[str, Any], int]] = {
 }
 
 
+# one per MT50 task (`mpil.envs.meta_world.MetaWorldEpisodicEnv`); metaworld is imported only when one is made
+METAWORLD_IDS: dict[str, tuple[str, dict[str, Any], int]] = {
+    f"mpil/MetaWorld-{task}-v0": ("mpil.envs.meta_world:MetaWorldEpisodicEnv", dict(task=task), EPISODE_STEPS)
+    for task in MT50_TASKS}
+
+
 def register_envs() -> None:
-    """Register every id of ENV_IDS once (idempotent)."""
-    for env_id, (entry_point, kwargs, steps) in ENV_IDS.items():
+    """Register every id of ENV_IDS and METAWORLD_IDS once (idempotent)."""
+    for env_id, (entry_point, kwargs, steps) in {**ENV_IDS, **METAWORLD_IDS}.items():
         if env_id not in registry:
             register(id=env_id, entry_point=entry_point, kwargs=kwargs, max_episode_steps=steps)

@@ -32,14 +32,16 @@ from torch import Tensor
 
 from mpil.builders.teleop import TELEOP_PD
 from mpil.envs.base import TaskEnv
-from mpil.envs.control import BOX_PUSHING_PD, HOPPER_JUMP_PD, JointPD
+from mpil.envs.control import BOX_PUSHING_PD, HOPPER_JUMP_PD, METAWORLD_P, JointPD
 from mpil.mp import ProDMP
 from mpil.rl.config import MPConfig
 from mpil.workers import die_with_parent, ignore_interrupts, ignoring_interrupts
 
-PD_GAINS: dict[str, JointPD] = {"box_pushing": BOX_PUSHING_PD, "hopper_jump": HOPPER_JUMP_PD, "teleop": TELEOP_PD}
-"""Joint PD gains by name (`env.pd` in the configs): the reference's soft box-pushing gains, the hopper's, and the
-box-push operator's stiff gains the demos were recorded with (the IL -> RL configs)."""
+PD_GAINS: dict[str, JointPD] = {"box_pushing": BOX_PUSHING_PD, "hopper_jump": HOPPER_JUMP_PD, "teleop": TELEOP_PD,
+                                "metaworld": METAWORLD_P}
+"""Joint PD gains by name (`env.pd` in the configs): the reference's soft box-pushing gains, the hopper's, the
+box-push operator's stiff gains the demos were recorded with (the IL -> RL configs), and Meta-World's P-controller
+(the mpil/MetaWorld-<task>-v0 envs)."""
 
 Act = Callable[[np.ndarray], np.ndarray]
 """contexts (N, F) -> ProDMP parameters (N, P)."""
