@@ -45,6 +45,7 @@ DOCS = {
     "docs/guides/datasets.md": True,
     "docs/guides/finetuning.md": True,
     "docs/guides/lerobot.md": True,
+    "docs/guides/metaworld.md": True,
 }
 RUN_COMMANDS = [doc for doc, bash in DOCS.items() if bash]
 
@@ -56,6 +57,9 @@ TINY: dict[tuple[str, ...], list[str]] = {
     ("build-dataset", "mnist"): ["--per-digit", "6", "--workers", "1", "--quiet"],  # 60 digits: 40 / 10 / 10
     ("build-dataset", "box-push"): ["--num-demos", "8", "--workers", "1", "--quiet"],  # the smallest with a test split
     ("build-dataset", "pick"): ["--num-demos", "8", "--workers", "1", "--quiet"],
+    ("build-dataset", "metaworld"): ["--num-demos", "8", "--workers", "1", "--quiet"],
+    ("bench", "metaworld"): ["--tasks", "reach-v3", "--episodes", "1", "--workers", "1", "--quiet"],
+    ("bench", "metaworld-env"): ["--episodes", "1"],
     ("dataset", "info"): [],
     ("dataset", "quality"): [],
     ("dataset", "preview"): ["--count", "6"],

@@ -239,3 +239,13 @@ def test_episodic_env_passes_gymnasiums_checker() -> None:
 
     with pytest.warns(UserWarning, match="infinity"):  # the observation is unbounded, as in the other mpil envs
         check_env(gym.make("mpil/MetaWorld-push-v3-v0").unwrapped, skip_render_check=True)
+
+
+def test_a_task_whose_expert_never_holds_success_fails_clearly(tmp_path: Path) -> None:
+    """handle-press-v3's expert succeeds at some step but not at the last one (the stored reference: 0/3 at the
+    last step, 3/3 at any step)."""
+    with pytest.raises(ValueError, match=r"only 0 of 1 demos succeeded in 2 attempts \(max_attempts\); the expert "
+                                         r"failed at the last step in 2 .*2 of which succeeded at an earlier step"):
+        build_metaworld_demos("handle-press-v3", tmp_path / "hp", num_demos=1, max_attempts=2, progress=False,
+                              allow_empty_splits=True)
+    assert not (tmp_path / "hp" / "dataset.h5").exists()

@@ -86,8 +86,8 @@ def build_metaworld_demos(task: str, out_dir: Path | str, *, num_demos: int, see
                           allow_empty_splits: bool = False) -> Path:
     """Build `num_demos` expert demos of Meta-World task `task` (e.g. "reach-v3") into `out_dir/dataset.h5`.
 
-    At most `max_attempts` (default 4 num_demos) episodes are tried before a RuntimeError naming the rejected
-    ones. Fewer than `robot_demos.MIN_DEMOS` demos leave a split empty and are refused unless
+    At most `max_attempts` (default 4 num_demos) episodes are tried before a ValueError describing the
+    expert's failures. Fewer than `robot_demos.MIN_DEMOS` demos leave a split empty and are refused unless
     `allow_empty_splits`. The result is identical for any `workers`.
     """
     check_task(task)
@@ -117,7 +117,17 @@ def build_metaworld_demos(task: str, out_dir: Path | str, *, num_demos: int, see
                        created=datetime.now(UTC).isoformat(timespec="seconds"), extra=extra)
     return write_success_filtered(out_dir, info, functools.partial(attempt, task, seed), num_demos=num_demos,
                                   max_attempts=max_attempts, workers=workers, progress=progress,
-                                  what=f"metaworld {task} demos", failure_facts=("success_any", "first_success"))
+                                  what=f"metaworld {task} demos", failure_facts=("success_any", "first_success"),
+                                  describe_failures=describe_failures)
+
+
+def describe_failures(rejected: list[dict[str, Any]], seeds: int = 5) -> str:
+    """The expert's failures in one phrase: how many, the first `seeds` seeds, how many succeeded earlier."""
+    shown = ", ".join(str(r["seed"]) for r in rejected[:seeds]) + (", ..." if len(rejected) > seeds else "")
+    steps = [r["first_success"] for r in rejected if r["success_any"]]
+    earlier = f", first after {min(steps)}-{max(steps)} steps" if steps else ""
+    return (f"the expert failed at the last step in {len(rejected)} (seeds {shown}), "
+            f"{len(steps)} of which succeeded at an earlier step{earlier}")
 
 
 def describe_attempts(extra: dict[str, Any]) -> str:
@@ -125,7 +135,5 @@ def describe_attempts(extra: dict[str, Any]) -> str:
     rejected = extra["rejected_attempts"]
     line = f"kept {extra['attempts'] - extra['rejected']} of {extra['attempts']} attempts"
     if not rejected:
-        return line + "; the expert succeeded at the last step in all"
-    earlier = sum(r["success_any"] for r in rejected)
-    return (f"{line}; the expert failed at the last step in {len(rejected)} (seeds "
-            f"{', '.join(str(r['seed']) for r in rejected)}), {earlier} of which succeeded at an earlier step")
+        return f"{line}; the expert succeeded at the last step in all"
+    return f"{line}; {describe_failures(rejected)}; every rejected attempt is in the metadata (rejected_attempts)"

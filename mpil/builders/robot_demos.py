@@ -216,7 +216,7 @@ def build_robot_demos(builder: str, out_dir: Path | str, *, num_demos: int, seed
     """Build `num_demos` successful demos of `builder` ("box_push" or "pick") into `out_dir/dataset.h5`.
 
     Attempts run in `workers` spawned processes, in batches; at most `max_attempts` (default 4 num_demos)
-    are tried before a RuntimeError. The result is identical for any `workers`. `out_dir` is locked for the
+    are tried before a ValueError. The result is identical for any `workers`. `out_dir` is locked for the
     build and what killed builds left in it is removed (`mpil.data.store.dataset_output`). Fewer than
     MIN_DEMOS demos leave a split empty and are refused unless `allow_empty_splits` (a set for replay or
     export, never for training).
@@ -250,12 +250,14 @@ Attempt = tuple[dict[str, Any], dict[str, Any] | None]
 
 def write_success_filtered(out_dir: Path | str, info: DatasetInfo, attempt: Callable[[int], Attempt], *,
                            num_demos: int, max_attempts: int, workers: int, progress: bool, what: str,
-                           failure_facts: tuple[str, ...] = ()) -> Path:
+                           failure_facts: tuple[str, ...] = (),
+                           describe_failures: Callable[[list[dict[str, Any]]], str] | None = None) -> Path:
     """Run attempts 0, 1, ... of `attempt` (index -> (facts with "seed" and "success", the stored episode or
     None)) in `workers` spawned processes, in batches, until `num_demos` succeeded, and write the first
     `num_demos` successes (in attempt order, so the set does not depend on `workers`) into `out_dir/dataset.h5`
     with `splits(num_demos, info.seed)`. The attempt counts and the rejected seeds go into `info.extra`, with
-    the `failure_facts` of each rejected attempt; more than `max_attempts` attempts raise a RuntimeError.
+    the `failure_facts` of each rejected attempt. Needing more than `max_attempts` attempts is a ValueError,
+    which says what `describe_failures` (rejected facts -> text) says of the rejected ones.
     `out_dir` is locked for the build and what killed builds left in it is removed
     (`mpil.data.store.dataset_output`)."""
     facts: list[dict[str, Any]] = []
@@ -268,8 +270,10 @@ def write_success_filtered(out_dir: Path | str, info: DatasetInfo, attempt: Call
             while kept < num_demos:
                 start = len(facts)
                 if start >= max_attempts:
-                    raise RuntimeError(f"{what}: only {kept} of {num_demos} demos succeeded in {start} attempts"
-                                       f"{_failure_text(facts, failure_facts)}")
+                    rejected = [f for f in facts if not f["success"]]
+                    raise ValueError(f"{what}: only {kept} of {num_demos} demos succeeded in {start} attempts "
+                                     f"(max_attempts)"
+                                     + (f"; {describe_failures(rejected)}" if describe_failures else ""))
                 batch = range(start, min(start + max(2 * workers, num_demos - kept), max_attempts))
                 results = pool.map(attempt, batch) if pool else map(attempt, batch)
                 for fact, episode in results:
@@ -289,15 +293,6 @@ def write_success_filtered(out_dir: Path | str, info: DatasetInfo, attempt: Call
 
     with dataset_output(out_dir):
         return write_episodes(out_dir, info, episodes(), splits(num_demos, info.seed))
-
-
-def _failure_text(facts: list[dict[str, Any]], failure_facts: tuple[str, ...]) -> str:
-    """'; rejected: seed S (k=v, ...), ...' for the error of a build that ran out of attempts."""
-    if not failure_facts:
-        return ""
-    rejected = [f for f in facts if not f["success"]]
-    return "; rejected: " + ", ".join(f"seed {f['seed']} ({', '.join(f'{k}={f[k]}' for k in failure_facts)})"
-                                      for f in rejected)
 
 
 def _attempt_summary(facts: list[dict[str, Any]], failure_facts: tuple[str, ...] = ()) -> dict[str, Any]:
