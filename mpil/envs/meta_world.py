@@ -15,6 +15,10 @@ sampler in two seeded ways:
 
 Both give the same context for the same seed on any machine and in any process, so results do not depend on
 how episodes are spread over workers.
+
+`run_expert` lets a task's scripted expert (`metaworld.policies`) drive a fixed-length episode (the demos and
+`mpil bench metaworld`); `MetaWorldEpisodicEnv` is a task in the papers' episodic form for the ProDMP
+executors and the RL collectors (`mpil/MetaWorld-<task>-v0`).
 """
 
 from __future__ import annotations
