@@ -343,7 +343,7 @@ def evaluate_run(run: LoadedPolicy | Path | str, out: Path | str | None = None, 
     if num_dof != SPACE_DOF[action.space]:
         raise ValueError(f"{name}: the model predicts {num_dof} DoF, but closed_loop.space {action.space!r} "
                          f"commands {SPACE_DOF[action.space]} (a checkpoint of another task?)")
-    assert action.space != "image"  # SPACE_DOF has only the command spaces
+    assert action.space not in ("image", "lerobot")  # SPACE_DOF has only the command spaces
     check_observed(task, policy.processor.keys, name)
     std = 64 if task == "pick" and policy.model.has_distribution else 0
     factories: dict[str, PolicyFactory] = {mode: functools.partial(ModelPolicy, policy, mode, std)

@@ -1,13 +1,15 @@
 """`--policy.type=prodmp`: the configuration of mpil's deep ProDMP as a LeRobot policy.
 
 The network is mpil's own (`mpil.models.config.ModelConfig`, the `model` section of an mpil IL config, under
-`--policy.model.*`); its defaults are the box-push model of Table 3.2 (`configs/il/box_push.yaml`). What LeRobot
+`--policy.model.*`); its defaults are the box-push model of Table 3.2 (`configs/il/box_push.yaml`,
+`BoxPushModel`). What LeRobot
 adds is how its frames become mpil's training segments (`mpil.lerobot.modeling_prodmp`).
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass, field, replace
+from typing import Literal
 
 from lerobot.configs import FeatureType, NormalizationMode, PreTrainedConfig
 from lerobot.optim import AdamConfig
@@ -20,14 +22,25 @@ VECTOR_FEATURES = (FeatureType.STATE, FeatureType.ENV)
 """The input feature types the policy reads (concatenated in name order, one vector per step)."""
 
 
-def box_push_model() -> ModelConfig:
-    """The model section of `configs/il/box_push.yaml` (Table 3.2); `num_dof` follows the action feature."""
-    return ModelConfig(type="mp", encoder="vector",
-                       mp=MPSpec(kind="prodmp", num_dof=2, num_basis=25, tau=0.5, alpha=25.0, alpha_phase=2.0,
-                                 basis_width=2.0, init="given"),
-                       aggregator="bayesian", loss="pairwise_nll", full_cov=True, latent_dim=128,
-                       encoder_hidden=[128, 128, 128], mean_hidden=[128, 128, 128], chol_hidden=[256, 256, 256],
-                       dropout=0.0, noise_var=1e-8)
+# draccus builds a section given in part (--policy.model.latent_dim=64) from its class's defaults, so the
+# box-push defaults of configs/il/box_push.yaml (Table 3.2) are those of two subclasses that change nothing else
+@dataclass(frozen=True)
+class BoxPushMP(MPSpec):
+    """`MPSpec` with the box-push ProDMP's defaults (0.5 s, from the given state); num_dof follows the action."""
+
+    tau: float = 0.5
+    init: Literal["predicted", "given"] = "given"
+
+
+@dataclass
+class BoxPushModel(ModelConfig):
+    """`ModelConfig` with the box-push model's defaults (vector encoder, 3 x 256 Cholesky MLP, no dropout)."""
+
+    encoder: Literal["image", "vector"] = "vector"
+    mp: BoxPushMP = field(default_factory=BoxPushMP)
+    chol_hidden: list[int] = field(default_factory=lambda: [256, 256, 256])
+    dropout: float = 0.0
+    noise_var: float = 1e-8  # (m^2): 0.1 mm, trajectories in metres
 
 
 @PreTrainedConfig.register_subclass("prodmp")
@@ -55,7 +68,7 @@ class ProDMPConfig(PreTrainedConfig):
     fps: int = 50
     start_state_feature: str = "observation.state"
     mode: str = "mean"
-    model: ModelConfig = field(default_factory=box_push_model)
+    model: BoxPushModel = field(default_factory=BoxPushModel)
     normalization_mapping: dict[str, NormalizationMode] = field(default_factory=lambda: {
         "STATE": NormalizationMode.IDENTITY, "ENV": NormalizationMode.IDENTITY,
         "ACTION": NormalizationMode.IDENTITY})
@@ -68,6 +81,8 @@ class ProDMPConfig(PreTrainedConfig):
         if not 1 <= self.n_action_steps <= self.horizon_steps:
             raise ValueError(f"policy.n_action_steps must lie in [1, horizon_steps = {self.horizon_steps}], got "
                              f"{self.n_action_steps}")
+        if self.horizon_steps < 2:  # the first segment's one-sided boundary velocity reads a_{b+1}
+            raise ValueError(f"policy.horizon_steps must be >= 2, got {self.horizon_steps}")
         if self.n_obs_steps < 1 or self.fps < 1:
             raise ValueError(f"policy.n_obs_steps and policy.fps must be >= 1, got {self.n_obs_steps}, {self.fps}")
         if self.mode not in ("mean", "sample"):
@@ -75,6 +90,10 @@ class ProDMPConfig(PreTrainedConfig):
         if self.model.type != "mp" or self.model.encoder != "vector" or self.model.mp.init != "given":
             raise ValueError("policy.model: the LeRobot ProDMP is an MP model (type mp) with a vector encoder that "
                              "plans from the given state (mp.init given)")
+        if self.model.loss == "pairwise_nll" and self.horizon_steps + 1 < self.model.num_points:
+            raise ValueError(f"policy.model.num_points ({self.model.num_points}) time points are drawn from the "
+                             f"horizon_steps + 1 = {self.horizon_steps + 1} of a segment: lower it or raise "
+                             "policy.horizon_steps")
         if self.horizon_steps / self.fps > self.model.mp.tau + 1e-9:
             raise ValueError(f"policy.horizon_steps ({self.horizon_steps} frames at {self.fps} fps) must fit "
                              f"policy.model.mp.tau ({self.model.mp.tau} s)")

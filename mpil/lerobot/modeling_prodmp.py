@@ -5,8 +5,8 @@ Training (`forward`): a LeRobot batch holds, per sampled frame b, the stacked in
 `<key>_is_pad` before the episode start) and the actions a_{b-2} .. a_{b+H-1} (padded past the end with the last
 action, as mpil's segments hold the command there). That is mpil's episode segment (`mpil.il.data`): the
 observation set from `ObservationProcessor.frames_window`, the target a_{b-1} .. a_{b-1+H} on local times
-0, dt, .., H dt, and the boundary state (a_{b-1}, (a_b - a_{b-2}) / 2 dt) at local time 0 (before the start the
-copies of a_0 put it at rest, as mpil's c_{-1} := c_0). The loss is the model's own (pairwise-time NLL).
+0, dt, .., H dt, and the boundary state (a_{b-1}, (a_b - a_{b-2}) / 2 dt) at local time 0 (one-sided at b = 1;
+at b = 0 the copies of a_0 put it at rest, as mpil's c_{-1} := c_0). The loss is the model's own (pairwise-time NLL).
 
 Closed loop (`select_action`): every n_action_steps frames the policy plans with `TrajectoryPolicy.plan` (in
 float64, like mpil's harness) from the state its previous plan reached (the first plan from the measured
@@ -77,7 +77,13 @@ class ProDMPPolicy(PreTrainedPolicy):
             raise ValueError(f"the batch holds {actions.shape[1]} actions per sample; the ProDMP policy needs "
                              f"{h + 2} (action_delta_indices)")
         target = actions[:, 1:]
+        # mpil's command velocity: central differences, one-sided at the first frame (b = 1: a_{b-2} is a pad)
         vel = (actions[:, 2] - actions[:, 0]) / (2 * self.dt)
+        action_pad = batch.get(f"{ACTION}_is_pad")
+        if action_pad is not None:
+            first = action_pad[:, 0] & ~action_pad[:, 1]
+            one_sided = (-3 * actions[:, 1] + 4 * actions[:, 2] - actions[:, 3]) / (2 * self.dt)
+            vel = torch.where(first[:, None], one_sided, vel)
         return obs, mask, target, BoundaryState(target.new_zeros(target.shape[0]), target[:, 0], vel)
 
     def _check_frames(self, batch: dict[str, Tensor]) -> None:

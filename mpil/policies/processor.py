@@ -116,8 +116,8 @@ class ObservationProcessor:
                              f"expected, got {tuple(frames.shape)} and {tuple(pad.shape)}")
         offsets = np.arange(1 - self.history_steps, 1)
         (stamps,) = self._time_features(offsets, np.zeros(()), dt)
-        stamps = torch.as_tensor(stamps, dtype=frames.dtype, device=frames.device).expand(*frames.shape[:-1], 1)
-        return torch.cat([frames, stamps], -1), ~pad.bool()
+        column = torch.as_tensor(stamps, dtype=frames.dtype, device=frames.device).expand(*frames.shape[:-1], 1)
+        return torch.cat([frames, column], -1), ~pad.bool()
 
     def _time_features(self, offsets: np.ndarray, b: np.ndarray, dt: float) -> list[np.ndarray]:
         """The time features (..., M, 1) each of window rows `offsets` steps from the replanning step b."""
