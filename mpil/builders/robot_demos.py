@@ -137,6 +137,11 @@ def _task(builder: str) -> RobotTask:
     return tasks[builder]
 
 
+def task_description(builder: str) -> str:
+    """The task string of a robot demo builder's datasets (e.g. "push the box to the target pose")."""
+    return _task(builder).task
+
+
 def demo_seed(seed: int, index: int) -> int:
     """The env and operator seed of attempt `index` of a build with dataset seed `seed`."""
     return int(np.random.SeedSequence([seed, index]).generate_state(1)[0])

@@ -8,3 +8,5 @@ LeRobot imports this package when told to discover it, so that no second distrib
 
 Importing it registers the policy and the environments with LeRobot's registries.
 """
+
+from mpil.lerobot import envs  # noqa: F401  (registers --env.type=mpil_box_push, mpil_pick)

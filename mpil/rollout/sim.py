@@ -79,6 +79,43 @@ ParamSource = torch.Tensor | np.ndarray | Callable[[np.ndarray, float], torch.Te
 Plan = Callable[[int, np.ndarray, np.ndarray, np.ndarray, np.ndarray], tuple[np.ndarray, np.ndarray]]
 
 
+class CommandTracker:
+    """One command of `space` per control step -> the env's action, as `execute_plans` executes plans: the
+    joint spaces track the commanded joints, the task spaces the IK's joint target for the commanded point
+    (space "xy" at the IK frame's height at construction), all with the joint PD `pd`.
+
+    Build it right after the env's reset: it takes the frame's start height and orientation (or holds
+    `orientation`, wxyz) and resets the IK to the current joints.
+    """
+
+    def __init__(self, env: gym.Env, space: Space, pd: JointPD, orientation: np.ndarray | None = None) -> None:
+        if space not in SPACE_DOF:
+            raise ValueError(f"space must be one of {tuple(SPACE_DOF)}, got {space!r}")
+        self.base, self.space, self.pd = cast(ArmTaskEnv, env.unwrapped), space, pd
+        if space not in ("joint", "joint_gripper"):  # task spaces hold the IK frame's start height and orientation
+            self.pos0, _ = frame_state(env)
+            self.quat0 = frame_quat(env) if orientation is None else np.asarray(orientation, dtype=float)
+            self.base.ik.reset(self.base.q)
+
+    def action(self, pos: np.ndarray, vel: np.ndarray,
+               gripper: float | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The env action for the command position `pos` and velocity `vel` (D,) (units of the space, per s),
+        with the gripper command `gripper` in [-1, 1] appended for plans of the arm only; and the joint target
+        q_des (7,) rad, qd_des (7,) rad/s it tracks. Advances the IK by one control step in the task spaces."""
+        base = self.base
+        if self.space in ("joint", "joint_gripper"):
+            q_des, qd_des = pos[:7], vel[:7]
+        else:
+            target = np.concatenate([pos[:2], [self.pos0[2]]]) if self.space == "xy" else pos[:3]
+            q_des, qd_des = base.ik.step(target, self.quat0, base.dt)
+        action = self.pd.action(q_des, qd_des, base.q, base.qdot)
+        if self.space in ("xyz_gripper", "joint_gripper"):
+            action = np.append(action, np.clip(pos[-1], -1.0, 1.0))
+        elif gripper is not None:
+            action = np.append(action, np.clip(gripper, -1.0, 1.0))
+        return action, q_des, qd_des
+
+
 def execute_prodmp(env: gym.Env, mp: ProDMP, params: ParamSource, *, obs: np.ndarray, space: Space = "joint",
                    pd: JointPD = BOX_PUSHING_PD, replan_every: int | None = None,
                    condition_on_desired: bool = True, num_steps: int | None = None) -> Rollout:
@@ -153,10 +190,7 @@ def execute_plans(env: gym.Env, plan: Plan, *, obs: np.ndarray, space: Space = "
     limit = base.episode_steps if num_steps is None else int(num_steps)
     segment = limit if replan_every is None else replan_every
 
-    if space not in ("joint", "joint_gripper"):  # task spaces hold the IK frame's start height and orientation
-        pos0, _ = frame_state(env)
-        quat0 = frame_quat(env) if orientation is None else np.asarray(orientation, dtype=float)
-        base.ik.reset(base.q)
+    tracker = CommandTracker(env, space, pd, orientation)
     record: dict[str, list] = {k: [] for k in ("actions", "rewards", "dpos", "dvel", "dq", "dqd", "infos")}
     observations, qs, qds, plan_steps, starts = [obs], [base.q], [base.qdot], [], []
     desired = None
@@ -179,16 +213,7 @@ def execute_plans(env: gym.Env, plan: Plan, *, obs: np.ndarray, space: Space = "
             y, v = plan_pos[k], plan_vel[k]
             if k > 1 and observe is not None:
                 observe(env)
-            if space in ("joint", "joint_gripper"):
-                q_des, qd_des = y[:7], v[:7]
-            else:
-                target = np.concatenate([y[:2], [pos0[2]]]) if space == "xy" else y[:3]
-                q_des, qd_des = base.ik.step(target, quat0, dt)
-            action = pd.action(q_des, qd_des, base.q, base.qdot)
-            if space in ("xyz_gripper", "joint_gripper"):
-                action = np.append(action, np.clip(y[-1], -1.0, 1.0))
-            elif gripper is not None:
-                action = np.append(action, np.clip(gripper(env), -1.0, 1.0))
+            action, q_des, qd_des = tracker.action(y, v, None if gripper is None else gripper(env))
             o, r, terminated, truncated, info = env.step(action)
             for key, val in zip(record, (action, r, y, v, q_des, qd_des, info)):
                 record[key].append(val)
