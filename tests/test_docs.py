@@ -204,7 +204,9 @@ def test_examples_run(doc: str, tmp_path: Path) -> None:
     assert steps, f"{doc} has nothing to run"
     (tmp_path / "configs").symlink_to(ROOT / "configs")
     env = {**os.environ, "MPLBACKEND": "Agg", "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1",
-           "HF_HUB_OFFLINE": "1", "HF_HOME": str(tmp_path / "hf"), "PYTHONPATH": str(ROOT)}
+           "HF_HUB_OFFLINE": "1", "HF_HOME": str(tmp_path / "hf"), "PYTHONPATH": str(ROOT),
+           # the venv's scripts (lerobot-train, lerobot-eval) found as in an activated venv
+           "PATH": f"{Path(sys.executable).parent}{os.pathsep}{os.environ.get('PATH', '')}"}
     result = subprocess.run([sys.executable, "-c", DRIVER, json.dumps(steps)], cwd=tmp_path, capture_output=True,
                             text=True, timeout=900, env=env)
     assert result.returncode == 0, f"{doc}:\n{result.stdout[-2000:]}\n{result.stderr[-4000:]}"

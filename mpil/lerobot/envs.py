@@ -100,7 +100,7 @@ class LeRobotTaskEnv(gym.Env):
         self.env_kwargs = (self._starts[0].env_kwargs if self._starts
                            else dict(ENV_IDS[f"mpil/{self.spec_task.gym_task}"][1]))
         self._env = make_env(task, {**self.env_kwargs, "render_mode": render_mode})
-        self._max_episode_steps = self._env.unwrapped.episode_steps  # lerobot's rollout reads it through env.call
+        self._max_episode_steps = self._env.episode_steps  # lerobot's rollout reads it through env.call
         self.task = self.spec_task.gym_task
         self.task_description = task_description(task)
         shapes = {"agent_pos": (3,), "environment_state": (self.spec_task.state_dim,), "ee_vel": (3,)}
@@ -110,7 +110,7 @@ class LeRobotTaskEnv(gym.Env):
         self.start: Start | None = None
         self._index = -1
         self._tracker: CommandTracker | None = None
-        self._command = np.zeros(SPACE_DOF[self.spec_task.space])
+        self._command: np.ndarray = np.zeros(SPACE_DOF[self.spec_task.space])
 
     def _start_list(self, count: int) -> list[Start]:
         assert self.starts_path is not None
@@ -149,7 +149,7 @@ class LeRobotTaskEnv(gym.Env):
         if command.shape != self._command.shape:
             raise ValueError(f"action must have shape {self._command.shape} (the {self.spec_task.space!r} command), "
                              f"got {command.shape}")
-        velocity = (command - self._command) / self._env.unwrapped.dt  # the harness's `step_velocity`
+        velocity = (command - self._command) / self._env.dt  # the harness's `step_velocity`
         torques, _, _ = self._tracker.action(command, velocity)
         self._command = command
         _, reward, terminated, truncated, info = self._env.step(torques)
