@@ -17,7 +17,8 @@ Spaces of the ProDMP:
 * "joint_gripper": the 7 arm joints (rad) plus the gripper command in [-1, 1] (pick env only).
 
 `execute_plans` runs any source of plans (a network, recorded commands) this way; `execute_prodmp` is it
-with ProDMP parameters.
+with ProDMP parameters; `CommandTracker` is its per-step conversion of a command to the env's action, which
+the LeRobot envs (`mpil.lerobot.envs`) step with.
 """
 
 from __future__ import annotations
