@@ -8,6 +8,8 @@ repository (made once on MuJoCo 4.0.1) and the issue's figure measured before it
 
 from __future__ import annotations
 
+import dataclasses
+
 import importlib.metadata
 import json
 import os
@@ -214,11 +216,12 @@ def test_episodic_env_tracks_a_prodmp_with_the_p_controller() -> None:
 
 
 def test_rl_collector_drives_the_episodic_env() -> None:
-    from mpil.rl.config import MPConfig, check_env_id
+    from mpil.rl.config import BOX_PUSHING_MP, check_env_id
     from mpil.rl.rollout import VectorCollector
 
     check_env_id("mpil/MetaWorld-reach-v3-v0")
-    mp = MPConfig(num_basis=4, tau=5.0, basis_width=5.0, weights_scale=0.1, goal_scale=0.1, relative_goal=True)
+    mp = dataclasses.replace(BOX_PUSHING_MP, num_dof=4, num_basis=4, tau=5.0, basis_width=5.0, weights_scale=0.1,
+                             goal_scale=0.1, relative_goal=True)
     collector = VectorCollector("mpil/MetaWorld-reach-v3-v0", mp, pd="metaworld", context=list(range(36, 39)),
                                 capacity=2, workers=1)
     try:
