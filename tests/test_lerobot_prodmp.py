@@ -168,3 +168,35 @@ def test_lerobot_train_trains_it_and_from_pretrained_loads_it(tmp_path: Path) ->
         "observation.environment_state", "observation.state"]
     assert torch.isfinite(policy.model.head.scale).all() and not torch.equal(policy.model.head.scale,
                                                                              torch.ones_like(policy.model.head.scale))
+
+
+@pytest.mark.slow
+def test_lerobot_eval_runs_the_prodmp_policy_on_mpils_task(tmp_path: Path) -> None:
+    """The whole route on box pushing: 8 demos -> export -> lerobot-train (3 steps) -> lerobot-eval (2 episodes
+    on the demos' starts), with the chunks replanned by the ProDMP."""
+    import json
+
+    from cli.main import main
+
+    data, export = tmp_path / "data", tmp_path / "lerobot"
+    assert main(["build-dataset", "box-push", "--num-demos", "8", "--workers", "1", "--quiet", "--out", str(data)]) == 0
+    assert main(["export", "lerobot", str(data), "--out", str(export), "--no-video", "--quiet",
+                 "--arrays", "operator/command,obs/ee_pos,obs/ee_vel", "--rename",
+                 "operator/command=action,obs/state=observation.environment_state,obs/ee_pos=observation.state"]) == 0
+    env = {**os.environ, "HF_HUB_OFFLINE": "1", "OMP_NUM_THREADS": "1", "PYTHONPATH": str(ROOT)}
+    train = [sys.executable, "-m", "lerobot.scripts.lerobot_train", "--dataset.repo_id=local/box_push",
+             f"--dataset.root={export}", "--policy.discover_packages_path=mpil.lerobot", "--policy.type=prodmp",
+             "--policy.device=cpu", "--policy.push_to_hub=false", "--policy.model.latent_dim=16",
+             f"--output_dir={tmp_path / 'run'}", "--steps=3", "--batch_size=16", "--num_workers=0", "--seed=7",
+             "--wandb.enable=false", "--env_eval_freq=0", "--save_freq=3"]
+    done = subprocess.run(train, env=env, capture_output=True, text=True, timeout=600)
+    assert done.returncode == 0, done.stderr[-3000:]
+    evaluate = [sys.executable, "-m", "lerobot.scripts.lerobot_eval", "--env.discover_packages_path=mpil.lerobot",
+                "--env.type=mpil_box_push", f"--env.starts={data}",
+                f"--policy.path={tmp_path / 'run' / 'checkpoints' / 'last' / 'pretrained_model'}",
+                "--policy.device=cpu", "--eval.n_episodes=2", "--eval.batch_size=2", "--seed=0",
+                f"--output_dir={tmp_path / 'eval'}"]
+    done = subprocess.run(evaluate, env=env, capture_output=True, text=True, timeout=600)
+    assert done.returncode == 0, done.stderr[-3000:]
+    overall = json.loads((tmp_path / "eval" / "eval_info.json").read_text())["overall"]
+    assert overall["n_episodes"] == 2 and 0.0 <= overall["pc_success"] <= 100.0

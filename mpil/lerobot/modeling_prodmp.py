@@ -139,7 +139,7 @@ class ProDMPPolicy(PreTrainedPolicy):
                                       mode=self.config.mode)  # type: ignore[arg-type]
             self._state[i] = (plan.pos[-1], plan.vel[-1])  # where the next plan starts
             chunks.append(plan.pos[1:])
-        device = next(iter(batch.values())).device
+        device = batch[keys[0]].device
         return torch.as_tensor(np.stack(chunks), dtype=torch.float32, device=device)
 
     @torch.no_grad()
