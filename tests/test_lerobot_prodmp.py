@@ -171,6 +171,7 @@ def test_lerobot_train_trains_it_and_from_pretrained_loads_it(tmp_path: Path) ->
 
 
 @pytest.mark.slow
+@pytest.mark.needs_egl  # lerobot-eval renders the episodes' videos
 def test_lerobot_eval_runs_the_prodmp_policy_on_mpils_task(tmp_path: Path) -> None:
     """The whole route on box pushing: 8 demos -> export -> lerobot-train (3 steps) -> lerobot-eval (2 episodes
     on the demos' starts), with the chunks replanned by the ProDMP."""
