@@ -10,7 +10,10 @@ rejected one with its seed, whether it succeeded at some earlier step and when.
 
 Per step (80 Hz, metaworld's 5 x 2.5 ms): the 39-D observation before the step (`obs/state`) and after it
 (`next_obs/state`), the expert's action (x-y-z hand displacement command, 1 = 1 cm, and the gripper
-command), the reward, metaworld's success flag after the step and the done flag. Per episode (attributes):
+command), the reward, metaworld's success flag after the step and the done flag; since version 2 also the
+command of the episodic env's ProDMP (`desired/command`: the hand's mocap target after the step in cm and the
+gripper command, `Episode.commands`), which the P-controller of `mpil/MetaWorld-<task>-v0` turns back into the
+expert's actions: the imitation target of the episodic IL policy (configs/il/metaworld_episodic.yaml). Per episode (attributes):
 the context, i.e. metaworld's sampled `rand_vec` and the object, second-object and goal positions at the
 reset, plus the attempt index, its seed and the steps until the first success.
 """
@@ -31,7 +34,7 @@ from mpil.envs.meta_world import EPISODE_STEPS, check_task, expert, make_env, ru
 from mpil.io import package_version
 
 BUILDER = "metaworld"
-BUILDER_VERSION = 1
+BUILDER_VERSION = 2  # 2: desired/command (the RL ProDMP's coordinates)
 LICENSE = ("CC0-1.0 (generated data); Meta-World's tasks, Sawyer model and scripted experts: MIT, "
            "Farama Foundation")
 ATTRIBUTION = ("Meta-World (Yu et al., CoRL 2019; Farama Foundation's metaworld package): tasks, contexts and "
@@ -50,6 +53,10 @@ def array_specs() -> tuple[ArraySpec, ...]:
         ArraySpec("actions", "float64", (4,), "1", "the expert's action as sent: hand displacement command x-y-z (1 = "
                   "1 cm per step; the env clips it to [-1, 1]) and gripper command (-1 open, 1 closed)", role="action",
                   names=_ACTION_NAMES),
+        ArraySpec("desired/command", "float64", (4,), "cm, 1", "the episodic env's controlled coordinates "
+                  "commanded at the step (`MetaWorldEpisodicEnv.q`): the hand's mocap target x-y-z after it (cm) and "
+                  "the gripper command clipped to [-1, 1]; METAWORLD_P tracking it gives the expert's actions",
+                  names=("x", "y", "z", "finger")),
         ArraySpec("rewards", "float64", (), "1", "metaworld's reward for the step (v2 shaping)", role="reward"),
         ArraySpec("success", "bool", (), "1", "metaworld's success flag after the step", after_step=True),
         ArraySpec("dones", "bool", (), "1", "True at the last step", role="done"),
@@ -75,7 +82,8 @@ def attempt(task: str, seed: int, index: int) -> Attempt:
         return facts, None
     steps = len(episode.actions)
     arrays = {"time": np.arange(steps) * env.dt, "obs/state": episode.observations[:-1],
-              "next_obs/state": episode.observations[1:], "actions": episode.actions, "rewards": episode.rewards,
+              "next_obs/state": episode.observations[1:], "actions": episode.actions,
+              "desired/command": episode.commands, "rewards": episode.rewards,
               "success": episode.success, "dones": np.arange(steps) == steps - 1}
     attrs = {"attempt": index, "seed": s, "first_success": episode.first_success, **episode.context}
     return facts, {"steps": arrays, "attrs": attrs}

@@ -117,13 +117,22 @@ def mt1_tasks(name: str, seed: int) -> list[Task]:
 @dataclass(frozen=True)
 class Episode:
     """One episode of T steps: observations (T + 1, 39) from the reset on, actions (T, 4), rewards (T,) and
-    metaworld's `info["success"]` after each step (T,), plus the context (`context`)."""
+    metaworld's `info["success"]` after each step (T,), the context (`context`) and the hand's mocap target
+    `mocap` (T + 1, 3) m from the reset on (what `MetaWorldEpisodicEnv.q` reads, in cm)."""
 
     observations: np.ndarray
     actions: np.ndarray
     rewards: np.ndarray
     success: np.ndarray
     context: dict[str, np.ndarray]
+    mocap: np.ndarray
+
+    @property
+    def commands(self) -> np.ndarray:
+        """The command (T, 4) the episodic env's P-controller (`METAWORLD_P`) turns back into this episode's
+        actions: per step the mocap target after it (cm; the expert's clipped displacement, 1 cm per unit, added
+        to the target before it, then metaworld's workspace clip) and the gripper command clipped to [-1, 1]."""
+        return np.column_stack([self.mocap[1:] * 100.0, np.clip(self.actions[:, 3], -1.0, 1.0)])
 
     @property
     def success_last(self) -> bool:
@@ -154,18 +163,19 @@ def run_expert(env: SawyerXYZEnv, policy: Policy, obs: np.ndarray, steps: int = 
     """Let `policy` drive `env` (just reset, at observation `obs`) for `steps` steps, whatever success does
     (the episode has a fixed length, as in the papers' protocol)."""
     ctx = context(env, obs)
-    observations = np.empty((steps + 1, len(obs)))
+    observations, mocap = np.empty((steps + 1, len(obs))), np.empty((steps + 1, 3))
     actions = np.empty((steps, 4))
     rewards, success = np.empty(steps), np.empty(steps, bool)
-    observations[0] = obs
+    observations[0], mocap[0] = obs, env.data.mocap_pos[0]
     with warnings.catch_warnings():
         # metaworld's experts warn whenever a P-gain times the error exceeds the action bound the env clips to
         warnings.filterwarnings("ignore", message=r"Constant\(s\) may be too high")
         for t in range(steps):
             actions[t] = policy.get_action(observations[t])
             observations[t + 1], rewards[t], _, _, info = env.step(actions[t])
+            mocap[t + 1] = env.data.mocap_pos[0]
             success[t] = bool(info["success"])
-    return Episode(observations, actions, rewards, success, ctx)
+    return Episode(observations, actions, rewards, success, ctx, mocap)
 
 
 class MetaWorldEpisodicEnv(MujocoTaskEnv):
