@@ -13,9 +13,9 @@ Per step (80 Hz, metaworld's 5 x 2.5 ms): the 39-D observation before the step (
 command), the reward, metaworld's success flag after the step and the done flag; since version 2 also the
 command of the episodic env's ProDMP (`desired/command`: the hand's mocap target after the step in cm and the
 gripper command, `Episode.commands`), which the P-controller of `mpil/MetaWorld-<task>-v0` turns back into the
-expert's actions: the imitation target of the episodic IL policy (configs/il/metaworld_episodic.yaml). Per episode (attributes):
-the context, i.e. metaworld's sampled `rand_vec` and the object, second-object and goal positions at the
-reset, plus the attempt index, its seed and the steps until the first success.
+expert's actions: the imitation target of the episodic IL policy (configs/il/metaworld_episodic.yaml).
+Per episode (attributes): the context, i.e. metaworld's sampled `rand_vec` and the object, second-object and
+goal positions at the reset, plus the attempt index, its seed and the steps until the first success.
 """
 
 from __future__ import annotations
