@@ -5,11 +5,12 @@
 # demos' `desired/command` (metaworld builder v2), which the env's P-controller (env.pd: metaworld) turns back
 # into the expert's actions exactly; one segment per demo at t_b = 0 (segment_stride >= the 500 steps, horizon
 # 499 steps: the whole episode), starting from the first command at rest.
-# ProDMP: 25 bases per coordinate, tau = the 6.25-s episode, alpha 25, alpha_x 2, width 2 (mpil's IL defaults),
-# the same as configs/rl/metaworld_il_{tce,top_erl}_cpu.yaml (--init checks every shared field). The reference's
-# RL ProDMP (8 bases, tau 5, alpha 10, alpha_x 3, width 5, Table B.1) cannot hold the experts' motions: a ridge
-# fit of each demo from the RL start state replays 20/20 reach-v3 demos but 0/20 hammer-v3 ones (xyz RMSE
-# 1.9 cm), 25 bases replay 9/20 (0.32 cm; docs/notes/2026-12-25-metaworld-pilot.md).
+# ProDMP: 40 bases per coordinate, tau = the 6.25-s episode, alpha 25, alpha_x 2, width 2, the same as
+# configs/rl/metaworld_il_{tce,top_erl}_cpu.yaml (--init checks every shared field). A ridge fit of each demo's
+# command from the RL start state, executed in the episodic env (20 demos each,
+# docs/notes/2026-12-25-metaworld-pilot.md): the reference's RL ProDMP (8 bases, tau 5, alpha 10, alpha_x 3,
+# width 5, Table B.1) replays 20/20 reach-v3 demos but 0/20 hammer-v3 ones (xyz RMSE 1.9 cm); 25 bases 9/20
+# (0.32 cm), 40 bases 20/20 (0.23 cm): the hand's fast motions need the bases, not the finger.
 # Loss: MSE of the mean trajectory, as box_push_episodic.yaml (--init takes only the mean). The task is
 # data.path's: `--set data.path=datasets/metaworld/data/<task>`.
 name: metaworld_episodic
@@ -23,7 +24,7 @@ data:
 model:
   type: mp
   encoder: vector
-  mp: {kind: prodmp, num_dof: 4, num_basis: 25, tau: 6.25, alpha: 25.0, alpha_phase: 2.0, basis_width: 2.0,
+  mp: {kind: prodmp, num_dof: 4, num_basis: 40, tau: 6.25, alpha: 25.0, alpha_phase: 2.0, basis_width: 2.0,
        init: given}
   aggregator: bayesian
   loss: mse

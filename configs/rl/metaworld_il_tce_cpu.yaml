@@ -1,6 +1,6 @@
 # IL -> RL (issue 30): TCE fine-tuning of the episodic IL policy (configs/il/metaworld_episodic.yaml, started with
 # --init RUN) on the demos' task (reach-v3 by default; `--set env.id=mpil/MetaWorld-<task>-v0` with the IL run of
-# that task). The ProDMP is the IL model's (25 bases per coordinate, tau = the 6.25-s episode, alpha 25, alpha_x 2,
+# that task). The ProDMP is the IL model's (40 bases per coordinate, tau = the 6.25-s episode, alpha 25, alpha_x 2,
 # width 2, absolute goal: --init checks every field), in the env's units (scales 1: 1 = 1 cm of the mocap target,
 # or 1 finger-command unit). Context: the IL observation keys obs/state[4:7], obs/state[36:39] in that order.
 # Controller: the reference's P-controller (env.pd: metaworld), through which the demos' desired/command gives
@@ -12,7 +12,7 @@ base: metaworld_tce_cpu.yaml
 name: metaworld_il_tce_cpu
 algo: tce
 mp:
-  num_basis: 25
+  num_basis: 40
   tau: 6.25
   alpha: 25.0
   alpha_phase: 2.0
