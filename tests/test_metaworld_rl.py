@@ -2,7 +2,8 @@
 
 * builder v2's `desired/command` is the mocap target a fresh env reaches under the stored actions (cm) and the
   finger command, and the env's P-controller turns it back into the expert's actions;
-* configs/il/metaworld_episodic.yaml cuts one whole-episode segment per demo, its context the RL config's;
+* configs/il/metaworld_episodic.yaml cuts one whole-episode segment per demo, its context the RL config's, from
+  the env's start state (`obs/q`, data.target_start), not the first command;
 * `mpil finetune --init` of a tiny IL run on mpil/MetaWorld-reach-v3-v0: the executed plan of the mean policy is
   the IL model's trajectory from the same start (also when the RL ProDMP scales its parameters differently), and
   one iteration of 2 episodes runs;
@@ -54,6 +55,7 @@ def test_the_command_is_the_mocap_target_and_replays_the_expert(reach_set: Path)
     env = MetaWorldEpisodicEnv("reach-v3")  # tracked by the RL controller it gives the expert's (clipped) actions
     env.reset(seed=seed)
     for t in range(EPISODE_STEPS):
+        np.testing.assert_allclose(steps["obs/q"][t], env.q, atol=1e-9)  # what the controller measures
         action = METAWORLD_P.action(steps["desired/command"][t], np.zeros(4), env.q, env.qdot)
         np.testing.assert_allclose(action, np.clip(steps["actions"][t], -1, 1), atol=1e-9)
         obs, *_, info = env.step(action)
@@ -61,24 +63,36 @@ def test_the_command_is_the_mocap_target_and_replays_the_expert(reach_set: Path)
     assert info["is_success"]
 
 
-def test_the_il_config_cuts_one_episode_segment_per_demo(reach_set: Path) -> None:
+def test_the_il_config_cuts_one_episode_segment_per_demo_from_the_rl_start(reach_set: Path) -> None:
     cfg = load_il_config(IL_CONFIG, [f"data.path={reach_set}"])
     rl = load_rl_config(RL_CONFIG)
     data = load_split(cfg.data, "train")
     with open_dataset(reach_set) as ds:
         train_demos = ds.split("train")
-        episodes = [ds.episode(int(e), ["obs/state", "desired/command"])[0] for e in train_demos]
+        episodes = [ds.episode(int(e), ["obs/state", "desired/command"]) for e in train_demos]
     assert len(data) == len(train_demos) and data.times.shape == (EPISODE_STEPS,)
-    for k, steps in enumerate(episodes):
+    env = MetaWorldEpisodicEnv("reach-v3")
+    for k, (steps, attrs) in enumerate(episodes):
         command = steps["desired/command"]
+        obs, _ = env.reset(seed=int(attrs["seed"]))
         # the RL context (reset observation values env.context) and the time stamp 0
-        np.testing.assert_allclose(data.arrays["obs"][k, 0].numpy(), np.r_[steps["obs/state"][0, rl.env.context], 0],
-                                   rtol=1e-6, atol=1e-7)
-        # c_{-1} := c_0 at rest, then c_0 .. c_498 on local times 0 .. 499 dt: local time (i + 1) dt is step i's
-        np.testing.assert_allclose(data.arrays["trajectories"][k].numpy(), np.r_[command[:1], command[:-1]],
+        np.testing.assert_allclose(data.arrays["obs"][k, 0].numpy(), np.r_[obs[rl.env.context], 0], rtol=1e-6,
+                                   atol=1e-7)
+        # the env's q at the reset at rest (the RL ProDMP's start; the first command is up to 1 cm away), then
+        # c_0 .. c_498 on local times dt .. 499 dt: local time (i + 1) dt is step i's command, as in the RL rollout
+        assert np.abs(command[0, :3] - env.q[:3]).max() > 0.1
+        np.testing.assert_allclose(data.arrays["trajectories"][k].numpy(), np.r_[env.q[None], command[:-1]],
                                    rtol=1e-6, atol=1e-4)
-        np.testing.assert_allclose(data.arrays["state_pos"][k].numpy(), command[0], rtol=1e-6, atol=1e-4)
+        np.testing.assert_allclose(data.arrays["state_pos"][k].numpy(), env.q, rtol=1e-6, atol=1e-4)
         assert not data.arrays["state_vel"][k].any()
+
+
+def test_a_start_array_of_another_width_is_refused(reach_set: Path) -> None:
+    cfg = load_il_config(IL_CONFIG, [f"data.path={reach_set}", 'data.target_start=["obs/q[0:3]"]'])
+    with pytest.raises(ValueError, match=r"data.target_start \['obs/q\[0:3\]'\] gives 3 columns, data.target "):
+        load_split(cfg.data, "train")
+    with pytest.raises(ValueError, match="data.target_start must be empty or name one array per data.target entry"):
+        load_il_config(IL_CONFIG, [f"data.path={reach_set}", "data.target_start=[obs/q,obs/q]"])
 
 
 @pytest.fixture(scope="module")

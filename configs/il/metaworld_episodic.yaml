@@ -4,7 +4,9 @@
 # (`MetaWorldEpisodicEnv.q`): the hand's mocap target x-y-z in cm and the finger command. The target is the
 # demos' `desired/command` (metaworld builder v2), which the env's P-controller (env.pd: metaworld) turns back
 # into the expert's actions exactly; one segment per demo at t_b = 0 (segment_stride >= the 500 steps, horizon
-# 499 steps: the whole episode), starting from the first command at rest.
+# 499 steps: the whole episode), starting at rest from the env's q at the reset (obs/q: the mocap target before
+# the first step), the state the RL ProDMP is conditioned on. From the first command instead (c_{-1} := c_0, up to
+# 1 cm away), parameters fitted to a hammer-v3 demo replay it 0/20 from the env's start, 20/20 fitted from it.
 # ProDMP: 40 bases per coordinate, tau = the 6.25-s episode, alpha 25, alpha_x 2, width 2, the same as
 # configs/rl/metaworld_il_{tce,top_erl}_cpu.yaml (--init checks every shared field). A ridge fit of each demo's
 # command from the RL start state, executed in the episodic env (20 demos each,
@@ -19,6 +21,7 @@ data:
   observation_keys: ["obs/state[4:7]", "obs/state[36:39]"]
   history_steps: 1
   target: [desired/command]
+  target_start: [obs/q]
   horizon_steps: 499
   segment_stride: 500
 model:

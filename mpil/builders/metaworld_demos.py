@@ -13,7 +13,9 @@ Per step (80 Hz, metaworld's 5 x 2.5 ms): the 39-D observation before the step (
 command), the reward, metaworld's success flag after the step and the done flag; since version 2 also the
 command of the episodic env's ProDMP (`desired/command`: the hand's mocap target after the step in cm and the
 gripper command, `Episode.commands`), which the P-controller of `mpil/MetaWorld-<task>-v0` turns back into the
-expert's actions: the imitation target of the episodic IL policy (configs/il/metaworld_episodic.yaml).
+expert's actions: the imitation target of the episodic IL policy (configs/il/metaworld_episodic.yaml), and the
+env's controlled coordinates before the step (`obs/q`, `Episode.q`), whose first row is the state the RL ProDMP
+starts from.
 Per episode (attributes): the context, i.e. metaworld's sampled `rand_vec` and the object, second-object and
 goal positions at the reset, plus the attempt index, its seed and the steps until the first success.
 """
@@ -34,7 +36,7 @@ from mpil.envs.meta_world import EPISODE_STEPS, check_task, expert, make_env, ru
 from mpil.io import package_version
 
 BUILDER = "metaworld"
-BUILDER_VERSION = 2  # 2: desired/command (the RL ProDMP's coordinates)
+BUILDER_VERSION = 2  # 2: desired/command and obs/q (the RL ProDMP's coordinates)
 LICENSE = ("CC0-1.0 (generated data); Meta-World's tasks, Sawyer model and scripted experts: MIT, "
            "Farama Foundation")
 ATTRIBUTION = ("Meta-World (Yu et al., CoRL 2019; Farama Foundation's metaworld package): tasks, contexts and "
@@ -56,6 +58,9 @@ def array_specs() -> tuple[ArraySpec, ...]:
         ArraySpec("desired/command", "float64", (4,), "cm, 1", "the episodic env's controlled coordinates "
                   "commanded at the step (`MetaWorldEpisodicEnv.q`): the hand's mocap target x-y-z after it (cm) and "
                   "the gripper command clipped to [-1, 1]; METAWORLD_P tracking it gives the expert's actions",
+                  names=("x", "y", "z", "finger")),
+        ArraySpec("obs/q", "float64", (4,), "cm, 1", "the episodic env's controlled coordinates before the step "
+                  "(`MetaWorldEpisodicEnv.q`): the hand's mocap target x-y-z (cm) and 0 for the finger",
                   names=("x", "y", "z", "finger")),
         ArraySpec("rewards", "float64", (), "1", "metaworld's reward for the step (v2 shaping)", role="reward"),
         ArraySpec("success", "bool", (), "1", "metaworld's success flag after the step", after_step=True),
@@ -83,7 +88,7 @@ def attempt(task: str, seed: int, index: int) -> Attempt:
     steps = len(episode.actions)
     arrays = {"time": np.arange(steps) * env.dt, "obs/state": episode.observations[:-1],
               "next_obs/state": episode.observations[1:], "actions": episode.actions,
-              "desired/command": episode.commands, "rewards": episode.rewards,
+              "desired/command": episode.commands, "obs/q": episode.q, "rewards": episode.rewards,
               "success": episode.success, "dones": np.arange(steps) == steps - 1}
     attrs = {"attempt": index, "seed": s, "first_success": episode.first_success, **episode.context}
     return facts, {"steps": arrays, "attrs": attrs}

@@ -128,6 +128,11 @@ class Episode:
     mocap: np.ndarray
 
     @property
+    def q(self) -> np.ndarray:
+        """`MetaWorldEpisodicEnv.q` before each step (T, 4): the mocap target (cm) and 0 for the finger."""
+        return np.column_stack([self.mocap[:-1] * 100.0, np.zeros(len(self.actions))])
+
+    @property
     def commands(self) -> np.ndarray:
         """The command (T, 4) the episodic env's P-controller (`METAWORLD_P`) turns back into this episode's
         actions: per step the mocap target after it (cm; the expert's clipped displacement, 1 cm per unit, added

@@ -36,6 +36,9 @@ class DataConfig:
     target: the arrays whose future the model predicts, their columns concatenated; an entry "name[a:b]" takes
     columns a..b-1 of an array (e.g. [desired/joint_pos, "operator/command[3:4]"] for the pick's joints and
     gripper); target_vel: their velocity arrays, one per target entry (empty = finite differences);
+    target_start: arrays of the measured coordinates before each step, one per target entry (e.g. obs/q): the first
+    segment of an episode starts from their first row at rest instead of the first command (c_{-1} := c_0), i.e.
+    from the state an episodic RL ProDMP is conditioned on at the reset (`mpil.rl.rollout`; empty = c_0);
     horizon_steps: predicted steps after the replanning time. episode_time: also give every observation the
     replanning time init_time (s since the episode start) as a feature, in front of its time stamp, so that a model
     predicting "to the end" knows how much of the episode is left.
@@ -52,6 +55,7 @@ class DataConfig:
     history_steps: int = 5
     target: list[str] = field(default_factory=lambda: ["operator/command"])
     target_vel: list[str] = field(default_factory=list)
+    target_start: list[str] = field(default_factory=list)
     horizon_steps: int = 25
     segment_stride: int = 1
     episode_time: bool = False
@@ -69,11 +73,14 @@ class DataConfig:
                 raise ValueError(f"data.{name} must be >= 1, got {getattr(self, name)}")
         if not self.target:
             raise ValueError("data.target must name at least one array")
-        for key in (*self.observation_keys, *self.target, *self.target_vel):
+        for key in (*self.observation_keys, *self.target, *self.target_vel, *self.target_start):
             array_columns(key)  # raises on a malformed column range
         if self.target_vel and len(self.target_vel) != len(self.target):
             raise ValueError(f"data.target_vel must be empty or name one array per data.target entry "
                              f"({len(self.target)}), got {self.target_vel}")
+        if self.target_start and len(self.target_start) != len(self.target):
+            raise ValueError(f"data.target_start must be empty or name one array per data.target entry "
+                             f"({len(self.target)}), got {self.target_start}")
         if self.observation == "images" and max(self.obs_counts) > 1:
             raise ValueError("data.obs_counts > 1 needs several views per sample: set data.observation to "
                              "'noisy_images'")

@@ -11,7 +11,7 @@ trajectories live on.
   relative to init_time (s, <= 0) as the last feature (with data.episode_time, init_time itself before it), one
   observation each for the Bayesian aggregation, masked before the episode start; state_pos / state_vel
   (N, D): the last executed command c_{b-1} and its velocity (the boundary state the prediction starts from;
-  before the first step, c_0 at rest);
+  before the first step, c_0 at rest, or with data.target_start the measured start state at rest);
   trajectories (N, H + 1, D): c_{b-1}, c_b, ..., c_{b-1+H} on the segment's local time grid 0, dt, ..., H dt
   (held at its last value past the episode's end, where the operator's command rests), so local time k dt
   is the command of step b - 1 + k.
@@ -96,7 +96,8 @@ def _segments(ds: StoredDataset, data: DataConfig, split: str) -> TrainingSet:
                          "an observation (e.g. obs/box_pos, obs/ee_pos)")
     known = {spec.name for spec in ds.info.arrays}
     processor = observation_processor(data, "episodes")
-    names = list(dict.fromkeys([*processor.arrays, *(array_columns(k)[0] for k in data.target + data.target_vel)]))
+    names = list(dict.fromkeys([*processor.arrays, *(array_columns(k)[0]
+                                                     for k in data.target + data.target_vel + data.target_start)]))
     for key in names:
         if key not in known:
             raise ValueError(f"data: {key!r} is not an array of {ds.path} (it has {', '.join(sorted(known))})")
@@ -117,8 +118,12 @@ def _segments(ds: StoredDataset, data: DataConfig, split: str) -> TrainingSet:
         else:
             vel = finite_difference_velocity(torch.from_numpy(target), torch.arange(len(target)) * dt).numpy()
         n = len(target)
-        # c_{-1} := c_0 at rest, then the command rests at its last value after the end
-        padded = np.concatenate([target[:1], target, np.repeat(target[-1:], h, 0)])
+        # c_{-1} := c_0 (or the measured start) at rest, then the command rests at its last value after the end
+        first = concat_columns(steps, data.target_start)[:1] if data.target_start else target[:1]
+        if first.shape[1:] != target.shape[1:]:
+            raise ValueError(f"data.target_start {data.target_start} gives {first.shape[1]} columns, data.target "
+                             f"{data.target} {target.shape[1]}")
+        padded = np.concatenate([first, target, np.repeat(target[-1:], h, 0)])
         padded_vel = np.concatenate([np.zeros_like(vel[:1]), vel])
         b = np.arange(0, n - 1, data.segment_stride)  # the replanning steps
         obs, mask = processor.window(steps, b, dt)
