@@ -30,7 +30,7 @@ from typing import Any
 
 import numpy as np
 
-from mpil.builders.robot_demos import Attempt, check_splits, demo_seed, write_success_filtered
+from mpil.builders.robot_demos import Attempt, check_build_args, demo_seed, write_success_filtered
 from mpil.data.schema import ArraySpec, DatasetInfo
 from mpil.envs.meta_world import EPISODE_STEPS, check_task, expert, make_env, run_expert, seeded_reset
 from mpil.io import package_version
@@ -104,17 +104,7 @@ def build_metaworld_demos(task: str, out_dir: Path | str, *, num_demos: int, see
     `allow_empty_splits`. The result is identical for any `workers`.
     """
     check_task(task)
-    if num_demos < 1:
-        raise ValueError(f"num_demos must be >= 1, got {num_demos}")
-    if seed < 0:
-        raise ValueError(f"seed must be >= 0, got {seed}")
-    if workers < 1:
-        raise ValueError(f"workers must be >= 1, got {workers}")
-    max_attempts = 4 * num_demos if max_attempts is None else int(max_attempts)
-    if max_attempts < num_demos:
-        raise ValueError(f"max_attempts must be >= num_demos ({num_demos}), got {max_attempts}")
-    if not allow_empty_splits:
-        check_splits(num_demos)
+    max_attempts = check_build_args(num_demos, seed, workers, max_attempts, allow_empty_splits)
     env, _ = _env_and_expert(task)
     extra: dict[str, Any] = {
         "mpil_version": package_version(), "metaworld_version": importlib.metadata.version("metaworld"),

@@ -215,6 +215,24 @@ def check_splits(num_demos: int) -> None:
                          f"{'s' if len(empty) > 1 else ''} empty")
 
 
+def check_build_args(num_demos: int, seed: int, workers: int, max_attempts: int | None,
+                     allow_empty_splits: bool) -> int:
+    """ValueError naming the argument unless a demo build's arguments are valid; returns max_attempts (default
+    4 num_demos). Fewer than MIN_DEMOS demos leave a split empty: refused unless `allow_empty_splits`."""
+    if num_demos < 1:
+        raise ValueError(f"num_demos must be >= 1, got {num_demos}")
+    if seed < 0:
+        raise ValueError(f"seed must be >= 0, got {seed}")
+    if workers < 1:
+        raise ValueError(f"workers must be >= 1, got {workers}")
+    attempts = 4 * num_demos if max_attempts is None else int(max_attempts)
+    if attempts < num_demos:
+        raise ValueError(f"max_attempts must be >= num_demos ({num_demos}), got {attempts}")
+    if not allow_empty_splits:
+        check_splits(num_demos)
+    return attempts
+
+
 def build_robot_demos(builder: str, out_dir: Path | str, *, num_demos: int, seed: int = 0, workers: int = 1,
                       progress: bool = True, cameras: bool = False, max_attempts: int | None = None,
                       allow_empty_splits: bool = False) -> Path:
@@ -227,17 +245,7 @@ def build_robot_demos(builder: str, out_dir: Path | str, *, num_demos: int, seed
     export, never for training).
     """
     task = _task(builder)
-    if num_demos < 1:
-        raise ValueError(f"num_demos must be >= 1, got {num_demos}")
-    if seed < 0:
-        raise ValueError(f"seed must be >= 0, got {seed}")
-    if workers < 1:
-        raise ValueError(f"workers must be >= 1, got {workers}")
-    max_attempts = 4 * num_demos if max_attempts is None else int(max_attempts)
-    if max_attempts < num_demos:
-        raise ValueError(f"max_attempts must be >= num_demos ({num_demos}), got {max_attempts}")
-    if not allow_empty_splits:
-        check_splits(num_demos)
+    max_attempts = check_build_args(num_demos, seed, workers, max_attempts, allow_empty_splits)
     extra: dict[str, Any] = {"mpil_version": package_version(), "camera_size": list(CAMERA_SIZE) if cameras else None,
                              "seed_rule": "demo seed = SeedSequence([seed, attempt]).generate_state(1)[0]"}
     info = DatasetInfo(builder=builder, builder_version=BUILDER_VERSION, layout="episodes", seed=seed,
