@@ -64,6 +64,11 @@ class LeRobotTask:
     space: Space
     state_dim: int
 
+    @property
+    def shapes(self) -> dict[str, tuple[int, ...]]:
+        """The shape of each raw observation (RAW_KEYS' values)."""
+        return {"agent_pos": (3,), "environment_state": (self.state_dim,), "ee_vel": (3,)}
+
 
 TASKS = {"mpil_box_push": LeRobotTask("box_push", "BoxPushingFixedTarget-v0", "xy", 28),
          "mpil_pick": LeRobotTask("pick", "PickShift-v0", "xyz_gripper", 23)}
@@ -103,9 +108,8 @@ class LeRobotTaskEnv(gym.Env):
         self._max_episode_steps = self._env.episode_steps  # lerobot's rollout reads it through env.call
         self.task = self.spec_task.gym_task
         self.task_description = task_description(task)
-        shapes = {"agent_pos": (3,), "environment_state": (self.spec_task.state_dim,), "ee_vel": (3,)}
         self.observation_space = gym.spaces.Dict(
-            {key: gym.spaces.Box(-np.inf, np.inf, shapes[key], np.float64) for key in RAW_KEYS.values()})
+            {key: gym.spaces.Box(-np.inf, np.inf, shape, np.float64) for key, shape in self.spec_task.shapes.items()})
         self.action_space = gym.spaces.Box(-np.inf, np.inf, (SPACE_DOF[self.spec_task.space],), np.float32)
         self.start: Start | None = None
         self._index = -1
@@ -180,9 +184,8 @@ class MpilEnvConfig(EnvConfig):
         if self.task != spec.gym_task:
             raise ValueError(f"--env.task: {self.type} has the task {spec.gym_task!r}, got {self.task!r}")
         types = {"agent_pos": FeatureType.STATE, "environment_state": FeatureType.ENV, "ee_vel": FeatureType.STATE}
-        shapes = {"agent_pos": (3,), "environment_state": (spec.state_dim,), "ee_vel": (3,)}
         self.features = {"action": PolicyFeature(type=FeatureType.ACTION, shape=(SPACE_DOF[spec.space],)),
-                         **{raw: PolicyFeature(type=types[raw], shape=shapes[raw]) for raw in RAW_KEYS.values()}}
+                         **{raw: PolicyFeature(type=types[raw], shape=shape) for raw, shape in spec.shapes.items()}}
         self.features_map = {"action": "action", **{raw: feature for feature, raw in RAW_KEYS.items()}}
 
     @property
