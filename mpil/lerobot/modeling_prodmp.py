@@ -118,28 +118,19 @@ class ProDMPPolicy(PreTrainedPolicy):
     @torch.no_grad()
     def predict_action_chunk(self, batch: dict[str, Tensor], **kwargs: Any) -> Tensor:
         """The next n_action_steps actions (B, n, D) of every env, planned from the current observations."""
-        keys, n = self.config.vector_features, self.config.n_action_steps
+        n = self.config.n_action_steps
         if not bool(self.normalization_fitted):
             raise ValueError("the ProDMP policy has not been trained (its normalisation is unset)")
         if self._planner is None:
             self._planner = self.unit.in_float64()
-        rows = {k: batch[k].detach().double().cpu().numpy().reshape(batch[k].shape[0], -1) for k in keys}
-        envs = next(iter(rows.values())).shape[0]
-        if not self._history:
-            self._history = [[] for _ in range(envs)]
-            dof = self.config.output_features[ACTION].shape[0]
-            start = batch[self.config.start_state_feature].detach().double().cpu().numpy()[:, :dof]
-            self._state = [(start[i], np.zeros(dof)) for i in range(envs)]
+        self._observe(batch)
         times = np.arange(n + 1) * self.dt
         chunks = []
-        for i in range(envs):
-            self._history[i].append({k: rows[k][i] for k in keys})
-            del self._history[i][:-self.config.n_obs_steps]  # a plan reads the last M frames
-            plan = self._planner.plan(self._history[i], *self._state[i], times,
-                                      mode=self.config.mode)  # type: ignore[arg-type]
+        for i, history in enumerate(self._history):
+            plan = self._planner.plan(history, *self._state[i], times, mode=self.config.mode)  # type: ignore[arg-type]
             self._state[i] = (plan.pos[-1], plan.vel[-1])  # where the next plan starts
             chunks.append(plan.pos[1:])
-        device = batch[keys[0]].device
+        device = batch[self.config.vector_features[0]].device
         return torch.as_tensor(np.stack(chunks), dtype=torch.float32, device=device)
 
     @torch.no_grad()
@@ -152,8 +143,16 @@ class ProDMPPolicy(PreTrainedPolicy):
         return self._queue.popleft()
 
     def _observe(self, batch: dict[str, Tensor]) -> None:
-        """Record this frame's observations for the next plan's history (a plan reads the last M)."""
+        """Record this frame's observations for the next plan's history (a plan reads the last M); at the
+        episode's first frame also the start state, the start feature's first D values at rest."""
         keys = self.config.vector_features
+        rows = {k: batch[k].detach().double().cpu().numpy().reshape(batch[k].shape[0], -1) for k in keys}
+        if not self._history:
+            envs = rows[keys[0]].shape[0]
+            self._history = [[] for _ in range(envs)]
+            dof = self.config.output_features[ACTION].shape[0]
+            start = batch[self.config.start_state_feature].detach().double().cpu().numpy()[:, :dof]
+            self._state = [(start[i], np.zeros(dof)) for i in range(envs)]
         for i, history in enumerate(self._history):
-            history.append({k: batch[k][i].detach().double().cpu().numpy().reshape(-1) for k in keys})
+            history.append({k: rows[k][i] for k in keys})
             del history[:-self.config.n_obs_steps]
