@@ -248,12 +248,15 @@ def test_sigint_and_sigkill_leave_finished_cells_and_the_next_run_completes(loca
     proc = _start(out)
     seen_running = set()
     deadline = time.monotonic() + 240
-    while len({c for c in CELLS if read_state(out / "state" / f"{c}.json").get("status") == "done"}) <= len(first):
-        assert time.monotonic() < deadline and proc.poll() is None, "the second run finished no cell"
+    # until status has shown a running cell and the run has finished a new one (a resumed cell with one step
+    # left can finish between two looks under load, so one finished cell alone is not enough)
+    while not seen_running or len({c for c in CELLS
+                                   if read_state(out / "state" / f"{c}.json").get("status") == "done"}) <= len(first):
+        assert time.monotonic() < deadline and proc.poll() is None, (
+            f"the second run finished no cell, or status never showed one running (seen: {seen_running})")
         _, rows = sweep_status(SMOKE, out=out, smoke=True)  # what status shows while the sweep runs
         seen_running |= {r.unit.name for r in rows if r.status == "running" and "pid" in r.detail}
-        time.sleep(0.3)
-    assert seen_running
+        time.sleep(0.1)
     proc.kill()
     proc.wait()
     deadline = time.monotonic() + 10  # the jobs and their steps die with the sweep: the locks free up
