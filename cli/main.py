@@ -108,10 +108,17 @@ def _build_mnist(args: argparse.Namespace) -> int:
 
 
 def _build_robot(builder: str, args: argparse.Namespace) -> int:
-    from mpil.builders.robot_demos import build_robot_demos
+    from mpil.builders.robot_demos import build_robot_demos, format_coverage
+    from mpil.data import open_dataset
 
-    print(build_robot_demos(builder, Path(args.out), num_demos=args.num_demos, seed=args.seed,
-                            workers=_workers(args), progress=not args.quiet, cameras=args.cameras))
+    target = getattr(args, "target", None)
+    path = build_robot_demos(builder, Path(args.out), num_demos=args.num_demos, seed=args.seed,
+                             workers=_workers(args), progress=not args.quiet, cameras=args.cameras,
+                             max_attempts=args.max_attempts, demo_kwargs={"target": target} if target else None)
+    with open_dataset(path) as ds:
+        if "coverage" in ds.info.extra and not args.quiet:
+            print(format_coverage(ds.info.extra["coverage"]), file=sys.stderr)
+    print(path)
     return 0
 
 
@@ -414,13 +421,15 @@ _OPTIONS: dict[str, Option] = {
 _BUILD = ("seed", "workers", "quiet")
 
 
-def _robot_build(name: str, builder: str, what: str, demos: int) -> tuple:
+def _robot_build(name: str, builder: str, what: str, demos: int, extra: tuple = ()) -> tuple:
     return (("build-dataset", name), f"Build {what} teleop demos (scripted operator, mink IK).",
             functools.partial(_build_robot, builder),
             [_out(f"datasets/{builder}/data", "dataset folder"),
              _opt("--num-demos", type=_positive_int, default=demos, metavar="N",
                   help="successful demos to keep (default: %(default)s)"),
-             _opt("--cameras", action="store_true", help="also store frames of the front camera"), *_BUILD])
+             _opt("--max-attempts", type=_positive_int, default=None, metavar="N",
+                  help="attempts before the build gives up (default: 4 x --num-demos)"),
+             _opt("--cameras", action="store_true", help="also store frames of the front camera"), *extra, *_BUILD])
 
 
 def _sweep_options(executor: bool = False) -> list:
@@ -459,7 +468,10 @@ COMMANDS: list[tuple] = [
            help="samples per digit (default: %(default)s)"),
       _opt("--variation", type=float, default=1.0, metavar="V",
            help="scale of the shape variability of the strokes (default: %(default)s)"), *_BUILD]),
-    _robot_build("box-push", "box_push", "box-pushing", 225),
+    _robot_build("box-push", "box_push", "box-pushing", 225, (
+        _opt("--target", choices=("fixed", "random"), default="fixed",
+             help="fixed: the imitation task (fixed target, 3 s); random: the RL benchmark's (random box and "
+                  "target, 2 s, mpil/BoxPushingDense-v0) (default: %(default)s)"),)),
     _robot_build("pick", "pick", "pick-with-shift", 100),
     (("build-dataset", "metaworld"), "Build demos of a Meta-World task by its scripted expert (kept where it "
                                      "succeeds at the last step).", _build_metaworld,

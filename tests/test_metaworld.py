@@ -23,7 +23,7 @@ import pytest
 
 from mpil.bench.metaworld import REFERENCE, run_metaworld_benchmark
 from mpil.builders.metaworld_demos import build_metaworld_demos, describe_attempts
-from mpil.builders.robot_demos import demo_seed
+from mpil.envs.seeds import demo_seed
 from mpil.data import open_dataset
 from mpil.data.lerobot_export import export_lerobot, load_lerobot
 from mpil.envs.meta_world import (EPISODE_STEPS, METAWORLD_VERSION, MT50_TASKS, OBS_GOAL, check_task, expert,

@@ -12,7 +12,8 @@ import numpy as np
 import pytest
 
 from mpil.builders.quality import demo_quality, plot_quality
-from mpil.builders.robot_demos import build_box_push, build_pick, build_robot_demos, demo_seed
+from mpil.builders.robot_demos import build_box_push, build_pick, build_robot_demos
+from mpil.envs.seeds import demo_seed
 from mpil.builders.teleop import TELEOP_PD, OperatorConfig
 from mpil.metrics import smoothness
 from mpil.data import open_dataset

@@ -30,9 +30,10 @@ from typing import Any
 
 import numpy as np
 
-from mpil.builders.robot_demos import Attempt, check_build_args, demo_seed, write_success_filtered
+from mpil.builders.robot_demos import Attempt, check_build_args, write_success_filtered
 from mpil.data.schema import ArraySpec, DatasetInfo
 from mpil.envs.meta_world import EPISODE_STEPS, check_task, expert, make_env, run_expert, seeded_reset
+from mpil.envs.seeds import demo_seed
 from mpil.io import package_version
 
 BUILDER = "metaworld"

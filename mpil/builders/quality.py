@@ -9,6 +9,7 @@ from typing import Any
 
 import numpy as np
 
+from mpil.builders.robot_demos import format_coverage
 from mpil.data.store import open_dataset
 from mpil.io import save_figure
 from mpil.metrics import smoothness
@@ -78,6 +79,7 @@ def demo_quality(path: Path | str) -> dict[str, Any]:
     settled = {k: [d[k] for d in settling] for k in settling[0]}
     result: dict[str, Any] = {"path": str(path), "builder": builder, "demos": n,
                               "attempts": extra.get("attempts"), "rejection_rate": extra.get("rejection_rate"),
+                              "coverage": extra.get("coverage"),
                               "command_asa": float(np.mean([c[0] for c in command])),
                               "command_sq_jerk": float(np.mean([c[1] for c in command])),
                               "ee_asa": float(np.mean([e[0] for e in ee])),
@@ -178,6 +180,8 @@ def format_quality(q: dict[str, Any]) -> str:
                            ("final_speed_cm_s", "final TCP speed (cm/s)")):
             note = f"  ({notes[key]})" if key in notes else ""
             lines.append(f"{title:<24} {q[key][0]:6.2f} +- {q[key][1]:<5.2f}{note}".rstrip())
+    if q.get("coverage"):
+        lines.append(format_coverage(q["coverage"]))
     lines.append(f"smoothness: command ASA {q['command_asa']:.3g} m^2/s^4, squared jerk {q['command_sq_jerk']:.3g} "
                  f"m^2/s^6; end effector ASA {q['ee_asa']:.3g}, squared jerk {q['ee_sq_jerk']:.3g}")
     return "\n".join(lines)

@@ -25,9 +25,10 @@ from tqdm import tqdm
 from mpil.workers import worker_pool
 from mpil.data.schema import ArraySpec, DatasetInfo, Role
 from mpil.data.store import dataset_output, write_episodes
+from mpil.envs.seeds import demo_seed
 from mpil.io import package_version
 
-BUILDER_VERSION = 4  # what each version changed: the dataset cards (datasets/box_push, datasets/pick)
+BUILDER_VERSION = 5  # what each version changed: the dataset cards (datasets/box_push, datasets/pick)
 LICENSE = "CC0-1.0 (generated data; the generator and the primitive Panda model are part of mpil, MIT)"
 ATTRIBUTION = ("Tasks after Li et al., ProDMP (dissertation Sec. 3.5.3-3.5.4) and the fancy_gym box-pushing "
                "environment; scripted operator, scenes and IK (mink) in mpil")
@@ -116,6 +117,7 @@ class RobotTask:
     facts: tuple[str, ...]  # per-episode facts (scalars, small vectors) of the demo dict kept as episode attributes
     task: str
     demo: Callable[..., dict]
+    coverage: Callable[[list[dict[str, Any]]], dict[str, Any]] | None = None  # attempts' facts -> success by bin
 
 
 def _tasks() -> dict[str, RobotTask]:
@@ -123,8 +125,8 @@ def _tasks() -> dict[str, RobotTask]:
 
     return {
         "box_push": RobotTask("box_push", _ARM + _PUSH + _next_obs(_ARM + _PUSH),
-                              ("final_x_err", "final_y_err", "final_yaw_err"),
-                              "push the box to the target pose", push_demo),
+                              ("final_x_err", "final_y_err", "final_yaw_err", "start_distance", "start_yaw_diff"),
+                              "push the box to the target pose", push_demo, push_coverage),
         "pick": RobotTask("pick", _ARM + _PICK + _next_obs(_ARM + _PICK),
                           ("shift", "shift_size", "shift_time", "reaction_delay", "lift_time", "lift_goal"),
                           "pick up the cube, which jumps once", pick_demo),
@@ -143,17 +145,51 @@ def task_description(builder: str) -> str:
     return _task(builder).task
 
 
-def demo_seed(seed: int, index: int) -> int:
-    """The env and operator seed of attempt `index` of a build with dataset seed `seed`."""
-    return int(np.random.SeedSequence([seed, index]).generate_state(1)[0])
+# bins of the operator's coverage (`push_coverage`): start-to-target distance (m) and relative yaw (rad)
+COVERAGE_DISTANCE_EDGES = (0.15, 0.3, 0.45, 0.6, 0.75, 1.2)
+COVERAGE_YAW_EDGES = tuple(float(v) for v in np.deg2rad([0.0, 45.0, 90.0, 135.0, 180.0]))
 
 
-def attempt(builder: str, seed: int, index: int, cameras: bool) -> tuple[dict[str, Any], dict[str, Any] | None]:
-    """Run attempt `index`: its facts (success, seed, the task's facts), and the stored episode when it succeeded."""
+def push_coverage(facts: list[dict[str, Any]]) -> dict[str, Any]:
+    """Where the push operator succeeds: attempts and kept demos per (start distance, relative yaw) bin
+    (COVERAGE_DISTANCE_EDGES x COVERAGE_YAW_EDGES; rows distance, columns yaw), from every attempt's facts."""
+    distance = np.array([f["start_distance"] for f in facts])
+    yaw = np.array([f["start_yaw_diff"] for f in facts])
+    ok = np.array([f["success"] for f in facts], bool)
+    row = np.clip(np.digitize(distance, COVERAGE_DISTANCE_EDGES) - 1, 0, len(COVERAGE_DISTANCE_EDGES) - 2)
+    col = np.clip(np.digitize(yaw, COVERAGE_YAW_EDGES) - 1, 0, len(COVERAGE_YAW_EDGES) - 2)
+    shape = (len(COVERAGE_DISTANCE_EDGES) - 1, len(COVERAGE_YAW_EDGES) - 1)
+    attempts, kept = np.zeros(shape, int), np.zeros(shape, int)
+    np.add.at(attempts, (row, col), 1)
+    np.add.at(kept, (row, col), ok.astype(int))
+    return {"distance_edges_m": list(COVERAGE_DISTANCE_EDGES), "yaw_edges_rad": list(COVERAGE_YAW_EDGES),
+            "attempts": attempts.tolist(), "kept": kept.tolist()}
+
+
+def format_coverage(cov: dict[str, Any]) -> str:
+    """A coverage (`push_coverage`, in a build's metadata under "coverage") as a table: kept / attempted per bin."""
+    yaw = np.rad2deg(cov["yaw_edges_rad"])
+    dist = cov["distance_edges_m"]
+    kept, attempts = int(np.sum(cov["kept"])), int(np.sum(cov["attempts"]))
+    heads = [f"yaw {lo:.0f}-{hi:.0f} deg" for lo, hi in zip(yaw[:-1], yaw[1:])]
+    lines = [f"operator coverage: kept / attempted ({kept} / {attempts} = {100 * kept / attempts:.0f} % overall)",
+             f"{'distance (m)':<14}" + "".join(f"{h:>16}" for h in heads)]
+    for i, (lo, hi) in enumerate(zip(dist[:-1], dist[1:])):
+        cells = [f"{k}/{a}" + (f" {100 * k / a:3.0f}%" if a else "     ") for k, a in
+                 zip(cov["kept"][i], cov["attempts"][i])]
+        lines.append(f"{f'{lo:.2f}-{hi:.2f}':<14}" + "".join(f"{c:>16}" for c in cells))
+    return "\n".join(lines)
+
+
+def attempt(builder: str, seed: int, index: int, cameras: bool,
+            demo_kwargs: dict[str, Any] | None = None) -> tuple[dict[str, Any], dict[str, Any] | None]:
+    """Run attempt `index` (the task's demo function with `demo_kwargs`): its facts (success, seed, the task's
+    facts), and the stored episode when it succeeded."""
     task = _task(builder)
     width, height = CAMERA_SIZE
     s = demo_seed(seed, index)
-    demo = task.demo(s, render=cameras, env_kwargs=dict(width=width, height=height, camera=CAMERA))
+    demo = task.demo(s, render=cameras, env_kwargs=dict(width=width, height=height, camera=CAMERA),
+                     **(demo_kwargs or {}))
     facts = {"index": index, "seed": s, "success": bool(demo["success"]),
              **{k: np.asarray(demo[k], dtype=float).tolist() for k in task.facts}}
     if not demo["success"]:
@@ -235,8 +271,9 @@ def check_build_args(num_demos: int, seed: int, workers: int, max_attempts: int 
 
 def build_robot_demos(builder: str, out_dir: Path | str, *, num_demos: int, seed: int = 0, workers: int = 1,
                       progress: bool = True, cameras: bool = False, max_attempts: int | None = None,
-                      allow_empty_splits: bool = False) -> Path:
-    """Build `num_demos` successful demos of `builder` ("box_push" or "pick") into `out_dir/dataset.h5`.
+                      allow_empty_splits: bool = False, demo_kwargs: dict[str, Any] | None = None) -> Path:
+    """Build `num_demos` successful demos of `builder` ("box_push" or "pick") into `out_dir/dataset.h5`, each
+    from the task's demo function with `demo_kwargs` (box_push: {"target": "random"} for the RL benchmark).
 
     Attempts run in `workers` spawned processes, in batches; at most `max_attempts` (default 4 num_demos)
     are tried before a ValueError. The result is identical for any `workers`. `out_dir` is locked for the
@@ -249,13 +286,15 @@ def build_robot_demos(builder: str, out_dir: Path | str, *, num_demos: int, seed
     extra: dict[str, Any] = {"mpil_version": package_version(), "camera_size": list(CAMERA_SIZE) if cameras else None,
                              "seed_rule": "demo seed = SeedSequence([seed, attempt]).generate_state(1)[0]"}
     info = DatasetInfo(builder=builder, builder_version=BUILDER_VERSION, layout="episodes", seed=seed,
-                       params=dict(num_demos=num_demos, seed=seed, cameras=cameras, max_attempts=max_attempts),
+                       params=dict(num_demos=num_demos, seed=seed, cameras=cameras, max_attempts=max_attempts,
+                                   **(demo_kwargs or {})),
                        arrays=array_specs(task, cameras), splits=("train", "valid", "test"), fps=50.0,
                        task=task.task, license=LICENSE, attribution=ATTRIBUTION,
                        created=datetime.now(UTC).isoformat(timespec="seconds"), extra=extra)
-    return write_success_filtered(out_dir, info, functools.partial(attempt, builder, seed, cameras=cameras),
+    return write_success_filtered(out_dir, info, functools.partial(attempt, builder, seed, cameras=cameras,
+                                                                   demo_kwargs=demo_kwargs),
                                   num_demos=num_demos, max_attempts=max_attempts, workers=workers,
-                                  progress=progress, what=f"{builder} demos")
+                                  progress=progress, what=f"{builder} demos", coverage=task.coverage)
 
 
 Attempt = tuple[dict[str, Any], dict[str, Any] | None]
@@ -264,12 +303,14 @@ Attempt = tuple[dict[str, Any], dict[str, Any] | None]
 def write_success_filtered(out_dir: Path | str, info: DatasetInfo, attempt: Callable[[int], Attempt], *,
                            num_demos: int, max_attempts: int, workers: int, progress: bool, what: str,
                            failure_facts: tuple[str, ...] = (),
-                           describe_failures: Callable[[list[dict[str, Any]]], str] | None = None) -> Path:
+                           describe_failures: Callable[[list[dict[str, Any]]], str] | None = None,
+                           coverage: Callable[[list[dict[str, Any]]], dict[str, Any]] | None = None) -> Path:
     """Run attempts 0, 1, ... of `attempt` (index -> (facts with "seed" and "success", the stored episode or
     None)) in `workers` spawned processes, in batches, until `num_demos` succeeded, and write the first
     `num_demos` successes (in attempt order, so the set does not depend on `workers`) into `out_dir/dataset.h5`
     with `splits(num_demos, info.seed)`. The attempt counts and the rejected seeds go into `info.extra`, with
-    the `failure_facts` of each rejected attempt. Needing more than `max_attempts` attempts is a ValueError,
+    the `failure_facts` of each rejected attempt, and what `coverage` (facts of every attempt -> dict) says of
+    them under "coverage". Needing more than `max_attempts` attempts is a ValueError,
     which says what `describe_failures` (rejected facts -> text) says of the rejected ones.
     `out_dir` is locked for the build and what killed builds left in it is removed
     (`mpil.data.store.dataset_output`)."""
@@ -299,6 +340,8 @@ def write_success_filtered(out_dir: Path | str, info: DatasetInfo, attempt: Call
                         yield episode["steps"], episode["attrs"]
             # write_episodes stores `info` only after the last episode, so the summary still gets in
             info.extra.update(_attempt_summary(facts, failure_facts))
+            if coverage:
+                info.extra["coverage"] = coverage(facts)
         finally:
             if pool:
                 pool.shutdown(cancel_futures=True)
@@ -320,10 +363,13 @@ def _attempt_summary(facts: list[dict[str, Any]], failure_facts: tuple[str, ...]
 
 
 def build_box_push(out_dir: Path | str, num_demos: int = 225, seed: int = 0, workers: int = 1,
-                   progress: bool = True, cameras: bool = False, allow_empty_splits: bool = False) -> Path:
-    """The box-pushing demo set of Sec. 3.5.3 (default 225 demos of 3 s); see `build_robot_demos`."""
+                   progress: bool = True, cameras: bool = False, allow_empty_splits: bool = False,
+                   target: str = "fixed", max_attempts: int | None = None) -> Path:
+    """The box-pushing demo set of Sec. 3.5.3 (default 225 demos of 3 s to the fixed target), or with
+    target="random" demos of the RL benchmark's task (random box and target, 2 s); see `build_robot_demos`."""
     return build_robot_demos("box_push", out_dir, num_demos=num_demos, seed=seed, workers=workers,
-                             progress=progress, cameras=cameras, allow_empty_splits=allow_empty_splits)
+                             progress=progress, cameras=cameras, allow_empty_splits=allow_empty_splits,
+                             max_attempts=max_attempts, demo_kwargs={"target": target})
 
 
 def build_pick(out_dir: Path | str, num_demos: int = 100, seed: int = 0, workers: int = 1,

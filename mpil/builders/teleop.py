@@ -34,7 +34,7 @@ from mpil.envs.box_pushing import BoxPushingEnv
 from mpil.envs.control import JointPD, frame_quat, frame_state
 from mpil.envs.geometry import ROD_DOWN_QUAT, quat_yaw, wrap_angle
 from mpil.envs.pick import OBJECT_HALF, PickShiftEnv
-from mpil.envs.registration import FIXED_TARGET_KWARGS
+from mpil.envs.registration import BOX_TARGETS
 
 # Stiffer than the RL gains (BOX_PUSHING_PD): the demos come from a position-controlled arm following IK,
 # so the rod must follow the command while it pushes a 2 kg box (~6 N of friction). The damping is as high
@@ -326,9 +326,12 @@ def _control(env: gym.Env, ik_target: np.ndarray, dt: float, pd: JointPD) -> tup
     return pd.action(q_des, qd_des, base.q, base.qdot), q_des, qd_des
 
 
-def push_demo(seed: int, *, duration: float = 3.0, config: OperatorConfig = OperatorConfig(),
-              pd: JointPD = TELEOP_PD, render: bool = False, env_kwargs: dict[str, Any] | None = None) -> dict:
-    """One box-pushing demo on the fixed-target env (mpil/BoxPushingFixedTarget-v0 settings), seeded.
+def push_demo(seed: int, *, target: str = "fixed", duration: float | None = None,
+              config: OperatorConfig = OperatorConfig(), pd: JointPD = TELEOP_PD, render: bool = False,
+              env_kwargs: dict[str, Any] | None = None) -> dict:
+    """One box-pushing demo, seeded, on the env settings `BOX_TARGETS[target]`: "fixed", the imitation task
+    (mpil/BoxPushingFixedTarget-v0, 3 s), or "random", the RL benchmark (mpil/BoxPushingDense-v0: random box and
+    target poses, 2 s). `duration` (s) overrides the task's episode length.
 
     Returns per-step arrays (T = duration / 0.02 steps; state entries are taken before the step's action):
     time (T,) s; obs (T, 28) the env observation; q, qd (T, 7) rad, rad/s; ee_pos, ee_vel (T, 3) m, m/s and
@@ -339,9 +342,15 @@ def push_demo(seed: int, *, duration: float = 3.0, config: OperatorConfig = Oper
     x[t + 1], and next_x[-1] the state the episode ends in);
     reward (T,); box distances and success flags after the step; frames (T, H, W, 3) uint8 with `render`;
     and per-episode facts: seed, env_kwargs, final_obs (28,), success, final_x_err/final_y_err (m),
-    final_yaw_err (rad).
+    final_yaw_err (rad), start_distance (m) and start_yaw_diff (rad, in [0, pi]) from the box's start pose to
+    the target.
     """
-    kwargs = {**FIXED_TARGET_KWARGS, "episode_steps": int(round(duration / 0.02)), **(env_kwargs or {})}
+    if target not in BOX_TARGETS:
+        raise ValueError(f"target must be one of {sorted(BOX_TARGETS)}, got {target!r}")
+    kwargs = dict(BOX_TARGETS[target])
+    if duration is not None:
+        kwargs["episode_steps"] = int(round(duration / 0.02))
+    kwargs.update(env_kwargs or {})
     env = BoxPushingEnv(**kwargs, render_mode="rgb_array" if render else None)
     obs, _ = env.reset(seed=seed)
     rng = _demo_rng(seed)
@@ -354,7 +363,11 @@ def push_demo(seed: int, *, duration: float = 3.0, config: OperatorConfig = Oper
     every = max(1, int(round(config.decision_period / dt)))
     env.ik.reset(env.q)
     target_pos, target_quat = env.target_pose
-    operator = PushOperator(np.array([*target_pos[:2], quat_yaw(target_quat)]), config)
+    goal = np.array([*target_pos[:2], quat_yaw(target_quat)])
+    box_pos, box_quat = env.box_pose
+    start_distance = float(np.linalg.norm(goal[:2] - box_pos[:2]))
+    start_yaw_diff = float(abs(wrap_angle(goal[2] - quat_yaw(box_quat))))
+    operator = PushOperator(goal, config)
     records: list[dict[str, Any]] = []
     for k in range(steps):
         t = k * dt
@@ -380,7 +393,8 @@ def push_demo(seed: int, *, duration: float = 3.0, config: OperatorConfig = Oper
     demo: dict[str, Any] = _episode_arrays(records)
     demo.update(seed=seed, env_kwargs=kwargs, final_obs=obs, success=bool(info["is_success"]),
                 final_x_err=info["box_goal_x_err"], final_y_err=info["box_goal_y_err"],
-                final_yaw_err=info["box_goal_yaw_err"])
+                final_yaw_err=info["box_goal_yaw_err"], start_distance=start_distance,
+                start_yaw_diff=start_yaw_diff)
     return demo
 
 

@@ -25,9 +25,13 @@ from mpil.envs.meta_world import EPISODE_STEPS, MT50_TASKS
 FIXED_TARGET = (0.5, 0.0, 0.0)
 FIXED_TARGET_KWARGS: dict[str, Any] = dict(reward_type="dense", fixed_target=FIXED_TARGET, min_target_distance=0.15,
                            box_yaw_range=(-np.pi / 4, np.pi / 4), episode_steps=150)
+# the benchmark of TCE / TOP-ERL (App. B.1.5): random box and target poses, the target >= 0.3 m away, 2 s
+RANDOM_TARGET_KWARGS: dict[str, Any] = dict(reward_type="dense", episode_steps=100)
+BOX_TARGETS: dict[str, dict[str, Any]] = {"fixed": FIXED_TARGET_KWARGS, "random": RANDOM_TARGET_KWARGS}
+"""The box-push demo tasks by `mpil build-dataset box-push --target`: their BoxPushingEnv settings."""
 
 ENV_IDS: dict[str, tuple[str, dict[str, Any], int]] = {
-    "mpil/BoxPushingDense-v0": ("mpil.envs.box_pushing:BoxPushingEnv", dict(reward_type="dense"), 100),
+    "mpil/BoxPushingDense-v0": ("mpil.envs.box_pushing:BoxPushingEnv", RANDOM_TARGET_KWARGS, 100),
     "mpil/BoxPushingTemporalSparse-v0": ("mpil.envs.box_pushing:BoxPushingEnv",
                                          dict(reward_type="temporal_sparse"), 100),
     "mpil/BoxPushingTemporalSpatialSparse-v0": ("mpil.envs.box_pushing:BoxPushingEnv",

@@ -48,6 +48,7 @@ from mpil.envs.box_pushing import BoxPushingEnv
 from mpil.envs.control import SPACE_DOF, Space, frame_quat, frame_state
 from mpil.envs.geometry import ROD_DOWN_QUAT
 from mpil.envs.pick import PickShiftEnv
+from mpil.envs.seeds import eval_seeds
 from mpil.il.train import LoadedPolicy, check_trained_data, load_policy
 from mpil.io import save_figure, write_atomic, write_json_atomic
 from mpil.metrics import smoothness
@@ -81,24 +82,17 @@ def dataset_task(path: str) -> str:
 
 
 def starts(path: str, count: int, seed: int = 0, split: str = "test") -> list[Start]:
-    """`count` starts of the demo set at `path`: the demo seeds of its `split` first, then fresh seeds drawn
-    from SeedSequence([seed, i]) that no demo of the set (any split) used."""
+    """`count` starts of the demo set at `path`: the demo seeds of its `split` first, then fresh starts, block
+    `seed` of the evaluation seeds (`mpil.envs.seeds.eval_seeds`), which no demo build's attempt (kept or
+    rejected) can have used."""
     with open_dataset(path) as ds:
         attrs = [ds.episode(i, [])[1] for i in range(len(ds))]
         demos = [int(i) for i in ds.split(split)]
-    used = {int(a["seed"]) for a in attrs}
     kwargs = json.loads(attrs[demos[0] if demos else 0].get("env_kwargs", "{}"))
     for key in ("width", "height", "camera"):  # rendering settings of the build, not of the task
         kwargs.pop(key, None)
     out = [Start(int(attrs[i]["seed"]), kwargs, split, i) for i in demos[:count]]
-    i = 0
-    while len(out) < count:
-        s = int(np.random.SeedSequence([seed, i]).generate_state(1)[0])
-        i += 1
-        if s not in used:
-            out.append(Start(s, kwargs, "fresh"))
-            used.add(s)
-    return out
+    return out + [Start(s, kwargs, "fresh") for s in eval_seeds(count - len(out), seed)]
 
 
 def make_env(task: str, env_kwargs: dict[str, Any]) -> BoxPushingEnv | PickShiftEnv:

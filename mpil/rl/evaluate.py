@@ -29,7 +29,8 @@ from mpil.config import convert
 from mpil.io import save_figure, write_json_atomic
 from mpil.metrics import iqm, jerk_metrics, stratified_bootstrap_ci
 from mpil.rl.config import RLConfig, upgrade_run_config
-from mpil.rl.session import BOOKKEEPING, EVAL_SEED, make_collector, policy_for
+from mpil.envs.seeds import eval_seeds
+from mpil.rl.session import BOOKKEEPING, make_collector, policy_for
 from mpil.runs import config_differences, load_checkpoint, read_metrics
 
 CURVES = ("eval_success", "eval_return", "eval_max_height", "eval_box_goal_pos_dist")
@@ -158,7 +159,7 @@ def final_episodes(run: Path | LoadedRun, episodes: int) -> tuple[dict[str, floa
             raise ValueError(f"{run.path / 'checkpoints' / 'last.pt'}: the policy weights do not fit the policy of "
                              f"its config ({str(e).splitlines()[0]})") from None
         act = lambda c: policy(torch.as_tensor(c).to(policy.chol_raw)).mean.double().numpy()  # noqa: E731
-        batch = collector.collect([EVAL_SEED + k for k in range(episodes)], act)
+        batch = collector.collect(eval_seeds(episodes), act)
         chol = policy(torch.as_tensor(batch.contexts).to(policy.chol_raw)).chol
         dt = collector.dt
     finally:

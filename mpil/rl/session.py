@@ -35,6 +35,7 @@ from torch import Tensor, nn
 from tqdm import tqdm
 
 from mpil.config import config_to_dict, convert, read_yaml
+from mpil.envs.seeds import episode_seeds, eval_seeds
 from mpil.gaussian import entropy
 from mpil.io import lock_dir
 from mpil.models import ParamGaussian
@@ -51,7 +52,6 @@ log = logging.getLogger(__name__)
 
 Critic = TypeVar("Critic", bound=nn.Module)
 
-EVAL_SEED = 1_000_000_000  # evaluation episode k resets with seed EVAL_SEED + k, in every run
 # config fields that do not change what a run computes (the worker count does not: see mpil.rl.rollout)
 BOOKKEEPING = ("train.progress", "train.threads", "env.workers", "train.device")
 # the setting that most likely made a loss of this name diverge (named in the error)
@@ -67,12 +67,6 @@ def resolve_device(name: str) -> torch.device:
     if name == "cuda" and not torch.cuda.is_available():
         raise ValueError("train.device is 'cuda' but no CUDA device is present (use 'auto' or 'cpu')")
     return torch.device(name)
-
-
-def episode_seeds(seed: int, iteration: int, count: int) -> list[int]:
-    """Reset seeds of the `count` training episodes of `iteration` (distinct across iterations)."""
-    base = int(np.random.SeedSequence([seed, iteration]).generate_state(1, np.uint32)[0]) % (2**31)
-    return [base + k for k in range(count)]
 
 
 def iteration_generator(seed: int, iteration: int) -> torch.Generator:
@@ -306,7 +300,7 @@ class Session(Generic[Critic]):
         """Mean-policy episodes on the fixed evaluation seeds: mean return, success rate, final-info means."""
         n = self.cfg.env.eval_episodes
         act = lambda c: self.policy(self.tensor(c)).mean.double().cpu().numpy()  # noqa: E731
-        batch = self.collector.collect([EVAL_SEED + k for k in range(n)], act)
+        batch = self.collector.collect(eval_seeds(n), act)
         out = {"eval_return": float(batch.returns.mean()), "eval_success": float(batch.success.mean())}
         out.update({f"eval_{k}": float(np.nanmean(v)) for k, v in sorted(batch.final.items())
                     if np.isfinite(v).any()})
