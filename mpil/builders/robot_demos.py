@@ -175,6 +175,8 @@ def format_coverage(cov: dict[str, Any]) -> str:
     lines = [f"operator coverage: kept / attempted ({kept} / {attempts} = {100 * kept / attempts:.0f} % overall)",
              f"{'distance (m)':<14}" + "".join(f"{h:>16}" for h in heads)]
     for i, (lo, hi) in enumerate(zip(dist[:-1], dist[1:])):
+        if not any(cov["attempts"][i]):
+            continue  # a distance the task never draws (random targets: >= 0.3 m)
         cells = [f"{k}/{a}" + (f" {100 * k / a:3.0f}%" if a else "     ") for k, a in
                  zip(cov["kept"][i], cov["attempts"][i])]
         lines.append(f"{f'{lo:.2f}-{hi:.2f}':<14}" + "".join(f"{c:>16}" for c in cells))

@@ -141,7 +141,8 @@ class ProjectionConfig:
 class TrainConfig:
     """The loop. iterations: collect-update rounds (may grow on resume; 0 evaluates and saves the initial policy only,
     e.g. an --init model as imitation left it). lr / weight_decay / epochs: the policy's Adam and full-batch passes per
-    iteration. final_lr_fraction / decay_iterations: both learning rates (policy and critic) fall linearly from lr to lr
+    iteration. policy_start (TCE): the first iteration that updates the policy (the earlier ones fit the critic only,
+    a warm-up that keeps an --init policy from being moved by an untrained critic). final_lr_fraction / decay_iterations: both learning rates (policy and critic) fall linearly from lr to lr
     x final_lr_fraction over the first decay_iterations iterations, then stay (1: no decay; the reference decays to 0.01
     over 10,000). num_points: TCE's time points per episode (num_points - 1 segments). gae_lambda: TCE's critic targets
     (gamma = 1). reward_event (TCE and TOP-ERL; BBRL learns from the returns, which it does not change): a numeric key
@@ -159,6 +160,7 @@ class TrainConfig:
     lr: float = 3e-4
     weight_decay: float = 0.0
     epochs: int = 50
+    policy_start: int = 0
     decay_iterations: int = 10000
     final_lr_fraction: float = 0.01
     num_points: int = 25
@@ -175,7 +177,7 @@ class TrainConfig:
         _at_least("train", self, 0, "iterations")  # 0: only evaluate the initial policy (an --init model as it is)
         _at_least("train", self, 1, "epochs", "decay_iterations")
         _at_least("train", self, 2, "num_points")
-        _at_least("train", self, 0, "weight_decay", "threads")
+        _at_least("train", self, 0, "weight_decay", "threads", "policy_start")
         if not 0.0 < self.lr <= 1.0:
             raise ValueError(f"train.lr must be in (0, 1], got {self.lr}")
         if not 0 <= self.seed < 2**32:  # what every seed consumer takes (numpy's RandomState the narrowest)

@@ -7,7 +7,9 @@ policy's parameter correlations, for the runs (one per seed) of one configuratio
   seeds: success rate, return and the task's final metrics (e.g. max_height, box distance), IQM + CI over runs;
   the smoothness of the executed joint trajectories (Table 4.1: maximum jerk, mean squared jerk, dimensionless
   jerk, `mpil.metrics.jerk_metrics`), mean over episodes, then IQM over runs.
-* The parameter correlation matrix of the policy's covariance (Fig. 4.7), of the first run.
+* The correlations of the first run's policy covariance: of its parameters, and (Fig. 4.7's quantity) of the
+  joint targets it executes over time x DoF, the parameter Gaussian pushed through the ProDMP basis
+  (`action_correlation`), with the mean |correlation| between different DoFs (`cross_dof_correlation`).
 
 Each run is built from its checkpoint's config (`load_run`; an edited config.yaml is refused), and the runs
 must be distinct seeds of one configuration (`check_seeds`).
@@ -24,12 +26,14 @@ from typing import Any
 import numpy as np
 import torch
 import yaml
+from torch import Tensor
 
 from mpil.config import convert
+from mpil.envs.seeds import eval_seeds
 from mpil.io import save_figure, write_json_atomic
 from mpil.metrics import iqm, jerk_metrics, stratified_bootstrap_ci
+from mpil.mp import LinearMP
 from mpil.rl.config import RLConfig, upgrade_run_config
-from mpil.envs.seeds import eval_seeds
 from mpil.rl.session import BOOKKEEPING, make_collector, policy_for
 from mpil.runs import config_differences, load_checkpoint, read_metrics
 
@@ -141,10 +145,38 @@ def curves(histories: list[list[dict[str, Any]]], key: str, repetitions: int = 2
             "iqm": [s[0] for s in stats], "low": [s[1] for s in stats], "high": [s[2] for s in stats]}
 
 
+ACTION_STRIDE = 4  # control steps between the time points of `action_correlation` (25 of a 100-step episode)
+
+
+def correlation(cov: np.ndarray) -> np.ndarray:
+    """The correlation matrix of a covariance matrix (N, N)."""
+    std = np.sqrt(np.diag(cov))
+    return cov / np.outer(std, std)
+
+
+def action_correlation(mp: LinearMP, chol: Tensor, times: Tensor) -> np.ndarray:
+    """Correlation (D T, D T) of the joint targets a parameter Gaussian with Cholesky factor `chol` (P, P)
+    executes at `times` (T,) s (> the start, where the targets are pinned to the start state), DoF-major: entry
+    (d T + t, e T + s) correlates DoF d at times[t] with DoF e at times[s] (Fig. 4.7)."""
+    zero = chol.new_zeros(mp.num_dof)  # the start state shifts the targets, not their covariance
+    cov = mp.cov(chol, times, init_pos=zero, init_vel=zero)  # (T, D, T, D)
+    t, d = cov.shape[:2]
+    return correlation(cov.permute(1, 0, 3, 2).reshape(d * t, d * t).double().numpy())
+
+
+def cross_dof_correlation(corr: np.ndarray, num_dof: int) -> float:
+    """Mean |correlation| between different DoFs (any two times) of a DoF-major `action_correlation`: 0 for a
+    policy whose DoFs vary independently (a diagonal or block-diagonal parameter covariance)."""
+    t = corr.shape[0] // num_dof
+    blocks = np.abs(corr).reshape(num_dof, t, num_dof, t).mean(axis=(1, 3))
+    return float(blocks[~np.eye(num_dof, dtype=bool)].mean())
+
+
 @torch.no_grad()
-def final_episodes(run: Path | LoadedRun, episodes: int) -> tuple[dict[str, float], np.ndarray]:
-    """Mean-policy episodes of the run's last policy: per-run means of success, return, final metrics and
-    smoothness; and the policy's parameter correlation matrix (P, P)."""
+def final_episodes(run: Path | LoadedRun, episodes: int) -> tuple[dict[str, float], np.ndarray, np.ndarray]:
+    """Mean-policy episodes of the run's last policy: per-run means of success, return, final metrics,
+    smoothness and `cross_dof_correlation`; the policy's parameter correlation matrix (P, P) and its
+    `action_correlation` (D T', D T'), both of the covariance averaged over the episodes' contexts."""
     run = run if isinstance(run, LoadedRun) else load_run(run)
     cfg = copy.deepcopy(run.cfg)
     cfg.env.episodes = cfg.env.eval_episodes = episodes
@@ -161,17 +193,19 @@ def final_episodes(run: Path | LoadedRun, episodes: int) -> tuple[dict[str, floa
         act = lambda c: policy(torch.as_tensor(c).to(policy.chol_raw)).mean.double().numpy()  # noqa: E731
         batch = collector.collect(eval_seeds(episodes), act)
         chol = policy(torch.as_tensor(batch.contexts).to(policy.chol_raw)).chol
-        dt = collector.dt
+        dt, mp, steps = collector.dt, collector.mp, collector.steps
     finally:
         collector.close()
     cov = chol @ chol.transpose(-1, -2)
-    cov = (cov if cov.dim() == 2 else cov.mean(0)).double().numpy()
-    std = np.sqrt(np.diag(cov))
+    cov = (cov if cov.dim() == 2 else cov.mean(0)).double()
+    times = dt * torch.arange(ACTION_STRIDE, steps + 1, ACTION_STRIDE, dtype=torch.float64)
+    actions = action_correlation(mp, torch.linalg.cholesky(cov), times)
     out = {"success": float(batch.success.mean()), "return": float(batch.returns.mean())}
     out.update({k: float(np.nanmean(v)) for k, v in batch.final.items() if np.isfinite(v).any() and k not in SKIP})
     jerks = [jerk_metrics(q, dt) for q in batch.q]
     out.update({k: float(np.mean([j[k] for j in jerks])) for k in jerks[0]})
-    return out, cov / np.outer(std, std)
+    out["cross_dof_correlation"] = cross_dof_correlation(actions, mp.num_dof)
+    return out, correlation(cov.numpy()), actions
 
 
 def evaluate_runs(runs: list[Path], out: Path | None = None, *, episodes: int = 20) -> dict[str, Any]:
@@ -196,7 +230,7 @@ def evaluate_runs(runs: list[Path], out: Path | None = None, *, episodes: int = 
         if any(row.get(key) is not None for row in histories[0]):
             summary["curves"][key] = curves(histories, key)
     results = [final_episodes(run, episodes) for run in loaded]
-    finals, correlation = [values for values, _ in results], results[0][1]  # the first run's correlation
+    finals, (_, params_corr, actions_corr) = [r[0] for r in results], results[0]  # the first run's correlations
     for key in finals[0]:
         per_run = np.array([f[key] for f in finals])
         estimate, low, high = stratified_bootstrap_ci(per_run)
@@ -218,12 +252,19 @@ def evaluate_runs(runs: list[Path], out: Path | None = None, *, episodes: int = 
         ax.set(xlabel="env steps", ylabel=key.removeprefix("eval_"))
     axes[0][0].legend(fontsize=8)
     save_figure(fig, out / "curves.png")
-    fig, ax = plt.subplots(figsize=(4.5, 4))
-    image = ax.imshow(correlation, vmin=-1, vmax=1, cmap="RdBu_r")
-    fig.colorbar(image, ax=ax)
-    ax.set(title="parameter correlation", xlabel="parameter", ylabel="parameter")
+    fig, axes = plt.subplots(1, 2, figsize=(9.5, 4))
+    for ax, matrix, title, label in ((axes[0], params_corr, "parameter correlation", "parameter"),
+                                     (axes[1], actions_corr, "action correlation (DoF x time)", "DoF, time")):
+        image = ax.imshow(matrix, vmin=-1, vmax=1, cmap="RdBu_r")
+        ax.set(title=title, xlabel=label, ylabel=label)
+    steps = actions_corr.shape[0] // loaded[0].cfg.mp.num_dof
+    ticks = np.arange(loaded[0].cfg.mp.num_dof) * steps + steps / 2 - 0.5
+    axes[1].set(xticks=ticks, yticks=ticks, xticklabels=range(1, len(ticks) + 1),
+                yticklabels=range(1, len(ticks) + 1))
+    fig.colorbar(image, ax=axes, shrink=0.9)
     save_figure(fig, out / "correlation.png")
-    np.save(out / "correlation.npy", correlation)
+    np.save(out / "correlation.npy", params_corr)
+    np.save(out / "action_correlation.npy", actions_corr)
     write_json_atomic(out / "summary.json", summary)
     summary["out"] = str(out)
     return summary

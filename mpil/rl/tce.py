@@ -134,10 +134,12 @@ def train(cfg: RLConfig, out: Path | str, *, init: Path | str | None = None,
                                     epochs=cfg.critic.epochs, minibatches=cfg.critic.minibatches, generator=gen)
             check(cfg, "critic loss", critic_loss, it)
 
-            # 4. policy: Adam steps on -J(theta) (Eq. 4.9) + L_TR, pi~ the projection around pi_old (Eq. 4.5)
+            # 4. policy: Adam steps on -J(theta) (Eq. 4.9) + L_TR, pi~ the projection around pi_old (Eq. 4.5);
+            # none before train.policy_start (a critic warm-up: an --init policy is not moved by a random critic)
             assert s.initial_entropy is not None  # H_0, recorded by the run's first collect
             beta = entropy_bound(pc, it, tc.iterations, s.initial_entropy, s.policy.num_params)
-            for _ in range(tc.epochs):
+            surrogate = tr_loss = torch.zeros(())
+            for _ in range(tc.epochs if it >= tc.policy_start else 0):
                 pred = s.policy(b["contexts"])
                 with numerics(cfg, it, "the trust-region projection"):
                     proj = project_policy(pred, old, pc, beta)
