@@ -175,6 +175,73 @@ def test_changing_a_later_action_leaves_earlier_outputs_unchanged(layer_norm: bo
     assert torch.allclose(critic.value(states, starts), out[:, 0], atol=1e-12, rtol=0)  # one token alone
 
 
+@pytest.mark.parametrize(("layer_norm", "n_layer"), [(True, 1), (True, 2), (False, 2)])
+def test_the_critic_computes_what_nn_transformer_encoder_layer_did(layer_norm: bool, n_layer: int) -> None:
+    """The written-out blocks, the one-token value and the one-query output at `at` against the critic before
+    issue 32 (`BaselineTransformerCritic`: nn.TransformerEncoderLayer's forward, the full output indexed), with the
+    same weights: outputs and input gradients to float64 rounding."""
+    from mpil.bench.rl import BaselineTransformerCritic
+
+    torch.manual_seed(0)
+    new = TransformerCritic(5, 4, max_steps=64, n_layer=n_layer, n_head=4, n_embd=32, layer_norm=layer_norm).double()
+    old = BaselineTransformerCritic(5, 4, max_steps=64, n_layer=n_layer, n_head=4, n_embd=32,
+                                    layer_norm=layer_norm).double()
+    old.load_state_dict(new.state_dict())
+    states, starts = torch.randn(3, 2, 5, dtype=torch.float64), torch.tensor([[0, 7], [3, 30], [5, 9]])
+    actions = torch.randn(3, 2, 6, 4, dtype=torch.float64, requires_grad=True)
+    tight = {"rtol": 1e-12, "atol": 1e-12}
+    for training in (True, False):  # the baseline stays in train mode: with dropout 0 both modes compute the same,
+        new.train(training)  # and without LayerNorms its eval mode fails (the fast-path check reads norm1.eps)
+        out, ref = new(states, starts, actions), old(states, starts, actions)
+        torch.testing.assert_close(out, ref, **tight)
+        grad, = torch.autograd.grad(out.square().sum(), actions)
+        torch.testing.assert_close(grad, torch.autograd.grad(ref.square().sum(), actions)[0], **tight)
+        at = torch.tensor([6, 2])
+        torch.testing.assert_close(new(states, starts, actions, at=at), old(states, starts, actions, at=at), **tight)
+        torch.testing.assert_close(new.value(states, starts), old.value(states, starts), **tight)
+
+
+def test_top_erl_updates_match_the_baseline_critic() -> None:
+    """Three critic and three policy steps with today's critic and with the baseline from the same weights and
+    seeds (`mpil bench rl` times both): the same losses and parameters to float64 rounding. (In float32 the key
+    bias, whose gradient is zero up to rounding, is moved by Adam's normalised rounding noise; nothing it feeds
+    changes, as softmax ignores a shift shared by all keys.)"""
+    from mpil.bench.rl import BaselineTransformerCritic
+    from mpil.models import make_prodmp
+    from mpil.rl.policy import build_policy
+    from mpil.rl.top_erl import Learner, critic_step, policy_step
+
+    cfg = load_rl_config(ROOT / "configs" / "rl" / "box_push_fixed_target_top_erl_cpu.yaml",
+                         ["top_erl.batch_size=4", "train.dtype=float64"])
+    t, dt = 150, 0.02
+    mp = make_prodmp(cfg.mp, duration=t * dt)
+    buffer = ReplayBuffer(4, t, context_dim=7, state_dim=29, num_dof=7, dtype=torch.float64)
+    g = torch.Generator().manual_seed(0)
+    for value in buffer.data.values():
+        value.copy_(torch.randn(value.shape, generator=g, dtype=torch.float64))
+    buffer.size = 4
+    torch.manual_seed(0)
+    pc = cfg.policy
+    policy = build_policy(7, mp.num_params, pc.hidden, pc.activation, min_std=pc.min_std, init_std=pc.init_std,
+                          contextual_cov=False).double()
+    results = {}
+    for kind in (TransformerCritic, BaselineTransformerCritic):
+        torch.manual_seed(1)
+        critic = kind(29, 14, n_layer=1, n_head=4, n_embd=64).double()
+        pi = target_copy(policy).requires_grad_(True)
+        learner = Learner(pi, critic, target_copy(pi), target_copy(critic),
+                          torch.optim.Adam(pi.parameters(), lr=1e-3), torch.optim.Adam(critic.parameters(), lr=1e-3))
+        gen = torch.Generator().manual_seed(2)
+        losses = [critic_step(cfg, learner, buffer, mp, dt, 0.1, 1, gen) for _ in range(3)]
+        critic.requires_grad_(False)
+        losses += [x for _ in range(3) for x in policy_step(cfg, learner, buffer, mp, dt, 0.1, 1, gen)]
+        results[kind] = losses, {**critic.state_dict(), **pi.state_dict()}
+    (new_losses, new_state), (old_losses, old_state) = results.values()
+    torch.testing.assert_close(torch.tensor(new_losses), torch.tensor(old_losses), rtol=1e-10, atol=1e-12)
+    for key in new_state:
+        torch.testing.assert_close(new_state[key], old_state[key], rtol=1e-9, atol=1e-11, msg=key)
+
+
 def test_polyak_moves_the_target_by_the_rate() -> None:
     net = torch.nn.Linear(3, 2)
     target = target_copy(net)
@@ -234,5 +301,8 @@ def test_the_benchmark_times_both_updates_of_an_iteration() -> None:
 
     small = ("top_erl.batch_size=2", "top_erl.n_layer=1", "top_erl.n_embd=16", "train.device=cpu")
     got = time_top_erl_update(steps=1, overrides=small)
-    assert got["device"] == "cpu" and got["critic_s"] == pytest.approx(30 * got["critic_step_s"])
-    assert got["policy_s"] == pytest.approx(15 * got["policy_step_s"]) and got["policy_step_s"] > 0
+    assert got["device"] == "cpu" and got["update_speedup"] > 0
+    for path in ("baseline", "new"):
+        assert got[path]["critic_s"] == pytest.approx(30 * got[path]["critic_step_s"])
+        assert got[path]["policy_s"] == pytest.approx(15 * got[path]["policy_step_s"]) and got[path]["policy_s"] > 0
+        assert got[path]["update_s"] == pytest.approx(got[path]["critic_s"] + got[path]["policy_s"])

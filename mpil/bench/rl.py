@@ -1,4 +1,4 @@
-"""`mpil bench rl`: episodic-rollout throughput and the cost of one TCE update (a benchmark, not a test).
+"""`mpil bench rl`: episodic-rollout throughput and the cost of the TCE and TOP-ERL updates (a benchmark, not a test).
 
 Rollouts, box pushing (mpil/BoxPushingDense-v0, 100 steps), env steps per second including resets, in the same
 run and interleaved over `repeats` rounds (medians reported):
@@ -10,14 +10,19 @@ Targets (issue 15): 2 workers >= 1.7x one worker; the episodic wrapper >= 80 % o
 One TCE update of the box-push paper config (configs/rl/box_push_dense_tce.yaml: 152 episodes x 100 steps,
 63 parameters, policy 128x2 / critic 256x2, 50 + 50 epochs, float64), on a synthetic batch of that shape, split
 into the critic fit, the projection (forward, per policy epoch) and the rest of the policy epochs (pair
-likelihood, losses, backward through everything including the projection).
+likelihood, losses, backward through everything including the projection), against the rollout of the same
+iteration: the config's 152 episodes on one worker (one core, as the update's one thread), timed in the same run.
+Target (issue 32): the update <= that rollout.
 
-One TOP-ERL iteration of its box-push paper config (configs/rl/box_push_dense_top_erl.yaml: 4 episodes, a
-replay batch of 512 trajectories x 100 steps, the 2-layer / 8-head / 128 transformer critic, 30 critic and
-15 policy gradient steps, float32) on the config's device (`auto`: CUDA when present), split into the rollout
-(the 4 episodes on the 2-worker collector), the critic updates and the policy updates. The updates run on a
-synthetic full buffer; `top_erl_steps` gradient steps of each are timed and scaled to the config's counts
-(every step costs the same up to the drawn segment length, so the median step is the estimate).
+TOP-ERL iterations of its box-push paper config (configs/rl/box_push_dense_top_erl.yaml: 4 episodes, a replay
+batch of 512 trajectories x 100 steps, the 2-layer / 8-head / 128 transformer critic, 30 critic and 15 policy
+gradient steps, float32) on the config's device (`auto`: CUDA when present) and of the CPU preset
+(configs/rl/box_push_fixed_target_top_erl_cpu.yaml: 8 episodes of 150 steps on one worker, batches of 32, a
+1-layer / 4-head / 64 critic, 8 + 4 steps), split into the rollout, the critic updates and the policy updates,
+each update for the critic before issue 32 (`BaselineTransformerCritic`) and today's, alternating in the same run.
+The updates run on a synthetic full buffer of the task's shapes; a few gradient steps of each are timed and scaled
+to the config's counts (every step costs the same up to the drawn segment length, so the median step is the
+estimate; both paths draw the same segmentations). Target (issue 32): the CPU preset's iteration >= 3x faster.
 """
 
 from __future__ import annotations
@@ -33,8 +38,11 @@ from typing import TYPE_CHECKING, Any
 import gymnasium as gym
 import numpy as np
 import torch
+from torch import Tensor, nn
 
 from mpil.io import write_json_atomic
+
+from mpil.rl.transformer_critic import TransformerCritic
 
 if TYPE_CHECKING:
     from mpil.rl.rollout import VectorCollector
@@ -42,6 +50,25 @@ if TYPE_CHECKING:
 BOX = "mpil/BoxPushingDense-v0"
 PAPER_CONFIG = Path(__file__).resolve().parents[2] / "configs" / "rl" / "box_push_dense_tce.yaml"
 TOP_ERL_CONFIG = PAPER_CONFIG.with_name("box_push_dense_top_erl.yaml")
+TOP_ERL_CPU_CONFIG = PAPER_CONFIG.with_name("box_push_fixed_target_top_erl_cpu.yaml")
+
+
+class BaselineTransformerCritic(TransformerCritic):
+    """TOP-ERL's critic as it ran before issue 32 (the baseline the benchmark times the critic against): every block
+    is nn.TransformerEncoderLayer's own forward over all tokens, `value` included, and out[at] is read from the full
+    output. Same parameters and results as `TransformerCritic` (tests/test_rl_top_erl.py)."""
+
+    def forward(self, states: Tensor, starts: Tensor, actions: Tensor, *, at: Tensor | None = None) -> Tensor:
+        lead, length = states.shape[:-1], actions.shape[-2]
+        tokens = torch.cat([self.state_embed(states)[..., None, :], self.action_embed(actions)], -2)
+        offsets = torch.cat([torch.zeros(1, dtype=torch.long), torch.arange(length)]).to(starts.device)
+        positions = (starts[..., None].long() + offsets).clamp_max(self.max_steps - 1)
+        x = self.drop(tokens + self.position(positions)).reshape(-1, length + 1, tokens.shape[-1])
+        mask = nn.Transformer.generate_square_subsequent_mask(length + 1, device=x.device, dtype=x.dtype)
+        for block in self.blocks:
+            x = block(x, src_mask=mask, is_causal=True)
+        out = self.head(self.final_norm(x)).squeeze(-1).reshape(*lead, length + 1)
+        return out if at is None else out.gather(-1, at.expand(lead)[..., None]).squeeze(-1)
 
 
 def _raw_steps_per_s(episodes: int, seed: int) -> float:
@@ -132,10 +159,13 @@ def time_tce_update(config: Path = PAPER_CONFIG, repeats: int = 1, seed: int = 0
 
 
 def time_top_erl_update(config: Path = TOP_ERL_CONFIG, steps: int = 3, seed: int = 0,
-                        overrides: tuple[str, ...] = ()) -> dict[str, float | str]:
+                        overrides: tuple[str, ...] = (), task: tuple[int, int, int] = (100, 28, 29)
+                        ) -> dict[str, Any]:
     """Seconds of the critic and policy updates of one TOP-ERL iteration of `config` (with "key=value"
-    `overrides`) on a synthetic full buffer: the median of `steps` gradient steps of each, times the config's
-    step counts."""
+    `overrides`) on a synthetic full buffer of `task` = (steps, context dim, state dim), for the critic before
+    issue 32 (`BaselineTransformerCritic`, "baseline") and today's (`TransformerCritic`, "new"): the median of
+    `steps` gradient steps of each, times the config's step counts. The two learners start from the same weights
+    and draw the same batches and segmentations, and their steps alternate (a load change hits both alike)."""
     from mpil.rl.config import load_rl_config
     from mpil.rl.policy import build_policy
     from mpil.rl.replay import ReplayBuffer
@@ -143,89 +173,144 @@ def time_top_erl_update(config: Path = TOP_ERL_CONFIG, steps: int = 3, seed: int
     from mpil.rl.projections import entropy_bound
     from mpil.rl.session import resolve_device
     from mpil.rl.top_erl import Learner, critic_step, policy_step
-    from mpil.rl.transformer_critic import TransformerCritic, target_copy
+    from mpil.rl.transformer_critic import target_copy
 
     cfg = load_rl_config(config, overrides)
-    tc, t, d, dt, obs = cfg.top_erl, 100, cfg.mp.num_dof, 0.02, 28
+    tc, d, dt, (t, context_dim, state_dim) = cfg.top_erl, cfg.mp.num_dof, 0.02, task
     device, dtype = resolve_device(cfg.train.device), getattr(torch, cfg.train.dtype)
     mp = make_prodmp(cfg.mp, duration=t * dt).to(device)
     g = torch.Generator().manual_seed(seed)
-    buffer = ReplayBuffer(tc.batch_size, t, context_dim=obs, state_dim=obs + 1, num_dof=d, dtype=dtype, device=device)
+    buffer = ReplayBuffer(tc.batch_size, t, context_dim=context_dim, state_dim=state_dim, num_dof=d, dtype=dtype,
+                          device=device)
     for value in buffer.data.values():
         value.copy_(torch.randn(value.shape, generator=g))
     buffer.size = tc.batch_size
     pc = cfg.policy
-    policy = build_policy(obs, mp.num_params, pc.hidden, pc.activation, min_std=pc.min_std, init_std=pc.init_std,
-                          contextual_cov=False).to(device, dtype)
-    critic = TransformerCritic(obs + 1, 2 * d, n_layer=tc.n_layer, n_head=tc.n_head, n_embd=tc.n_embd,
-                               dropout=tc.dropout, layer_norm=tc.layer_norm).to(device, dtype)
-    learner = Learner(policy, critic, target_copy(policy), target_copy(critic),
-                      torch.optim.Adam(policy.parameters(), lr=cfg.train.lr),
-                      torch.optim.Adam(critic.parameters(), lr=cfg.critic.lr))
+    policy = build_policy(context_dim, mp.num_params, pc.hidden, pc.activation, min_std=pc.min_std,
+                          init_std=pc.init_std, contextual_cov=False).to(device, dtype)
+    critic = TransformerCritic(state_dim, 2 * d, max_steps=max(1024, 2 * t), n_layer=tc.n_layer, n_head=tc.n_head,
+                               n_embd=tc.n_embd, dropout=tc.dropout, layer_norm=tc.layer_norm).to(device, dtype)
+    learners, generators = {}, {}
+    for name, kind in (("baseline", BaselineTransformerCritic), ("new", TransformerCritic)):
+        c = kind(state_dim, 2 * d, max_steps=critic.max_steps, n_layer=tc.n_layer, n_head=tc.n_head,
+                 n_embd=tc.n_embd, dropout=tc.dropout, layer_norm=tc.layer_norm).to(device, dtype)
+        c.load_state_dict(critic.state_dict())
+        pi = target_copy(policy).requires_grad_(True)
+        learners[name] = Learner(pi, c, target_copy(pi), target_copy(c), torch.optim.Adam(pi.parameters(),
+                                 lr=cfg.train.lr), torch.optim.Adam(c.parameters(), lr=cfg.critic.lr))
+        generators[name] = torch.Generator().manual_seed(seed + 1)
     beta = entropy_bound(cfg.projection, 1, cfg.train.iterations, 80.0, mp.num_params)  # iteration 1 from H_0 = 80
     sync = torch.cuda.synchronize if device.type == "cuda" else (lambda: None)
 
-    def median_step(fn: Callable[[], object]) -> float:
-        times = []
+    def median_steps(step: Callable[..., object]) -> dict[str, float]:
+        times: dict[str, list[float]] = {name: [] for name in learners}
         for _ in range(steps + 1):  # the first is a warm-up
-            sync()
-            start = time.perf_counter()
-            fn()
-            sync()
-            times.append(time.perf_counter() - start)
-        return statistics.median(times[1:])
+            for name, learner in learners.items():
+                sync()
+                start = time.perf_counter()
+                step(cfg, learner, buffer, mp, dt, beta, 1, generators[name])
+                sync()
+                times[name].append(time.perf_counter() - start)
+        return {name: statistics.median(v[1:]) for name, v in times.items()}
 
-    critic_s = median_step(lambda: critic_step(cfg, learner, buffer, mp, dt, beta, 1, g))
-    critic.requires_grad_(False)
-    policy_s = median_step(lambda: policy_step(cfg, learner, buffer, mp, dt, beta, 1, g))
-    return {"device": str(device), "critic_step_s": critic_s, "policy_step_s": policy_s,
-            "critic_s": critic_s * tc.critic_steps, "policy_s": policy_s * tc.policy_steps}
+    critic_s = median_steps(critic_step)
+    for learner in learners.values():
+        learner.critic.requires_grad_(False)
+    policy_s = median_steps(policy_step)
+    out: dict[str, Any] = {"device": str(device)}
+    for name in learners:
+        out[name] = {"critic_step_s": critic_s[name], "policy_step_s": policy_s[name],
+                     "critic_s": critic_s[name] * tc.critic_steps, "policy_s": policy_s[name] * tc.policy_steps}
+        out[name]["update_s"] = out[name]["critic_s"] + out[name]["policy_s"]
+    out["update_speedup"] = out["baseline"]["update_s"] / out["new"]["update_s"]
+    return out
+
+
+def _iteration(update: dict[str, Any], rollout_s: float) -> dict[str, Any]:
+    """A TOP-ERL iteration's seconds from `time_top_erl_update` and the rollout's: totals and the speed-up."""
+    out = {"rollout_s": rollout_s, **update}
+    for name in ("baseline", "new"):
+        out[name]["total_s"] = rollout_s + update[name]["update_s"]
+    out["iteration_speedup"] = out["baseline"]["total_s"] / out["new"]["total_s"]
+    return out
+
+
+def _preset_collector(config: Path, capacity: int) -> VectorCollector:
+    """A one-worker collector of `config`'s task (its env, controller, context and ProDMP)."""
+    from mpil.rl.config import load_rl_config
+    from mpil.rl.rollout import VectorCollector
+
+    cfg = load_rl_config(config, [])
+    return VectorCollector(cfg.env.id, cfg.mp, cfg.env.pd, cfg.env.context, capacity=capacity, workers=1)
 
 
 def run_rl_benchmark(out: Path, episodes: int = 8, repeats: int = 3, seed: int = 0) -> dict:
-    """Time rollouts, one TCE update and one TOP-ERL iteration; print a table and write JSON to `out`. Threads
-    pinned to 1 per process."""
-    from mpil.rl.config import BOX_PUSHING_MP
+    """Time rollouts, one TCE update against its iteration's rollout, and TOP-ERL iterations of the paper config
+    and of the CPU preset (baseline and new critic); print a table and write JSON to `out`. Threads pinned to 1
+    per process."""
+    from mpil.rl.config import BOX_PUSHING_MP, load_rl_config
     from mpil.rl.rollout import VectorCollector
 
     torch.set_num_threads(1)
     os.environ.setdefault("OMP_NUM_THREADS", "1")
+    tce_episodes, preset_episodes = load_rl_config(PAPER_CONFIG, []).env.episodes, \
+        load_rl_config(TOP_ERL_CPU_CONFIG, []).env.episodes
     collectors = {w: VectorCollector(BOX, BOX_PUSHING_MP, capacity=episodes, workers=w) for w in (1, 2)}
+    tce_collector = _preset_collector(PAPER_CONFIG, tce_episodes)
+    preset_collector = _preset_collector(TOP_ERL_CPU_CONFIG, preset_episodes)
     runs: dict[str, list[float]] = {"raw_env_step": [], "episodic_1_worker": [], "episodic_2_workers": []}
+    iteration_rollouts: dict[str, list[float]] = {"tce": [], "top_erl": [], "top_erl_cpu": []}
     try:
         for c in collectors.values():  # warm-up: the first reset of every env is slow (its first IK solve)
             _episodic_steps_per_s(c, episodes, seed)
+        for c, n in ((tce_collector, 1), (preset_collector, 1)):
+            _episodic_steps_per_s(c, n, seed)
         for r in range(repeats):
             runs["raw_env_step"].append(_raw_steps_per_s(episodes, seed + 1000 * r))
             runs["episodic_1_worker"].append(_episodic_steps_per_s(collectors[1], episodes, seed + 1000 * r))
             runs["episodic_2_workers"].append(_episodic_steps_per_s(collectors[2], episodes, seed + 1000 * r))
-        # TOP-ERL's rollout: the paper config's 4 episodes of 100 steps per iteration, on 2 workers
-        top_erl_rollout = statistics.median(4 * 100 / _episodic_steps_per_s(collectors[2], 4, seed + 1000 * r)
-                                            for r in range(repeats))
+            # the iterations' rollouts: TCE's 152 episodes and the CPU preset's on one worker (one core, as the
+            # learner's one thread); TOP-ERL's paper config's 4 episodes of 100 steps on 2 workers
+            for key, c, n in (("tce", tce_collector, tce_episodes), ("top_erl_cpu", preset_collector, preset_episodes),
+                              ("top_erl", collectors[2], 4)):
+                iteration_rollouts[key].append(n * c.steps / _episodic_steps_per_s(c, n, seed + 1000 * r))
+        preset_task = (preset_collector.steps, preset_collector.context_dim, preset_collector.state_dim)
     finally:
-        for c in collectors.values():
+        for c in (*collectors.values(), tce_collector, preset_collector):
             c.close()
     rollouts = {k: statistics.median(v) for k, v in runs.items()}
+    rollout_s = {k: statistics.median(v) for k, v in iteration_rollouts.items()}
     update = time_tce_update()
-    top_erl: dict[str, Any] = {"rollout_s": top_erl_rollout, **time_top_erl_update()}
-    top_erl["total_s"] = top_erl["rollout_s"] + top_erl["critic_s"] + top_erl["policy_s"]
+    tce = {"update_s": update, "rollout_s": rollout_s["tce"], "rollout_env_steps": tce_episodes * 100,
+           "update_vs_rollout": update["total_s"] / rollout_s["tce"]}
+    top_erl = _iteration(time_top_erl_update(), rollout_s["top_erl"])
+    preset = _iteration(time_top_erl_update(TOP_ERL_CPU_CONFIG, steps=2 * repeats + 1, task=preset_task),
+                        rollout_s["top_erl_cpu"])
     payload = {
-        "benchmark": "rl (episodic rollouts on box pushing; one TCE update and one TOP-ERL iteration of the "
-                     "box-push paper configs)",
-        "config": {"env": BOX, "episodes": episodes, "repeats": repeats, "seed": seed, "threads_per_process": 1},
+        "benchmark": "rl (episodic rollouts on box pushing; one TCE update of the box-push paper config against its "
+                     "iteration's rollout; TOP-ERL iterations of the box-push paper config and of the CPU preset, "
+                     "baseline and new critic)",
+        "config": {"env": BOX, "episodes": episodes, "repeats": repeats, "seed": seed, "threads_per_process": 1,
+                   "top_erl_cpu_preset": TOP_ERL_CPU_CONFIG.name},
         "machine": {"cpu": platform.processor() or platform.machine(), "cores": os.cpu_count(),
                     "load_average_1min": os.getloadavg()[0]},
-        "rollout_env_steps_per_s": rollouts, "rollout_runs": runs,
+        "rollout_env_steps_per_s": rollouts, "rollout_runs": runs, "iteration_rollout_runs_s": iteration_rollouts,
         "two_vs_one_worker": rollouts["episodic_2_workers"] / rollouts["episodic_1_worker"],
         "episodic_vs_raw": rollouts["episodic_1_worker"] / rollouts["raw_env_step"],
-        "tce_update_s": update, "top_erl_iteration_s": top_erl,
+        "tce": tce, "top_erl_iteration_s": top_erl, "top_erl_cpu_preset_iteration_s": preset,
     }
     write_json_atomic(out, payload)
     lines = [f"{'rollout':>20} {'env steps/s':>12}"]
     lines += [f"{k:>20} {v:>12.0f}" for k, v in rollouts.items()]
     lines += [f"2 workers / 1: {payload['two_vs_one_worker']:.2f}   episodic / raw: {payload['episodic_vs_raw']:.2f}",
-              f"{'TCE update (paper)':>20} " + "  ".join(f"{k} {v:.2f}" for k, v in update.items()),
-              f"{'TOP-ERL it. (paper)':>20} " + "  ".join(f"{k} {v:.3g}" if isinstance(v, float) else f"{k} {v}"
-                                                        for k, v in top_erl.items())]
+              f"{'TCE update (paper)':>20} " + "  ".join(f"{k} {v:.2f}" for k, v in update.items())
+              + f"  | rollout ({tce['rollout_env_steps']} steps, 1 worker) {tce['rollout_s']:.2f}"
+              f"  update / rollout {tce['update_vs_rollout']:.2f}"]
+    for label, it in (("TOP-ERL it. (paper)", top_erl), ("TOP-ERL it. (CPU)", preset)):
+        for name in ("baseline", "new"):
+            lines.append(f"{label if name == 'baseline' else '':>20} {name:>8}: rollout {it['rollout_s']:.3g}  "
+                         + "  ".join(f"{k} {v:.3g}" for k, v in it[name].items()))
+        lines.append(f"{'':>20} speed-up: iteration {it['iteration_speedup']:.2f}x  update "
+                     f"{it['update_speedup']:.2f}x  ({it['device']})")
     print("\n".join(lines))
     return payload

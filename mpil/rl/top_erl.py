@@ -168,9 +168,8 @@ def critic_step(cfg: RLConfig, learner: Learner, buffer: ReplayBuffer, mp: ProDM
         eps = torch.randn(n, len(starts), mp.num_params, generator=generator, dtype=torch.float64).to(device, dtype)
         new = segment_actions(mp, sample_params(proj, eps), starts, length, dt, init_pos=b["init_pos"][:, starts],
                               init_vel=b["init_vel"][:, starts], episode_pos=b["init_pos"][:, 0])[..., 1:, :]
-        q_new = learner.target_critic(seg_states, seg_starts, new * valid[:, 1:, None])
         last = (steps - starts).clamp_max(length)
-        v_target = q_new[:, torch.arange(len(starts), device=device), last]
+        v_target = learner.target_critic(seg_states, seg_starts, new * valid[:, 1:, None], at=last)
         values = learner.target_critic.value(b["states"], torch.arange(steps, device=device).expand(n, -1))
         targets = nstep_targets(tc.reward_scale * b["rewards"], b["dones"], values, v_target, starts, length,
                                 tc.gamma)

@@ -10,6 +10,11 @@ n_embd with GELU), a final LayerNorm and a linear head (no bias) give L+1 output
 
 The causal mask makes out[k] depend on the first k actions only. Initialisation as nanoGPT: weights N(0, 0.02),
 biases 0, the residual output projections N(0, 0.02 / sqrt(2 n_layer)).
+
+The blocks hold their parameters in `nn.TransformerEncoderLayer`s (the checkpoints' keys) but their forward is
+written out (`_block`), so that two calls skip work the full forward would throw away: `value` runs one token, whose
+attention over itself is its value projection (no queries, keys or softmax), and `forward(..., at=k)` gives out[k]
+alone, its last block attending and running the MLP for that token only.
 """
 
 from __future__ import annotations
@@ -19,6 +24,7 @@ import math
 from typing import TypeVar
 
 import torch
+import torch.nn.functional as F
 from torch import Tensor, nn
 
 Net = TypeVar("Net", bound=nn.Module)
@@ -67,16 +73,44 @@ class TransformerCritic(nn.Module):
             for m in (block.self_attn.out_proj, block.linear2):
                 nn.init.normal_(m.weight, std=0.02 / math.sqrt(2 * n_layer))
 
-    def forward(self, states: Tensor, starts: Tensor, actions: Tensor) -> Tensor:
+    def forward(self, states: Tensor, starts: Tensor, actions: Tensor, *, at: Tensor | None = None) -> Tensor:
+        """(..., L+1) outputs [V, Q_1..Q_L]; with `at` (...,) token indices, out[at] alone (...,)."""
         lead, length = states.shape[:-1], actions.shape[-2]
         tokens = torch.cat([self.state_embed(states)[..., None, :], self.action_embed(actions)], -2)
         offsets = torch.cat([torch.zeros(1, dtype=torch.long), torch.arange(length)]).to(starts.device)
         positions = (starts[..., None].long() + offsets).clamp_max(self.max_steps - 1)
         x = self.drop(tokens + self.position(positions)).reshape(-1, length + 1, tokens.shape[-1])
-        mask = nn.Transformer.generate_square_subsequent_mask(length + 1, device=x.device, dtype=x.dtype)
-        for block in self.blocks:
-            x = block(x, src_mask=mask, is_causal=True)
-        return self.head(self.final_norm(x)).squeeze(-1).reshape(*lead, length + 1)
+        query = None if at is None else at.expand(lead).reshape(-1)
+        for i, block in enumerate(self.blocks):
+            x = self._block(block, x, query if i == len(self.blocks) - 1 else None)
+        out = self.head(self.final_norm(x)).squeeze(-1)  # (N, L+1), or (N, 1) with `at`
+        return out.reshape(*lead, length + 1) if at is None else out.reshape(lead)
+
+    def _block(self, block: nn.TransformerEncoderLayer, x: Tensor, at: Tensor | None) -> Tensor:
+        """A pre-LayerNorm block (nn.TransformerEncoderLayer's norm_first forward) on x (N, L+1, E), causal; with
+        `at` (N,) the output of token at[n] alone (N, 1, E): keys and values of all tokens, the rest for that one."""
+        attn = block.self_attn
+        n, tokens, e = x.shape
+        w, b = attn.in_proj_weight, attn.in_proj_bias  # [W_q; W_k; W_v] (3E, E)
+        heads = lambda y, parts: y.view(n, -1, parts, attn.num_heads, e // attn.num_heads).permute(  # noqa: E731
+            2, 0, 3, 1, 4)  # (N, tokens, parts E) -> parts x (N, H, tokens, E / H)
+        h = block.norm1(x)
+        dropout = attn.dropout if self.training else 0.0
+        if tokens == 1 and not dropout:  # attention over the token itself: softmax 1, its value
+            y = F.linear(h, w[2 * e:], b[2 * e:])
+        elif at is None:
+            q, k, v = heads(F.linear(h, w, b), 3)
+            y = F.scaled_dot_product_attention(q, k, v, dropout_p=dropout, is_causal=True).transpose(1, 2)
+        else:
+            k, v = heads(F.linear(h, w[e:], b[e:]), 2)
+            x, h = (z[torch.arange(n, device=x.device), at, None] for z in (x, h))  # (N, 1, E): token at[n]
+            visible = torch.arange(tokens, device=x.device) <= at[:, None]  # (N, tokens): the keys up to at[n]
+            q = heads(F.linear(h, w[:e], b[:e]), 1)[0]
+            y = F.scaled_dot_product_attention(q, k, v, attn_mask=visible[:, None, None], dropout_p=dropout
+                                               ).transpose(1, 2)
+        y = y.reshape(n, -1, e)
+        x = x + block.dropout1(attn.out_proj(y))
+        return x + block.dropout2(block.linear2(block.dropout(block.activation(block.linear1(block.norm2(x))))))
 
     def value(self, states: Tensor, starts: Tensor) -> Tensor:
         """V(s) (...,) from the state token alone."""
