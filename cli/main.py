@@ -624,8 +624,9 @@ COMMANDS: list[tuple] = [
                 "(0: skip; minutes of CPU) (default: %(default)s)"),
       _opt("--set", action="append", default=[], metavar="KEY=VALUE",
            help="override of the time-to-target config (repeatable)")]),
-    (("bench", "rl"), "Benchmark episodic rollouts (1 and 2 workers vs raw env.step), one TCE update and one "
-                      "TOP-ERL iteration (rollout, critic, policy).",
+    (("bench", "rl"), "Benchmark episodic rollouts (1 and 2 workers vs raw env.step), one TCE update against its "
+                      "iteration's rollout, and TOP-ERL iterations of the paper config and the CPU preset "
+                      "(rollout, critic, policy; the critic before issue 32 and now).",
      _bench_rl,
      [_out("runs/bench/rl.json", "JSON result file", metavar="FILE"),
       _opt("--episodes", type=_positive_int, default=8, metavar="N",

@@ -12,7 +12,8 @@ One TCE update of the box-push paper config (configs/rl/box_push_dense_tce.yaml:
 into the critic fit, the projection (forward, per policy epoch) and the rest of the policy epochs (pair
 likelihood, losses, backward through everything including the projection), against the rollout of the same
 iteration: the config's 152 episodes on one worker (one core, as the update's one thread), timed in the same run.
-Target (issue 32): the update <= that rollout.
+Target (issue 32): the update <= that rollout. Issue 32 left this update as it was (one path timed): its critic
+fit is float64 matrix products at the core's rate (docs/notes/2026-12-25-rl-learner-speed.md).
 
 TOP-ERL iterations of its box-push paper config (configs/rl/box_push_dense_top_erl.yaml: 4 episodes, a replay
 batch of 512 trajectories x 100 steps, the 2-layer / 8-head / 128 transformer critic, 30 critic and 15 policy
@@ -28,7 +29,6 @@ estimate; both paths draw the same segmentations). Target (issue 32): the CPU pr
 from __future__ import annotations
 
 import os
-import platform
 import statistics
 import time
 from collections.abc import Callable
@@ -40,6 +40,7 @@ import numpy as np
 import torch
 from torch import Tensor, nn
 
+from mpil.bench.timing import cpu_name
 from mpil.io import write_json_atomic
 
 from mpil.rl.transformer_critic import TransformerCritic
@@ -292,7 +293,7 @@ def run_rl_benchmark(out: Path, episodes: int = 8, repeats: int = 3, seed: int =
                      "baseline and new critic)",
         "config": {"env": BOX, "episodes": episodes, "repeats": repeats, "seed": seed, "threads_per_process": 1,
                    "top_erl_cpu_preset": TOP_ERL_CPU_CONFIG.name},
-        "machine": {"cpu": platform.processor() or platform.machine(), "cores": os.cpu_count(),
+        "machine": {"cpu": cpu_name(), "cores": os.cpu_count(),
                     "load_average_1min": os.getloadavg()[0]},
         "rollout_env_steps_per_s": rollouts, "rollout_runs": runs, "iteration_rollout_runs_s": iteration_rollouts,
         "two_vs_one_worker": rollouts["episodic_2_workers"] / rollouts["episodic_1_worker"],

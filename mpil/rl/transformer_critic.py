@@ -82,6 +82,7 @@ class TransformerCritic(nn.Module):
         x = self.drop(tokens + self.position(positions)).reshape(-1, length + 1, tokens.shape[-1])
         query = None if at is None else at.expand(lead).reshape(-1)
         for i, block in enumerate(self.blocks):
+            assert isinstance(block, nn.TransformerEncoderLayer)
             x = self._block(block, x, query if i == len(self.blocks) - 1 else None)
         out = self.head(self.final_norm(x)).squeeze(-1)  # (N, L+1), or (N, 1) with `at`
         return out.reshape(*lead, length + 1) if at is None else out.reshape(lead)
