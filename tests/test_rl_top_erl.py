@@ -306,3 +306,4 @@ def test_the_benchmark_times_both_updates_of_an_iteration() -> None:
         assert got[path]["critic_s"] == pytest.approx(30 * got[path]["critic_step_s"])
         assert got[path]["policy_s"] == pytest.approx(15 * got[path]["policy_step_s"]) and got[path]["policy_s"] > 0
         assert got[path]["update_s"] == pytest.approx(got[path]["critic_s"] + got[path]["policy_s"])
+        assert got[path]["update_cpu_s"] > 0

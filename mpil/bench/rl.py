@@ -18,12 +18,15 @@ fit is float64 matrix products at the core's rate (docs/notes/2026-12-25-rl-lear
 TOP-ERL iterations of its box-push paper config (configs/rl/box_push_dense_top_erl.yaml: 4 episodes, a replay
 batch of 512 trajectories x 100 steps, the 2-layer / 8-head / 128 transformer critic, 30 critic and 15 policy
 gradient steps, float32) on the config's device (`auto`: CUDA when present) and of the CPU preset
-(configs/rl/box_push_fixed_target_top_erl_cpu.yaml: 8 episodes of 150 steps on one worker, batches of 32, a
-1-layer / 4-head / 64 critic, 8 + 4 steps), split into the rollout, the critic updates and the policy updates,
-each update for the critic before issue 32 (`BaselineTransformerCritic`) and today's, alternating in the same run.
+(configs/rl/box_push_fixed_target_top_erl_cpu.yaml: 8 episodes of 150 steps, batches of 32, a 1-layer / 4-head /
+64 critic, 8 + 4 steps), split into the rollout (on one worker), the critic updates and the policy updates, each
+update for the critic before issue 32 (`BaselineTransformerCritic`) and today's, alternating in the same run.
 The updates run on a synthetic full buffer of the task's shapes; a few gradient steps of each are timed and scaled
 to the config's counts (every step costs the same up to the drawn segment length, so the median step is the
 estimate; both paths draw the same segmentations). Target (issue 32): the CPU preset's iteration >= 3x faster.
+
+The updates and the one-worker rollouts (which step in this process) are timed in wall and thread CPU seconds;
+on a loaded machine compare the CPU figures (`mpil.bench.timing`).
 """
 
 from __future__ import annotations
@@ -90,15 +93,22 @@ def _raw_steps_per_s(episodes: int, seed: int) -> float:
 
 
 def _episodic_steps_per_s(collector: VectorCollector, episodes: int, seed: int) -> float:
+    return episodes * collector.steps / _collect_s(collector, episodes, seed)[0]
+
+
+def _collect_s(collector: VectorCollector, episodes: int, seed: int) -> tuple[float, float]:
+    """Wall and thread CPU seconds of one collect of `episodes` random-parameter episodes (the CPU time is the
+    work's with one worker, which steps in this process)."""
     rng = np.random.default_rng(seed)
     params = 0.3 * rng.normal(size=(episodes, collector.mp.num_params))
-    start = time.perf_counter()
+    start, start_cpu = time.perf_counter(), time.thread_time()
     collector.collect([seed + e for e in range(episodes)], lambda c: params)
-    return episodes * collector.steps / (time.perf_counter() - start)
+    return time.perf_counter() - start, time.thread_time() - start_cpu
 
 
 def time_tce_update(config: Path = PAPER_CONFIG, repeats: int = 1, seed: int = 0) -> dict[str, float]:
-    """Seconds of one TCE update of `config` on a synthetic batch: critic, projection, rest of the policy."""
+    """Seconds of one TCE update of `config` on a synthetic batch: critic, projection, rest of the policy, total;
+    and the thread CPU seconds of the critic and the total (the steadier figures on a loaded machine)."""
     from mpil.rl.config import load_rl_config
     from mpil.rl.critic import ValueNet, fit_value
     from mpil.rl.policy import build_policy
@@ -126,19 +136,20 @@ def time_tce_update(config: Path = PAPER_CONFIG, repeats: int = 1, seed: int = 0
         old = policy(contexts)
         params = old.mean + (old.chol @ randn(n, mp.num_params, 1)).squeeze(-1)
         pos = mp.trajectory(params, times, init_pos=init_pos, init_vel=init_vel).pos
-    totals: dict[str, list[float]] = {"critic_s": [], "projection_s": [], "policy_s": [], "total_s": []}
+    totals: dict[str, list[float]] = {k: [] for k in ("critic_s", "projection_s", "policy_s", "total_s",
+                                                      "critic_cpu_s", "total_cpu_s")}
     for _ in range(repeats):
-        start = time.perf_counter()
+        start, start_cpu = time.perf_counter(), time.thread_time()
         points = time_points(t, cfg.train.num_points, g)
         pairs = torch.stack([points[:-1], points[1:]], -1)
         with torch.no_grad():
             old_logp = pair_log_prob(mp, pos, old.mean, old.chol, times, pairs, init_pos=init_pos, init_vel=init_vel)
             values = critic(states)
         adv = segment_advantages(rewards, values, points)
-        c0 = time.perf_counter()
+        c0, c0_cpu = time.perf_counter(), time.thread_time()
         fit_value(critic, critic_opt, states[:, :-1].flatten(0, 1), gae_returns(rewards, values, 0.95).flatten(),
                   epochs=cfg.critic.epochs, minibatches=cfg.critic.minibatches, generator=g)
-        c1 = time.perf_counter()
+        c1, c1_cpu = time.perf_counter(), time.thread_time()
         projection = 0.0
         for _ in range(cfg.train.epochs):
             pred = policy(contexts)
@@ -152,9 +163,10 @@ def time_tce_update(config: Path = PAPER_CONFIG, repeats: int = 1, seed: int = 0
             opt.zero_grad()
             loss.backward()
             opt.step()
-        end = time.perf_counter()
+        end, end_cpu = time.perf_counter(), time.thread_time()
         for key, value in (("critic_s", c1 - c0), ("projection_s", projection),
-                           ("policy_s", end - c1 - projection), ("total_s", end - start)):
+                           ("policy_s", end - c1 - projection), ("total_s", end - start),
+                           ("critic_cpu_s", c1_cpu - c0_cpu), ("total_cpu_s", end_cpu - start_cpu)):
             totals[key].append(value)
     return {k: statistics.median(v) for k, v in totals.items()}
 
@@ -203,36 +215,44 @@ def time_top_erl_update(config: Path = TOP_ERL_CONFIG, steps: int = 3, seed: int
     beta = entropy_bound(cfg.projection, 1, cfg.train.iterations, 80.0, mp.num_params)  # iteration 1 from H_0 = 80
     sync = torch.cuda.synchronize if device.type == "cuda" else (lambda: None)
 
-    def median_steps(step: Callable[..., object]) -> dict[str, float]:
-        times: dict[str, list[float]] = {name: [] for name in learners}
+    def median_steps(step: Callable[..., object]) -> dict[str, tuple[float, float]]:
+        """{path: (median wall s, median thread CPU s)} of `steps` steps after a warm-up."""
+        times: dict[str, list[tuple[float, float]]] = {name: [] for name in learners}
         for _ in range(steps + 1):  # the first is a warm-up
             for name, learner in learners.items():
                 sync()
-                start = time.perf_counter()
+                start, start_cpu = time.perf_counter(), time.thread_time()
                 step(cfg, learner, buffer, mp, dt, beta, 1, generators[name])
                 sync()
-                times[name].append(time.perf_counter() - start)
-        return {name: statistics.median(v[1:]) for name, v in times.items()}
+                times[name].append((time.perf_counter() - start, time.thread_time() - start_cpu))
+        return {name: (statistics.median(w for w, _ in v[1:]), statistics.median(c for _, c in v[1:]))
+                for name, v in times.items()}
 
-    critic_s = median_steps(critic_step)
+    critic_times = median_steps(critic_step)
     for learner in learners.values():
         learner.critic.requires_grad_(False)
-    policy_s = median_steps(policy_step)
+    policy_times = median_steps(policy_step)
     out: dict[str, Any] = {"device": str(device)}
     for name in learners:
-        out[name] = {"critic_step_s": critic_s[name], "policy_step_s": policy_s[name],
-                     "critic_s": critic_s[name] * tc.critic_steps, "policy_s": policy_s[name] * tc.policy_steps}
-        out[name]["update_s"] = out[name]["critic_s"] + out[name]["policy_s"]
-    out["update_speedup"] = out["baseline"]["update_s"] / out["new"]["update_s"]
+        (critic_wall, critic_cpu), (policy_wall, policy_cpu) = critic_times[name], policy_times[name]
+        out[name] = {"critic_step_s": critic_wall, "policy_step_s": policy_wall,
+                     "critic_s": critic_wall * tc.critic_steps, "policy_s": policy_wall * tc.policy_steps,
+                     "update_s": critic_wall * tc.critic_steps + policy_wall * tc.policy_steps,
+                     "update_cpu_s": critic_cpu * tc.critic_steps + policy_cpu * tc.policy_steps}
+    for key in ("update_s", "update_cpu_s"):
+        out[key.replace("_s", "_speedup")] = out["baseline"][key] / out["new"][key]
     return out
 
 
-def _iteration(update: dict[str, Any], rollout_s: float) -> dict[str, Any]:
-    """A TOP-ERL iteration's seconds from `time_top_erl_update` and the rollout's: totals and the speed-up."""
-    out = {"rollout_s": rollout_s, **update}
+def _iteration(update: dict[str, Any], rollout: tuple[float, float]) -> dict[str, Any]:
+    """A TOP-ERL iteration's seconds from `time_top_erl_update` and the rollout's (wall s, CPU s of this process):
+    totals and the speed-ups."""
+    out = {"rollout_s": rollout[0], "rollout_cpu_s": rollout[1], **update}
     for name in ("baseline", "new"):
-        out[name]["total_s"] = rollout_s + update[name]["update_s"]
-    out["iteration_speedup"] = out["baseline"]["total_s"] / out["new"]["total_s"]
+        out[name]["total_s"] = rollout[0] + update[name]["update_s"]
+        out[name]["total_cpu_s"] = rollout[1] + update[name]["update_cpu_s"]
+    for key in ("total_s", "total_cpu_s"):
+        out[key.replace("total", "iteration").replace("_s", "_speedup")] = out["baseline"][key] / out["new"][key]
     return out
 
 
@@ -260,7 +280,7 @@ def run_rl_benchmark(out: Path, episodes: int = 8, repeats: int = 3, seed: int =
     tce_collector = _preset_collector(PAPER_CONFIG, tce_episodes)
     preset_collector = _preset_collector(TOP_ERL_CPU_CONFIG, preset_episodes)
     runs: dict[str, list[float]] = {"raw_env_step": [], "episodic_1_worker": [], "episodic_2_workers": []}
-    iteration_rollouts: dict[str, list[float]] = {"tce": [], "top_erl": [], "top_erl_cpu": []}
+    iteration_rollouts: dict[str, list[tuple[float, float]]] = {"tce": [], "top_erl": [], "top_erl_cpu": []}
     try:
         for c in collectors.values():  # warm-up: the first reset of every env is slow (its first IK solve)
             _episodic_steps_per_s(c, episodes, seed)
@@ -270,20 +290,22 @@ def run_rl_benchmark(out: Path, episodes: int = 8, repeats: int = 3, seed: int =
             runs["raw_env_step"].append(_raw_steps_per_s(episodes, seed + 1000 * r))
             runs["episodic_1_worker"].append(_episodic_steps_per_s(collectors[1], episodes, seed + 1000 * r))
             runs["episodic_2_workers"].append(_episodic_steps_per_s(collectors[2], episodes, seed + 1000 * r))
-            # the iterations' rollouts: TCE's 152 episodes and the CPU preset's on one worker (one core, as the
-            # learner's one thread); TOP-ERL's paper config's 4 episodes of 100 steps on 2 workers
-            for key, c, n in (("tce", tce_collector, tce_episodes), ("top_erl_cpu", preset_collector, preset_episodes),
-                              ("top_erl", collectors[2], 4)):
-                iteration_rollouts[key].append(n * c.steps / _episodic_steps_per_s(c, n, seed + 1000 * r))
+            # the iterations' rollouts on one worker (one core, as the learners' one thread): TCE's 152 episodes,
+            # TOP-ERL's paper config's 4 episodes of 100 steps and the CPU preset's 8 of 150
+            for key, c, n in (("tce", tce_collector, tce_episodes), ("top_erl", collectors[1], 4),
+                              ("top_erl_cpu", preset_collector, preset_episodes)):
+                iteration_rollouts[key].append(_collect_s(c, n, seed + 1000 * r))
         preset_task = (preset_collector.steps, preset_collector.context_dim, preset_collector.state_dim)
     finally:
         for c in (*collectors.values(), tce_collector, preset_collector):
             c.close()
     rollouts = {k: statistics.median(v) for k, v in runs.items()}
-    rollout_s = {k: statistics.median(v) for k, v in iteration_rollouts.items()}
+    rollout_s = {k: (statistics.median(w for w, _ in v), statistics.median(c for _, c in v))
+                 for k, v in iteration_rollouts.items()}
     update = time_tce_update()
-    tce = {"update_s": update, "rollout_s": rollout_s["tce"], "rollout_env_steps": tce_episodes * 100,
-           "update_vs_rollout": update["total_s"] / rollout_s["tce"]}
+    tce = {"update_s": update, "rollout_s": rollout_s["tce"][0], "rollout_cpu_s": rollout_s["tce"][1],
+           "rollout_env_steps": tce_episodes * 100, "update_vs_rollout": update["total_s"] / rollout_s["tce"][0],
+           "update_vs_rollout_cpu": update["total_cpu_s"] / rollout_s["tce"][1]}
     top_erl = _iteration(time_top_erl_update(), rollout_s["top_erl"])
     preset = _iteration(time_top_erl_update(TOP_ERL_CPU_CONFIG, steps=2 * repeats + 1, task=preset_task),
                         rollout_s["top_erl_cpu"])
@@ -305,13 +327,15 @@ def run_rl_benchmark(out: Path, episodes: int = 8, repeats: int = 3, seed: int =
     lines += [f"{k:>20} {v:>12.0f}" for k, v in rollouts.items()]
     lines += [f"2 workers / 1: {payload['two_vs_one_worker']:.2f}   episodic / raw: {payload['episodic_vs_raw']:.2f}",
               f"{'TCE update (paper)':>20} " + "  ".join(f"{k} {v:.2f}" for k, v in update.items())
-              + f"  | rollout ({tce['rollout_env_steps']} steps, 1 worker) {tce['rollout_s']:.2f}"
-              f"  update / rollout {tce['update_vs_rollout']:.2f}"]
+              + f"  | rollout ({tce['rollout_env_steps']} steps, 1 worker) {tce['rollout_s']:.2f} (CPU "
+              f"{tce['rollout_cpu_s']:.2f})  update / rollout {tce['update_vs_rollout']:.2f} (CPU "
+              f"{tce['update_vs_rollout_cpu']:.2f})"]
     for label, it in (("TOP-ERL it. (paper)", top_erl), ("TOP-ERL it. (CPU)", preset)):
         for name in ("baseline", "new"):
-            lines.append(f"{label if name == 'baseline' else '':>20} {name:>8}: rollout {it['rollout_s']:.3g}  "
-                         + "  ".join(f"{k} {v:.3g}" for k, v in it[name].items()))
-        lines.append(f"{'':>20} speed-up: iteration {it['iteration_speedup']:.2f}x  update "
-                     f"{it['update_speedup']:.2f}x  ({it['device']})")
+            lines.append(f"{label if name == 'baseline' else '':>20} {name:>8}: rollout {it['rollout_s']:.3g} "
+                         f"(CPU {it['rollout_cpu_s']:.3g})  " + "  ".join(f"{k} {v:.3g}" for k, v in it[name].items()))
+        lines.append(f"{'':>20} speed-up: iteration {it['iteration_speedup']:.2f}x (CPU "
+                     f"{it['iteration_cpu_speedup']:.2f}x)  update {it['update_speedup']:.2f}x (CPU "
+                     f"{it['update_cpu_speedup']:.2f}x)  ({it['device']})")
     print("\n".join(lines))
     return payload
