@@ -2,7 +2,9 @@
 
 * demos: attempt i of a build with dataset seed s resets with `demo_seed(s, i)`, a uint32, in [0, 2^32);
 * RL training: episode k of iteration j resets with `episode_seeds(seed, j, count)`, in [0, 2^31 + count);
-* evaluation: start k resets with `eval_seeds(...)[k]` >= EVAL_SEED = 2^32, above both.
+* evaluation: start k resets with `eval_seeds(...)[k]` >= EVAL_SEED = 2^32, above both; in blocks: block
+  TEST_BLOCK (0) for the final numbers (`mpil eval rl`, `mpil eval il`'s fresh starts), block VALIDATION_BLOCK (1)
+  for the evaluations during RL training, which may choose a checkpoint (`train.keep: best`).
 
 So evaluation starts are disjoint from every demo's start (box and target poses are a function of the seed)
 by construction, not by a lucky draw; `check_eval_seeds` refuses a seed below the range.
@@ -14,6 +16,7 @@ import numpy as np
 
 EVAL_SEED = 2**32
 EVAL_BLOCK = 2**20  # evaluation starts of one `eval_seeds(seed=...)` block: at most this many
+TEST_BLOCK, VALIDATION_BLOCK = 0, 1
 
 
 def demo_seed(seed: int, index: int) -> int:
@@ -31,8 +34,9 @@ def episode_seeds(seed: int, iteration: int, count: int) -> list[int]:
 
 
 def eval_seeds(count: int, seed: int = 0) -> list[int]:
-    """Reset seeds of `count` evaluation starts: block `seed` of the evaluation range (every RL run evaluates
-    on block 0; `mpil eval il` takes its fresh starts from block `closed_loop.seed`)."""
+    """Reset seeds of `count` evaluation starts: block `seed` of the evaluation range (`mpil eval rl` evaluates
+    on TEST_BLOCK, RL training on VALIDATION_BLOCK; `mpil eval il` takes its fresh starts from block
+    `closed_loop.seed`)."""
     if not 0 <= count <= EVAL_BLOCK:
         raise ValueError(f"count must be in [0, {EVAL_BLOCK}], got {count}")
     if seed < 0:

@@ -141,17 +141,20 @@ class ProjectionConfig:
 class TrainConfig:
     """The loop. iterations: collect-update rounds (may grow on resume; 0 evaluates and saves the initial policy only,
     e.g. an --init model as imitation left it). lr / weight_decay / epochs: the policy's Adam and full-batch passes per
-    iteration. policy_start (TCE): the first iteration that updates the policy (the earlier ones fit the critic only,
-    a warm-up that keeps an --init policy from being moved by an untrained critic). final_lr_fraction / decay_iterations: both learning rates (policy and critic) fall linearly from lr to lr
-    x final_lr_fraction over the first decay_iterations iterations, then stay (1: no decay; the reference decays to 0.01
-    over 10,000). num_points: TCE's time points per episode (num_points - 1 segments). gae_lambda: TCE's critic targets
-    (gamma = 1). reward_event (TCE and TOP-ERL; BBRL learns from the returns, which it does not change): a numeric key
-    of the env's last-step info holding the 1-based control step of an event (0: it did not happen; the hopper's
-    take_off_step); each episode's rewards from that step on are summed onto it before the advantages and critic
-    targets, or before TOP-ERL stores the episode (the reference's make_mdp_reward, which makes a reward decided by the
-    past predictable from the state; the returns are unchanged); empty: the rewards as paid. normalize_advantages: over
-    the batch. seed: in [0, 2**32). device: auto (CUDA when present), cpu or cuda. dtype: float64 (the reference's box
-    and hopper) or float32. threads: torch CPU threads (0: torch's default)."""
+    iteration. policy_start (TCE): the first iteration that updates the policy (the earlier ones fit the critic only, a
+    warm-up that keeps an --init policy from being moved by an untrained critic). final_lr_fraction / decay_iterations:
+    both learning rates (policy and critic) fall linearly from lr to lr x final_lr_fraction over the first
+    decay_iterations iterations, then stay (1: no decay; the reference decays to 0.01 over 10,000). num_points: TCE's
+    time points per episode (num_points - 1 segments). gae_lambda: TCE's critic targets (gamma = 1). reward_event (TCE
+    and TOP-ERL; BBRL learns from the returns, which it does not change): a numeric key of the env's last-step info
+    holding the 1-based control step of an event (0: it did not happen; the hopper's take_off_step); each episode's
+    rewards from that step on are summed onto it before the advantages and critic targets, or before TOP-ERL stores the
+    episode (the reference's make_mdp_reward, which makes a reward decided by the past predictable from the state; the
+    returns are unchanged); empty: the rewards as paid. normalize_advantages: over the batch. seed: in [0, 2**32).
+    device: auto (CUDA when present), cpu or cuda. dtype: float64 (the reference's box and hopper) or float32. threads:
+    torch CPU threads (0: torch's default). keep: the policy `mpil eval rl` evaluates: "last", or "best", the one of the
+    best evaluation during training (success, then return; those evaluations run on the validation starts, never on the
+    final test starts)."""
 
     RENAMED: ClassVar[dict[str, str]] = {"lr_final_factor": "final_lr_fraction",
                                          "lr_decay_iterations": "decay_iterations"}
@@ -172,8 +175,11 @@ class TrainConfig:
     dtype: Literal["float64", "float32"] = "float64"
     threads: int = 0
     progress: bool = True
+    keep: Literal["last", "best"] = "last"
 
     def __post_init__(self) -> None:
+        if self.keep not in ("last", "best"):
+            raise ValueError(f"train.keep must be 'last' or 'best', got {self.keep!r}")
         _at_least("train", self, 0, "iterations")  # 0: only evaluate the initial policy (an --init model as it is)
         _at_least("train", self, 1, "epochs", "decay_iterations")
         _at_least("train", self, 2, "num_points")

@@ -1,10 +1,11 @@
 """`mpil eval rl`: learning curves, final IQM with 95 % stratified-bootstrap CIs over seeds, smoothness, and the
 policy's parameter correlations, for the runs (one per seed) of one configuration.
 
-* Curves: every logged evaluation (mean policy on the fixed evaluation seeds) against env steps, per run and as
+* Curves: every logged evaluation (mean policy on the fixed validation starts) against env steps, per run and as
   the IQM over runs with its CI (rliable's protocol, `mpil.metrics.stratified_bootstrap_ci`).
-* Final: each run's last policy (checkpoints/last.pt) runs `episodes` mean-policy episodes on the evaluation
-  seeds: success rate, return and the task's final metrics (e.g. max_height, box distance), IQM + CI over runs;
+* Final: each run's last policy (checkpoints/last.pt; best.pt with train.keep: best) runs `episodes` mean-policy
+  episodes on the test starts (`mpil.envs.seeds.TEST_BLOCK`, on which training never evaluates): success rate,
+  return and the task's final metrics (e.g. max_height, box distance), IQM + CI over runs;
   the smoothness of the executed joint trajectories (Table 4.1: maximum jerk, mean squared jerk, dimensionless
   jerk, `mpil.metrics.jerk_metrics`), mean over episodes, then IQM over runs.
 * The correlations of the first run's policy covariance: of its parameters, and (Fig. 4.7's quantity) of the
@@ -29,7 +30,7 @@ import yaml
 from torch import Tensor
 
 from mpil.config import convert
-from mpil.envs.seeds import eval_seeds
+from mpil.envs.seeds import TEST_BLOCK, eval_seeds
 from mpil.io import save_figure, write_json_atomic
 from mpil.metrics import iqm, jerk_metrics, stratified_bootstrap_ci
 from mpil.mp import LinearMP
@@ -46,7 +47,8 @@ class LoadedRun:
     """A finetune run folder, read and checked by `load_run`.
 
     config: the resolved run config (the `RLConfig` fields and init) its checkpoint was trained with, in today's key
-    names (`upgrade_run_config`); cfg: its `RLConfig`; checkpoint: checkpoints/last.pt."""
+    names (`upgrade_run_config`); cfg: its `RLConfig`; checkpoint: checkpoints/last.pt, or best.pt where the run
+    keeps its best policy (train.keep: best)."""
 
     path: Path
     config: dict[str, Any]
@@ -106,6 +108,8 @@ def load_run(run: Path) -> LoadedRun:
         cfg = convert(RLConfig, raw, "")
     except ValueError as e:
         raise ValueError(f"{source}: {e}") from None
+    if cfg.train.keep == "best":
+        ckpt = load_checkpoint(run / "checkpoints" / "best.pt")
     return LoadedRun(run, dict(stored), cfg, ckpt)
 
 
@@ -191,7 +195,7 @@ def final_episodes(run: Path | LoadedRun, episodes: int) -> tuple[dict[str, floa
             raise ValueError(f"{run.path / 'checkpoints' / 'last.pt'}: the policy weights do not fit the policy of "
                              f"its config ({str(e).splitlines()[0]})") from None
         act = lambda c: policy(torch.as_tensor(c).to(policy.chol_raw)).mean.double().numpy()  # noqa: E731
-        batch = collector.collect(eval_seeds(episodes), act)
+        batch = collector.collect(eval_seeds(episodes, TEST_BLOCK), act)
         chol = policy(torch.as_tensor(batch.contexts).to(policy.chol_raw)).chol
         dt, mp, steps = collector.dt, collector.mp, collector.steps
     finally:
@@ -204,7 +208,8 @@ def final_episodes(run: Path | LoadedRun, episodes: int) -> tuple[dict[str, floa
     out.update({k: float(np.nanmean(v)) for k, v in batch.final.items() if np.isfinite(v).any() and k not in SKIP})
     jerks = [jerk_metrics(q, dt) for q in batch.q]
     out.update({k: float(np.mean([j[k] for j in jerks])) for k in jerks[0]})
-    out["cross_dof_correlation"] = cross_dof_correlation(actions, mp.num_dof)
+    if mp.num_dof > 1:
+        out["cross_dof_correlation"] = cross_dof_correlation(actions, mp.num_dof)
     return out, correlation(cov.numpy()), actions
 
 
@@ -236,6 +241,7 @@ def evaluate_runs(runs: list[Path], out: Path | None = None, *, episodes: int = 
         estimate, low, high = stratified_bootstrap_ci(per_run)
         summary["final"][key] = {"iqm": estimate, "low": low, "high": high, "per_run": per_run.tolist()}
     first = histories[0][-1]
+    summary["checkpoints"] = [{"keep": r.cfg.train.keep, "iteration": r.checkpoint["iteration"]} for r in loaded]
     summary.update(episodes=episodes, iterations=first["iteration"], env_steps=first["env_steps"],
                    time_s=[h[-1]["time_s"] for h in histories],
                    initial={k: float(iqm(np.array([h[0][k] for h in histories]))) for k in CURVES
@@ -272,8 +278,9 @@ def evaluate_runs(runs: list[Path], out: Path | None = None, *, episodes: int = 
 
 def format_summary(summary: dict[str, Any]) -> str:
     """The final IQMs with CIs as a table, plus the output folder."""
+    kept = ", ".join(f"{c['keep']} (iteration {c['iteration']})" for c in summary["checkpoints"])
     lines = [f"{len(summary['runs'])} run(s), {summary['iterations']} iterations, {summary['env_steps']} env steps "
-             f"each; final: {summary['episodes']} mean-policy episodes per run"]
+             f"each; final: {summary['episodes']} mean-policy episodes per run of the policy kept: {kept}"]
     lines += [f"{key:>22}  IQM {v['iqm']:.4g}  95% CI [{v['low']:.4g}, {v['high']:.4g}]"
               for key, v in summary["final"].items()]
     lines.append(summary["out"])

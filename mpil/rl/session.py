@@ -35,7 +35,7 @@ from torch import Tensor, nn
 from tqdm import tqdm
 
 from mpil.config import config_to_dict, convert, read_yaml
-from mpil.envs.seeds import episode_seeds, eval_seeds
+from mpil.envs.seeds import VALIDATION_BLOCK, episode_seeds, eval_seeds
 from mpil.gaussian import entropy
 from mpil.io import lock_dir
 from mpil.models import ParamGaussian
@@ -265,7 +265,7 @@ class Session(Generic[Critic]):
         """The iterations still to run (1-based); evaluates the initial policy first in a fresh run."""
         if self.iteration == 0:
             self._log_row({"iteration": 0}, evaluate=True)
-            self._save()
+            self._save(best=True)
         if self.cfg.train.progress:
             self.bar = tqdm(total=self.cfg.train.iterations, initial=self.iteration, unit="it",
                             desc=f"{self.cfg.algo} {self.cfg.name}")
@@ -297,10 +297,11 @@ class Session(Generic[Critic]):
 
     @torch.no_grad()
     def evaluate(self) -> dict[str, float]:
-        """Mean-policy episodes on the fixed evaluation seeds: mean return, success rate, final-info means."""
+        """Mean-policy episodes on the fixed validation starts (`eval_seeds` block VALIDATION_BLOCK, never the
+        final test starts of `mpil eval rl`): mean return, success rate, final-info means."""
         n = self.cfg.env.eval_episodes
         act = lambda c: self.policy(self.tensor(c)).mean.double().cpu().numpy()  # noqa: E731
-        batch = self.collector.collect(eval_seeds(n), act)
+        batch = self.collector.collect(eval_seeds(n, VALIDATION_BLOCK), act)
         out = {"eval_return": float(batch.returns.mean()), "eval_success": float(batch.success.mean())}
         out.update({f"eval_{k}": float(np.nanmean(v)) for k, v in sorted(batch.final.items())
                     if np.isfinite(v).any()})
@@ -315,7 +316,7 @@ class Session(Generic[Critic]):
                "train_return": float(batch.returns.mean()), "train_success": float(batch.success.mean()),
                "entropy": float(entropy(self.policy(self.tensor(batch.contexts)).chol.detach()).mean()), **stats}
         self._log_row(row, evaluate=due)
-        self._save()
+        self._save(best=due and self._best_so_far())
         if self.bar is not None:
             last = next((r["eval_success"] for r in reversed(self.run.history) if r.get("eval_success") is not None),
                         float("nan"))
@@ -332,14 +333,21 @@ class Session(Generic[Critic]):
             full.update(self.evaluate())
         self.run.log(full, self.iteration)
 
-    def _save(self) -> None:
+    def _best_so_far(self) -> bool:
+        """Whether the last evaluation is the run's best (success, then return; a tie goes to the later one):
+        its policy becomes checkpoints/best.pt, which `mpil eval rl` evaluates with train.keep: best."""
+        rows = [r for r in self.run.history if r.get("eval_success") is not None]
+        key = lambda r: (r["eval_success"], r["eval_return"])  # noqa: E731
+        return bool(rows) and key(rows[-1]) >= max(map(key, rows))
+
+    def _save(self, best: bool) -> None:
         self.run.save({"model": self.policy.state_dict(), "critic": self.critic.state_dict(),
                        **{name: _state_dict(obj) for name, obj in self.state.items()}, "iteration": self.iteration,
                        "env_steps": self.env_steps, "initial_entropy": self.initial_entropy,
                        "elapsed": self.elapsed, "algo": self.cfg.algo, "config": self.run.config,
                        "il_model": self.il_model,
                        "context_dim": self.collector.context_dim, "num_params": self.policy.num_params},
-                      best=False)
+                      best=best)
 
     def close(self) -> None:
         """Close the progress bar, the run's books and the collector, and release the folder's lock."""
