@@ -80,20 +80,40 @@ def test_reward_terms_against_hand_computation():
     assert terms["rod_penalty"] == 0.0
     assert terms["joint_penalty"] == 0.0
     base = -2 * np.hypot(0.1, 0.055)
-    assert env.reward(terms, end=False) == pytest.approx(base - 3.5 * 0.2 - 0.3 / np.pi - 5e-4 * 15.25, abs=2e-4)
+    assert _reward(env, terms, False) == pytest.approx(base - 3.5 * 0.2 - 0.3 / np.pi - 5e-4 * 15.25, abs=2e-4)
     sparse = BoxPushingEnv("temporal_sparse")
-    assert sparse.reward(terms, end=False) == pytest.approx(base - 0.02 * 15.25, abs=2e-4)
+    assert _reward(sparse, terms, False) == pytest.approx(base - 0.02 * 15.25, abs=2e-4)
     qd = terms["qdot_norm"]
-    assert sparse.reward(terms, end=True) == pytest.approx(
+    assert _reward(sparse, terms, True) == pytest.approx(
         base - 0.02 * 15.25 - 350 * 0.2 - 100 * 0.3 / np.pi - 50 * qd, abs=2e-4)
     spatial = BoxPushingEnv("temporal_spatial_sparse")
-    assert spatial.reward(terms, end=True) == pytest.approx(base - 0.02 * 15.25, abs=2e-4)  # d >= 0.1: no bonus
+    assert _reward(spatial, terms, True) == pytest.approx(base - 0.02 * 15.25, abs=2e-4)  # d >= 0.1: no bonus
     # box 0.04 m from the target, 0.1 rad off: bonus 300 + clip(-1050 * 0.04) + clip(-150 * 0.1 / pi)
     _place(spatial, (0.5, 0.26, 0.1), (0.5, 0.3, 0.0), tip=(0.5, 0.26, 0.045))
     t2 = spatial.reward_terms(np.zeros(7))
     assert t2["tcp_box"] == pytest.approx(-2 * 0.055, abs=1e-4)
     expected = -2 * 0.055 + 300 - 42 - 150 * 0.1 / np.pi
-    assert spatial.reward(t2, end=True) == pytest.approx(expected, abs=2e-4)
+    assert _reward(spatial, t2, True) == pytest.approx(expected, abs=2e-4)
+
+
+def _reward(env: BoxPushingEnv, terms: dict[str, float], end: bool) -> float:
+    return sum(env.reward_parts(terms, end).values())
+
+
+@pytest.mark.parametrize("reward_type", ["dense", "temporal_sparse", "temporal_spatial_sparse"])
+def test_the_return_parts_of_an_episode_add_up_to_its_return(reward_type):
+    env = BoxPushingEnv(reward_type, episode_steps=30)
+    env.reset(seed=3)
+    rng = np.random.default_rng(0)
+    rewards, info = [], {}
+    for _ in range(30):
+        _, reward, _, _, info = env.step(rng.uniform(-0.3, 0.3, 7))
+        rewards.append(reward)
+    parts = {k: v for k, v in info.items() if k.startswith("return_")}
+    expected = {"dense": {"base", "distance", "rotation", "energy"}}.get(reward_type, {"base", "energy", "final"})
+    assert set(parts) >= {f"return_{p}" for p in expected - {"final"}}
+    assert sum(parts.values()) == pytest.approx(sum(rewards), rel=1e-12)
+    env.close()
 
 
 def test_joint_and_rod_penalties_by_hand():

@@ -16,6 +16,9 @@ Rewards (environments.md Sec. 1.6; a = 10 clip(action) Nm, d = |box - target| m,
 * "temporal_spatial_sparse": c_e = 0.02; at the last step, only if d < 0.1,
   300 + clip(-1050 d, -100, 0) + clip(-150 rot/pi, -100, 0).
 
+`info["return_<part>"]` holds each part of the reward (`reward_parts`: base, distance, rotation, energy,
+final) summed over the episode so far: at the last step, where the return goes.
+
 Success (last step only): d < 0.05 m and rot < 0.5 rad. As in the reference, the episode lasts
 `episode_steps` steps and ends with terminated = success, truncated = not success. A control step whose
 simulation fails (MuJoCo's instability warning or a non-finite state, `mpil.envs.base`) gets the reference's
@@ -193,6 +196,7 @@ class BoxPushingEnv(PandaTorqueEnv):
         d.qpos[self.arm_qpos] = self.ik.solve(tip, ROD_DOWN_QUAT, NEUTRAL_Q)
         mujoco.mj_forward(self.model, d)
         self.steps, self.energy = 0, 0.0
+        self.return_parts: dict[str, float] = {}
         return self._obs(), {**self.task_errors(), "is_success": False, "num_steps": 0}
 
     # -- rewards ---------------------------------------------------------------------------------------------
@@ -214,18 +218,20 @@ class BoxPushingEnv(PandaTorqueEnv):
             "qdot_norm": float(np.linalg.norm(qd)),
         }
 
-    def reward(self, terms: dict[str, float], end: bool) -> float:
-        """Combine `reward_terms` into the reward of `reward_type` (end: this is the last step)."""
+    def reward_parts(self, terms: dict[str, float], end: bool) -> dict[str, float]:
+        """The reward of `reward_type` from `reward_terms`, by part (end: this is the last step); the reward is
+        their sum in this order: base (joint, rod-tip-to-box and rod-angle penalties), then dense: distance,
+        rotation, energy; sparse: energy, then at the last step final (the final pose's payment)."""
         d, rot = terms["distance"], terms["rotation"]
-        base = terms["joint_penalty"] + terms["tcp_box"] + terms["rod_penalty"]
+        parts = {"base": terms["joint_penalty"] + terms["tcp_box"] + terms["rod_penalty"]}
         if self.reward_type == "dense":
-            return base - 3.5 * d - rot / np.pi - 5e-4 * terms["energy"]
-        r = base - 0.02 * terms["energy"]
+            return {**parts, "distance": -3.5 * d, "rotation": -rot / np.pi, "energy": -5e-4 * terms["energy"]}
+        parts["energy"] = -0.02 * terms["energy"]
         if end and self.reward_type == "temporal_sparse":
-            r += -350.0 * d - 100.0 * rot / np.pi - 50.0 * terms["qdot_norm"]
+            parts["final"] = -350.0 * d - 100.0 * rot / np.pi - 50.0 * terms["qdot_norm"]
         elif end and d < 0.1:  # temporal_spatial_sparse
-            r += 300.0 + np.clip(-1050.0 * d, -100.0, 0.0) + np.clip(-150.0 * rot / np.pi, -100.0, 0.0)
-        return float(r)
+            parts["final"] = 300.0 + np.clip(-1050.0 * d, -100.0, 0.0) + np.clip(-150.0 * rot / np.pi, -100.0, 0.0)
+        return parts
 
     def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict]:
         torque, ok = self._simulate(self.check_action(action))
@@ -237,8 +243,13 @@ class BoxPushingEnv(PandaTorqueEnv):
             return self._obs(), SIMULATION_FAILURE_REWARD, True, False, info
         end = self.steps >= self.episode_steps
         terms = self.reward_terms(torque)
-        reward = self.reward(terms, end)
+        parts = self.reward_parts(terms, end)
+        reward = 0.0
+        for name, value in parts.items():
+            reward += value
+            self.return_parts[name] = self.return_parts.get(name, 0.0) + float(value)
         success = bool(end and terms["distance"] < SUCCESS_DISTANCE and terms["rotation"] < SUCCESS_ROTATION)
         info = {**self.task_errors(), "episode_end": end, "is_success": success, "num_steps": self.steps,
-                "episode_energy": self.energy, "simulation_failed": False}
-        return self._obs(), reward, end and success, end and not success, info
+                "episode_energy": self.energy, "simulation_failed": False,
+                **{f"return_{name}": value for name, value in self.return_parts.items()}}
+        return self._obs(), float(reward), end and success, end and not success, info
