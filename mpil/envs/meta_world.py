@@ -117,8 +117,9 @@ def mt1_tasks(name: str, seed: int) -> list[Task]:
 @dataclass(frozen=True)
 class Episode:
     """One episode of T steps: observations (T + 1, 39) from the reset on, actions (T, 4), rewards (T,) and
-    metaworld's `info["success"]` after each step (T,), the context (`context`) and the hand's mocap target
-    `mocap` (T + 1, 3) m from the reset on (what `MetaWorldEpisodicEnv.q` reads, in cm)."""
+    metaworld's `info["success"]` after each step (T,), the context (`context`), the hand's mocap target
+    `mocap` (T + 1, 3) m from the reset on, and the env's action_scale (m per action unit: 0.01), by which
+    `MetaWorldEpisodicEnv.q` reads the target in action units (cm)."""
 
     observations: np.ndarray
     actions: np.ndarray
@@ -126,18 +127,19 @@ class Episode:
     success: np.ndarray
     context: dict[str, np.ndarray]
     mocap: np.ndarray
+    action_scale: float
 
     @property
     def q(self) -> np.ndarray:
         """`MetaWorldEpisodicEnv.q` before each step (T, 4): the mocap target (cm) and 0 for the finger."""
-        return np.column_stack([self.mocap[:-1] * 100.0, np.zeros(len(self.actions))])
+        return np.column_stack([self.mocap[:-1] / self.action_scale, np.zeros(len(self.actions))])
 
     @property
     def commands(self) -> np.ndarray:
         """The command (T, 4) the episodic env's P-controller (`METAWORLD_P`) turns back into this episode's
         actions: per step the mocap target after it (cm; the expert's clipped displacement, 1 cm per unit, added
         to the target before it, then metaworld's workspace clip) and the gripper command clipped to [-1, 1]."""
-        return np.column_stack([self.mocap[1:] * 100.0, np.clip(self.actions[:, 3], -1.0, 1.0)])
+        return np.column_stack([self.mocap[1:] / self.action_scale, np.clip(self.actions[:, 3], -1.0, 1.0)])
 
     @property
     def success_last(self) -> bool:
@@ -180,7 +182,7 @@ def run_expert(env: SawyerXYZEnv, policy: Policy, obs: np.ndarray, steps: int = 
             observations[t + 1], rewards[t], _, _, info = env.step(actions[t])
             mocap[t + 1] = env.data.mocap_pos[0]
             success[t] = bool(info["success"])
-    return Episode(observations, actions, rewards, success, ctx, mocap)
+    return Episode(observations, actions, rewards, success, ctx, mocap, float(env.action_scale))
 
 
 class MetaWorldEpisodicEnv(MujocoTaskEnv):
