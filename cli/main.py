@@ -325,7 +325,7 @@ def _eval_rl(args: argparse.Namespace) -> int:
     from mpil.rl.evaluate import evaluate_runs, format_summary
 
     summary = evaluate_runs([Path(r) for r in args.runs], Path(args.out) if args.out else None,
-                            episodes=args.episodes)
+                            episodes=args.episodes, checkpoint=args.checkpoint)
     print(format_summary(summary))
     return 0
 
@@ -569,7 +569,9 @@ COMMANDS: list[tuple] = [
      [_opt("runs", nargs="+", metavar="RUN_DIR", help="finetune run folders (one per seed) of one configuration"),
       _out(None, "output folder (default: RUN_DIR/eval of the first run)"),
       _opt("--episodes", type=_positive_int, default=20, metavar="N",
-           help="mean-policy episodes per run for smoothness and the final rates (default: %(default)s)")]),
+           help="mean-policy episodes per run for smoothness and the final rates (default: %(default)s)"),
+      _opt("--checkpoint", choices=("last", "best"), default=None,
+           help="evaluate this checkpoint instead of the one each run keeps (its train.keep)")]),
     (("config", "show"), "Print a config fully resolved, as a run would record it.", _config_show,
      [_opt("config", metavar="YAML", help="an IL or RL config, e.g. configs/il/box_push.yaml"),
       _opt("--set", action="append", default=[], metavar="KEY=VALUE",

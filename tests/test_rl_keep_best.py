@@ -30,5 +30,7 @@ def test_the_best_evaluation_is_kept_and_evaluated(tmp_path: Path) -> None:
     assert load_run(run).checkpoint["iteration"] == best
     summary = evaluate_runs([run], episodes=4)
     assert summary["checkpoints"] == [{"keep": "best", "iteration": best}]
+    last_summary = evaluate_runs([run], tmp_path / "last", episodes=4, checkpoint="last")
+    assert last_summary["checkpoints"] == [{"keep": "last", "iteration": 8}]
     # training evaluates on the validation block, the final numbers come from the test block
     assert not set(eval_seeds(64, VALIDATION_BLOCK)) & set(eval_seeds(64, TEST_BLOCK))

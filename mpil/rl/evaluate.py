@@ -54,6 +54,7 @@ class LoadedRun:
     config: dict[str, Any]
     cfg: RLConfig
     checkpoint: dict[str, Any]
+    kept: str = "last"  # which checkpoint: "last" or "best"
 
 
 def _read_yaml(path: Path) -> Any:
@@ -66,14 +67,17 @@ def _read_yaml(path: Path) -> Any:
             from None
 
 
-def load_run(run: Path) -> LoadedRun:
+def load_run(run: Path, checkpoint: str | None = None) -> LoadedRun:
     """Read a finetune run folder; ValueError naming the folder or file and what is wrong.
 
     The checkpoint's own config is the truth the env and policy are built from. A config.yaml that differs
     from it (except in `BOOKKEEPING`, or by more train.iterations of a resume not yet checkpointed) is
     refused rather than ignored: an edit there means its author expects an evaluation the checkpoint cannot
     give, so silently evaluating something else is the less safe choice. Checkpoints written before the config
-    was stored in them fall back to config.yaml; keys renamed since are read by their new names."""
+    was stored in them fall back to config.yaml; keys renamed since are read by their new names. checkpoint:
+    "last" or "best" instead of the one the run keeps (train.keep)."""
+    if checkpoint not in (None, "last", "best"):
+        raise ValueError(f"checkpoint must be 'last' or 'best', got {checkpoint!r}")
     run = Path(run)
     last = run / "checkpoints" / "last.pt"
     if not last.exists():
@@ -108,9 +112,9 @@ def load_run(run: Path) -> LoadedRun:
         cfg = convert(RLConfig, raw, "")
     except ValueError as e:
         raise ValueError(f"{source}: {e}") from None
-    if cfg.train.keep == "best":
+    if (checkpoint or cfg.train.keep) == "best":
         ckpt = load_checkpoint(run / "checkpoints" / "best.pt")
-    return LoadedRun(run, dict(stored), cfg, ckpt)
+    return LoadedRun(run, dict(stored), cfg, ckpt, checkpoint or cfg.train.keep)
 
 
 def check_seeds(runs: list[LoadedRun]) -> None:
@@ -213,9 +217,10 @@ def final_episodes(run: Path | LoadedRun, episodes: int) -> tuple[dict[str, floa
     return out, correlation(cov.numpy()), actions
 
 
-def evaluate_runs(runs: list[Path], out: Path | None = None, *, episodes: int = 20) -> dict[str, Any]:
-    """Evaluate the runs (seeds) of one configuration; writes summary.json and figures into `out`
-    (default: <first run>/eval). Returns the summary."""
+def evaluate_runs(runs: list[Path], out: Path | None = None, *, episodes: int = 20,
+                  checkpoint: str | None = None) -> dict[str, Any]:
+    """Evaluate the runs (seeds) of one configuration, each its kept policy (train.keep) or `checkpoint` ("last",
+    "best"); writes summary.json and figures into `out` (default: <first run>/eval). Returns the summary."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -223,7 +228,7 @@ def evaluate_runs(runs: list[Path], out: Path | None = None, *, episodes: int = 
 
     if not runs:
         raise ValueError("eval rl needs at least one run folder")
-    loaded = [load_run(Path(r)) for r in runs]
+    loaded = [load_run(Path(r), checkpoint) for r in runs]
     check_seeds(loaded)
     out = Path(out) if out is not None else Path(runs[0]) / "eval"
     histories = [read_metrics(r) for r in runs]
@@ -241,7 +246,7 @@ def evaluate_runs(runs: list[Path], out: Path | None = None, *, episodes: int = 
         estimate, low, high = stratified_bootstrap_ci(per_run)
         summary["final"][key] = {"iqm": estimate, "low": low, "high": high, "per_run": per_run.tolist()}
     first = histories[0][-1]
-    summary["checkpoints"] = [{"keep": r.cfg.train.keep, "iteration": r.checkpoint["iteration"]} for r in loaded]
+    summary["checkpoints"] = [{"keep": r.kept, "iteration": r.checkpoint["iteration"]} for r in loaded]
     summary.update(episodes=episodes, iterations=first["iteration"], env_steps=first["env_steps"],
                    time_s=[h[-1]["time_s"] for h in histories],
                    initial={k: float(iqm(np.array([h[0][k] for h in histories]))) for k in CURVES
