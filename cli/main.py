@@ -333,10 +333,14 @@ def _eval_rl(args: argparse.Namespace) -> int:
 def _eval_rl_compare(args: argparse.Namespace) -> int:
     from mpil.rl.evaluate import compare_curves
 
-    pairs = [item.partition("=") for item in args.summaries]
-    if any(not sep or not label for label, sep, _ in pairs):
-        raise ValueError("rl-compare expects LABEL=SUMMARY_JSON arguments")
-    print(compare_curves({label: Path(path) for label, _, path in pairs}, Path(args.out)))
+    def labelled(items: list[str], what: str) -> dict[str, Path]:
+        pairs = [item.partition("=") for item in items]
+        if any(not sep or not label for label, sep, _ in pairs):
+            raise ValueError(f"rl-compare expects LABEL=SUMMARY_JSON {what}")
+        return {label: Path(path) for label, _, path in pairs}
+
+    print(compare_curves(labelled(args.summaries, "arguments"), Path(args.out),
+                         labelled(args.reference, "after --reference")))
     return 0
 
 
@@ -564,7 +568,10 @@ COMMANDS: list[tuple] = [
     (("eval", "rl-compare"), "Plot the IQM learning curves of several 'eval rl' summaries together.",
      _eval_rl_compare,
      [_opt("summaries", nargs="+", metavar="LABEL=JSON", help="e.g. TCE=runs/rl/bp_tce/eval/summary.json"),
-      _out(None, "output image", metavar="PNG", required=True)]),
+      _out(None, "output image", metavar="PNG", required=True),
+      _opt("--reference", action="append", default=[], metavar="LABEL=JSON",
+           help="a summary drawn as a dashed line at its last value, e.g. 'IL only=runs/rl/il_only/eval/summary.json' "
+                "(repeatable)")]),
     (("eval", "rl"), "Learning curves, final IQM with CIs over seeds, smoothness of RL runs.", _eval_rl,
      [_opt("runs", nargs="+", metavar="RUN_DIR", help="finetune run folders (one per seed) of one configuration"),
       _out(None, "output folder (default: RUN_DIR/eval of the first run)"),

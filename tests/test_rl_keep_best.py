@@ -5,12 +5,13 @@ from __future__ import annotations
 
 from pathlib import Path
 
+import pytest
 import torch
 
 from mpil.envs.seeds import TEST_BLOCK, VALIDATION_BLOCK, eval_seeds
 from mpil.rl import trainer
 from mpil.rl.config import load_rl_config
-from mpil.rl.evaluate import evaluate_runs, load_run
+from mpil.rl.evaluate import compare_curves, evaluate_runs, load_run
 from mpil.runs import load_checkpoint, read_metrics
 
 BANDIT = Path(__file__).resolve().parents[1] / "configs" / "rl" / "bandit.yaml"
@@ -32,5 +33,11 @@ def test_the_best_evaluation_is_kept_and_evaluated(tmp_path: Path) -> None:
     assert summary["checkpoints"] == [{"keep": "best", "iteration": best}]
     last_summary = evaluate_runs([run], tmp_path / "last", episodes=4, checkpoint="last")
     assert last_summary["checkpoints"] == [{"keep": "last", "iteration": 8}]
+    # the curves with a reference line (e.g. the IL policy alone): a missing reference is named
+    figure = compare_curves({"tce": run / "eval" / "summary.json"}, tmp_path / "curves.png",
+                            {"reference": tmp_path / "last" / "summary.json"})
+    assert figure.stat().st_size > 0
+    with pytest.raises(ValueError, match="nowhere.json: no such summary"):
+        compare_curves({"tce": run / "eval" / "summary.json"}, tmp_path / "c.png", {"ref": tmp_path / "nowhere.json"})
     # training evaluates on the validation block, the final numbers come from the test block
     assert not set(eval_seeds(64, VALIDATION_BLOCK)) & set(eval_seeds(64, TEST_BLOCK))

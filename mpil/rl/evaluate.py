@@ -292,9 +292,10 @@ def format_summary(summary: dict[str, Any]) -> str:
     return "\n".join(lines)
 
 
-def compare_curves(summaries: dict[str, Path], out: Path) -> Path:
+def compare_curves(summaries: dict[str, Path], out: Path, references: dict[str, Path] | None = None) -> Path:
     """One figure of the IQM curves (with 95 % CIs) of several `evaluate_runs` summaries, one line per label,
-    one panel per curve they share; written to `out` (PNG)."""
+    one panel per curve they share; each of `references` (label -> summary, e.g. the IL policy alone, a run of 0
+    iterations) a dashed horizontal line at its last curve value; written to `out` (PNG)."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -302,11 +303,13 @@ def compare_curves(summaries: dict[str, Path], out: Path) -> Path:
 
     if not summaries:
         raise ValueError("rl-compare needs at least one LABEL=SUMMARY_JSON")
-    loaded = {}
-    for label, path in summaries.items():
+    def read(path: Path) -> dict[str, Any]:
         if not Path(path).exists():
             raise ValueError(f"{path}: no such summary (written by mpil eval rl)")
-        loaded[label] = json.loads(Path(path).read_text())
+        return json.loads(Path(path).read_text())
+
+    loaded = {label: read(path) for label, path in summaries.items()}
+    lines = {label: read(path) for label, path in (references or {}).items()}
     keys = [k for k in CURVES if all(k in s["curves"] for s in loaded.values())
             and any(np.any(s["curves"][k]["per_run"]) for s in loaded.values())]  # e.g. no success for the hopper
     if not keys:
@@ -317,6 +320,9 @@ def compare_curves(summaries: dict[str, Path], out: Path) -> Path:
             c = summary["curves"][key]
             ax.plot(c["env_steps"], c["iqm"], color=f"C{i}", label=f"{label} ({len(c['per_run'])} runs)")
             ax.fill_between(c["env_steps"], c["low"], c["high"], color=f"C{i}", alpha=0.2)
+        for j, (label, summary) in enumerate(lines.items()):
+            if key in summary["curves"]:
+                ax.axhline(summary["curves"][key]["iqm"][-1], color=f"0.{2 + 2 * j}", ls="--", label=label)
         ax.set(xlabel="env steps", ylabel=key.removeprefix("eval_"))
         ax.ticklabel_format(axis="x", style="sci", scilimits=(0, 0))
     axes[0][0].legend(fontsize=8)
