@@ -6,6 +6,8 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
+import pytest
+
 from test_lerobot_export import robot_episodes
 
 from mpil.bench.export import run_export_benchmark
@@ -14,6 +16,7 @@ from mpil.builders.mnist import build_mnist
 from mpil.data import write_episodes
 
 
+@pytest.mark.slow  # ~25 s: two full exports of a demo set
 def test_export_benchmark_writes_json(tmp_path: Path, monkeypatch, capsys) -> None:
     monkeypatch.setenv("HF_HUB_OFFLINE", "1")
     monkeypatch.setenv("HF_LEROBOT_HOME", str(tmp_path / "home"))

@@ -202,7 +202,11 @@ def steps_of(doc: str, run_bash: bool) -> list[dict]:
 
 
 # -- the examples run ------------------------------------------------------------------------------------------
-@pytest.mark.parametrize("doc", list(DOCS))
+# the LeRobot guide trains through lerobot-train (~40 s): opt in with -m slow, as the default run must stay short
+SLOW_DOCS = ("docs/guides/lerobot.md",)
+
+
+@pytest.mark.parametrize("doc", [pytest.param(d, marks=pytest.mark.slow) if d in SLOW_DOCS else d for d in DOCS])
 def test_examples_run(doc: str, tmp_path: Path) -> None:
     steps = steps_of(doc, DOCS[doc])
     assert steps, f"{doc} has nothing to run"

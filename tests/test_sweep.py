@@ -210,6 +210,7 @@ def test_report_command_rewrites_the_same_results(local1, capsys):
     assert comparable(after) == comparable(before) and after["timings"]["units"]["one_digit_s0"]["train"]["cpu_s"] > 0
 
 
+@pytest.mark.slow  # ~1 min: submitit's local executor starts a process per job
 def test_submitit_local_gives_the_same_results(local1, tmp_path):
     pytest.importorskip("submitit")
     out = tmp_path / "submitit"
