@@ -64,10 +64,7 @@ class BaselineTransformerCritic(TransformerCritic):
 
     def forward(self, states: Tensor, starts: Tensor, actions: Tensor, *, at: Tensor | None = None) -> Tensor:
         lead, length = states.shape[:-1], actions.shape[-2]
-        tokens = torch.cat([self.state_embed(states)[..., None, :], self.action_embed(actions)], -2)
-        offsets = torch.cat([torch.zeros(1, dtype=torch.long), torch.arange(length)]).to(starts.device)
-        positions = (starts[..., None].long() + offsets).clamp_max(self.max_steps - 1)
-        x = self.drop(tokens + self.position(positions)).reshape(-1, length + 1, tokens.shape[-1])
+        x = self.embed(states, starts, actions)
         mask = nn.Transformer.generate_square_subsequent_mask(length + 1, device=x.device, dtype=x.dtype)
         for block in self.blocks:
             x = block(x, src_mask=mask, is_causal=True)

@@ -73,13 +73,19 @@ class TransformerCritic(nn.Module):
             for m in (block.self_attn.out_proj, block.linear2):
                 nn.init.normal_(m.weight, std=0.02 / math.sqrt(2 * n_layer))
 
-    def forward(self, states: Tensor, starts: Tensor, actions: Tensor, *, at: Tensor | None = None) -> Tensor:
-        """(..., L+1) outputs [V, Q_1..Q_L]; with `at` (...,) token indices, out[at] alone (...,)."""
-        lead, length = states.shape[:-1], actions.shape[-2]
+    def embed(self, states: Tensor, starts: Tensor, actions: Tensor) -> Tensor:
+        """The input tokens (N, L+1, E) of states (..., S), start steps (...,) and actions (..., L, A): the state's
+        token, then one per action, each with the embedding of its time step."""
+        length = actions.shape[-2]
         tokens = torch.cat([self.state_embed(states)[..., None, :], self.action_embed(actions)], -2)
         offsets = torch.cat([torch.zeros(1, dtype=torch.long), torch.arange(length)]).to(starts.device)
         positions = (starts[..., None].long() + offsets).clamp_max(self.max_steps - 1)
-        x = self.drop(tokens + self.position(positions)).reshape(-1, length + 1, tokens.shape[-1])
+        return self.drop(tokens + self.position(positions)).reshape(-1, length + 1, tokens.shape[-1])
+
+    def forward(self, states: Tensor, starts: Tensor, actions: Tensor, *, at: Tensor | None = None) -> Tensor:
+        """(..., L+1) outputs [V, Q_1..Q_L]; with `at` (...,) token indices, out[at] alone (...,)."""
+        lead, length = states.shape[:-1], actions.shape[-2]
+        x = self.embed(states, starts, actions)
         query = None if at is None else at.expand(lead).reshape(-1)
         for i, block in enumerate(self.blocks):
             assert isinstance(block, nn.TransformerEncoderLayer)
