@@ -10,7 +10,7 @@ from mpil.builders.robot_demos import build_box_push, format_coverage
 from mpil.data import open_dataset
 from mpil.envs import BoxPushingEnv
 from mpil.envs.geometry import quat_yaw, wrap_angle
-from mpil.envs.seeds import EVAL_SEED, check_eval_seeds, demo_seed, episode_seeds, eval_seeds
+from mpil.envs.seeds import EVAL_SEED, demo_seed, episode_seeds, eval_seeds
 from mpil.il.closed_loop import Start, starts
 
 
@@ -20,9 +20,6 @@ def test_the_three_seed_ranges_cannot_meet():
     evaluation = eval_seeds(1000) + eval_seeds(1000, seed=3)
     assert max(demos) < EVAL_SEED and max(training) < EVAL_SEED <= min(evaluation)
     assert len(set(evaluation)) == 2000  # blocks do not overlap
-    check_eval_seeds(evaluation)
-    with pytest.raises(ValueError, match="evaluation seeds must be >= EVAL_SEED"):
-        check_eval_seeds([*evaluation[:3], 1_000_000_000])
     with pytest.raises(ValueError, match="count"):
         eval_seeds(2**21)
 

@@ -1,5 +1,6 @@
 """train.keep: best keeps the policy of the best evaluation during training (on the validation starts) as
-checkpoints/best.pt, and mpil eval rl evaluates that one on the test starts."""
+checkpoints/best.pt, and mpil eval rl evaluates that one on the test starts; TCE's train.policy_start is refused
+for the algorithms that would ignore it."""
 
 from __future__ import annotations
 
@@ -41,3 +42,10 @@ def test_the_best_evaluation_is_kept_and_evaluated(tmp_path: Path) -> None:
         compare_curves({"tce": run / "eval" / "summary.json"}, tmp_path / "c.png", {"ref": tmp_path / "nowhere.json"})
     # training evaluates on the validation block, the final numbers come from the test block
     assert not set(eval_seeds(64, VALIDATION_BLOCK)) & set(eval_seeds(64, TEST_BLOCK))
+
+
+def test_policy_start_is_refused_where_it_would_do_nothing() -> None:
+    with pytest.raises(ValueError, match="train.policy_start is TCE's critic warm-up; top_erl does not read it "
+                                         r"\(TOP-ERL's is top_erl.policy_start\)"):
+        load_rl_config(BANDIT.with_name("bandit_top_erl.yaml"), ["train.policy_start=5"])
+    assert load_rl_config(BANDIT, ["train.policy_start=5"]).train.policy_start == 5

@@ -7,7 +7,7 @@
   for the evaluations during RL training, which may choose a checkpoint (`train.keep: best`).
 
 So evaluation starts are disjoint from every demo's start (box and target poses are a function of the seed)
-by construction, not by a lucky draw; `check_eval_seeds` refuses a seed below the range.
+by construction, not by a lucky draw.
 """
 
 from __future__ import annotations
@@ -42,11 +42,3 @@ def eval_seeds(count: int, seed: int = 0) -> list[int]:
     if seed < 0:
         raise ValueError(f"seed must be >= 0, got {seed}")
     return [EVAL_SEED + seed * EVAL_BLOCK + k for k in range(count)]
-
-
-def check_eval_seeds(seeds: list[int]) -> None:
-    """ValueError unless every seed lies in the evaluation range (>= EVAL_SEED)."""
-    low = [s for s in seeds if s < EVAL_SEED]
-    if low:
-        raise ValueError(f"evaluation seeds must be >= EVAL_SEED = 2^32 (below it lie the demos' and the training "
-                         f"episodes' seeds), got {len(low)} below it, e.g. {low[0]}")

@@ -272,6 +272,9 @@ class RLConfig:
         if self.mp.kind != "prodmp" or self.mp.init != "given":
             raise ValueError(f"episodic RL drives a ProDMP from the measured start state: mp.kind must be 'prodmp' "
                              f"and mp.init 'given', got {self.mp.kind!r} and {self.mp.init!r}")
+        if self.train.policy_start and self.algo != "tce":
+            raise ValueError(f"train.policy_start is TCE's critic warm-up; {self.algo} does not read it"
+                             + (" (TOP-ERL's is top_erl.policy_start)" if self.algo == "top_erl" else ""))
 
 
 def check_env_id(env_id: str) -> None:
