@@ -115,9 +115,10 @@ def _build_robot(builder: str, args: argparse.Namespace) -> int:
     path = build_robot_demos(builder, Path(args.out), num_demos=args.num_demos, seed=args.seed,
                              workers=_workers(args), progress=not args.quiet, cameras=args.cameras,
                              max_attempts=args.max_attempts, demo_kwargs={"target": target} if target else None)
-    with open_dataset(path) as ds:
-        if "coverage" in ds.info.extra and not args.quiet:
-            print(format_coverage(ds.info.extra["coverage"]), file=sys.stderr)
+    if not args.quiet:
+        with open_dataset(path) as ds:
+            if "coverage" in ds.info.extra:
+                print(format_coverage(ds.info.extra["coverage"]), file=sys.stderr)
     print(path)
     return 0
 
