@@ -196,8 +196,8 @@ def final_episodes(run: Path | LoadedRun, episodes: int) -> tuple[dict[str, floa
         try:
             policy.load_state_dict(run.checkpoint["model"])
         except RuntimeError as e:
-            raise ValueError(f"{run.path / 'checkpoints' / 'last.pt'}: the policy weights do not fit the policy of "
-                             f"its config ({str(e).splitlines()[0]})") from None
+            raise ValueError(f"{run.path / 'checkpoints' / f'{run.kept}.pt'}: the policy weights do not fit the "
+                             f"policy of its config ({str(e).splitlines()[0]})") from None
         act = lambda c: policy(torch.as_tensor(c).to(policy.chol_raw)).mean.double().numpy()  # noqa: E731
         batch = collector.collect(eval_seeds(episodes, TEST_BLOCK), act)
         chol = policy(torch.as_tensor(batch.contexts).to(policy.chol_raw)).chol
