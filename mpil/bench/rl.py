@@ -198,12 +198,14 @@ def time_top_erl_update(config: Path = TOP_ERL_CONFIG, steps: int = 3, seed: int
     pc = cfg.policy
     policy = build_policy(context_dim, mp.num_params, pc.hidden, pc.activation, min_std=pc.min_std,
                           init_std=pc.init_std, contextual_cov=False).to(device, dtype)
-    critic = TransformerCritic(state_dim, 2 * d, max_steps=max(1024, 2 * t), n_layer=tc.n_layer, n_head=tc.n_head,
-                               n_embd=tc.n_embd, dropout=tc.dropout, layer_norm=tc.layer_norm).to(device, dtype)
+    def make_critic(kind: type[TransformerCritic]) -> TransformerCritic:
+        return kind(state_dim, 2 * d, max_steps=max(1024, 2 * t), n_layer=tc.n_layer, n_head=tc.n_head,
+                    n_embd=tc.n_embd, dropout=tc.dropout, layer_norm=tc.layer_norm).to(device, dtype)
+
+    critic = make_critic(TransformerCritic)
     learners, generators = {}, {}
     for name, kind in (("baseline", BaselineTransformerCritic), ("new", TransformerCritic)):
-        c = kind(state_dim, 2 * d, max_steps=critic.max_steps, n_layer=tc.n_layer, n_head=tc.n_head,
-                 n_embd=tc.n_embd, dropout=tc.dropout, layer_norm=tc.layer_norm).to(device, dtype)
+        c = make_critic(kind)
         c.load_state_dict(critic.state_dict())
         pi = target_copy(policy).requires_grad_(True)
         learners[name] = Learner(pi, c, target_copy(pi), target_copy(c), torch.optim.Adam(pi.parameters(),
